@@ -1,0 +1,4 @@
+add_executable(posegraph_bench posegraph.cc)
+set_target_properties(posegraph_bench PROPERTIES OUTPUT_NAME posegraph)
+target_link_libraries(posegraph_bench PRIVATE tether_solver nlohmann_json::nlohmann_json)
+tether_target_warnings(posegraph_bench)

@@ -1,0 +1,345 @@
+#include "server/graph/g2o_io.h"
+
+#include <charconv>
+#include <cstdio>
+#include <fstream>
+#include <set>
+#include <sstream>
+#include <utility>
+
+#include "absl/strings/str_cat.h"
+#include "absl/strings/str_format.h"
+#include "absl/strings/string_view.h"
+#include "server/graph/information.h"
+
+namespace tether::graph {
+namespace {
+
+constexpr size_t kMaxReportedProblems = 5;
+
+bool IsSpace(char c) { return c == ' ' || c == '\t' || c == '\r' || c == '\f' || c == '\v'; }
+
+std::vector<absl::string_view> Tokenize(absl::string_view line) {
+  std::vector<absl::string_view> tokens;
+  size_t i = 0;
+  while (i < line.size()) {
+    while (i < line.size() && IsSpace(line[i])) ++i;
+    const size_t start = i;
+    while (i < line.size() && !IsSpace(line[i])) ++i;
+    if (i > start) tokens.push_back(line.substr(start, i - start));
+  }
+  return tokens;
+}
+
+bool ParseDouble(absl::string_view token, double* value) {
+  const char* end = token.data() + token.size();
+  auto [ptr, ec] = std::from_chars(token.data(), end, *value);
+  return ec == std::errc() && ptr == end;
+}
+
+bool ParseId(absl::string_view token, uint64_t* value) {
+  const char* end = token.data() + token.size();
+  auto [ptr, ec] = std::from_chars(token.data(), end, *value);
+  return ec == std::errc() && ptr == end;
+}
+
+// Fills a symmetric matrix from its upper triangle given row by row.
+Eigen::MatrixXd FromUpperTriangle(const double* values, int dim) {
+  Eigen::MatrixXd m(dim, dim);
+  int k = 0;
+  for (int r = 0; r < dim; ++r)
+    for (int c = r; c < dim; ++c) m(r, c) = m(c, r) = values[k++];
+  return m;
+}
+
+class Parser {
+ public:
+  Parser(std::string source, const G2oReadOptions& options)
+      : source_(source), options_(options) {}
+
+  absl::Status ParseLine(absl::string_view line, size_t line_number) {
+    line_number_ = line_number;
+    const std::vector<absl::string_view> tokens = Tokenize(line);
+    if (tokens.empty() || tokens[0][0] == '#') return absl::OkStatus();
+    const absl::string_view tag = tokens[0];
+    if (tag == "VERTEX_SE2") return ParseVertex(tokens, /*planar=*/true);
+    if (tag == "VERTEX_SE3:QUAT") return ParseVertex(tokens, /*planar=*/false);
+    if (tag == "EDGE_SE2") return ParseEdge(tokens, /*planar=*/true);
+    if (tag == "EDGE_SE3:QUAT") return ParseEdge(tokens, /*planar=*/false);
+    if (tag == "FIX") {
+      for (size_t i = 1; i < tokens.size(); ++i) {
+        uint64_t id;
+        if (!ParseId(tokens[i], &id)) return Error(absl::StrCat("bad node id '", tokens[i], "'"));
+        out_.fixed_ids.push_back(id);
+      }
+      return absl::OkStatus();
+    }
+    return Error(absl::StrCat("unsupported record '", tag,
+                              "' (supported: VERTEX_SE2, EDGE_SE2, VERTEX_SE3:QUAT, "
+                              "EDGE_SE3:QUAT, FIX)"));
+  }
+
+  absl::StatusOr<G2oGraph> Finish() {
+    if (out_.graph.edges.empty() && out_.graph.nodes.empty()) {
+      return absl::InvalidArgumentError(absl::StrCat(source_, ": no vertices or edges"));
+    }
+    for (const uint64_t id : out_.fixed_ids) {
+      if (!out_.graph.FindNode(id)) {
+        return absl::InvalidArgumentError(
+            absl::StrCat(source_, ": FIX names node ", id, ", which no vertex or edge has"));
+      }
+    }
+    if (out_.report.non_positive_definite > 0 &&
+        options_.information_policy == InformationPolicy::kRefuse) {
+      std::string message = absl::StrCat(
+          source_, ": ", out_.report.non_positive_definite, " of ", out_.report.edges,
+          " information matrices are not positive definite (use the repair option to project "
+          "each to the nearest positive-definite matrix); first: ");
+      for (size_t i = 0; i < out_.report.problems.size(); ++i) {
+        absl::StrAppend(&message, i ? "; " : "", out_.report.problems[i]);
+      }
+      return absl::InvalidArgumentError(message);
+    }
+    out_.report.nodes_without_vertex = 0;
+    for (bool has : out_.has_initial_pose) out_.report.nodes_without_vertex += has ? 0 : 1;
+    return std::move(out_);
+  }
+
+ private:
+  absl::Status Error(absl::string_view what) const {
+    return absl::InvalidArgumentError(absl::StrCat(source_, ":", line_number_, ": ", what));
+  }
+
+  absl::Status CheckDimension(bool planar) {
+    if (dimension_known_ && planar != planar_) {
+      return Error("mixes SE2 and SE3 records; a g2o file must be all 2D or all 3D");
+    }
+    dimension_known_ = true;
+    planar_ = planar;
+    return absl::OkStatus();
+  }
+
+  absl::Status ParseNumbers(const std::vector<absl::string_view>& tokens, size_t first,
+                            size_t count, double* values) const {
+    if (tokens.size() != first + count) {
+      return Error(absl::StrCat(tokens[0], " needs ", first + count - 1, " fields, found ",
+                                tokens.size() - 1));
+    }
+    for (size_t i = 0; i < count; ++i) {
+      if (!ParseDouble(tokens[first + i], &values[i])) {
+        return Error(absl::StrCat("field ", first + i, " '", tokens[first + i],
+                                  "' is not a number"));
+      }
+      if (!std::isfinite(values[i])) {
+        return Error(absl::StrCat("field ", first + i, " is not finite"));
+      }
+    }
+    return absl::OkStatus();
+  }
+
+  absl::StatusOr<Eigen::Quaterniond> ParseQuaternion(const double* xyzw) const {
+    Eigen::Quaterniond q(xyzw[3], xyzw[0], xyzw[1], xyzw[2]);
+    if (q.norm() < 1e-6) return Error("quaternion has zero norm");
+    return q.normalized();
+  }
+
+  // Finds or creates the node for `id`; nodes first seen in an edge have no initial pose yet.
+  size_t NodeFor(uint64_t id, bool planar) {
+    auto it = out_.graph.node_index.find(id);
+    if (it != out_.graph.node_index.end()) return it->second;
+    Node node;
+    node.id = id;
+    node.trajectory = options_.trajectory;
+    node.planar = planar;
+    out_.graph.AddNode(std::move(node));
+    out_.has_initial_pose.push_back(false);
+    return out_.graph.nodes.size() - 1;
+  }
+
+  absl::Status ParseVertex(const std::vector<absl::string_view>& tokens, bool planar) {
+    if (auto s = CheckDimension(planar); !s.ok()) return s;
+    if (tokens.size() < 2) return Error("missing vertex id");
+    uint64_t id;
+    if (!ParseId(tokens[1], &id)) return Error(absl::StrCat("bad vertex id '", tokens[1], "'"));
+    double v[7];
+    Pose3 pose;
+    if (planar) {
+      if (auto s = ParseNumbers(tokens, 2, 3, v); !s.ok()) return s;
+      pose = PoseFromPlanar(v[0], v[1], v[2]);
+    } else {
+      if (auto s = ParseNumbers(tokens, 2, 7, v); !s.ok()) return s;
+      auto q = ParseQuaternion(v + 3);
+      if (!q.ok()) return q.status();
+      pose = Pose3{*q, Eigen::Vector3d(v[0], v[1], v[2])};
+    }
+    const size_t index = NodeFor(id, planar);
+    if (out_.has_initial_pose[index]) return Error(absl::StrCat("vertex ", id, " defined twice"));
+    out_.graph.nodes[index].T_map_node = pose;
+    out_.has_initial_pose[index] = true;
+    ++out_.report.vertices;
+    return absl::OkStatus();
+  }
+
+  absl::Status ParseEdge(const std::vector<absl::string_view>& tokens, bool planar) {
+    if (auto s = CheckDimension(planar); !s.ok()) return s;
+    if (tokens.size() < 3) return Error("missing edge endpoints");
+    uint64_t from, to;
+    if (!ParseId(tokens[1], &from) || !ParseId(tokens[2], &to)) {
+      return Error("bad edge endpoint id");
+    }
+    if (from == to) return Error(absl::StrCat("self-edge on node ", from));
+    Edge edge;
+    edge.id = out_.graph.edges.size();
+    edge.from_id = from;
+    edge.to_id = to;
+    edge.planar = planar;
+    edge.kind = (to == from + 1) ? EdgeKind::kOdometry : EdgeKind::kLoop;
+    double v[28];
+    if (planar) {
+      if (auto s = ParseNumbers(tokens, 3, 3 + 6, v); !s.ok()) return s;
+      edge.T_from_to = PoseFromPlanar(v[0], v[1], v[2]);
+      edge.information = FromUpperTriangle(v + 3, 3);
+    } else {
+      if (auto s = ParseNumbers(tokens, 3, 7 + 21, v); !s.ok()) return s;
+      auto q = ParseQuaternion(v + 3);
+      if (!q.ok()) return q.status();
+      edge.T_from_to = Pose3{*q, Eigen::Vector3d(v[0], v[1], v[2])};
+      edge.information = FromUpperTriangle(v + 7, 6);
+    }
+    if (MinEigenvalue(edge.information) <= 0.0) {
+      ++out_.report.non_positive_definite;
+      if (out_.report.problems.size() < kMaxReportedProblems) {
+        out_.report.problems.push_back(absl::StrFormat(
+            "line %d: edge %d -> %d, smallest eigenvalue %.6g", line_number_, from, to,
+            MinEigenvalue(edge.information)));
+      }
+      if (options_.information_policy == InformationPolicy::kRepair) {
+        edge.information = NearestPositiveDefinite(edge.information);
+        ++out_.report.repaired_information;
+      }
+    }
+    if (!seen_pairs_.insert({from, to}).second) ++out_.report.duplicate_edges;
+    NodeFor(from, planar);
+    NodeFor(to, planar);
+    out_.graph.edges.push_back(std::move(edge));
+    ++out_.report.edges;
+    return absl::OkStatus();
+  }
+
+  std::string source_;
+  G2oReadOptions options_;
+  G2oGraph out_;
+  size_t line_number_ = 0;
+  bool dimension_known_ = false;
+  bool planar_ = false;
+  std::set<std::pair<uint64_t, uint64_t>> seen_pairs_;
+};
+
+void AppendUpperTriangle(std::string* out, const Eigen::MatrixXd& m) {
+  for (int r = 0; r < m.rows(); ++r)
+    for (int c = r; c < m.cols(); ++c) absl::StrAppendFormat(out, " %.17g", m(r, c));
+}
+
+}  // namespace
+
+absl::StatusOr<G2oGraph> ReadG2o(std::string_view text, std::string_view source,
+                                 const G2oReadOptions& options) {
+  Parser parser(std::string(source), options);
+  size_t line_number = 0;
+  size_t start = 0;
+  while (start <= text.size()) {
+    size_t end = text.find('\n', start);
+    if (end == std::string_view::npos) end = text.size();
+    ++line_number;
+    const absl::string_view line(text.data() + start, end - start);
+    if (auto s = parser.ParseLine(line, line_number); !s.ok()) return s;
+    if (end == text.size()) break;
+    start = end + 1;
+  }
+  return parser.Finish();
+}
+
+absl::StatusOr<std::string> ReadTextFile(const std::string& path) {
+  std::ifstream in(path, std::ios::binary);
+  if (!in) return absl::NotFoundError(absl::StrCat(path, ": cannot open"));
+  std::ostringstream buffer;
+  buffer << in.rdbuf();
+  if (in.bad()) return absl::DataLossError(absl::StrCat(path, ": read failed"));
+  return buffer.str();
+}
+
+absl::Status WriteTextFile(const std::string& path, std::string_view text) {
+  std::ofstream out(path, std::ios::binary | std::ios::trunc);
+  if (!out) return absl::PermissionDeniedError(absl::StrCat(path, ": cannot open for writing"));
+  out.write(text.data(), static_cast<std::streamsize>(text.size()));
+  out.close();
+  if (!out) return absl::DataLossError(absl::StrCat(path, ": write failed"));
+  return absl::OkStatus();
+}
+
+absl::StatusOr<G2oGraph> ReadG2oFile(const std::string& path, const G2oReadOptions& options) {
+  auto text = ReadTextFile(path);
+  if (!text.ok()) return text.status();
+  return ReadG2o(*text, path, options);
+}
+
+std::string WriteG2o(const PoseGraph& graph) {
+  std::string out;
+  out.reserve(graph.nodes.size() * 80 + graph.edges.size() * 200);
+  for (const Node& n : graph.nodes) {
+    if (n.planar) {
+      const Eigen::Vector3d xyt = PlanarFromPose(n.T_map_node);
+      absl::StrAppendFormat(&out, "VERTEX_SE2 %d %.17g %.17g %.17g\n", n.id, xyt[0], xyt[1],
+                            xyt[2]);
+    } else {
+      const auto& t = n.T_map_node.translation;
+      const auto& q = n.T_map_node.rotation;
+      absl::StrAppendFormat(&out, "VERTEX_SE3:QUAT %d %.17g %.17g %.17g %.17g %.17g %.17g %.17g\n",
+                            n.id, t.x(), t.y(), t.z(), q.x(), q.y(), q.z(), q.w());
+    }
+  }
+  for (const Edge& e : graph.edges) {
+    if (e.kind == EdgeKind::kPrior) continue;  // g2o has no unary edge in these record types
+    if (e.planar) {
+      const Eigen::Vector3d xyt = PlanarFromPose(e.T_from_to);
+      absl::StrAppendFormat(&out, "EDGE_SE2 %d %d %.17g %.17g %.17g", e.from_id, e.to_id, xyt[0],
+                            xyt[1], xyt[2]);
+    } else {
+      const auto& t = e.T_from_to.translation;
+      const auto& q = e.T_from_to.rotation;
+      absl::StrAppendFormat(&out, "EDGE_SE3:QUAT %d %d %.17g %.17g %.17g %.17g %.17g %.17g %.17g",
+                            e.from_id, e.to_id, t.x(), t.y(), t.z(), q.x(), q.y(), q.z(), q.w());
+    }
+    AppendUpperTriangle(&out, e.information);
+    out += '\n';
+  }
+  return out;
+}
+
+std::string WriteTum(const std::vector<Node>& nodes) {
+  std::string out;
+  for (const Node& n : nodes) {
+    const auto& t = n.T_map_node.translation;
+    const auto& q = n.T_map_node.rotation;
+    absl::StrAppendFormat(&out, "%.9f %.17g %.17g %.17g %.17g %.17g %.17g %.17g\n",
+                          static_cast<double>(n.stamp_ns) * 1e-9, t.x(), t.y(), t.z(), q.x(),
+                          q.y(), q.z(), q.w());
+  }
+  return out;
+}
+
+std::string WriteKitti(const std::vector<Node>& nodes) {
+  std::string out;
+  for (const Node& n : nodes) {
+    const Eigen::Matrix3d R = n.T_map_node.rotation.toRotationMatrix();
+    const auto& t = n.T_map_node.translation;
+    for (int r = 0; r < 3; ++r) {
+      absl::StrAppendFormat(&out, "%s%.17g %.17g %.17g %.17g", r ? " " : "", R(r, 0), R(r, 1),
+                            R(r, 2), t[r]);
+    }
+    out += '\n';
+  }
+  return out;
+}
+
+}  // namespace tether::graph

@@ -1,0 +1,172 @@
+#include "server/solver/optimizer.h"
+
+#include <chrono>
+#include <memory>
+
+#include "absl/strings/str_cat.h"
+#include "server/solver/factors.h"
+#include "server/solver/gauge.h"
+#include "server/solver/initialization.h"
+
+namespace tether::solver {
+namespace {
+
+using graph::Edge;
+using graph::EdgeKind;
+using graph::Node;
+using graph::PoseGraph;
+
+double Seconds(std::chrono::steady_clock::time_point since) {
+  return std::chrono::duration<double>(std::chrono::steady_clock::now() - since).count();
+}
+
+// g2o's EDGE_SE2 error of estimate delta_est = T_a^-1 T_b against measurement z.
+Eigen::Vector3d Se2Error(const Eigen::Vector3d& a, const Eigen::Vector3d& b,
+                         const Eigen::Vector3d& z) {
+  const Eigen::Rotation2Dd R_a(a[2]), R_z(z[2]);
+  Eigen::Vector3d e;
+  e.head<2>() = R_z.inverse() * (R_a.inverse() * (b.head<2>() - a.head<2>()) - z.head<2>());
+  e[2] = WrapAngle(b[2] - a[2] - z[2]);
+  return e;
+}
+
+double EdgeChi2(const PoseGraph& graph, const Edge& e) {
+  const Node& to = graph.nodes[graph.node_index.at(e.to_id)];
+  if (e.planar) {
+    const Eigen::Vector3d a = e.kind == EdgeKind::kPrior
+                                  ? Eigen::Vector3d::Zero()
+                                  : PlanarFromPose(graph.nodes[graph.node_index.at(e.from_id)].T_map_node);
+    const Eigen::Vector3d err = Se2Error(a, PlanarFromPose(to.T_map_node), PlanarFromPose(e.T_from_to));
+    return err.dot(e.information * err);
+  }
+  const Pose3 T_from = e.kind == EdgeKind::kPrior
+                           ? Pose3::Identity()
+                           : graph.nodes[graph.node_index.at(e.from_id)].T_map_node;
+  const Vector6d err = G2oSe3Error(e.T_from_to.Inverse() * (T_from.Inverse() * to.T_map_node));
+  return err.dot(e.information * err);
+}
+
+std::string TerminationName(const ceres::Solver::Summary& summary) {
+  return ceres::TerminationTypeToString(summary.termination_type);
+}
+
+}  // namespace
+
+absl::Status ValidateForSolve(const PoseGraph& graph) {
+  for (const Edge& e : graph.edges) {
+    const Node* from = graph.FindNode(e.from_id);
+    const Node* to = graph.FindNode(e.to_id);
+    if (!from || !to) {
+      return absl::FailedPreconditionError(absl::StrCat(
+          "edge ", e.id, " names node ", from ? e.to_id : e.from_id, ", which does not exist"));
+    }
+    if (from->planar != e.planar || to->planar != e.planar) {
+      return absl::FailedPreconditionError(absl::StrCat(
+          "edge ", e.id, ": a ", e.planar ? "planar" : "3D", " edge must join ",
+          e.planar ? "planar" : "3D", " nodes"));
+    }
+  }
+  return absl::OkStatus();
+}
+
+double Chi2(const PoseGraph& graph) {
+  double chi2 = 0.0;
+  for (const Edge& e : graph.edges) chi2 += EdgeChi2(graph, e);
+  return chi2;
+}
+
+absl::StatusOr<OptimizeSummary> Optimize(PoseGraph* graph, const OptimizerOptions& options) {
+  if (graph->nodes.empty()) return absl::FailedPreconditionError("the graph has no nodes");
+  if (auto s = ValidateForSolve(*graph); !s.ok()) return s;
+  OptimizeSummary summary;
+  summary.nodes = graph->nodes.size();
+  summary.edges = graph->edges.size();
+
+  const auto init_start = std::chrono::steady_clock::now();
+  if (options.initialization == Initialization::kChordal) {
+    if (auto s = ChordalInitialize(graph, options.fixed_ids); !s.ok()) return s;
+  } else if (options.initialization == Initialization::kOdometry) {
+    if (auto s = OdometryInitialize(graph, options.fixed_ids); !s.ok()) return s;
+  }
+  summary.init_seconds = Seconds(init_start);
+  summary.initial_chi2 = Chi2(*graph);
+
+  const auto solve_start = std::chrono::steady_clock::now();
+  const Gauge gauge = ChooseGauge(*graph, options.fixed_ids);
+  summary.components = gauge.components.count;
+
+  // Parameter blocks, one per node: [t, q(x,y,z,w)] for 3D, [x, y, yaw] for planar.
+  const size_t n = graph->nodes.size();
+  std::vector<std::array<double, kSe3BlockSize>> blocks(n);
+  for (size_t i = 0; i < n; ++i) {
+    const Pose3& T = graph->nodes[i].T_map_node;
+    if (graph->nodes[i].planar) {
+      const Eigen::Vector3d xyt = PlanarFromPose(T);
+      blocks[i] = {xyt[0], xyt[1], xyt[2], 0, 0, 0, 0};
+    } else {
+      blocks[i] = {T.translation.x(), T.translation.y(), T.translation.z(), T.rotation.x(),
+                   T.rotation.y(),    T.rotation.z(),    T.rotation.w()};
+    }
+  }
+
+  ceres::Problem::Options problem_options;
+  problem_options.manifold_ownership = ceres::TAKE_OWNERSHIP;
+  ceres::Problem problem(problem_options);
+  ceres::Manifold* se3_manifold = nullptr;
+  for (size_t i = 0; i < n; ++i) {
+    if (graph->nodes[i].planar) {
+      problem.AddParameterBlock(blocks[i].data(), kSe2BlockSize);
+    } else {
+      if (!se3_manifold) se3_manifold = NewSe3Manifold();
+      problem.AddParameterBlock(blocks[i].data(), kSe3BlockSize, se3_manifold);
+    }
+  }
+  for (const Edge& e : graph->edges) {
+    double* to = blocks[graph->node_index.at(e.to_id)].data();
+    if (e.kind == EdgeKind::kPrior) {
+      problem.AddResidualBlock(e.planar ? NewSe2PriorCost(PlanarFromPose(e.T_from_to), e.information)
+                                        : NewSe3PriorCost(e.T_from_to, e.information),
+                               nullptr, to);
+      continue;
+    }
+    double* from = blocks[graph->node_index.at(e.from_id)].data();
+    problem.AddResidualBlock(e.planar ? NewSe2BetweenCost(PlanarFromPose(e.T_from_to), e.information)
+                                      : NewSe3BetweenCost(e.T_from_to, e.information),
+                             nullptr, from, to);
+  }
+  for (size_t i : gauge.constant_nodes) problem.SetParameterBlockConstant(blocks[i].data());
+
+  ceres::Solver::Options solver_options;
+  solver_options.linear_solver_type = ceres::SPARSE_NORMAL_CHOLESKY;
+  solver_options.sparse_linear_algebra_library_type = ceres::SUITE_SPARSE;
+  solver_options.max_num_iterations = options.max_iterations;
+  solver_options.num_threads = options.num_threads;
+  solver_options.function_tolerance = options.function_tolerance;
+  solver_options.gradient_tolerance = options.gradient_tolerance;
+  solver_options.parameter_tolerance = options.parameter_tolerance;
+  solver_options.logging_type = ceres::SILENT;
+  solver_options.initial_trust_region_radius = options.initial_trust_region_radius;
+
+  ceres::Solver::Summary ceres_summary;
+  ceres::Solve(solver_options, &problem, &ceres_summary);
+
+  for (size_t i = 0; i < n; ++i) {
+    Node& node = graph->nodes[i];
+    const auto& b = blocks[i];
+    if (node.planar) {
+      node.T_map_node = PoseFromPlanar(b[0], b[1], WrapAngle(b[2]));
+    } else {
+      node.T_map_node.translation = Eigen::Vector3d(b[0], b[1], b[2]);
+      node.T_map_node.rotation = Eigen::Quaterniond(b[6], b[3], b[4], b[5]).normalized();
+    }
+  }
+  summary.solve_seconds = Seconds(solve_start);
+  summary.iterations = static_cast<int>(ceres_summary.iterations.size()) - 1;
+  summary.final_chi2 = Chi2(*graph);
+  summary.converged = ceres_summary.termination_type == ceres::CONVERGENCE;
+  summary.termination = TerminationName(ceres_summary);
+  if (options.keep_solver_report) summary.solver_report = ceres_summary.FullReport();
+  return summary;
+}
+
+}  // namespace tether::solver

@@ -1,0 +1,61 @@
+#pragma once
+// Relaxation of a pose graph with Ceres (sparse normal Cholesky on SuiteSparse), minimising
+// g2o's chi2 = sum_k e_k^T Omega_k e_k. Ceres stays out of this header.
+
+#include <cstdint>
+#include <string>
+#include <vector>
+
+#include "absl/status/statusor.h"
+#include "server/graph/pose_graph.h"
+
+namespace tether::solver {
+
+enum class Initialization {
+  kNone,      // start from the nodes' current poses
+  kOdometry,  // compose measurements along a spanning tree
+  kChordal,   // rotation synchronisation, then translations
+};
+
+struct OptimizerOptions {
+  Initialization initialization = Initialization::kNone;
+  int max_iterations = 100;
+  int num_threads = 2;
+  // Relative decrease of the cost below which the solve has converged; tight enough that the
+  // final chi2 is within ~1e-8 of the local minimum.
+  double function_tolerance = 1e-12;
+  double gradient_tolerance = 1e-12;
+  double parameter_tolerance = 1e-12;
+  // Levenberg-Marquardt starts with damping 1 / radius. From a chordal start the problem is
+  // nearly linear and undamped Gauss-Newton steps are accepted: a large radius cuts the
+  // iterations from ~10 to ~4 on the standard benchmarks; rejected steps still shrink it.
+  double initial_trust_region_radius = 1e10;
+  std::vector<uint64_t> fixed_ids;  // held constant in addition to the gauge choice
+  bool keep_solver_report = false;  // fill OptimizeSummary::solver_report (Ceres' full report)
+};
+
+struct OptimizeSummary {
+  size_t nodes = 0;
+  size_t edges = 0;
+  int components = 0;
+  double initial_chi2 = 0.0;  // at the start of the local solve, after initialisation
+  double final_chi2 = 0.0;
+  int iterations = 0;
+  double init_seconds = 0.0;
+  double solve_seconds = 0.0;
+  bool converged = false;
+  std::string termination;
+  std::string solver_report;
+};
+
+// Every edge names existing nodes of its own dimension (planar edges join planar nodes).
+absl::Status ValidateForSolve(const graph::PoseGraph& graph);
+
+// chi2 of the graph at its nodes' current poses, with g2o's error definitions.
+double Chi2(const graph::PoseGraph& graph);
+
+// Initialises (per options) and relaxes the graph, writing the result into each node's
+// T_map_node. Non-convergence is reported in the summary, not as an error.
+absl::StatusOr<OptimizeSummary> Optimize(graph::PoseGraph* graph, const OptimizerOptions& options);
+
+}  // namespace tether::solver
