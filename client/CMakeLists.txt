@@ -1,0 +1,12 @@
+# Client library: talks tether.v1 over gRPC.
+add_library(tether_client STATIC pose_graph_client.cc)
+target_include_directories(tether_client PUBLIC ${PROJECT_SOURCE_DIR})
+target_link_libraries(tether_client PUBLIC tether_proto absl::status absl::statusor)
+tether_target_warnings(tether_client)
+
+# The `tether` command-line tool: embedded commands link the cores, remote ones the client.
+add_executable(tether_cli tether_main.cc embedded_commands.cc remote_commands.cc)
+set_target_properties(tether_cli PROPERTIES OUTPUT_NAME tether)
+target_link_libraries(tether_cli PRIVATE tether_client tether_solver CLI11::CLI11
+                                         nlohmann_json::nlohmann_json Ceres::ceres)
+tether_target_warnings(tether_cli)

@@ -93,6 +93,13 @@ absl::Status ValidateEdgeContent(const Edge& edge) {
   if (std::abs(edge.T_from_to.rotation.norm() - 1.0) > 1e-6) {
     return fail("measurement quaternion is not unit length");
   }
+  if (edge.planar) {
+    const Eigen::Quaterniond& q = edge.T_from_to.rotation;
+    if (edge.T_from_to.translation.z() != 0.0 || std::abs(q.x()) > 1e-9 ||
+        std::abs(q.y()) > 1e-9) {
+      return fail("a planar measurement must have z = 0 and a rotation about z only");
+    }
+  }
   const int dim = edge.planar ? 3 : 6;
   if (edge.information.rows() != dim || edge.information.cols() != dim) {
     return fail(absl::StrCat("information must be ", dim, "x", dim, " for a ",

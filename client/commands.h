@@ -1,0 +1,22 @@
+#pragma once
+// Sub-commands of the `tether` tool. Each Add* registers its commands on the app and stores the
+// action to run in *action; an action returns the process exit code.
+
+#include <functional>
+#include <string>
+
+#include <CLI/CLI.hpp>
+
+namespace tether::cli {
+
+using Action = std::function<int()>;
+
+// Prints "tether: MESSAGE" on stderr and returns exit code 1.
+int Fail(const std::string& message);
+
+// Commands that link the cores and need no server: optimize.
+void AddEmbeddedCommands(CLI::App* app, Action* action);
+// Commands that talk to a tether-server at *server: map ..., graph ...
+void AddRemoteCommands(CLI::App* app, const std::string* server, Action* action);
+
+}  // namespace tether::cli

@@ -1,0 +1,105 @@
+#include <chrono>
+#include <cstdio>
+#include <memory>
+
+#include <nlohmann/json.hpp>
+
+#include "client/commands.h"
+#include "server/graph/g2o_io.h"
+#include "server/solver/optimizer.h"
+
+namespace tether::cli {
+namespace {
+
+struct OptimizeArgs {
+  std::string input;
+  std::string output;
+  std::string init = "chordal";
+  std::string report;
+  bool repair_information = false;
+  int max_iterations = 100;
+  int threads = 2;
+};
+
+int RunOptimize(const OptimizeArgs& args) {
+  const auto start = std::chrono::steady_clock::now();
+  graph::G2oReadOptions read_options;
+  read_options.information_policy = args.repair_information ? graph::InformationPolicy::kRepair
+                                                            : graph::InformationPolicy::kRefuse;
+  auto g2o = graph::ReadG2oFile(args.input, read_options);
+  if (!g2o.ok()) return Fail(std::string(g2o.status().message()));
+  if (args.init == "file" && g2o->report.nodes_without_vertex > 0) {
+    return Fail(args.input + ": " + std::to_string(g2o->report.nodes_without_vertex) +
+                " nodes have no VERTEX line, so there is no initial guess to start from; use "
+                "--init chordal or --init odometry");
+  }
+  solver::OptimizerOptions options;
+  options.initialization = args.init == "chordal"    ? solver::Initialization::kChordal
+                           : args.init == "odometry" ? solver::Initialization::kOdometry
+                                                     : solver::Initialization::kNone;
+  options.max_iterations = args.max_iterations;
+  options.num_threads = args.threads;
+  options.fixed_ids = g2o->fixed_ids;
+  auto summary = solver::Optimize(&g2o->graph, options);
+  if (!summary.ok()) return Fail(std::string(summary.status().message()));
+  if (!args.output.empty()) {
+    if (auto s = graph::WriteTextFile(args.output, graph::WriteG2o(g2o->graph)); !s.ok()) {
+      return Fail(std::string(s.message()));
+    }
+  }
+  const double total_seconds =
+      std::chrono::duration<double>(std::chrono::steady_clock::now() - start).count();
+  if (g2o->report.repaired_information > 0) {
+    std::printf("repaired %zu information matrices that were not positive definite\n",
+                g2o->report.repaired_information);
+  }
+  std::printf(
+      "optimised %zu nodes, %zu edges (%d components): chi2 %.6g -> %.6g in %d iterations, "
+      "%.3f s solve, %.3f s total, %s\n",
+      summary->nodes, summary->edges, summary->components, summary->initial_chi2,
+      summary->final_chi2, summary->iterations, summary->solve_seconds, total_seconds,
+      summary->converged ? "converged" : summary->termination.c_str());
+  if (!args.report.empty()) {
+    const nlohmann::json report = {
+        {"input", args.input},
+        {"nodes", summary->nodes},
+        {"edges", summary->edges},
+        {"components", summary->components},
+        {"init", args.init},
+        {"initial_chi2", summary->initial_chi2},
+        {"final_chi2", summary->final_chi2},
+        {"iterations", summary->iterations},
+        {"init_seconds", summary->init_seconds},
+        {"solve_seconds", summary->solve_seconds},
+        {"total_seconds", total_seconds},
+        {"converged", summary->converged},
+        {"termination", summary->termination},
+        {"duplicate_edges", g2o->report.duplicate_edges},
+        {"nodes_without_vertex", g2o->report.nodes_without_vertex},
+        {"repaired_information", g2o->report.repaired_information},
+    };
+    if (auto s = graph::WriteTextFile(args.report, report.dump(2) + "\n"); !s.ok()) {
+      return Fail(std::string(s.message()));
+    }
+  }
+  return 0;
+}
+
+}  // namespace
+
+void AddEmbeddedCommands(CLI::App* app, Action* action) {
+  auto args = std::make_shared<OptimizeArgs>();
+  CLI::App* cmd = app->add_subcommand("optimize", "relax a g2o pose graph here, no server");
+  cmd->add_option("input", args->input, "g2o file (2D or 3D)")->required();
+  cmd->add_option("-o,--output", args->output, "write the optimised graph as g2o");
+  cmd->add_option("--init", args->init, "initial guess")
+      ->check(CLI::IsMember({"chordal", "odometry", "file"}));
+  cmd->add_option("--report", args->report, "write a JSON report");
+  cmd->add_flag("--repair-information", args->repair_information,
+                "project non-positive-definite information matrices to the nearest PD ones");
+  cmd->add_option("--max-iterations", args->max_iterations)->check(CLI::Range(1, 10000));
+  cmd->add_option("--threads", args->threads)->check(CLI::Range(1, 64));
+  cmd->callback([args, action] { *action = [args] { return RunOptimize(*args); }; });
+}
+
+}  // namespace tether::cli

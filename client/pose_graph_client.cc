@@ -1,0 +1,87 @@
+#include "client/pose_graph_client.h"
+
+#include <chrono>
+
+#include "absl/strings/str_cat.h"
+
+namespace tether::client {
+
+absl::Status FromGrpc(const grpc::Status& status) {
+  if (status.ok()) return absl::OkStatus();
+  return absl::Status(static_cast<absl::StatusCode>(status.error_code()), status.error_message());
+}
+
+PoseGraphClient::PoseGraphClient(std::shared_ptr<grpc::Channel> channel)
+    : channel_(std::move(channel)), stub_(v1::PoseGraph::NewStub(channel_)) {}
+
+absl::StatusOr<std::unique_ptr<PoseGraphClient>> PoseGraphClient::Connect(
+    const std::string& target, double timeout_s) {
+  grpc::ChannelArguments args;
+  args.SetMaxReceiveMessageSize(64 << 20);
+  args.SetMaxSendMessageSize(64 << 20);
+  auto channel = grpc::CreateCustomChannel(target, grpc::InsecureChannelCredentials(), args);
+  const auto deadline =
+      std::chrono::system_clock::now() + std::chrono::milliseconds(int64_t(timeout_s * 1000));
+  if (!channel->WaitForConnected(deadline)) {
+    return absl::UnavailableError(absl::StrCat("cannot connect to ", target));
+  }
+  return std::make_unique<PoseGraphClient>(std::move(channel));
+}
+
+absl::StatusOr<v1::ImportGraphResponse> PoseGraphClient::ImportG2o(
+    const v1::ImportOptions& options, const std::string& text, size_t chunk_bytes) {
+  grpc::ClientContext context;
+  v1::ImportGraphResponse response;
+  auto writer = stub_->ImportGraph(&context, &response);
+  v1::ImportGraphRequest request;
+  *request.mutable_options() = options;
+  bool open = writer->Write(request);
+  for (size_t offset = 0; open && offset < text.size(); offset += chunk_bytes) {
+    request.Clear();
+    request.set_chunk(text.substr(offset, chunk_bytes));
+    open = writer->Write(request);
+  }
+  writer->WritesDone();
+  const grpc::Status status = writer->Finish();
+  if (!status.ok()) return FromGrpc(status);
+  return response;
+}
+
+absl::StatusOr<std::string> PoseGraphClient::Export(const v1::ExportGraphRequest& request,
+                                                    uint64_t* revision) {
+  grpc::ClientContext context;
+  auto reader = stub_->ExportGraph(&context, request);
+  v1::ExportGraphResponse chunk;
+  std::string text;
+  while (reader->Read(&chunk)) {
+    text += chunk.chunk();
+    if (revision) *revision = chunk.revision();
+  }
+  const grpc::Status status = reader->Finish();
+  if (!status.ok()) return FromGrpc(status);
+  return text;
+}
+
+absl::StatusOr<std::vector<v1::PoseEntry>> PoseGraphClient::AllPoses(const std::string& map,
+                                                                     const std::string& trajectory,
+                                                                     uint64_t* revision,
+                                                                     uint32_t page_size) {
+  std::vector<v1::PoseEntry> poses;
+  v1::GetPosesRequest request;
+  request.set_map(map);
+  request.set_trajectory(trajectory);
+  request.set_page_size(page_size);
+  for (;;) {
+    grpc::ClientContext context;
+    v1::GetPosesResponse response;
+    const grpc::Status status = stub_->GetPoses(&context, request, &response);
+    if (!status.ok()) return FromGrpc(status);
+    if (revision) *revision = response.revision();
+    for (auto& p : *response.mutable_poses()) poses.push_back(std::move(p));
+    if (response.next_page_token().empty()) break;
+    request.set_page_token(response.next_page_token());
+  }
+  return poses;
+}
+
+}  // namespace tether::client

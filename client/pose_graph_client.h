@@ -1,0 +1,45 @@
+#pragma once
+// C++ client library for tether.v1.PoseGraph: the unary calls through stub(), plus the
+// streaming and paging helpers every client needs.
+
+#include <memory>
+#include <string>
+#include <vector>
+
+#include <grpcpp/grpcpp.h>
+
+#include "absl/status/statusor.h"
+#include "tether/v1/pose_graph.grpc.pb.h"
+
+namespace tether::client {
+
+absl::Status FromGrpc(const grpc::Status& status);
+
+class PoseGraphClient {
+ public:
+  explicit PoseGraphClient(std::shared_ptr<grpc::Channel> channel);
+  // Connects to HOST:PORT without TLS and waits up to `timeout_s` for the channel.
+  static absl::StatusOr<std::unique_ptr<PoseGraphClient>> Connect(const std::string& target,
+                                                                  double timeout_s = 5.0);
+
+  v1::PoseGraph::Stub& stub() { return *stub_; }
+
+  // Streams g2o text in chunks of `chunk_bytes`.
+  absl::StatusOr<v1::ImportGraphResponse> ImportG2o(const v1::ImportOptions& options,
+                                                    const std::string& text,
+                                                    size_t chunk_bytes = size_t{1} << 20);
+  // Collects an export stream; `revision` receives the revision of the exported poses.
+  absl::StatusOr<std::string> Export(const v1::ExportGraphRequest& request,
+                                     uint64_t* revision = nullptr);
+  // Follows page tokens until the last page.
+  absl::StatusOr<std::vector<v1::PoseEntry>> AllPoses(const std::string& map,
+                                                      const std::string& trajectory = "",
+                                                      uint64_t* revision = nullptr,
+                                                      uint32_t page_size = 0);
+
+ private:
+  std::shared_ptr<grpc::Channel> channel_;
+  std::unique_ptr<v1::PoseGraph::Stub> stub_;
+};
+
+}  // namespace tether::client

@@ -1,0 +1,240 @@
+#include <cstdio>
+#include <memory>
+
+#include "absl/strings/str_cat.h"
+#include "client/commands.h"
+#include "client/pose_graph_client.h"
+#include "server/graph/g2o_io.h"
+
+namespace tether::cli {
+namespace {
+
+int FailStatus(const absl::Status& s) {
+  return Fail(absl::StrCat(absl::StatusCodeToString(s.code()), ": ", s.message()));
+}
+
+// Connects, then runs `body` with the client; connection failures are one line and exit 1.
+template <typename Body>
+int WithClient(const std::string& server, Body body) {
+  auto client = client::PoseGraphClient::Connect(server);
+  if (!client.ok()) return FailStatus(client.status());
+  return body(**client);
+}
+
+void PrintMap(const v1::MapInfo& m) {
+  std::printf("%s revision=%llu nodes=%llu edges=%llu optimized_revision=%llu", m.name().c_str(),
+              static_cast<unsigned long long>(m.revision()),
+              static_cast<unsigned long long>(m.node_count()),
+              static_cast<unsigned long long>(m.edge_count()),
+              static_cast<unsigned long long>(m.optimized_revision()));
+  for (const auto& t : m.trajectories()) {
+    std::printf(" trajectory=%s(%s,%llu)", t.name().c_str(), t.planar() ? "planar" : "3d",
+                static_cast<unsigned long long>(t.node_count()));
+  }
+  if (m.optimized_revision() != 0) {
+    std::printf(" final_chi2=%.6g", m.last_optimization().final_chi2());
+  }
+  std::printf("\n");
+}
+
+struct Args {
+  std::string map, file, trajectory, output, format = "g2o", init = "default";
+  bool repair_information = false;
+  uint64_t edge_id_offset = 0;
+  uint32_t max_iterations = 0;
+};
+
+}  // namespace
+
+void AddRemoteCommands(CLI::App* app, const std::string* server, Action* action) {
+  auto args = std::make_shared<Args>();
+  CLI::App* map_cmd = app->add_subcommand("map", "create, list, show or delete maps");
+  map_cmd->require_subcommand(1);
+
+  CLI::App* create = map_cmd->add_subcommand("create", "create a map (a retry is harmless)");
+  create->add_option("name", args->map)->required();
+  create->callback([=] {
+    *action = [=] {
+      return WithClient(*server, [&](client::PoseGraphClient& c) {
+        grpc::ClientContext ctx;
+        v1::CreateMapRequest req;
+        v1::CreateMapResponse resp;
+        req.set_name(args->map);
+        auto s = client::FromGrpc(c.stub().CreateMap(&ctx, req, &resp));
+        if (!s.ok()) return FailStatus(s);
+        std::printf("%s map %s\n", resp.created() ? "created" : "exists:", args->map.c_str());
+        return 0;
+      });
+    };
+  });
+
+  CLI::App* list = map_cmd->add_subcommand("list", "list maps");
+  list->callback([=] {
+    *action = [=] {
+      return WithClient(*server, [&](client::PoseGraphClient& c) {
+        grpc::ClientContext ctx;
+        v1::ListMapsResponse resp;
+        auto s = client::FromGrpc(c.stub().ListMaps(&ctx, {}, &resp));
+        if (!s.ok()) return FailStatus(s);
+        for (const auto& m : resp.maps()) PrintMap(m);
+        return 0;
+      });
+    };
+  });
+
+  CLI::App* show = map_cmd->add_subcommand("show", "show one map");
+  show->add_option("name", args->map)->required();
+  show->callback([=] {
+    *action = [=] {
+      return WithClient(*server, [&](client::PoseGraphClient& c) {
+        grpc::ClientContext ctx;
+        v1::GetMapRequest req;
+        v1::MapInfo resp;
+        req.set_name(args->map);
+        auto s = client::FromGrpc(c.stub().GetMap(&ctx, req, &resp));
+        if (!s.ok()) return FailStatus(s);
+        PrintMap(resp);
+        return 0;
+      });
+    };
+  });
+
+  CLI::App* remove = map_cmd->add_subcommand("delete", "delete a map and everything in it");
+  remove->add_option("name", args->map)->required();
+  remove->callback([=] {
+    *action = [=] {
+      return WithClient(*server, [&](client::PoseGraphClient& c) {
+        grpc::ClientContext ctx;
+        v1::DeleteMapRequest req;
+        v1::DeleteMapResponse resp;
+        req.set_name(args->map);
+        auto s = client::FromGrpc(c.stub().DeleteMap(&ctx, req, &resp));
+        if (!s.ok()) return FailStatus(s);
+        std::printf("deleted map %s\n", args->map.c_str());
+        return 0;
+      });
+    };
+  });
+
+  CLI::App* graph_cmd = app->add_subcommand("graph", "import, optimise, read and export graphs");
+  graph_cmd->require_subcommand(1);
+
+  CLI::App* import = graph_cmd->add_subcommand("import", "stream a local g2o file into a map");
+  import->add_option("map", args->map)->required();
+  import->add_option("file", args->file)->required()->check(CLI::ExistingFile);
+  import->add_option("--trajectory", args->trajectory, "trajectory name (default: default)");
+  import->add_flag("--repair-information", args->repair_information,
+                   "project non-positive-definite information matrices to the nearest PD ones");
+  import->add_option("--edge-id-offset", args->edge_id_offset, "first edge id");
+  import->callback([=] {
+    *action = [=] {
+      auto text = graph::ReadTextFile(args->file);
+      if (!text.ok()) return FailStatus(text.status());
+      return WithClient(*server, [&](client::PoseGraphClient& c) {
+        v1::ImportOptions options;
+        options.set_map(args->map);
+        options.set_trajectory(args->trajectory);
+        options.set_create_map(true);
+        options.set_repair_information(args->repair_information);
+        options.set_edge_id_offset(args->edge_id_offset);
+        auto resp = c.ImportG2o(options, *text);
+        if (!resp.ok()) return FailStatus(resp.status());
+        std::printf(
+            "imported %s into %s: %llu nodes (%llu new), %llu edges (%llu new), revision %llu",
+            args->file.c_str(), args->map.c_str(), (unsigned long long)resp->nodes(),
+            (unsigned long long)resp->nodes_added(), (unsigned long long)resp->edges(),
+            (unsigned long long)resp->edges_added(), (unsigned long long)resp->revision());
+        if (resp->repaired_information() > 0) {
+          std::printf(", repaired %llu information matrices",
+                      (unsigned long long)resp->repaired_information());
+        }
+        std::printf("\n");
+        return 0;
+      });
+    };
+  });
+
+  CLI::App* optimize = graph_cmd->add_subcommand("optimize", "relax a map on the server");
+  optimize->add_option("map", args->map)->required();
+  optimize->add_option("--init", args->init)
+      ->check(CLI::IsMember({"default", "warm", "odometry", "chordal", "initial"}));
+  optimize->add_option("--max-iterations", args->max_iterations)->check(CLI::Range(0, 10000));
+  optimize->callback([=] {
+    *action = [=] {
+      return WithClient(*server, [&](client::PoseGraphClient& c) {
+        grpc::ClientContext ctx;
+        v1::OptimizeRequest req;
+        v1::OptimizeResponse resp;
+        req.set_map(args->map);
+        req.set_max_iterations(args->max_iterations);
+        const std::string& i = args->init;
+        req.set_initialization(i == "warm"       ? v1::INITIALIZATION_WARM_START
+                               : i == "odometry" ? v1::INITIALIZATION_ODOMETRY
+                               : i == "chordal"  ? v1::INITIALIZATION_CHORDAL
+                               : i == "initial"  ? v1::INITIALIZATION_INITIAL_GUESS
+                                                 : v1::INITIALIZATION_DEFAULT);
+        auto s = client::FromGrpc(c.stub().Optimize(&ctx, req, &resp));
+        if (!s.ok()) return FailStatus(s);
+        const auto& m = resp.summary();
+        std::printf(
+            "optimised %s revision %llu: %llu nodes, %llu edges, chi2 %.6g -> %.6g in %u "
+            "iterations, %.3f s, %s\n",
+            args->map.c_str(), (unsigned long long)m.revision(), (unsigned long long)m.nodes(),
+            (unsigned long long)m.edges(), m.initial_chi2(), m.final_chi2(), m.iterations(),
+            m.seconds(), m.converged() ? "converged" : m.termination().c_str());
+        return 0;
+      });
+    };
+  });
+
+  CLI::App* poses = graph_cmd->add_subcommand("poses", "print the latest poses");
+  poses->add_option("map", args->map)->required();
+  poses->add_option("--trajectory", args->trajectory);
+  poses->callback([=] {
+    *action = [=] {
+      return WithClient(*server, [&](client::PoseGraphClient& c) {
+        uint64_t revision = 0;
+        auto all = c.AllPoses(args->map, args->trajectory, &revision);
+        if (!all.ok()) return FailStatus(all.status());
+        std::printf("# revision %llu: id trajectory stamp_ns x y z qx qy qz qw optimized\n",
+                    (unsigned long long)revision);
+        for (const auto& p : *all) {
+          const auto& T = p.t_map_node();
+          std::printf("%llu %s %lld %.9g %.9g %.9g %.9g %.9g %.9g %.9g %d\n",
+                      (unsigned long long)p.id(), p.trajectory().c_str(),
+                      (long long)p.stamp_ns(), T.x(), T.y(), T.z(), T.qx(), T.qy(), T.qz(),
+                      T.qw(), p.optimized() ? 1 : 0);
+        }
+        return 0;
+      });
+    };
+  });
+
+  CLI::App* export_cmd = graph_cmd->add_subcommand("export", "write the graph or a trajectory");
+  export_cmd->add_option("map", args->map)->required();
+  export_cmd->add_option("--format", args->format)
+      ->check(CLI::IsMember({"g2o", "tum", "kitti"}));
+  export_cmd->add_option("-o,--output", args->output)->required();
+  export_cmd->add_option("--trajectory", args->trajectory);
+  export_cmd->callback([=] {
+    *action = [=] {
+      return WithClient(*server, [&](client::PoseGraphClient& c) {
+        v1::ExportGraphRequest req;
+        req.set_map(args->map);
+        req.set_trajectory(args->trajectory);
+        req.set_format(args->format == "tum"     ? v1::EXPORT_FORMAT_TUM
+                       : args->format == "kitti" ? v1::EXPORT_FORMAT_KITTI
+                                                 : v1::EXPORT_FORMAT_G2O);
+        uint64_t revision = 0;
+        auto text = c.Export(req, &revision);
+        if (!text.ok()) return FailStatus(text.status());
+        if (auto s = graph::WriteTextFile(args->output, *text); !s.ok()) return FailStatus(s);
+        std::printf("wrote %s (%s, optimised revision %llu)\n", args->output.c_str(),
+                    args->format.c_str(), (unsigned long long)revision);
+        return 0;
+      });
+    };
+  });
+}
+
+}  // namespace tether::cli

@@ -1,0 +1,36 @@
+// tether: command-line tool. `tether optimize` runs embedded; `tether --server HOST:PORT map|graph`
+// talks to a tether-server. Exit code 0 on success, 1 on an error (one line on stderr), 2 on
+// bad usage.
+
+#include <cstdio>
+#include <string>
+
+#include <CLI/CLI.hpp>
+#include <glog/logging.h>
+
+#include "client/commands.h"
+
+namespace tether::cli {
+int Fail(const std::string& message) {
+  std::fprintf(stderr, "tether: %s\n", message.c_str());
+  return 1;
+}
+}  // namespace tether::cli
+
+int main(int argc, char** argv) {
+  google::InitGoogleLogging(argv[0]);
+  CLI::App app{"tether: pose-graph SLAM backend tools"};
+  app.require_subcommand(1);
+  std::string server = "127.0.0.1:50051";
+  app.add_option("--server", server, "tether-server address HOST:PORT");
+  tether::cli::Action action;
+  tether::cli::AddEmbeddedCommands(&app, &action);
+  tether::cli::AddRemoteCommands(&app, &server, &action);
+  try {
+    app.parse(argc, argv);
+  } catch (const CLI::ParseError& e) {
+    const int code = app.exit(e);
+    return code == 0 ? 0 : 2;
+  }
+  return action ? action() : 2;
+}

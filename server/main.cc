@@ -1,0 +1,79 @@
+// tether-server: the pose-graph backend.
+//   tether-server --listen 127.0.0.1:50051 --data-dir DIR
+// Port 0 picks a free port; the chosen address is printed as "listening on HOST:PORT".
+// SIGTERM or SIGINT drains in-flight calls and queued solves, then exits 0.
+
+#include <csignal>
+#include <cstdio>
+#include <memory>
+#include <string>
+
+#include <CLI/CLI.hpp>
+#include <glog/logging.h>
+#include <grpcpp/ext/proto_server_reflection_plugin.h>
+#include <grpcpp/grpcpp.h>
+#include <grpcpp/health_check_service_interface.h>
+#include <spdlog/spdlog.h>
+
+#include "server/maps/map_manager.h"
+#include "server/service/pose_graph_service.h"
+
+int main(int argc, char** argv) {
+  CLI::App app{"tether-server: durable pose-graph backend"};
+  std::string listen = "127.0.0.1:50051";
+  std::string data_dir;
+  int solver_threads = 2;
+  int max_message_mb = 64;
+  app.add_option("--listen", listen, "address to listen on (port 0: pick a free port)");
+  app.add_option("--data-dir", data_dir, "folder holding the durable store")->required();
+  app.add_option("--solver-threads", solver_threads, "threads per solve")
+      ->check(CLI::Range(1, 64));
+  app.add_option("--max-message-mb", max_message_mb, "largest gRPC message accepted, MiB")
+      ->check(CLI::Range(1, 1024));
+  CLI11_PARSE(app, argc, argv);
+
+  google::InitGoogleLogging(argv[0]);
+  spdlog::set_pattern("%Y-%m-%dT%H:%M:%S.%e %^%l%$ %v");
+
+  // Block the stop signals in every thread; main waits for them with sigwait below.
+  sigset_t stop_signals;
+  sigemptyset(&stop_signals);
+  sigaddset(&stop_signals, SIGTERM);
+  sigaddset(&stop_signals, SIGINT);
+  pthread_sigmask(SIG_BLOCK, &stop_signals, nullptr);
+
+  tether::maps::ManagerOptions manager_options;
+  manager_options.solver_threads = solver_threads;
+  auto manager = tether::maps::MapManager::Open(data_dir, manager_options);
+  if (!manager.ok()) {
+    std::fprintf(stderr, "tether-server: %s\n", std::string(manager.status().message()).c_str());
+    return 1;
+  }
+  tether::service::PoseGraphService service(manager->get());
+
+  grpc::EnableDefaultHealthCheckService(true);
+  grpc::reflection::InitProtoReflectionServerBuilderPlugin();
+  grpc::ServerBuilder builder;
+  int bound_port = 0;
+  builder.AddListeningPort(listen, grpc::InsecureServerCredentials(), &bound_port);
+  builder.SetMaxReceiveMessageSize(max_message_mb << 20);
+  builder.SetMaxSendMessageSize(max_message_mb << 20);
+  builder.RegisterService(&service);
+  std::unique_ptr<grpc::Server> server = builder.BuildAndStart();
+  if (!server || bound_port == 0) {
+    std::fprintf(stderr, "tether-server: cannot listen on %s\n", listen.c_str());
+    return 1;
+  }
+  const std::string host = listen.substr(0, listen.rfind(':'));
+  std::printf("listening on %s:%d\n", host.c_str(), bound_port);
+  std::fflush(stdout);
+  spdlog::info("serving {} maps from {}", (*manager)->ListMaps().size(), data_dir);
+
+  int signal_number = 0;
+  sigwait(&stop_signals, &signal_number);
+  spdlog::info("signal {}: draining", signal_number);
+  server->Shutdown(std::chrono::system_clock::now() + std::chrono::seconds(10));
+  (*manager)->Shutdown();
+  spdlog::info("stopped");
+  return 0;
+}

@@ -1,0 +1,695 @@
+#include "server/maps/map_manager.h"
+
+#include <algorithm>
+#include <chrono>
+#include <condition_variable>
+#include <deque>
+#include <future>
+#include <thread>
+#include <unordered_map>
+#include <unordered_set>
+
+#include "absl/strings/str_cat.h"
+#include "server/graph/g2o_io.h"
+#include "server/solver/initialization.h"
+#include "server/solver/optimizer.h"
+
+namespace tether::maps {
+
+using graph::Edge;
+using graph::Node;
+
+struct MapManager::MapState {
+  struct PendingSolve {
+    OptimizeOptions options;
+    OptimizeCallback done;
+  };
+
+  std::mutex mutex;  // guards everything below
+  store::MapRecord record;
+  bool deleted = false;
+  std::deque<PendingSolve> pending;
+  std::condition_variable wake;
+  bool stopping = false;
+  std::thread worker;  // started with the first Optimize
+};
+
+namespace {
+
+bool SameOptions(const OptimizeOptions& a, const OptimizeOptions& b) {
+  return a.initialization == b.initialization && a.max_iterations == b.max_iterations;
+}
+
+MapSummary Summarize(const store::MapRecord& record) {
+  MapSummary s;
+  s.name = record.name;
+  s.revision = record.revision;
+  s.node_count = record.graph.nodes.size();
+  s.edge_count = record.graph.edges.size();
+  std::map<std::string, uint64_t> counts;
+  for (const Node& n : record.graph.nodes) ++counts[n.trajectory];
+  for (const auto& [name, planar] : record.trajectories) {
+    s.trajectories.push_back({name, planar, counts[name]});
+  }
+  s.last_optimization = record.last_optimization;
+  return s;
+}
+
+// Sorts incoming nodes into fresh ones and retries of stored ones; a stored or earlier id with
+// other content is ALREADY_EXISTS.
+absl::Status ClassifyNodes(const store::MapRecord& record, std::vector<Node>& incoming,
+                           std::vector<Node>* fresh, uint32_t* unchanged) {
+  std::unordered_map<uint64_t, size_t> in_batch;
+  for (Node& n : incoming) {
+    auto traj = record.trajectories.find(n.trajectory);
+    if (traj == record.trajectories.end()) {
+      return absl::FailedPreconditionError(absl::StrCat(
+          "node ", n.id, ": trajectory '", n.trajectory, "' does not exist in map '",
+          record.name, "' (add it with AddTrajectory first)"));
+    }
+    n.planar = traj->second;
+    if (auto s = graph::ValidateNodeContent(n); !s.ok()) return s;
+    if (const Node* stored = record.graph.FindNode(n.id)) {
+      if (!graph::SameContent(*stored, n)) {
+        return absl::AlreadyExistsError(
+            absl::StrCat("node ", n.id, " already exists with different content"));
+      }
+      ++*unchanged;
+      continue;
+    }
+    auto [it, inserted] = in_batch.emplace(n.id, fresh->size());
+    if (!inserted) {
+      if (!graph::SameContent((*fresh)[it->second], n)) {
+        return absl::AlreadyExistsError(
+            absl::StrCat("node ", n.id, " appears twice in the request with different content"));
+      }
+      ++*unchanged;
+      continue;
+    }
+    fresh->push_back(n);
+  }
+  return absl::OkStatus();
+}
+
+// The same for edges; `batch_nodes` are nodes written in the same transaction.
+absl::Status ClassifyEdges(const store::MapRecord& record,
+                           const std::unordered_map<uint64_t, const Node*>& batch_nodes,
+                           std::vector<Edge>& incoming, std::vector<Edge>* fresh,
+                           uint32_t* unchanged) {
+  std::unordered_map<uint64_t, const Edge*> stored_edges;
+  stored_edges.reserve(record.graph.edges.size());
+  for (const Edge& e : record.graph.edges) stored_edges.emplace(e.id, &e);
+  std::unordered_map<uint64_t, size_t> in_batch;
+  const auto find_node = [&](uint64_t id) -> const Node* {
+    if (const Node* n = record.graph.FindNode(id)) return n;
+    auto it = batch_nodes.find(id);
+    return it == batch_nodes.end() ? nullptr : it->second;
+  };
+  for (Edge& e : incoming) {
+    e.planar = e.information.rows() == 3;
+    if (auto s = graph::ValidateEdgeContent(e); !s.ok()) return s;
+    for (uint64_t endpoint : {e.from_id, e.to_id}) {
+      const Node* n = find_node(endpoint);
+      if (!n) {
+        return absl::FailedPreconditionError(absl::StrCat(
+            "edge ", e.id, ": node ", endpoint, " does not exist in map '", record.name, "'"));
+      }
+      if (n->planar != e.planar) {
+        return absl::InvalidArgumentError(absl::StrCat(
+            "edge ", e.id, ": node ", endpoint, " is ", n->planar ? "planar" : "3D",
+            ", so the information must be ", n->planar ? "3x3" : "6x6"));
+      }
+    }
+    auto stored = stored_edges.find(e.id);
+    if (stored != stored_edges.end()) {
+      if (!graph::SameContent(*stored->second, e)) {
+        return absl::AlreadyExistsError(
+            absl::StrCat("edge ", e.id, " already exists with different content"));
+      }
+      ++*unchanged;
+      continue;
+    }
+    auto [it, inserted] = in_batch.emplace(e.id, fresh->size());
+    if (!inserted) {
+      if (!graph::SameContent((*fresh)[it->second], e)) {
+        return absl::AlreadyExistsError(
+            absl::StrCat("edge ", e.id, " appears twice in the request with different content"));
+      }
+      ++*unchanged;
+      continue;
+    }
+    fresh->push_back(e);
+  }
+  return absl::OkStatus();
+}
+
+// The latest pose of every node: optimised where a solve covered it, else the initial guess.
+std::vector<PoseRecord> LatestPoses(const store::MapRecord& record) {
+  std::vector<PoseRecord> poses;
+  poses.reserve(record.graph.nodes.size());
+  for (const Node& n : record.graph.nodes) {
+    auto it = record.optimized.find(n.id);
+    const bool optimized = it != record.optimized.end();
+    poses.push_back({n.id, n.trajectory, n.stamp_ns, optimized ? it->second : n.T_map_node,
+                     optimized});
+  }
+  std::sort(poses.begin(), poses.end(), [](const PoseRecord& a, const PoseRecord& b) {
+    return a.trajectory != b.trajectory ? a.trajectory < b.trajectory : a.id < b.id;
+  });
+  return poses;
+}
+
+}  // namespace
+
+absl::Status ValidateMapName(const std::string& name) {
+  if (name.empty() || name.size() > 128) {
+    return absl::InvalidArgumentError("map name must have 1 to 128 characters");
+  }
+  for (char c : name) {
+    if (!(std::isalnum(static_cast<unsigned char>(c)) || c == '_' || c == '-' || c == '.')) {
+      return absl::InvalidArgumentError(
+          absl::StrCat("map name '", name, "' may only contain letters, digits, '_', '-', '.'"));
+    }
+  }
+  return absl::OkStatus();
+}
+
+absl::Status ValidateTrajectoryName(const std::string& name) {
+  if (name.empty() || name.size() > 128) {
+    return absl::InvalidArgumentError("trajectory name must have 1 to 128 characters");
+  }
+  for (char c : name) {
+    if (!std::isprint(static_cast<unsigned char>(c))) {
+      return absl::InvalidArgumentError("trajectory name must be printable");
+    }
+  }
+  return absl::OkStatus();
+}
+
+MapManager::MapManager(std::unique_ptr<store::SqliteStore> store, const ManagerOptions& options)
+    : store_(std::move(store)), options_(options) {}
+
+MapManager::~MapManager() { Shutdown(); }
+
+absl::StatusOr<std::unique_ptr<MapManager>> MapManager::Open(const std::string& data_dir,
+                                                             const ManagerOptions& options) {
+  auto store = store::SqliteStore::Open(data_dir);
+  if (!store.ok()) return store.status();
+  auto records = (*store)->LoadAll();
+  if (!records.ok()) return records.status();
+  std::unique_ptr<MapManager> manager(new MapManager(std::move(*store), options));
+  for (store::MapRecord& record : *records) {
+    auto state = std::make_shared<MapState>();
+    const std::string name = record.name;
+    state->record = std::move(record);
+    manager->maps_.emplace(name, std::move(state));
+  }
+  return manager;
+}
+
+absl::StatusOr<std::shared_ptr<MapManager::MapState>> MapManager::Find(const std::string& name) {
+  if (auto s = ValidateMapName(name); !s.ok()) return s;
+  std::lock_guard<std::mutex> lock(maps_mutex_);
+  auto it = maps_.find(name);
+  if (it == maps_.end()) return absl::NotFoundError(absl::StrCat("map '", name, "' not found"));
+  return it->second;
+}
+
+absl::StatusOr<MapSummary> MapManager::CreateMap(const std::string& name, bool* created) {
+  if (auto s = ValidateMapName(name); !s.ok()) return s;
+  std::lock_guard<std::mutex> lock(maps_mutex_);
+  if (shut_down_) return absl::UnavailableError("server is shutting down");
+  auto it = maps_.find(name);
+  if (it != maps_.end()) {
+    *created = false;
+    std::lock_guard<std::mutex> state_lock(it->second->mutex);
+    return Summarize(it->second->record);
+  }
+  if (auto s = store_->CreateMap(name); !s.ok()) return s;
+  auto state = std::make_shared<MapState>();
+  state->record.name = name;
+  state->record.revision = 1;
+  maps_.emplace(name, state);
+  *created = true;
+  return Summarize(state->record);
+}
+
+absl::StatusOr<MapSummary> MapManager::GetMap(const std::string& name) {
+  auto state = Find(name);
+  if (!state.ok()) return state.status();
+  std::lock_guard<std::mutex> lock((*state)->mutex);
+  return Summarize((*state)->record);
+}
+
+std::vector<MapSummary> MapManager::ListMaps() {
+  std::vector<std::shared_ptr<MapState>> states;
+  {
+    std::lock_guard<std::mutex> lock(maps_mutex_);
+    for (auto& [name, state] : maps_) states.push_back(state);
+  }
+  std::vector<MapSummary> out;
+  for (auto& state : states) {
+    std::lock_guard<std::mutex> lock(state->mutex);
+    out.push_back(Summarize(state->record));
+  }
+  return out;
+}
+
+absl::Status MapManager::DeleteMap(const std::string& name) {
+  std::shared_ptr<MapState> state;
+  {
+    auto found = Find(name);
+    if (!found.ok()) return found.status();
+    state = *found;
+    if (auto s = store_->DeleteMap(name); !s.ok()) return s;
+    std::lock_guard<std::mutex> lock(maps_mutex_);
+    maps_.erase(name);
+  }
+  {
+    std::lock_guard<std::mutex> lock(state->mutex);
+    state->deleted = true;
+    state->stopping = true;
+  }
+  state->wake.notify_all();
+  if (state->worker.joinable()) state->worker.join();
+  return absl::OkStatus();
+}
+
+absl::StatusOr<WriteResult> MapManager::ApplyWrite(MapState& state, store::MapWrite write,
+                                                   uint32_t unchanged) {
+  WriteResult result;
+  result.unchanged = unchanged;
+  const bool changes = !write.new_trajectories.empty() || !write.new_nodes.empty() ||
+                       !write.new_edges.empty() || !write.removed_edge_ids.empty();
+  if (!changes) {
+    result.revision = state.record.revision;
+    return result;
+  }
+  write.new_revision = state.record.revision + 1;
+  if (auto s = store_->Apply(state.record.name, write); !s.ok()) return s;
+  store::MapRecord& r = state.record;
+  r.revision = write.new_revision;
+  for (const auto& [name, planar] : write.new_trajectories) r.trajectories[name] = planar;
+  for (Node& n : write.new_nodes) r.graph.AddNode(std::move(n));
+  for (Edge& e : write.new_edges) r.graph.edges.push_back(std::move(e));
+  if (!write.removed_edge_ids.empty()) {
+    const std::unordered_set<uint64_t> removed(write.removed_edge_ids.begin(),
+                                               write.removed_edge_ids.end());
+    r.graph.edges.erase(std::remove_if(r.graph.edges.begin(), r.graph.edges.end(),
+                                       [&](const Edge& e) { return removed.count(e.id) > 0; }),
+                        r.graph.edges.end());
+  }
+  result.added = static_cast<uint32_t>(write.new_trajectories.size() + write.new_nodes.size() +
+                                       write.new_edges.size() + write.removed_edge_ids.size());
+  result.revision = r.revision;
+  return result;
+}
+
+absl::StatusOr<WriteResult> MapManager::AddTrajectory(const std::string& map,
+                                                      const std::string& name, bool planar) {
+  if (auto s = ValidateTrajectoryName(name); !s.ok()) return s;
+  auto state = Find(map);
+  if (!state.ok()) return state.status();
+  std::lock_guard<std::mutex> lock((*state)->mutex);
+  auto it = (*state)->record.trajectories.find(name);
+  if (it != (*state)->record.trajectories.end()) {
+    if (it->second != planar) {
+      return absl::AlreadyExistsError(absl::StrCat("trajectory '", name, "' already exists as ",
+                                                   it->second ? "planar" : "3D"));
+    }
+    return ApplyWrite(**state, {}, 1);
+  }
+  store::MapWrite write;
+  write.new_trajectories.emplace_back(name, planar);
+  return ApplyWrite(**state, std::move(write), 0);
+}
+
+absl::StatusOr<WriteResult> MapManager::AddNodes(const std::string& map,
+                                                 std::vector<graph::Node> nodes) {
+  if (nodes.empty()) return absl::InvalidArgumentError("no nodes in the request");
+  auto state = Find(map);
+  if (!state.ok()) return state.status();
+  std::lock_guard<std::mutex> lock((*state)->mutex);
+  store::MapWrite write;
+  uint32_t unchanged = 0;
+  if (auto s = ClassifyNodes((*state)->record, nodes, &write.new_nodes, &unchanged); !s.ok()) {
+    return s;
+  }
+  return ApplyWrite(**state, std::move(write), unchanged);
+}
+
+absl::StatusOr<WriteResult> MapManager::AddEdges(const std::string& map,
+                                                 std::vector<graph::Edge> edges) {
+  if (edges.empty()) return absl::InvalidArgumentError("no edges in the request");
+  auto state = Find(map);
+  if (!state.ok()) return state.status();
+  std::lock_guard<std::mutex> lock((*state)->mutex);
+  store::MapWrite write;
+  uint32_t unchanged = 0;
+  if (auto s = ClassifyEdges((*state)->record, {}, edges, &write.new_edges, &unchanged); !s.ok()) {
+    return s;
+  }
+  return ApplyWrite(**state, std::move(write), unchanged);
+}
+
+absl::StatusOr<WriteResult> MapManager::RemoveEdges(const std::string& map,
+                                                    const std::vector<uint64_t>& edge_ids) {
+  if (edge_ids.empty()) return absl::InvalidArgumentError("no edge ids in the request");
+  auto state = Find(map);
+  if (!state.ok()) return state.status();
+  std::lock_guard<std::mutex> lock((*state)->mutex);
+  std::unordered_set<uint64_t> present;
+  for (const Edge& e : (*state)->record.graph.edges) present.insert(e.id);
+  store::MapWrite write;
+  uint32_t absent = 0;
+  std::unordered_set<uint64_t> seen;
+  for (uint64_t id : edge_ids) {
+    if (!seen.insert(id).second) continue;
+    if (present.count(id)) {
+      write.removed_edge_ids.push_back(id);
+    } else {
+      ++absent;
+    }
+  }
+  return ApplyWrite(**state, std::move(write), absent);
+}
+
+absl::StatusOr<ImportResult> MapManager::ImportG2o(const std::string& map, const std::string& text,
+                                                   const ImportOptions& options) {
+  const std::string trajectory = options.trajectory.empty() ? "default" : options.trajectory;
+  if (auto s = ValidateTrajectoryName(trajectory); !s.ok()) return s;
+  graph::G2oReadOptions read_options;
+  read_options.trajectory = trajectory;
+  read_options.information_policy = options.repair_information
+                                         ? graph::InformationPolicy::kRepair
+                                         : graph::InformationPolicy::kRefuse;
+  auto parsed = graph::ReadG2o(text, "import", read_options);
+  if (!parsed.ok()) return parsed.status();
+  graph::PoseGraph& g = parsed->graph;
+  if (g.nodes.empty()) return absl::InvalidArgumentError("import: the file has no nodes");
+  const bool planar = g.nodes.front().planar;
+
+  // Nodes without a VERTEX line get their initial guess by composing odometry.
+  if (parsed->report.nodes_without_vertex > 0) {
+    graph::PoseGraph composed = g;
+    if (auto s = solver::OdometryInitialize(&composed, parsed->fixed_ids); !s.ok()) return s;
+    for (size_t i = 0; i < g.nodes.size(); ++i) {
+      if (!parsed->has_initial_pose[i]) g.nodes[i].T_map_node = composed.nodes[i].T_map_node;
+    }
+  }
+  for (Edge& e : g.edges) {
+    if (e.id > UINT64_MAX - options.edge_id_offset) {
+      return absl::InvalidArgumentError("import: edge_id_offset makes edge ids overflow");
+    }
+    e.id += options.edge_id_offset;
+  }
+
+  if (options.create_map) {
+    bool created = false;
+    if (auto s = CreateMap(map, &created); !s.ok()) return s.status();
+  }
+  auto state = Find(map);
+  if (!state.ok()) return state.status();
+  std::lock_guard<std::mutex> lock((*state)->mutex);
+  const store::MapRecord& record = (*state)->record;
+  store::MapWrite write;
+  auto traj = record.trajectories.find(trajectory);
+  if (traj == record.trajectories.end()) {
+    write.new_trajectories.emplace_back(trajectory, planar);
+  } else if (traj->second != planar) {
+    return absl::FailedPreconditionError(
+        absl::StrCat("import: trajectory '", trajectory, "' is ", traj->second ? "planar" : "3D",
+                     " but the file is ", planar ? "2D" : "3D"));
+  }
+  uint32_t unchanged_nodes = 0, unchanged_edges = 0;
+  {
+    // Like ClassifyNodes, but the trajectory may be created by this same write.
+    std::vector<Node> fresh;
+    for (Node& n : g.nodes) {
+      n.planar = planar;
+      if (auto s = graph::ValidateNodeContent(n); !s.ok()) return s;
+      if (const Node* stored = record.graph.FindNode(n.id)) {
+        if (!graph::SameContent(*stored, n)) {
+          return absl::AlreadyExistsError(
+              absl::StrCat("import: node ", n.id, " already exists with different content"));
+        }
+        ++unchanged_nodes;
+      } else {
+        fresh.push_back(n);
+      }
+    }
+    write.new_nodes = std::move(fresh);
+  }
+  std::unordered_map<uint64_t, const Node*> batch_nodes;
+  for (const Node& n : write.new_nodes) batch_nodes.emplace(n.id, &n);
+  if (auto s = ClassifyEdges(record, batch_nodes, g.edges, &write.new_edges, &unchanged_edges);
+      !s.ok()) {
+    return absl::Status(s.code(), absl::StrCat("import: ", s.message()));
+  }
+  ImportResult result;
+  result.nodes = g.nodes.size();
+  result.edges = g.edges.size();
+  result.nodes_added = write.new_nodes.size();
+  result.edges_added = write.new_edges.size();
+  result.repaired_information = parsed->report.repaired_information;
+  result.duplicate_edges = parsed->report.duplicate_edges;
+  result.nodes_without_vertex = parsed->report.nodes_without_vertex;
+  auto applied = ApplyWrite(**state, std::move(write), unchanged_nodes + unchanged_edges);
+  if (!applied.ok()) return applied.status();
+  result.revision = applied->revision;
+  return result;
+}
+
+void MapManager::Optimize(const std::string& map, const OptimizeOptions& options,
+                          OptimizeCallback done) {
+  auto state = Find(map);
+  if (!state.ok()) {
+    done(state.status());
+    return;
+  }
+  std::shared_ptr<MapState> st = *state;
+  {
+    std::lock_guard<std::mutex> lock(st->mutex);
+    if (st->stopping) {
+      done(absl::UnavailableError("server is shutting down"));
+      return;
+    }
+    if (st->record.graph.nodes.empty()) {
+      done(absl::FailedPreconditionError(
+          absl::StrCat("map '", map, "' has no nodes to optimise")));
+      return;
+    }
+    st->pending.push_back({options, std::move(done)});
+    if (!st->worker.joinable()) st->worker = std::thread([this, st] { SolverLoop(st); });
+  }
+  st->wake.notify_one();
+}
+
+absl::StatusOr<store::OptimizationRecord> MapManager::OptimizeAndWait(
+    const std::string& map, const OptimizeOptions& options) {
+  std::promise<absl::StatusOr<store::OptimizationRecord>> promise;
+  auto future = promise.get_future();
+  Optimize(map, options, [&promise](absl::StatusOr<store::OptimizationRecord> r) {
+    promise.set_value(std::move(r));
+  });
+  return future.get();
+}
+
+void MapManager::SolverLoop(std::shared_ptr<MapState> st) {
+  for (;;) {
+    std::vector<MapState::PendingSolve> batch;
+    graph::PoseGraph working;
+    uint64_t revision = 0;
+    store::OptimizationRecord last;
+    OptimizeOptions options;
+    {
+      std::unique_lock<std::mutex> lock(st->mutex);
+      st->wake.wait(lock, [&] { return st->stopping || !st->pending.empty(); });
+      if (st->stopping) {
+        const absl::Status why = st->deleted
+                                     ? absl::NotFoundError("map was deleted during the solve")
+                                     : absl::UnavailableError("server is shutting down");
+        std::deque<MapState::PendingSolve> left;
+        left.swap(st->pending);
+        lock.unlock();
+        for (auto& p : left) p.done(why);
+        return;
+      }
+      // Coalesce every queued request with the same options into one solve.
+      options = st->pending.front().options;
+      std::deque<MapState::PendingSolve> rest;
+      for (auto& p : st->pending) {
+        if (SameOptions(p.options, options)) {
+          batch.push_back(std::move(p));
+        } else {
+          rest.push_back(std::move(p));
+        }
+      }
+      st->pending.swap(rest);
+      revision = st->record.revision;
+      last = st->record.last_optimization;
+      const bool warm = options.initialization == InitChoice::kWarmStart ||
+                        (options.initialization == InitChoice::kDefault && last.revision != 0);
+      if (warm && last.revision == revision) {
+        // Nothing changed since the last solve: its result stands.
+        lock.unlock();
+        for (auto& p : batch) p.done(last);
+        continue;
+      }
+      working = st->record.graph;
+      if (warm) {
+        for (Node& n : working.nodes) {
+          auto it = st->record.optimized.find(n.id);
+          if (it != st->record.optimized.end()) n.T_map_node = it->second;
+        }
+      }
+    }
+
+    InitChoice used = options.initialization;
+    if (used == InitChoice::kDefault) {
+      used = last.revision == 0 ? InitChoice::kChordal : InitChoice::kWarmStart;
+    }
+    solver::OptimizerOptions solver_options;
+    solver_options.num_threads = options_.solver_threads;
+    solver_options.max_iterations =
+        options.max_iterations > 0 ? options.max_iterations : options_.default_max_iterations;
+    solver_options.initialization = used == InitChoice::kChordal    ? solver::Initialization::kChordal
+                                    : used == InitChoice::kOdometry ? solver::Initialization::kOdometry
+                                                                    : solver::Initialization::kNone;
+    auto summary = solver::Optimize(&working, solver_options);
+    absl::StatusOr<store::OptimizationRecord> result =
+        absl::InternalError("solve produced no result");
+    if (!summary.ok()) {
+      result = summary.status();
+    } else {
+      store::OptimizationRecord record;
+      record.revision = revision;
+      record.initial_chi2 = summary->initial_chi2;
+      record.final_chi2 = summary->final_chi2;
+      record.iterations = summary->iterations;
+      record.seconds = summary->init_seconds + summary->solve_seconds;
+      record.termination = summary->termination;
+      record.converged = summary->converged;
+      record.nodes = summary->nodes;
+      record.edges = summary->edges;
+      record.components = summary->components;
+      record.initialization = static_cast<int>(used);
+      std::vector<std::pair<uint64_t, Pose3>> poses;
+      poses.reserve(working.nodes.size());
+      for (const Node& n : working.nodes) poses.emplace_back(n.id, n.T_map_node);
+      std::lock_guard<std::mutex> lock(st->mutex);
+      if (st->deleted) {
+        result = absl::NotFoundError("map was deleted during the solve");
+      } else if (auto s = store_->SaveOptimization(st->record.name, record, poses); !s.ok()) {
+        result = s;
+      } else {
+        st->record.last_optimization = record;
+        st->record.optimized.clear();
+        for (const auto& [id, pose] : poses) st->record.optimized.emplace(id, pose);
+        result = record;
+      }
+    }
+    for (auto& p : batch) p.done(result);
+  }
+}
+
+absl::StatusOr<PosesPage> MapManager::GetPoses(
+    const std::string& map, const std::string& trajectory,
+    const std::optional<std::pair<std::string, uint64_t>>& after, size_t limit) {
+  auto state = Find(map);
+  if (!state.ok()) return state.status();
+  std::vector<PoseRecord> poses;
+  PosesPage page;
+  {
+    std::lock_guard<std::mutex> lock((*state)->mutex);
+    const store::MapRecord& r = (*state)->record;
+    if (!trajectory.empty() && !r.trajectories.count(trajectory)) {
+      return absl::NotFoundError(
+          absl::StrCat("trajectory '", trajectory, "' not found in map '", map, "'"));
+    }
+    poses = LatestPoses(r);
+    page.optimized_revision = r.last_optimization.revision;
+    page.map_revision = r.revision;
+  }
+  for (PoseRecord& p : poses) {
+    if (!trajectory.empty() && p.trajectory != trajectory) continue;
+    if (after && std::make_pair(p.trajectory, p.id) <= *after) continue;
+    if (page.poses.size() == limit) {
+      page.more = true;
+      break;
+    }
+    page.poses.push_back(std::move(p));
+  }
+  return page;
+}
+
+absl::StatusOr<ExportResult> MapManager::Export(const std::string& map, ExportFormat format,
+                                                const std::string& trajectory) {
+  auto state = Find(map);
+  if (!state.ok()) return state.status();
+  graph::PoseGraph g;
+  ExportResult result;
+  std::string chosen = trajectory;
+  {
+    std::lock_guard<std::mutex> lock((*state)->mutex);
+    const store::MapRecord& r = (*state)->record;
+    if (r.graph.nodes.empty()) {
+      return absl::FailedPreconditionError(absl::StrCat("map '", map, "' has no nodes"));
+    }
+    if (format != ExportFormat::kG2o && chosen.empty()) {
+      if (r.trajectories.size() != 1) {
+        return absl::InvalidArgumentError(
+            "the map has several trajectories: name the one to export");
+      }
+      chosen = r.trajectories.begin()->first;
+    }
+    if (!chosen.empty() && !r.trajectories.count(chosen)) {
+      return absl::NotFoundError(absl::StrCat("trajectory '", chosen, "' not found"));
+    }
+    g = r.graph;
+    for (Node& n : g.nodes) {
+      auto it = r.optimized.find(n.id);
+      if (it != r.optimized.end()) n.T_map_node = it->second;
+    }
+    result.revision = r.last_optimization.revision;
+  }
+  if (format == ExportFormat::kG2o) {
+    if (!chosen.empty()) {  // only that trajectory's nodes and the edges among them
+      graph::PoseGraph sub;
+      for (const Node& n : g.nodes)
+        if (n.trajectory == chosen) sub.AddNode(n);
+      for (const Edge& e : g.edges)
+        if (sub.FindNode(e.from_id) && sub.FindNode(e.to_id)) sub.edges.push_back(e);
+      g = std::move(sub);
+    }
+    result.text = graph::WriteG2o(g);
+    return result;
+  }
+  std::vector<Node> nodes;
+  for (const Node& n : g.nodes)
+    if (n.trajectory == chosen) nodes.push_back(n);
+  std::sort(nodes.begin(), nodes.end(), [](const Node& a, const Node& b) {
+    return a.stamp_ns != b.stamp_ns ? a.stamp_ns < b.stamp_ns : a.id < b.id;
+  });
+  result.text = format == ExportFormat::kTum ? graph::WriteTum(nodes) : graph::WriteKitti(nodes);
+  return result;
+}
+
+void MapManager::Shutdown() {
+  std::vector<std::shared_ptr<MapState>> states;
+  {
+    std::lock_guard<std::mutex> lock(maps_mutex_);
+    shut_down_ = true;
+    for (auto& [name, state] : maps_) states.push_back(state);
+  }
+  for (auto& st : states) {
+    {
+      std::lock_guard<std::mutex> lock(st->mutex);
+      st->stopping = true;
+    }
+    st->wake.notify_all();
+    if (st->worker.joinable()) st->worker.join();
+  }
+}
+
+}  // namespace tether::maps

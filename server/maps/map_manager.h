@@ -1,0 +1,161 @@
+#pragma once
+// The backend's domain layer: every map's pose graph in memory, written through to the durable
+// store, with one solver thread per map. It validates writes (ids, content, references) and
+// knows nothing of gRPC; the service converts messages and delegates here.
+
+#include <cstdint>
+#include <functional>
+#include <map>
+#include <memory>
+#include <mutex>
+#include <optional>
+#include <string>
+#include <vector>
+
+#include "absl/status/statusor.h"
+#include "server/graph/pose_graph.h"
+#include "server/store/sqlite_store.h"
+
+namespace tether::maps {
+
+// Mirrors tether.v1.Initialization.
+enum class InitChoice : int {
+  kDefault = 0,  // chordal for a map never optimised, else warm start
+  kWarmStart = 1,
+  kOdometry = 2,
+  kChordal = 3,
+  kInitialGuess = 4,
+};
+
+struct ManagerOptions {
+  int solver_threads = 2;
+  int default_max_iterations = 100;
+};
+
+struct TrajectorySummary {
+  std::string name;
+  bool planar = false;
+  uint64_t node_count = 0;
+};
+
+struct MapSummary {
+  std::string name;
+  uint64_t revision = 0;
+  uint64_t node_count = 0;
+  uint64_t edge_count = 0;
+  std::vector<TrajectorySummary> trajectories;
+  store::OptimizationRecord last_optimization;
+};
+
+struct WriteResult {
+  uint64_t revision = 0;
+  uint32_t added = 0;
+  uint32_t unchanged = 0;  // already present with the same content, or already absent
+};
+
+struct OptimizeOptions {
+  InitChoice initialization = InitChoice::kDefault;
+  int max_iterations = 0;  // 0: the manager's default
+};
+
+struct PoseRecord {
+  uint64_t id = 0;
+  std::string trajectory;
+  int64_t stamp_ns = 0;
+  Pose3 T_map_node;
+  bool optimized = false;
+};
+
+struct PosesPage {
+  uint64_t optimized_revision = 0;
+  uint64_t map_revision = 0;
+  std::vector<PoseRecord> poses;  // ordered by (trajectory, id)
+  bool more = false;
+};
+
+struct ImportOptions {
+  std::string trajectory;  // empty: "default"
+  bool create_map = false;
+  bool repair_information = false;
+  uint64_t edge_id_offset = 0;
+};
+
+struct ImportResult {
+  uint64_t revision = 0;
+  uint64_t nodes = 0;
+  uint64_t edges = 0;
+  uint64_t nodes_added = 0;
+  uint64_t edges_added = 0;
+  uint64_t repaired_information = 0;
+  uint64_t duplicate_edges = 0;
+  uint64_t nodes_without_vertex = 0;
+};
+
+enum class ExportFormat { kG2o, kTum, kKitti };
+
+struct ExportResult {
+  uint64_t revision = 0;  // optimised revision of the poses (0: initial guesses)
+  std::string text;
+};
+
+// Map names: 1-128 characters of [A-Za-z0-9_.-]. Trajectory names: 1-128 printable characters.
+absl::Status ValidateMapName(const std::string& name);
+absl::Status ValidateTrajectoryName(const std::string& name);
+
+class MapManager {
+ public:
+  using OptimizeCallback = std::function<void(absl::StatusOr<store::OptimizationRecord>)>;
+
+  static absl::StatusOr<std::unique_ptr<MapManager>> Open(const std::string& data_dir,
+                                                          const ManagerOptions& options = {});
+  ~MapManager();
+  MapManager(const MapManager&) = delete;
+  MapManager& operator=(const MapManager&) = delete;
+
+  absl::StatusOr<MapSummary> CreateMap(const std::string& name, bool* created);
+  absl::StatusOr<MapSummary> GetMap(const std::string& name);
+  std::vector<MapSummary> ListMaps();
+  absl::Status DeleteMap(const std::string& name);
+
+  absl::StatusOr<WriteResult> AddTrajectory(const std::string& map, const std::string& name,
+                                            bool planar);
+  // Node planarity comes from its trajectory; the caller's `planar` field is ignored.
+  absl::StatusOr<WriteResult> AddNodes(const std::string& map, std::vector<graph::Node> nodes);
+  // Edge planarity comes from the size of its information matrix (3x3: planar).
+  absl::StatusOr<WriteResult> AddEdges(const std::string& map, std::vector<graph::Edge> edges);
+  absl::StatusOr<WriteResult> RemoveEdges(const std::string& map,
+                                          const std::vector<uint64_t>& edge_ids);
+  absl::StatusOr<ImportResult> ImportG2o(const std::string& map, const std::string& text,
+                                         const ImportOptions& options);
+
+  // Queues a solve on the map's solver thread; `done` runs there (or at once on an error).
+  void Optimize(const std::string& map, const OptimizeOptions& options, OptimizeCallback done);
+  absl::StatusOr<store::OptimizationRecord> OptimizeAndWait(const std::string& map,
+                                                            const OptimizeOptions& options);
+
+  // Poses after `after` (exclusive, (trajectory, id) order), at most `limit` of them.
+  absl::StatusOr<PosesPage> GetPoses(const std::string& map, const std::string& trajectory,
+                                     const std::optional<std::pair<std::string, uint64_t>>& after,
+                                     size_t limit);
+  absl::StatusOr<ExportResult> Export(const std::string& map, ExportFormat format,
+                                      const std::string& trajectory);
+
+  // Stops the solver threads; queued solves are answered with Unavailable.
+  void Shutdown();
+
+ private:
+  struct MapState;
+  MapManager(std::unique_ptr<store::SqliteStore> store, const ManagerOptions& options);
+  absl::StatusOr<std::shared_ptr<MapState>> Find(const std::string& name);
+  void SolverLoop(std::shared_ptr<MapState> state);
+  absl::StatusOr<WriteResult> ApplyWrite(MapState& state, store::MapWrite write,
+                                         uint32_t unchanged);
+
+  std::unique_ptr<store::SqliteStore> store_;
+  ManagerOptions options_;
+  std::mutex maps_mutex_;
+  std::map<std::string, std::shared_ptr<MapState>> maps_;
+  bool shut_down_ = false;
+};
+
+}  // namespace tether::maps

@@ -1,0 +1,327 @@
+#include "server/service/pose_graph_service.h"
+
+#include <algorithm>
+#include <string>
+#include <vector>
+
+#include "absl/strings/escaping.h"
+#include "absl/strings/numbers.h"
+#include "absl/strings/str_cat.h"
+#include "server/service/proto_convert.h"
+
+namespace tether::service {
+namespace {
+
+grpc::ServerUnaryReactor* Finish(grpc::CallbackServerContext* context, const absl::Status& s) {
+  grpc::ServerUnaryReactor* reactor = context->DefaultReactor();
+  reactor->Finish(ToGrpcStatus(s));
+  return reactor;
+}
+
+// Page tokens name the last pose returned: hex(trajectory) ":" id.
+std::string EncodePageToken(const std::string& trajectory, uint64_t id) {
+  return absl::StrCat(absl::BytesToHexString(trajectory), ":", id);
+}
+
+absl::StatusOr<std::pair<std::string, uint64_t>> DecodePageToken(const std::string& token) {
+  const size_t colon = token.find(':');
+  uint64_t id = 0;
+  if (colon == std::string::npos || !absl::SimpleAtoi(token.substr(colon + 1), &id)) {
+    return absl::InvalidArgumentError("page_token is malformed");
+  }
+  const std::string hex = token.substr(0, colon);
+  if (hex.size() % 2 != 0 ||
+      !std::all_of(hex.begin(), hex.end(), [](char c) { return std::isxdigit(c); })) {
+    return absl::InvalidArgumentError("page_token is malformed");
+  }
+  return std::make_pair(absl::HexStringToBytes(hex), id);
+}
+
+maps::InitChoice FromProto(v1::Initialization init) {
+  switch (init) {
+    case v1::INITIALIZATION_WARM_START:
+      return maps::InitChoice::kWarmStart;
+    case v1::INITIALIZATION_ODOMETRY:
+      return maps::InitChoice::kOdometry;
+    case v1::INITIALIZATION_CHORDAL:
+      return maps::InitChoice::kChordal;
+    case v1::INITIALIZATION_INITIAL_GUESS:
+      return maps::InitChoice::kInitialGuess;
+    default:
+      return maps::InitChoice::kDefault;
+  }
+}
+
+class ImportReactor final : public grpc::ServerReadReactor<v1::ImportGraphRequest> {
+ public:
+  ImportReactor(maps::MapManager* manager, v1::ImportGraphResponse* response, size_t max_bytes)
+      : manager_(manager), response_(response), max_bytes_(max_bytes) {
+    StartRead(&request_);
+  }
+
+  void OnReadDone(bool ok) override {
+    if (!ok) {  // the client finished sending
+      FinishImport();
+      return;
+    }
+    if (request_.has_options()) {
+      if (have_options_) return Fail(absl::InvalidArgumentError("options sent twice"));
+      options_ = request_.options();
+      have_options_ = true;
+    } else {
+      if (!have_options_) {
+        return Fail(absl::InvalidArgumentError("the first message must carry the options"));
+      }
+      if (text_.size() + request_.chunk().size() > max_bytes_) {
+        return Fail(absl::ResourceExhaustedError(
+            absl::StrCat("import is larger than the server's limit of ", max_bytes_, " bytes")));
+      }
+      text_ += request_.chunk();
+    }
+    StartRead(&request_);
+  }
+
+  void OnDone() override { delete this; }
+
+ private:
+  void Fail(const absl::Status& s) { Finish(ToGrpcStatus(s)); }
+
+  void FinishImport() {
+    if (!have_options_) return Fail(absl::InvalidArgumentError("no options were sent"));
+    maps::ImportOptions options;
+    options.trajectory = options_.trajectory();
+    options.create_map = options_.create_map();
+    options.repair_information = options_.repair_information();
+    options.edge_id_offset = options_.edge_id_offset();
+    auto result = manager_->ImportG2o(options_.map(), text_, options);
+    if (!result.ok()) return Fail(result.status());
+    response_->set_revision(result->revision);
+    response_->set_nodes(result->nodes);
+    response_->set_edges(result->edges);
+    response_->set_nodes_added(result->nodes_added);
+    response_->set_edges_added(result->edges_added);
+    response_->set_repaired_information(result->repaired_information);
+    response_->set_duplicate_edges(result->duplicate_edges);
+    response_->set_nodes_without_vertex(result->nodes_without_vertex);
+    Finish(grpc::Status::OK);
+  }
+
+  maps::MapManager* manager_;
+  v1::ImportGraphResponse* response_;
+  size_t max_bytes_;
+  v1::ImportGraphRequest request_;
+  v1::ImportOptions options_;
+  bool have_options_ = false;
+  std::string text_;
+};
+
+class ExportReactor final : public grpc::ServerWriteReactor<v1::ExportGraphResponse> {
+ public:
+  ExportReactor(uint64_t revision, std::string text, size_t chunk_bytes)
+      : revision_(revision), text_(std::move(text)), chunk_bytes_(chunk_bytes) {
+    WriteNext();
+  }
+  explicit ExportReactor(const absl::Status& error) { Finish(ToGrpcStatus(error)); }
+
+  void OnWriteDone(bool ok) override {
+    if (!ok) return Finish(grpc::Status(grpc::StatusCode::CANCELLED, "client went away"));
+    WriteNext();
+  }
+  void OnDone() override { delete this; }
+
+ private:
+  void WriteNext() {
+    if (offset_ >= text_.size() && offset_ > 0) return Finish(grpc::Status::OK);
+    response_.Clear();
+    response_.set_revision(revision_);
+    const size_t n = std::min(chunk_bytes_, text_.size() - offset_);
+    response_.set_chunk(text_.substr(offset_, n));
+    offset_ += n;
+    if (n == 0) offset_ = 1;  // an empty export still sends its revision once
+    StartWrite(&response_);
+  }
+
+  uint64_t revision_ = 0;
+  std::string text_;
+  size_t chunk_bytes_ = 1;
+  size_t offset_ = 0;
+  v1::ExportGraphResponse response_;
+};
+
+}  // namespace
+
+grpc::ServerUnaryReactor* PoseGraphService::CreateMap(grpc::CallbackServerContext* context,
+                                                      const v1::CreateMapRequest* request,
+                                                      v1::CreateMapResponse* response) {
+  bool created = false;
+  auto summary = manager_->CreateMap(request->name(), &created);
+  if (summary.ok()) {
+    ToProto(*summary, response->mutable_map());
+    response->set_created(created);
+  }
+  return Finish(context, summary.status());
+}
+
+grpc::ServerUnaryReactor* PoseGraphService::GetMap(grpc::CallbackServerContext* context,
+                                                   const v1::GetMapRequest* request,
+                                                   v1::MapInfo* response) {
+  auto summary = manager_->GetMap(request->name());
+  if (summary.ok()) ToProto(*summary, response);
+  return Finish(context, summary.status());
+}
+
+grpc::ServerUnaryReactor* PoseGraphService::ListMaps(grpc::CallbackServerContext* context,
+                                                     const v1::ListMapsRequest*,
+                                                     v1::ListMapsResponse* response) {
+  for (const auto& summary : manager_->ListMaps()) ToProto(summary, response->add_maps());
+  return Finish(context, absl::OkStatus());
+}
+
+grpc::ServerUnaryReactor* PoseGraphService::DeleteMap(grpc::CallbackServerContext* context,
+                                                      const v1::DeleteMapRequest* request,
+                                                      v1::DeleteMapResponse*) {
+  return Finish(context, manager_->DeleteMap(request->name()));
+}
+
+grpc::ServerUnaryReactor* PoseGraphService::AddTrajectory(
+    grpc::CallbackServerContext* context, const v1::AddTrajectoryRequest* request,
+    v1::AddTrajectoryResponse* response) {
+  auto result = manager_->AddTrajectory(request->map(), request->name(), request->planar());
+  if (result.ok()) {
+    response->set_revision(result->revision);
+    response->set_created(result->added > 0);
+  }
+  return Finish(context, result.status());
+}
+
+grpc::ServerUnaryReactor* PoseGraphService::AddNodes(grpc::CallbackServerContext* context,
+                                                     const v1::AddNodesRequest* request,
+                                                     v1::AddNodesResponse* response) {
+  std::vector<graph::Node> nodes;
+  nodes.reserve(request->nodes_size());
+  for (const v1::Node& n : request->nodes()) {
+    auto node = FromProto(n);
+    if (!node.ok()) return Finish(context, node.status());
+    nodes.push_back(std::move(*node));
+  }
+  auto result = manager_->AddNodes(request->map(), std::move(nodes));
+  if (result.ok()) {
+    response->set_revision(result->revision);
+    response->set_added(result->added);
+    response->set_already_present(result->unchanged);
+  }
+  return Finish(context, result.status());
+}
+
+grpc::ServerUnaryReactor* PoseGraphService::AddEdges(grpc::CallbackServerContext* context,
+                                                     const v1::AddEdgesRequest* request,
+                                                     v1::AddEdgesResponse* response) {
+  std::vector<graph::Edge> edges;
+  edges.reserve(request->edges_size());
+  for (const v1::Edge& e : request->edges()) {
+    auto edge = FromProto(e);
+    if (!edge.ok()) return Finish(context, edge.status());
+    edges.push_back(std::move(*edge));
+  }
+  auto result = manager_->AddEdges(request->map(), std::move(edges));
+  if (result.ok()) {
+    response->set_revision(result->revision);
+    response->set_added(result->added);
+    response->set_already_present(result->unchanged);
+  }
+  return Finish(context, result.status());
+}
+
+grpc::ServerUnaryReactor* PoseGraphService::RemoveEdges(grpc::CallbackServerContext* context,
+                                                        const v1::RemoveEdgesRequest* request,
+                                                        v1::RemoveEdgesResponse* response) {
+  const std::vector<uint64_t> ids(request->edge_ids().begin(), request->edge_ids().end());
+  auto result = manager_->RemoveEdges(request->map(), ids);
+  if (result.ok()) {
+    response->set_revision(result->revision);
+    response->set_removed(result->added);
+    response->set_already_absent(result->unchanged);
+  }
+  return Finish(context, result.status());
+}
+
+grpc::ServerUnaryReactor* PoseGraphService::Optimize(grpc::CallbackServerContext* context,
+                                                     const v1::OptimizeRequest* request,
+                                                     v1::OptimizeResponse* response) {
+  grpc::ServerUnaryReactor* reactor = context->DefaultReactor();
+  maps::OptimizeOptions options;
+  options.initialization = FromProto(request->initialization());
+  if (request->max_iterations() > 10000) {
+    reactor->Finish(ToGrpcStatus(absl::InvalidArgumentError("max_iterations must be <= 10000")));
+    return reactor;
+  }
+  options.max_iterations = static_cast<int>(request->max_iterations());
+  // The reply is sent from the map's solver thread when its solve ends.
+  manager_->Optimize(request->map(), options,
+                     [reactor, response](absl::StatusOr<store::OptimizationRecord> result) {
+                       if (result.ok()) ToProto(*result, response->mutable_summary());
+                       reactor->Finish(ToGrpcStatus(result.status()));
+                     });
+  return reactor;
+}
+
+grpc::ServerUnaryReactor* PoseGraphService::GetPoses(grpc::CallbackServerContext* context,
+                                                     const v1::GetPosesRequest* request,
+                                                     v1::GetPosesResponse* response) {
+  uint32_t page_size = request->page_size() == 0 ? options_.default_page_size : request->page_size();
+  if (page_size > options_.max_page_size) {
+    return Finish(context, absl::InvalidArgumentError(absl::StrCat(
+                               "page_size must be <= ", options_.max_page_size)));
+  }
+  std::optional<std::pair<std::string, uint64_t>> after;
+  if (!request->page_token().empty()) {
+    auto decoded = DecodePageToken(request->page_token());
+    if (!decoded.ok()) return Finish(context, decoded.status());
+    after = *decoded;
+  }
+  auto page = manager_->GetPoses(request->map(), request->trajectory(), after, page_size);
+  if (!page.ok()) return Finish(context, page.status());
+  response->set_revision(page->optimized_revision);
+  response->set_map_revision(page->map_revision);
+  for (const maps::PoseRecord& p : page->poses) {
+    v1::PoseEntry* entry = response->add_poses();
+    entry->set_id(p.id);
+    entry->set_trajectory(p.trajectory);
+    entry->set_stamp_ns(p.stamp_ns);
+    entry->set_optimized(p.optimized);
+    ToProto(p.T_map_node, entry->mutable_t_map_node());
+  }
+  if (page->more && !page->poses.empty()) {
+    response->set_next_page_token(
+        EncodePageToken(page->poses.back().trajectory, page->poses.back().id));
+  }
+  return Finish(context, absl::OkStatus());
+}
+
+grpc::ServerReadReactor<v1::ImportGraphRequest>* PoseGraphService::ImportGraph(
+    grpc::CallbackServerContext*, v1::ImportGraphResponse* response) {
+  return new ImportReactor(manager_, response, options_.max_import_bytes);
+}
+
+grpc::ServerWriteReactor<v1::ExportGraphResponse>* PoseGraphService::ExportGraph(
+    grpc::CallbackServerContext*, const v1::ExportGraphRequest* request) {
+  maps::ExportFormat format;
+  switch (request->format()) {
+    case v1::EXPORT_FORMAT_G2O:
+      format = maps::ExportFormat::kG2o;
+      break;
+    case v1::EXPORT_FORMAT_TUM:
+      format = maps::ExportFormat::kTum;
+      break;
+    case v1::EXPORT_FORMAT_KITTI:
+      format = maps::ExportFormat::kKitti;
+      break;
+    default:
+      return new ExportReactor(absl::InvalidArgumentError("format must be G2O, TUM or KITTI"));
+  }
+  auto result = manager_->Export(request->map(), format, request->trajectory());
+  if (!result.ok()) return new ExportReactor(result.status());
+  return new ExportReactor(result->revision, std::move(result->text), options_.export_chunk_bytes);
+}
+
+}  // namespace tether::service

@@ -1,0 +1,64 @@
+#pragma once
+// tether.v1.PoseGraph on gRPC's callback API. Each handler validates, converts and delegates
+// to the MapManager; solves run on the manager's per-map threads, never on gRPC threads.
+
+#include <cstddef>
+
+#include "server/maps/map_manager.h"
+#include "tether/v1/pose_graph.grpc.pb.h"
+
+namespace tether::service {
+
+struct ServiceOptions {
+  size_t max_import_bytes = size_t{512} << 20;
+  size_t export_chunk_bytes = size_t{1} << 20;
+  uint32_t default_page_size = 10000;
+  uint32_t max_page_size = 100000;
+};
+
+class PoseGraphService final : public v1::PoseGraph::CallbackService {
+ public:
+  PoseGraphService(maps::MapManager* manager, const ServiceOptions& options = {})
+      : manager_(manager), options_(options) {}
+
+  grpc::ServerUnaryReactor* CreateMap(grpc::CallbackServerContext* context,
+                                      const v1::CreateMapRequest* request,
+                                      v1::CreateMapResponse* response) override;
+  grpc::ServerUnaryReactor* GetMap(grpc::CallbackServerContext* context,
+                                   const v1::GetMapRequest* request,
+                                   v1::MapInfo* response) override;
+  grpc::ServerUnaryReactor* ListMaps(grpc::CallbackServerContext* context,
+                                     const v1::ListMapsRequest* request,
+                                     v1::ListMapsResponse* response) override;
+  grpc::ServerUnaryReactor* DeleteMap(grpc::CallbackServerContext* context,
+                                      const v1::DeleteMapRequest* request,
+                                      v1::DeleteMapResponse* response) override;
+  grpc::ServerUnaryReactor* AddTrajectory(grpc::CallbackServerContext* context,
+                                          const v1::AddTrajectoryRequest* request,
+                                          v1::AddTrajectoryResponse* response) override;
+  grpc::ServerUnaryReactor* AddNodes(grpc::CallbackServerContext* context,
+                                     const v1::AddNodesRequest* request,
+                                     v1::AddNodesResponse* response) override;
+  grpc::ServerUnaryReactor* AddEdges(grpc::CallbackServerContext* context,
+                                     const v1::AddEdgesRequest* request,
+                                     v1::AddEdgesResponse* response) override;
+  grpc::ServerUnaryReactor* RemoveEdges(grpc::CallbackServerContext* context,
+                                        const v1::RemoveEdgesRequest* request,
+                                        v1::RemoveEdgesResponse* response) override;
+  grpc::ServerUnaryReactor* Optimize(grpc::CallbackServerContext* context,
+                                     const v1::OptimizeRequest* request,
+                                     v1::OptimizeResponse* response) override;
+  grpc::ServerUnaryReactor* GetPoses(grpc::CallbackServerContext* context,
+                                     const v1::GetPosesRequest* request,
+                                     v1::GetPosesResponse* response) override;
+  grpc::ServerReadReactor<v1::ImportGraphRequest>* ImportGraph(
+      grpc::CallbackServerContext* context, v1::ImportGraphResponse* response) override;
+  grpc::ServerWriteReactor<v1::ExportGraphResponse>* ExportGraph(
+      grpc::CallbackServerContext* context, const v1::ExportGraphRequest* request) override;
+
+ private:
+  maps::MapManager* manager_;
+  ServiceOptions options_;
+};
+
+}  // namespace tether::service

@@ -1,0 +1,125 @@
+#include "server/service/proto_convert.h"
+
+#include <cmath>
+
+#include "absl/strings/str_cat.h"
+
+namespace tether::service {
+
+grpc::Status ToGrpcStatus(const absl::Status& status) {
+  if (status.ok()) return grpc::Status::OK;
+  return grpc::Status(static_cast<grpc::StatusCode>(status.code()), std::string(status.message()));
+}
+
+absl::StatusOr<Pose3> FromProto(const v1::Pose& pose, const char* what) {
+  const Eigen::Vector3d t(pose.x(), pose.y(), pose.z());
+  const Eigen::Quaterniond q(pose.qw(), pose.qx(), pose.qy(), pose.qz());
+  if (!t.allFinite() || !q.coeffs().allFinite()) {
+    return absl::InvalidArgumentError(absl::StrCat(what, ": pose is not finite"));
+  }
+  const double norm = q.norm();
+  if (std::abs(norm - 1.0) > 1e-3) {
+    return absl::InvalidArgumentError(absl::StrCat(
+        what, ": quaternion norm ", norm, " is not 1 (set qw = 1 for no rotation)"));
+  }
+  return Pose3{q.normalized(), t};
+}
+
+void ToProto(const Pose3& pose, v1::Pose* out) {
+  out->set_x(pose.translation.x());
+  out->set_y(pose.translation.y());
+  out->set_z(pose.translation.z());
+  out->set_qx(pose.rotation.x());
+  out->set_qy(pose.rotation.y());
+  out->set_qz(pose.rotation.z());
+  out->set_qw(pose.rotation.w());
+}
+
+absl::StatusOr<graph::Node> FromProto(const v1::Node& node) {
+  graph::Node n;
+  n.id = node.id();
+  n.trajectory = node.trajectory();
+  n.stamp_ns = node.stamp_ns();
+  if (!node.has_t_map_node()) {
+    return absl::InvalidArgumentError(absl::StrCat("node ", n.id, ": T_map_node is missing"));
+  }
+  const std::string what = absl::StrCat("node ", n.id);
+  auto pose = FromProto(node.t_map_node(), what.c_str());
+  if (!pose.ok()) return pose.status();
+  n.T_map_node = *pose;
+  return n;
+}
+
+absl::StatusOr<graph::Edge> FromProto(const v1::Edge& edge) {
+  graph::Edge e;
+  e.id = edge.id();
+  e.from_id = edge.from_id();
+  e.to_id = edge.to_id();
+  const std::string what = absl::StrCat("edge ", e.id);
+  switch (edge.kind()) {
+    case v1::EDGE_KIND_ODOMETRY:
+      e.kind = graph::EdgeKind::kOdometry;
+      break;
+    case v1::EDGE_KIND_LOOP:
+      e.kind = graph::EdgeKind::kLoop;
+      break;
+    case v1::EDGE_KIND_INTER_ROBOT:
+      e.kind = graph::EdgeKind::kInterRobot;
+      break;
+    case v1::EDGE_KIND_PRIOR:
+      e.kind = graph::EdgeKind::kPrior;
+      break;
+    default:
+      return absl::InvalidArgumentError(absl::StrCat(what, ": kind is unspecified or unknown"));
+  }
+  if (!edge.has_t_from_to()) {
+    return absl::InvalidArgumentError(absl::StrCat(what, ": T_from_to is missing"));
+  }
+  auto pose = FromProto(edge.t_from_to(), what.c_str());
+  if (!pose.ok()) return pose.status();
+  e.T_from_to = *pose;
+  const int count = edge.information().values_size();
+  if (count != 9 && count != 36) {
+    return absl::InvalidArgumentError(absl::StrCat(
+        what, ": information needs 36 values (6x6) or 9 values (planar 3x3), got ", count));
+  }
+  const int dim = count == 9 ? 3 : 6;
+  e.information.resize(dim, dim);
+  for (int r = 0; r < dim; ++r)
+    for (int c = 0; c < dim; ++c) e.information(r, c) = edge.information().values(r * dim + c);
+  e.planar = dim == 3;
+  return e;
+}
+
+void ToProto(const store::OptimizationRecord& record, v1::OptimizeSummary* out) {
+  out->set_revision(record.revision);
+  out->set_initial_chi2(record.initial_chi2);
+  out->set_final_chi2(record.final_chi2);
+  out->set_iterations(static_cast<uint32_t>(record.iterations));
+  out->set_seconds(record.seconds);
+  out->set_termination(record.termination);
+  out->set_converged(record.converged);
+  out->set_nodes(record.nodes);
+  out->set_edges(record.edges);
+  out->set_components(static_cast<uint32_t>(record.components));
+  out->set_initialization(static_cast<v1::Initialization>(record.initialization));
+}
+
+void ToProto(const maps::MapSummary& summary, v1::MapInfo* out) {
+  out->set_name(summary.name);
+  out->set_revision(summary.revision);
+  out->set_node_count(summary.node_count);
+  out->set_edge_count(summary.edge_count);
+  for (const auto& t : summary.trajectories) {
+    auto* info = out->add_trajectories();
+    info->set_name(t.name);
+    info->set_planar(t.planar);
+    info->set_node_count(t.node_count);
+  }
+  out->set_optimized_revision(summary.last_optimization.revision);
+  if (summary.last_optimization.revision != 0) {
+    ToProto(summary.last_optimization, out->mutable_last_optimization());
+  }
+}
+
+}  // namespace tether::service

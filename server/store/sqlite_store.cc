@@ -1,0 +1,366 @@
+#include "server/store/sqlite_store.h"
+
+#include <sqlite3.h>
+
+#include <cstring>
+#include <filesystem>
+
+#include "absl/strings/str_cat.h"
+
+namespace tether::store {
+namespace {
+
+constexpr const char* kSchema = R"sql(
+CREATE TABLE IF NOT EXISTS maps(
+  name TEXT PRIMARY KEY,
+  revision INTEGER NOT NULL,
+  opt_revision INTEGER NOT NULL DEFAULT 0,
+  opt_initial_chi2 REAL NOT NULL DEFAULT 0,
+  opt_final_chi2 REAL NOT NULL DEFAULT 0,
+  opt_iterations INTEGER NOT NULL DEFAULT 0,
+  opt_seconds REAL NOT NULL DEFAULT 0,
+  opt_termination TEXT NOT NULL DEFAULT '',
+  opt_converged INTEGER NOT NULL DEFAULT 0,
+  opt_nodes INTEGER NOT NULL DEFAULT 0,
+  opt_edges INTEGER NOT NULL DEFAULT 0,
+  opt_components INTEGER NOT NULL DEFAULT 0,
+  opt_initialization INTEGER NOT NULL DEFAULT 0);
+CREATE TABLE IF NOT EXISTS trajectories(
+  map TEXT NOT NULL, name TEXT NOT NULL, planar INTEGER NOT NULL,
+  PRIMARY KEY(map, name)) WITHOUT ROWID;
+CREATE TABLE IF NOT EXISTS nodes(
+  map TEXT NOT NULL, id INTEGER NOT NULL, trajectory TEXT NOT NULL, stamp_ns INTEGER NOT NULL,
+  x REAL, y REAL, z REAL, qx REAL, qy REAL, qz REAL, qw REAL,
+  PRIMARY KEY(map, id)) WITHOUT ROWID;
+CREATE TABLE IF NOT EXISTS edges(
+  map TEXT NOT NULL, id INTEGER NOT NULL, from_id INTEGER NOT NULL, to_id INTEGER NOT NULL,
+  kind INTEGER NOT NULL, planar INTEGER NOT NULL,
+  x REAL, y REAL, z REAL, qx REAL, qy REAL, qz REAL, qw REAL,
+  information BLOB NOT NULL,
+  PRIMARY KEY(map, id)) WITHOUT ROWID;
+CREATE TABLE IF NOT EXISTS optimized(
+  map TEXT NOT NULL, id INTEGER NOT NULL,
+  x REAL, y REAL, z REAL, qx REAL, qy REAL, qz REAL, qw REAL,
+  PRIMARY KEY(map, id)) WITHOUT ROWID;
+)sql";
+
+// uint64 ids are stored bit for bit in SQLite's signed 64-bit integers.
+int64_t ToSql(uint64_t v) {
+  int64_t out;
+  std::memcpy(&out, &v, sizeof out);
+  return out;
+}
+uint64_t FromSql(int64_t v) {
+  uint64_t out;
+  std::memcpy(&out, &v, sizeof out);
+  return out;
+}
+
+// A prepared statement that finalises itself.
+class Statement {
+ public:
+  Statement(sqlite3* db, const char* sql) : db_(db) {
+    status_ = sqlite3_prepare_v2(db, sql, -1, &stmt_, nullptr);
+  }
+  ~Statement() { sqlite3_finalize(stmt_); }
+  Statement(const Statement&) = delete;
+  Statement& operator=(const Statement&) = delete;
+
+  bool ok() const { return status_ == SQLITE_OK; }
+  Statement& Bind(int i, const std::string& v) {
+    sqlite3_bind_text(stmt_, i, v.data(), static_cast<int>(v.size()), SQLITE_TRANSIENT);
+    return *this;
+  }
+  Statement& Bind(int i, int64_t v) {
+    sqlite3_bind_int64(stmt_, i, v);
+    return *this;
+  }
+  Statement& Bind(int i, double v) {
+    sqlite3_bind_double(stmt_, i, v);
+    return *this;
+  }
+  Statement& BindBlob(int i, const void* data, int bytes) {
+    sqlite3_bind_blob(stmt_, i, data, bytes, SQLITE_TRANSIENT);
+    return *this;
+  }
+  Statement& BindPose(int first, const Pose3& p) {
+    Bind(first, p.translation.x()).Bind(first + 1, p.translation.y());
+    Bind(first + 2, p.translation.z()).Bind(first + 3, p.rotation.x());
+    Bind(first + 4, p.rotation.y()).Bind(first + 5, p.rotation.z());
+    return Bind(first + 6, p.rotation.w());
+  }
+  // Runs a statement that returns no rows, then resets it for reuse.
+  absl::Status Run() {
+    const int rc = sqlite3_step(stmt_);
+    sqlite3_reset(stmt_);
+    sqlite3_clear_bindings(stmt_);
+    if (rc != SQLITE_DONE) return absl::InternalError(absl::StrCat("sqlite: ", sqlite3_errmsg(db_)));
+    return absl::OkStatus();
+  }
+  bool Step() { return sqlite3_step(stmt_) == SQLITE_ROW; }
+  int64_t Int(int col) const { return sqlite3_column_int64(stmt_, col); }
+  double Real(int col) const { return sqlite3_column_double(stmt_, col); }
+  std::string Text(int col) const {
+    const auto* p = sqlite3_column_text(stmt_, col);
+    return p ? std::string(reinterpret_cast<const char*>(p), sqlite3_column_bytes(stmt_, col))
+             : std::string();
+  }
+  Pose3 PoseAt(int first) const {
+    Pose3 p;
+    p.translation = Eigen::Vector3d(Real(first), Real(first + 1), Real(first + 2));
+    p.rotation = Eigen::Quaterniond(Real(first + 6), Real(first + 3), Real(first + 4),
+                                    Real(first + 5));
+    return p;
+  }
+  const void* Blob(int col) const { return sqlite3_column_blob(stmt_, col); }
+  int BlobBytes(int col) const { return sqlite3_column_bytes(stmt_, col); }
+
+ private:
+  sqlite3* db_;
+  sqlite3_stmt* stmt_ = nullptr;
+  int status_;
+};
+
+absl::Status PrepareError(sqlite3* db) {
+  return absl::InternalError(absl::StrCat("sqlite prepare: ", sqlite3_errmsg(db)));
+}
+
+}  // namespace
+
+absl::StatusOr<std::unique_ptr<SqliteStore>> SqliteStore::Open(const std::string& data_dir) {
+  std::error_code ec;
+  std::filesystem::create_directories(data_dir, ec);
+  if (ec) {
+    return absl::FailedPreconditionError(
+        absl::StrCat("cannot create data dir ", data_dir, ": ", ec.message()));
+  }
+  const std::string path = (std::filesystem::path(data_dir) / "tether.db").string();
+  sqlite3* db = nullptr;
+  if (sqlite3_open_v2(path.c_str(), &db, SQLITE_OPEN_READWRITE | SQLITE_OPEN_CREATE |
+                                             SQLITE_OPEN_FULLMUTEX,
+                      nullptr) != SQLITE_OK) {
+    std::string why = db ? sqlite3_errmsg(db) : "out of memory";
+    sqlite3_close(db);
+    return absl::FailedPreconditionError(absl::StrCat("cannot open ", path, ": ", why));
+  }
+  std::unique_ptr<SqliteStore> store(new SqliteStore(db));
+  sqlite3_busy_timeout(db, 5000);
+  for (const char* pragma : {"PRAGMA journal_mode=WAL;", "PRAGMA synchronous=FULL;",
+                             "PRAGMA foreign_keys=OFF;"}) {
+    if (auto s = store->Exec(pragma); !s.ok()) return s;
+  }
+  if (auto s = store->Exec(kSchema); !s.ok()) return s;
+  return store;
+}
+
+SqliteStore::~SqliteStore() { sqlite3_close(db_); }
+
+absl::Status SqliteStore::Exec(const char* sql) {
+  char* error = nullptr;
+  if (sqlite3_exec(db_, sql, nullptr, nullptr, &error) != SQLITE_OK) {
+    std::string why = error ? error : "unknown error";
+    sqlite3_free(error);
+    return absl::InternalError(absl::StrCat("sqlite: ", why));
+  }
+  return absl::OkStatus();
+}
+
+absl::Status SqliteStore::InTransaction(const std::function<absl::Status()>& body) {
+  if (auto s = Exec("BEGIN IMMEDIATE;"); !s.ok()) return s;
+  absl::Status s = body();
+  if (!s.ok()) {
+    Exec("ROLLBACK;").IgnoreError();
+    return s;
+  }
+  return Exec("COMMIT;");
+}
+
+absl::StatusOr<std::vector<MapRecord>> SqliteStore::LoadAll() {
+  std::lock_guard<std::mutex> lock(mutex_);
+  std::vector<MapRecord> maps;
+  std::map<std::string, size_t> index;
+  {
+    Statement q(db_,
+                "SELECT name, revision, opt_revision, opt_initial_chi2, opt_final_chi2, "
+                "opt_iterations, opt_seconds, opt_termination, opt_converged, opt_nodes, "
+                "opt_edges, opt_components, opt_initialization FROM maps ORDER BY name");
+    if (!q.ok()) return PrepareError(db_);
+    while (q.Step()) {
+      MapRecord m;
+      m.name = q.Text(0);
+      m.revision = FromSql(q.Int(1));
+      OptimizationRecord& o = m.last_optimization;
+      o.revision = FromSql(q.Int(2));
+      o.initial_chi2 = q.Real(3);
+      o.final_chi2 = q.Real(4);
+      o.iterations = static_cast<int>(q.Int(5));
+      o.seconds = q.Real(6);
+      o.termination = q.Text(7);
+      o.converged = q.Int(8) != 0;
+      o.nodes = FromSql(q.Int(9));
+      o.edges = FromSql(q.Int(10));
+      o.components = static_cast<int>(q.Int(11));
+      o.initialization = static_cast<int>(q.Int(12));
+      index[m.name] = maps.size();
+      maps.push_back(std::move(m));
+    }
+  }
+  {
+    Statement q(db_, "SELECT map, name, planar FROM trajectories");
+    if (!q.ok()) return PrepareError(db_);
+    while (q.Step()) maps[index.at(q.Text(0))].trajectories[q.Text(1)] = q.Int(2) != 0;
+  }
+  {
+    Statement q2(db_,
+                 "SELECT map, id, trajectory, stamp_ns, x, y, z, qx, qy, qz, qw FROM nodes "
+                 "ORDER BY map, id");
+    if (!q2.ok()) return PrepareError(db_);
+    while (q2.Step()) {
+      MapRecord& m = maps[index.at(q2.Text(0))];
+      graph::Node n;
+      n.id = FromSql(q2.Int(1));
+      n.trajectory = q2.Text(2);
+      n.stamp_ns = q2.Int(3);
+      n.T_map_node = q2.PoseAt(4);
+      n.planar = m.trajectories.count(n.trajectory) ? m.trajectories.at(n.trajectory) : false;
+      m.graph.AddNode(std::move(n));
+    }
+  }
+  {
+    Statement q(db_,
+                "SELECT map, id, from_id, to_id, kind, planar, x, y, z, qx, qy, qz, qw, "
+                "information FROM edges ORDER BY map, id");
+    if (!q.ok()) return PrepareError(db_);
+    while (q.Step()) {
+      MapRecord& m = maps[index.at(q.Text(0))];
+      graph::Edge e;
+      e.id = FromSql(q.Int(1));
+      e.from_id = FromSql(q.Int(2));
+      e.to_id = FromSql(q.Int(3));
+      e.kind = static_cast<graph::EdgeKind>(q.Int(4));
+      e.planar = q.Int(5) != 0;
+      e.T_from_to = q.PoseAt(6);
+      const int dim = e.planar ? 3 : 6;
+      if (q.BlobBytes(13) != dim * dim * static_cast<int>(sizeof(double))) {
+        return absl::DataLossError(absl::StrCat("map ", m.name, " edge ", e.id,
+                                                ": stored information has the wrong size"));
+      }
+      e.information.resize(dim, dim);
+      std::memcpy(e.information.data(), q.Blob(13), dim * dim * sizeof(double));
+      m.graph.edges.push_back(std::move(e));
+    }
+  }
+  {
+    Statement q(db_, "SELECT map, id, x, y, z, qx, qy, qz, qw FROM optimized");
+    if (!q.ok()) return PrepareError(db_);
+    while (q.Step()) maps[index.at(q.Text(0))].optimized[FromSql(q.Int(1))] = q.PoseAt(2);
+  }
+  return maps;
+}
+
+absl::Status SqliteStore::CreateMap(const std::string& name) {
+  std::lock_guard<std::mutex> lock(mutex_);
+  Statement q(db_, "INSERT INTO maps(name, revision) VALUES(?, 1)");
+  if (!q.ok()) return PrepareError(db_);
+  return q.Bind(1, name).Run();
+}
+
+absl::Status SqliteStore::DeleteMap(const std::string& name) {
+  std::lock_guard<std::mutex> lock(mutex_);
+  return InTransaction([&]() -> absl::Status {
+    for (const char* sql :
+         {"DELETE FROM maps WHERE name = ?", "DELETE FROM trajectories WHERE map = ?",
+          "DELETE FROM nodes WHERE map = ?", "DELETE FROM edges WHERE map = ?",
+          "DELETE FROM optimized WHERE map = ?"}) {
+      Statement q(db_, sql);
+      if (!q.ok()) return PrepareError(db_);
+      if (auto s = q.Bind(1, name).Run(); !s.ok()) return s;
+    }
+    return absl::OkStatus();
+  });
+}
+
+absl::Status SqliteStore::Apply(const std::string& map, const MapWrite& write) {
+  std::lock_guard<std::mutex> lock(mutex_);
+  return InTransaction([&]() -> absl::Status {
+    if (!write.new_trajectories.empty()) {
+      Statement q(db_, "INSERT INTO trajectories(map, name, planar) VALUES(?, ?, ?)");
+      if (!q.ok()) return PrepareError(db_);
+      for (const auto& [name, planar] : write.new_trajectories) {
+        if (auto s = q.Bind(1, map).Bind(2, name).Bind(3, int64_t{planar}).Run(); !s.ok()) {
+          return s;
+        }
+      }
+    }
+    if (!write.new_nodes.empty()) {
+      Statement q(db_,
+                  "INSERT INTO nodes(map, id, trajectory, stamp_ns, x, y, z, qx, qy, qz, qw) "
+                  "VALUES(?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?)");
+      if (!q.ok()) return PrepareError(db_);
+      for (const graph::Node& n : write.new_nodes) {
+        q.Bind(1, map).Bind(2, ToSql(n.id)).Bind(3, n.trajectory).Bind(4, n.stamp_ns);
+        if (auto s = q.BindPose(5, n.T_map_node).Run(); !s.ok()) return s;
+      }
+    }
+    if (!write.new_edges.empty()) {
+      Statement q(db_,
+                  "INSERT INTO edges(map, id, from_id, to_id, kind, planar, x, y, z, qx, qy, "
+                  "qz, qw, information) VALUES(?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?)");
+      if (!q.ok()) return PrepareError(db_);
+      for (const graph::Edge& e : write.new_edges) {
+        q.Bind(1, map).Bind(2, ToSql(e.id)).Bind(3, ToSql(e.from_id)).Bind(4, ToSql(e.to_id));
+        q.Bind(5, int64_t{static_cast<int>(e.kind)}).Bind(6, int64_t{e.planar});
+        q.BindPose(7, e.T_from_to);
+        q.BindBlob(14, e.information.data(),
+                   static_cast<int>(e.information.size() * sizeof(double)));
+        if (auto s = q.Run(); !s.ok()) return s;
+      }
+    }
+    if (!write.removed_edge_ids.empty()) {
+      Statement q(db_, "DELETE FROM edges WHERE map = ? AND id = ?");
+      if (!q.ok()) return PrepareError(db_);
+      for (uint64_t id : write.removed_edge_ids) {
+        if (auto s = q.Bind(1, map).Bind(2, ToSql(id)).Run(); !s.ok()) return s;
+      }
+    }
+    Statement q(db_, "UPDATE maps SET revision = ? WHERE name = ?");
+    if (!q.ok()) return PrepareError(db_);
+    return q.Bind(1, ToSql(write.new_revision)).Bind(2, map).Run();
+  });
+}
+
+absl::Status SqliteStore::SaveOptimization(const std::string& map,
+                                           const OptimizationRecord& o,
+                                           const std::vector<std::pair<uint64_t, Pose3>>& poses) {
+  std::lock_guard<std::mutex> lock(mutex_);
+  return InTransaction([&]() -> absl::Status {
+    {
+      Statement q(db_, "DELETE FROM optimized WHERE map = ?");
+      if (!q.ok()) return PrepareError(db_);
+      if (auto s = q.Bind(1, map).Run(); !s.ok()) return s;
+    }
+    {
+      Statement q(db_,
+                  "INSERT INTO optimized(map, id, x, y, z, qx, qy, qz, qw) "
+                  "VALUES(?, ?, ?, ?, ?, ?, ?, ?, ?)");
+      if (!q.ok()) return PrepareError(db_);
+      for (const auto& [id, pose] : poses) {
+        q.Bind(1, map).Bind(2, ToSql(id));
+        if (auto s = q.BindPose(3, pose).Run(); !s.ok()) return s;
+      }
+    }
+    Statement q(db_,
+                "UPDATE maps SET opt_revision = ?, opt_initial_chi2 = ?, opt_final_chi2 = ?, "
+                "opt_iterations = ?, opt_seconds = ?, opt_termination = ?, opt_converged = ?, "
+                "opt_nodes = ?, opt_edges = ?, opt_components = ?, opt_initialization = ? "
+                "WHERE name = ?");
+    if (!q.ok()) return PrepareError(db_);
+    q.Bind(1, ToSql(o.revision)).Bind(2, o.initial_chi2).Bind(3, o.final_chi2);
+    q.Bind(4, int64_t{o.iterations}).Bind(5, o.seconds).Bind(6, o.termination);
+    q.Bind(7, int64_t{o.converged}).Bind(8, ToSql(o.nodes)).Bind(9, ToSql(o.edges));
+    q.Bind(10, int64_t{o.components}).Bind(11, int64_t{o.initialization}).Bind(12, map);
+    return q.Run();
+  });
+}
+
+}  // namespace tether::store
