@@ -6,6 +6,7 @@
 
 #include "client/commands.h"
 #include "server/graph/g2o_io.h"
+#include "server/graph/synthetic_graph.h"
 #include "server/solver/optimizer.h"
 
 namespace tether::cli {
@@ -85,9 +86,56 @@ int RunOptimize(const OptimizeArgs& args) {
   return 0;
 }
 
+struct GenerateArgs {
+  std::string shape = "sphere";
+  int nodes = 500;
+  uint64_t seed = 1;
+  double translation_sigma_m = 0.05;
+  double rotation_sigma_rad = 0.01;
+  std::string output;
+  std::string truth;
+};
+
+int RunGenerate(const GenerateArgs& args) {
+  graph::SyntheticGraphOptions options;
+  options.shape = args.shape == "manhattan" ? graph::SyntheticGraphOptions::Shape::kManhattan
+                                            : graph::SyntheticGraphOptions::Shape::kSphere;
+  options.nodes = args.nodes;
+  options.seed = args.seed;
+  options.translation_sigma_m = args.translation_sigma_m;
+  options.rotation_sigma_rad = args.rotation_sigma_rad;
+  const graph::SyntheticGraph synthetic = graph::MakeSyntheticGraph(options);
+  if (auto s = graph::WriteTextFile(args.output, graph::WriteG2o(synthetic.graph)); !s.ok()) {
+    return Fail(std::string(s.message()));
+  }
+  if (!args.truth.empty()) {
+    if (auto s = graph::WriteTextFile(args.truth, graph::WriteG2o(synthetic.truth)); !s.ok()) {
+      return Fail(std::string(s.message()));
+    }
+  }
+  std::printf("wrote %s: %s graph, %zu nodes, %zu edges, seed %llu\n", args.output.c_str(),
+              args.shape.c_str(), synthetic.graph.nodes.size(), synthetic.graph.edges.size(),
+              static_cast<unsigned long long>(args.seed));
+  return 0;
+}
+
 }  // namespace
 
 void AddEmbeddedCommands(CLI::App* app, Action* action) {
+  auto gen = std::make_shared<GenerateArgs>();
+  CLI::App* generate = app->add_subcommand(
+      "generate-graph", "write a seeded synthetic pose graph (and its ground truth) as g2o");
+  generate->add_option("--shape", gen->shape)->check(CLI::IsMember({"sphere", "manhattan"}));
+  generate->add_option("--nodes", gen->nodes)->check(CLI::Range(2, 10000000));
+  generate->add_option("--seed", gen->seed);
+  generate->add_option("--translation-sigma", gen->translation_sigma_m, "metres")
+      ->check(CLI::PositiveNumber);
+  generate->add_option("--rotation-sigma", gen->rotation_sigma_rad, "radians")
+      ->check(CLI::PositiveNumber);
+  generate->add_option("-o,--output", gen->output)->required();
+  generate->add_option("--truth", gen->truth, "also write the ground-truth graph");
+  generate->callback([gen, action] { *action = [gen] { return RunGenerate(*gen); }; });
+
   auto args = std::make_shared<OptimizeArgs>();
   CLI::App* cmd = app->add_subcommand("optimize", "relax a g2o pose graph here, no server");
   cmd->add_option("input", args->input, "g2o file (2D or 3D)")->required();

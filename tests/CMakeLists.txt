@@ -1,1 +1,30 @@
+# One executable per area; gtest_discover_tests registers each case with CTest.
+function(tether_test name)
+  cmake_parse_arguments(ARG "" "" "SOURCES;LIBS" ${ARGN})
+  add_executable(${name} ${ARG_SOURCES})
+  target_link_libraries(${name} PRIVATE ${ARG_LIBS} GTest::gmock GTest::gtest GTest::gtest_main)
+  target_include_directories(${name} PRIVATE ${PROJECT_SOURCE_DIR})
+  target_compile_definitions(${name} PRIVATE TETHER_SOURCE_DIR="${PROJECT_SOURCE_DIR}")
+  tether_target_warnings(${name})
+  gtest_discover_tests(${name} DISCOVERY_TIMEOUT 60 PROPERTIES TIMEOUT 300)
+endfunction()
 
+tether_test(graph_test
+  SOURCES unit/g2o_io_test.cc unit/information_test.cc unit/geometry_test.cc
+  LIBS tether_graph)
+tether_test(solver_test
+  SOURCES unit/factors_test.cc unit/initialization_test.cc unit/optimizer_test.cc
+  LIBS tether_solver Ceres::ceres)
+tether_test(maps_test
+  SOURCES unit/sqlite_store_test.cc unit/map_manager_test.cc
+  LIBS tether_maps)
+tether_test(service_test
+  SOURCES service/pose_graph_service_test.cc
+  LIBS tether_service tether_client)
+tether_test(api_test
+  SOURCES api/server_api_test.cc
+  LIBS tether_client tether_graph)
+add_dependencies(api_test tether_server tether_cli)
+target_compile_definitions(api_test PRIVATE
+  TETHER_SERVER_BINARY="$<TARGET_FILE:tether_server>"
+  TETHER_CLI_BINARY="$<TARGET_FILE:tether_cli>")

@@ -48,7 +48,8 @@ absl::Status SolveLinearSync(int d, int c, const std::vector<bool>& known,
         if (block(r, k) != 0.0) triplets.emplace_back(row_var * d + r, col_var * d + k, block(r, k));
   };
   const auto value_of = [&](int node) -> const Eigen::MatrixXd& {
-    return node < 0 ? map_value : (*X)[node];
+    if (node < 0) return map_value;
+    return (*X)[node];
   };
   const Eigen::MatrixXd I = Eigen::MatrixXd::Identity(d, d);
   for (const SyncTerm& t : terms) {

@@ -1,0 +1,144 @@
+#include "server/solver/optimizer.h"
+
+#include <gtest/gtest.h>
+
+#include "server/graph/g2o_io.h"
+#include "server/graph/information.h"
+#include "server/graph/synthetic_graph.h"
+#include "tests/test_util.h"
+
+namespace tether::solver {
+namespace {
+
+using graph::SyntheticGraphOptions;
+
+double MaxTranslationError(const graph::PoseGraph& estimate, const graph::PoseGraph& truth) {
+  double worst = 0.0;
+  for (size_t i = 0; i < estimate.nodes.size(); ++i) {
+    worst = std::max(worst, (estimate.nodes[i].T_map_node.translation -
+                             truth.nodes[i].T_map_node.translation)
+                                .norm());
+  }
+  return worst;
+}
+
+struct ShapeCase {
+  SyntheticGraphOptions::Shape shape;
+  Initialization init;
+  int dof_per_edge;
+  int dof_per_node;
+};
+
+class OptimizeSynthetic : public ::testing::TestWithParam<ShapeCase> {};
+
+TEST_P(OptimizeSynthetic, ReachesTheNoiseFloorAndBeatsOdometry) {
+  SyntheticGraphOptions o;
+  o.shape = GetParam().shape;
+  o.nodes = 800;
+  o.seed = 42;
+  graph::SyntheticGraph s = graph::MakeSyntheticGraph(o);
+  const double odometry_error = MaxTranslationError(s.graph, s.truth);
+  const Pose3 gauge_before = s.graph.nodes[0].T_map_node;
+  OptimizerOptions options;
+  options.initialization = GetParam().init;
+  auto summary = Optimize(&s.graph, options);
+  ASSERT_TRUE(summary.ok()) << summary.status();
+  EXPECT_TRUE(summary->converged) << summary->termination;
+  EXPECT_EQ(summary->components, 1);
+  EXPECT_LE(summary->final_chi2, summary->initial_chi2);
+  EXPECT_NEAR(summary->final_chi2, Chi2(s.graph), 1e-9 * summary->final_chi2);
+  // At the minimum, chi2 follows a chi-squared law with (residuals - free parameters) degrees
+  // of freedom: mean k, standard deviation sqrt(2k). Allow 5 sigma.
+  const double k = GetParam().dof_per_edge * static_cast<double>(s.graph.edges.size()) -
+                   GetParam().dof_per_node * static_cast<double>(s.graph.nodes.size() - 1);
+  EXPECT_NEAR(summary->final_chi2, k, 5.0 * std::sqrt(2.0 * k));
+  EXPECT_LT(MaxTranslationError(s.graph, s.truth), odometry_error / 2);
+  EXPECT_POSE_NEAR(s.graph.nodes[0].T_map_node, gauge_before, 0.0, 0.0);
+}
+
+INSTANTIATE_TEST_SUITE_P(
+    Shapes, OptimizeSynthetic,
+    ::testing::Values(ShapeCase{SyntheticGraphOptions::Shape::kSphere, Initialization::kChordal, 6, 6},
+                      ShapeCase{SyntheticGraphOptions::Shape::kSphere, Initialization::kOdometry, 6, 6},
+                      ShapeCase{SyntheticGraphOptions::Shape::kManhattan, Initialization::kChordal, 3, 3},
+                      ShapeCase{SyntheticGraphOptions::Shape::kManhattan, Initialization::kNone, 3, 3}));
+
+TEST(Optimize, DisconnectedTrajectoriesEachKeepTheirGauge) {
+  SyntheticGraphOptions o;
+  o.shape = SyntheticGraphOptions::Shape::kManhattan;
+  o.nodes = 200;
+  graph::SyntheticGraph a = graph::MakeSyntheticGraph(o);
+  o.seed = 2;
+  graph::SyntheticGraph b = graph::MakeSyntheticGraph(o);
+  graph::PoseGraph g = a.graph;
+  for (graph::Node n : b.graph.nodes) {
+    n.id += 10000;
+    n.trajectory = "second";
+    n.T_map_node = PoseFromPlanar(50, 0, 0) * n.T_map_node;
+    g.AddNode(n);
+  }
+  for (graph::Edge e : b.graph.edges) {
+    e.id += 10000;
+    e.from_id += 10000;
+    e.to_id += 10000;
+    g.edges.push_back(e);
+  }
+  const Pose3 second_gauge = g.FindNode(10000)->T_map_node;
+  OptimizerOptions options;
+  options.initialization = Initialization::kChordal;
+  auto summary = Optimize(&g, options);
+  ASSERT_TRUE(summary.ok()) << summary.status();
+  EXPECT_EQ(summary->components, 2);
+  EXPECT_TRUE(summary->converged);
+  EXPECT_POSE_NEAR(g.FindNode(10000)->T_map_node, second_gauge, 0.0, 0.0);
+}
+
+TEST(Optimize, RefusesEmptyGraphsAndDanglingEdges) {
+  graph::PoseGraph empty;
+  EXPECT_EQ(Optimize(&empty, {}).status().code(), absl::StatusCode::kFailedPrecondition);
+
+  graph::PoseGraph g;
+  graph::Node n;
+  n.id = 1;
+  g.AddNode(n);
+  graph::Edge e;
+  e.id = 1;
+  e.from_id = 1;
+  e.to_id = 2;
+  e.information = Eigen::MatrixXd::Identity(6, 6);
+  g.edges.push_back(e);
+  auto result = Optimize(&g, {});
+  EXPECT_EQ(result.status().code(), absl::StatusCode::kFailedPrecondition);
+  EXPECT_NE(std::string(result.status().message()).find("node 2"), std::string::npos);
+}
+
+// The certified-optimum check on real benchmarks (bench/posegraph runs all of them).
+class CertifiedOptimum : public ::testing::TestWithParam<std::pair<const char*, double>> {};
+
+TEST_P(CertifiedOptimum, ChordalStartReachesSeSyncOptimum) {
+  REQUIRE_SHARED_DATA(data);
+  graph::G2oReadOptions read;
+  read.information_policy = graph::InformationPolicy::kKeep;
+  auto g2o = graph::ReadG2oFile(data + "/posegraph/" + GetParam().first + ".g2o", read);
+  ASSERT_TRUE(g2o.ok()) << g2o.status();
+  graph::SubstituteIsotropicInformation(&g2o->graph);
+  OptimizerOptions options;
+  options.initialization = Initialization::kChordal;
+  auto summary = Optimize(&g2o->graph, options);
+  ASSERT_TRUE(summary.ok()) << summary.status();
+  const double reference = GetParam().second;  // F* from posegraph/REFERENCE.md
+  // 3D: chi2 equals F exactly. 2D: to first order; both reach F* within the stated tolerance.
+  const double tolerance = g2o->graph.planar() ? 1e-4 : 1e-5;
+  EXPECT_LT(std::abs(summary->final_chi2 - reference) / reference, tolerance)
+      << "final chi2 " << summary->final_chi2;
+}
+
+INSTANTIATE_TEST_SUITE_P(Benchmarks, CertifiedOptimum,
+                         ::testing::Values(std::make_pair("intel", 52.3482),
+                                           std::make_pair("CSAIL", 31.7037),
+                                           std::make_pair("kitti_00", 125.694),
+                                           std::make_pair("parking-garage", 1.26252),
+                                           std::make_pair("sphere2500", 1687.006)));
+
+}  // namespace
+}  // namespace tether::solver
