@@ -23,7 +23,7 @@ tether_test(service_test
   LIBS tether_service tether_client)
 tether_test(api_test
   SOURCES api/server_api_test.cc
-  LIBS tether_client tether_graph)
+  LIBS tether_client tether_graph nlohmann_json::nlohmann_json)
 add_dependencies(api_test tether_server tether_cli)
 target_compile_definitions(api_test PRIVATE
   TETHER_SERVER_BINARY="$<TARGET_FILE:tether_server>"

@@ -378,6 +378,10 @@ absl::StatusOr<ImportResult> MapManager::ImportG2o(const std::string& map, const
                                                    const ImportOptions& options) {
   const std::string trajectory = options.trajectory.empty() ? "default" : options.trajectory;
   if (auto s = ValidateTrajectoryName(trajectory); !s.ok()) return s;
+  if (auto s = ValidateMapName(map); !s.ok()) return s;
+  if (!options.create_map) {
+    if (auto found = Find(map); !found.ok()) return found.status();
+  }
   graph::G2oReadOptions read_options;
   read_options.trajectory = trajectory;
   read_options.information_policy = options.repair_information

@@ -1,1 +1,273 @@
+// In-process service tests: a real gRPC server on a loopback port chosen at run time, the
+// service under test, and the client library.
 
+#include "server/service/pose_graph_service.h"
+
+#include <gmock/gmock.h>
+#include <gtest/gtest.h>
+
+#include <grpcpp/grpcpp.h>
+
+#include "client/pose_graph_client.h"
+#include "server/graph/g2o_io.h"
+#include "server/graph/synthetic_graph.h"
+#include "tests/test_util.h"
+
+namespace tether::service {
+namespace {
+
+using ::testing::HasSubstr;
+
+class ServiceTest : public ::testing::Test {
+ protected:
+  void SetUp() override {
+    auto manager = maps::MapManager::Open(dir_.path());
+    ASSERT_TRUE(manager.ok());
+    manager_ = std::move(*manager);
+    ServiceOptions options;
+    options.max_import_bytes = 1 << 20;
+    service_ = std::make_unique<PoseGraphService>(manager_.get(), options);
+    grpc::ServerBuilder builder;
+    int port = 0;
+    builder.AddListeningPort("127.0.0.1:0", grpc::InsecureServerCredentials(), &port);
+    builder.RegisterService(service_.get());
+    server_ = builder.BuildAndStart();
+    ASSERT_NE(port, 0);
+    auto c = client::PoseGraphClient::Connect("127.0.0.1:" + std::to_string(port));
+    ASSERT_TRUE(c.ok()) << c.status();
+    client_ = std::move(*c);
+  }
+  void TearDown() override {
+    server_->Shutdown();
+    manager_->Shutdown();
+  }
+
+  grpc::Status CreateMap(const std::string& name) {
+    grpc::ClientContext ctx;
+    v1::CreateMapRequest req;
+    v1::CreateMapResponse resp;
+    req.set_name(name);
+    return client_->stub().CreateMap(&ctx, req, &resp);
+  }
+  grpc::Status AddTrajectory(const std::string& map, const std::string& name, bool planar) {
+    grpc::ClientContext ctx;
+    v1::AddTrajectoryRequest req;
+    v1::AddTrajectoryResponse resp;
+    req.set_map(map);
+    req.set_name(name);
+    req.set_planar(planar);
+    return client_->stub().AddTrajectory(&ctx, req, &resp);
+  }
+  grpc::Status AddNodes(const v1::AddNodesRequest& req, v1::AddNodesResponse* resp = nullptr) {
+    grpc::ClientContext ctx;
+    v1::AddNodesResponse local;
+    return client_->stub().AddNodes(&ctx, req, resp ? resp : &local);
+  }
+  grpc::Status AddEdges(const v1::AddEdgesRequest& req) {
+    grpc::ClientContext ctx;
+    v1::AddEdgesResponse resp;
+    return client_->stub().AddEdges(&ctx, req, &resp);
+  }
+  grpc::Status Optimize(const std::string& map, v1::OptimizeResponse* resp) {
+    grpc::ClientContext ctx;
+    v1::OptimizeRequest req;
+    req.set_map(map);
+    return client_->stub().Optimize(&ctx, req, resp);
+  }
+
+  static v1::Node MakeNode(uint64_t id, double x) {
+    v1::Node n;
+    n.set_id(id);
+    n.set_trajectory("robot");
+    n.mutable_t_map_node()->set_x(x);
+    n.mutable_t_map_node()->set_qw(1.0);
+    return n;
+  }
+  static v1::Edge MakeEdge(uint64_t id, uint64_t from, uint64_t to) {
+    v1::Edge e;
+    e.set_id(id);
+    e.set_from_id(from);
+    e.set_to_id(to);
+    e.set_kind(v1::EDGE_KIND_ODOMETRY);
+    e.mutable_t_from_to()->set_x(1.0);
+    e.mutable_t_from_to()->set_qw(1.0);
+    for (int r = 0; r < 6; ++r)
+      for (int c = 0; c < 6; ++c) e.mutable_information()->add_values(r == c ? 100.0 : 0.0);
+    return e;
+  }
+
+  testing::TempDir dir_;
+  std::unique_ptr<maps::MapManager> manager_;
+  std::unique_ptr<PoseGraphService> service_;
+  std::unique_ptr<grpc::Server> server_;
+  std::unique_ptr<client::PoseGraphClient> client_;
+};
+
+TEST_F(ServiceTest, WritesOptimiseAndReadBack) {
+  ASSERT_TRUE(CreateMap("m").ok());
+  ASSERT_TRUE(AddTrajectory("m", "robot", false).ok());
+  v1::AddNodesRequest nodes;
+  nodes.set_map("m");
+  for (int i = 0; i < 4; ++i) *nodes.add_nodes() = MakeNode(i, 0.9 * i);
+  v1::AddNodesResponse added;
+  ASSERT_TRUE(AddNodes(nodes, &added).ok());
+  EXPECT_EQ(added.added(), 4u);
+  ASSERT_TRUE(AddNodes(nodes, &added).ok()) << "a retry succeeds";
+  EXPECT_EQ(added.already_present(), 4u);
+  v1::AddEdgesRequest edges;
+  edges.set_map("m");
+  for (int i = 0; i < 3; ++i) *edges.add_edges() = MakeEdge(i, i, i + 1);
+  ASSERT_TRUE(AddEdges(edges).ok());
+
+  v1::OptimizeResponse optimized;
+  ASSERT_TRUE(Optimize("m", &optimized).ok());
+  EXPECT_TRUE(optimized.summary().converged());
+  EXPECT_NEAR(optimized.summary().final_chi2(), 0.0, 1e-12);
+  EXPECT_EQ(optimized.summary().initialization(), v1::INITIALIZATION_CHORDAL);
+
+  uint64_t revision = 0;
+  auto poses = client_->AllPoses("m", "", &revision, /*page_size=*/3);
+  ASSERT_TRUE(poses.ok()) << poses.status();
+  ASSERT_EQ(poses->size(), 4u);
+  EXPECT_EQ(revision, optimized.summary().revision());
+  for (int i = 0; i < 4; ++i) {
+    EXPECT_EQ((*poses)[i].id(), static_cast<uint64_t>(i));
+    EXPECT_NEAR((*poses)[i].t_map_node().x(), 1.0 * i, 1e-9);
+    EXPECT_TRUE((*poses)[i].optimized());
+  }
+}
+
+TEST_F(ServiceTest, BadInputGetsTheRightStatusAndAReason) {
+  ASSERT_TRUE(CreateMap("m").ok());
+  ASSERT_TRUE(AddTrajectory("m", "robot", false).ok());
+  EXPECT_EQ(CreateMap("bad name!").error_code(), grpc::StatusCode::INVALID_ARGUMENT);
+
+  v1::AddNodesRequest nodes;
+  nodes.set_map("m");
+  *nodes.add_nodes() = MakeNode(1, std::nan(""));
+  grpc::Status s = AddNodes(nodes);
+  EXPECT_EQ(s.error_code(), grpc::StatusCode::INVALID_ARGUMENT);
+  EXPECT_THAT(s.error_message(), HasSubstr("not finite"));
+
+  nodes.clear_nodes();
+  *nodes.add_nodes() = MakeNode(1, 0.0);
+  nodes.mutable_nodes(0)->mutable_t_map_node()->set_qw(0.5);
+  s = AddNodes(nodes);
+  EXPECT_EQ(s.error_code(), grpc::StatusCode::INVALID_ARGUMENT);
+  EXPECT_THAT(s.error_message(), HasSubstr("quaternion norm"));
+
+  nodes.clear_nodes();
+  *nodes.add_nodes() = MakeNode(1, 0.0);
+  *nodes.add_nodes() = MakeNode(2, 1.0);
+  ASSERT_TRUE(AddNodes(nodes).ok());
+  nodes.mutable_nodes(1)->mutable_t_map_node()->set_x(2.0);
+  EXPECT_EQ(AddNodes(nodes).error_code(), grpc::StatusCode::ALREADY_EXISTS);
+
+  v1::AddEdgesRequest edges;
+  edges.set_map("m");
+  *edges.add_edges() = MakeEdge(1, 1, 2);
+  edges.mutable_edges(0)->mutable_information()->add_values(1.0);
+  s = AddEdges(edges);
+  EXPECT_EQ(s.error_code(), grpc::StatusCode::INVALID_ARGUMENT);
+  EXPECT_THAT(s.error_message(), HasSubstr("36 values"));
+
+  edges.clear_edges();
+  *edges.add_edges() = MakeEdge(1, 1, 2);
+  edges.mutable_edges(0)->set_kind(v1::EDGE_KIND_UNSPECIFIED);
+  EXPECT_EQ(AddEdges(edges).error_code(), grpc::StatusCode::INVALID_ARGUMENT);
+
+  edges.clear_edges();
+  *edges.add_edges() = MakeEdge(1, 1, 42);
+  s = AddEdges(edges);
+  EXPECT_EQ(s.error_code(), grpc::StatusCode::FAILED_PRECONDITION);
+  EXPECT_THAT(s.error_message(), HasSubstr("node 42 does not exist"));
+
+  edges.clear_edges();
+  *edges.add_edges() = MakeEdge(1, 1, 1);
+  EXPECT_EQ(AddEdges(edges).error_code(), grpc::StatusCode::INVALID_ARGUMENT);
+
+  ASSERT_TRUE(CreateMap("empty").ok());
+  v1::OptimizeResponse optimized;
+  EXPECT_EQ(Optimize("empty", &optimized).error_code(), grpc::StatusCode::FAILED_PRECONDITION);
+  EXPECT_EQ(Optimize("nowhere", &optimized).error_code(), grpc::StatusCode::NOT_FOUND);
+
+  grpc::ClientContext ctx;
+  v1::GetPosesRequest bad_page;
+  bad_page.set_map("m");
+  bad_page.set_page_token("zz");
+  v1::GetPosesResponse page;
+  EXPECT_EQ(client_->stub().GetPoses(&ctx, bad_page, &page).error_code(),
+            grpc::StatusCode::INVALID_ARGUMENT);
+
+  auto info = [&] {
+    grpc::ClientContext c;
+    v1::GetMapRequest req;
+    req.set_name("m");
+    v1::MapInfo m;
+    EXPECT_TRUE(client_->stub().GetMap(&c, req, &m).ok());
+    return m;
+  }();
+  EXPECT_EQ(info.node_count(), 2u);
+  EXPECT_EQ(info.edge_count(), 0u) << "no rejected edge was stored";
+}
+
+TEST_F(ServiceTest, ImportStreamsChunksAndExportRoundTrips) {
+  graph::SyntheticGraphOptions o;
+  o.shape = graph::SyntheticGraphOptions::Shape::kManhattan;
+  o.nodes = 300;
+  const std::string text = graph::WriteG2o(graph::MakeSyntheticGraph(o).graph);
+  v1::ImportOptions options;
+  options.set_map("imp");
+  options.set_create_map(true);
+  options.set_trajectory("walk");
+  auto imported = client_->ImportG2o(options, text, /*chunk_bytes=*/997);
+  ASSERT_TRUE(imported.ok()) << imported.status();
+  EXPECT_EQ(imported->nodes_added(), 300u);
+
+  v1::OptimizeResponse optimized;
+  ASSERT_TRUE(Optimize("imp", &optimized).ok());
+  v1::ExportGraphRequest request;
+  request.set_map("imp");
+  request.set_format(v1::EXPORT_FORMAT_G2O);
+  uint64_t revision = 0;
+  auto exported = client_->Export(request, &revision);
+  ASSERT_TRUE(exported.ok()) << exported.status();
+  EXPECT_EQ(revision, optimized.summary().revision());
+  auto parsed = graph::ReadG2o(*exported, "export");
+  ASSERT_TRUE(parsed.ok()) << parsed.status();
+  EXPECT_EQ(parsed->graph.nodes.size(), 300u);
+  EXPECT_EQ(parsed->graph.edges.size(), static_cast<size_t>(imported->edges()));
+
+  request.set_format(v1::EXPORT_FORMAT_KITTI);
+  auto kitti = client_->Export(request);
+  ASSERT_TRUE(kitti.ok());
+  EXPECT_EQ(std::count(kitti->begin(), kitti->end(), '\n'), 300);
+  request.set_format(v1::EXPORT_FORMAT_UNSPECIFIED);
+  EXPECT_EQ(client_->Export(request).status().code(), absl::StatusCode::kInvalidArgument);
+}
+
+TEST_F(ServiceTest, ImportErrorsNameTheLineAndLimitsHold) {
+  v1::ImportOptions options;
+  options.set_map("imp");
+  options.set_create_map(true);
+  auto bad = client_->ImportG2o(options, "VERTEX_SE2 0 0 0 0\nEDGE_SE2 0 1 1 0\n");
+  ASSERT_FALSE(bad.ok());
+  EXPECT_EQ(bad.status().code(), absl::StatusCode::kInvalidArgument);
+  EXPECT_THAT(std::string(bad.status().message()), HasSubstr("import:2:"));
+
+  const std::string huge((1 << 20) + 10, '#');
+  auto too_big = client_->ImportG2o(options, huge, 1 << 16);
+  EXPECT_EQ(too_big.status().code(), absl::StatusCode::kResourceExhausted);
+
+  grpc::ClientContext ctx;
+  v1::ImportGraphResponse resp;
+  auto writer = client_->stub().ImportGraph(&ctx, &resp);
+  v1::ImportGraphRequest chunk_first;
+  chunk_first.set_chunk("VERTEX_SE2 0 0 0 0\n");
+  writer->Write(chunk_first);
+  writer->WritesDone();
+  EXPECT_EQ(writer->Finish().error_code(), grpc::StatusCode::INVALID_ARGUMENT);
+}
+
+}  // namespace
+}  // namespace tether::service
