@@ -7,6 +7,7 @@
 #include "client/commands.h"
 #include "server/graph/g2o_io.h"
 #include "server/graph/synthetic_graph.h"
+#include "server/graph/trajectory_error.h"
 #include "server/solver/optimizer.h"
 
 namespace tether::cli {
@@ -119,9 +120,51 @@ int RunGenerate(const GenerateArgs& args) {
   return 0;
 }
 
+struct CompareArgs {
+  std::string estimate;
+  std::string truth;
+  std::string json;
+};
+
+int RunCompare(const CompareArgs& args) {
+  graph::G2oReadOptions keep;
+  keep.information_policy = graph::InformationPolicy::kKeep;  // only the poses matter here
+  auto estimate = graph::ReadG2oFile(args.estimate, keep);
+  if (!estimate.ok()) return Fail(std::string(estimate.status().message()));
+  auto truth = graph::ReadG2oFile(args.truth, keep);
+  if (!truth.ok()) return Fail(std::string(truth.status().message()));
+  auto error = graph::CompareToTruth(estimate->graph, truth->graph);
+  if (!error.ok()) return Fail(std::string(error.status().message()));
+  std::printf(
+      "%zu nodes matched (%zu unmatched): translation RMSE %.4f m, max %.4f m; rotation RMSE "
+      "%.4f deg, max %.4f deg\n",
+      error->matched, error->unmatched, error->rmse_translation_m, error->max_translation_m,
+      error->rmse_rotation_deg, error->max_rotation_deg);
+  if (!args.json.empty()) {
+    const nlohmann::json j = {{"matched", error->matched},
+                              {"unmatched", error->unmatched},
+                              {"rmse_translation_m", error->rmse_translation_m},
+                              {"max_translation_m", error->max_translation_m},
+                              {"rmse_rotation_deg", error->rmse_rotation_deg},
+                              {"max_rotation_deg", error->max_rotation_deg}};
+    if (auto s = graph::WriteTextFile(args.json, j.dump(2) + "\n"); !s.ok()) {
+      return Fail(std::string(s.message()));
+    }
+  }
+  return 0;
+}
+
 }  // namespace
 
 void AddEmbeddedCommands(CLI::App* app, Action* action) {
+  auto cmp = std::make_shared<CompareArgs>();
+  CLI::App* compare = app->add_subcommand(
+      "compare", "pose errors of a g2o estimate against a g2o ground truth (same node ids)");
+  compare->add_option("estimate", cmp->estimate)->required();
+  compare->add_option("truth", cmp->truth)->required();
+  compare->add_option("--json", cmp->json, "also write the figures as JSON");
+  compare->callback([cmp, action] { *action = [cmp] { return RunCompare(*cmp); }; });
+
   auto gen = std::make_shared<GenerateArgs>();
   CLI::App* generate = app->add_subcommand(
       "generate-graph", "write a seeded synthetic pose graph (and its ground truth) as g2o");

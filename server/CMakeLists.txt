@@ -3,7 +3,8 @@ add_library(tether_graph STATIC
   graph/pose_graph.cc
   graph/information.cc
   graph/g2o_io.cc
-  graph/synthetic_graph.cc)
+  graph/synthetic_graph.cc
+  graph/trajectory_error.cc)
 target_link_libraries(tether_graph PUBLIC tether_common absl::status absl::statusor absl::strings
                                           absl::str_format)
 tether_target_warnings(tether_graph)

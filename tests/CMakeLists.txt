@@ -11,6 +11,7 @@ endfunction()
 
 tether_test(graph_test
   SOURCES unit/g2o_io_test.cc unit/information_test.cc unit/geometry_test.cc
+          unit/trajectory_error_test.cc
   LIBS tether_graph)
 tether_test(solver_test
   SOURCES unit/factors_test.cc unit/initialization_test.cc unit/optimizer_test.cc
