@@ -9,7 +9,7 @@
 // Times are wall-clock seconds of this process; "total_seconds" covers parse, init and solve.
 //
 // Usage: posegraph [--data DIR] [--only NAME] [--objective isotropic|file|both]
-//                  [--init chordal|odometry|file] [--threads N]
+//                  [--init chordal|odometry|file] [--threads N] [--function-tolerance T]
 
 #include <algorithm>
 #include <chrono>
@@ -78,6 +78,7 @@ int main(int argc, char** argv) {
   std::string data_dir = "../shared/data/posegraph";
   std::string only, objective = "both", init = "chordal";
   int threads = 2;
+  double function_tolerance = solver::OptimizerOptions().function_tolerance;
   for (int i = 1; i < argc; ++i) {
     const std::string arg = argv[i];
     const auto value = [&]() -> std::string {
@@ -92,6 +93,7 @@ int main(int argc, char** argv) {
     else if (arg == "--objective") objective = value();
     else if (arg == "--init") init = value();
     else if (arg == "--threads") threads = std::stoi(value());
+    else if (arg == "--function-tolerance") function_tolerance = std::stod(value());
     else {
       std::fprintf(stderr, "posegraph: unknown argument %s\n", arg.c_str());
       return 2;
@@ -111,6 +113,7 @@ int main(int argc, char** argv) {
   std::sort(files.begin(), files.end());
   solver::OptimizerOptions options;
   options.num_threads = threads;
+  options.function_tolerance = function_tolerance;
   options.keep_solver_report = std::getenv("TETHER_BENCH_SOLVER_REPORT") != nullptr;
   options.initialization = init == "odometry" ? solver::Initialization::kOdometry
                            : init == "file"   ? solver::Initialization::kNone

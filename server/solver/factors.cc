@@ -54,24 +54,158 @@ struct Se3BetweenFunctor {
   EIGEN_MAKE_ALIGNED_OPERATOR_NEW
 };
 
-struct Se3PriorFunctor {
-  Se3PriorFunctor(const Pose3& T_map_node, const Eigen::Matrix<double, 6, 6>& sqrt_information)
-      : q_z_inv(T_map_node.rotation.conjugate()),
-        t_z(T_map_node.translation),
-        sqrt_information(sqrt_information) {}
+Eigen::Matrix3d Skew(const Eigen::Vector3d& v) {
+  Eigen::Matrix3d S;
+  S << 0, -v.z(), v.y(), v.z(), 0, -v.x(), -v.y(), v.x(), 0;
+  return S;
+}
 
-  template <typename T>
-  bool operator()(const T* x, T* residual) const {
-    const Eigen::Map<const Vector3T<T>> t(x);
-    const Eigen::Map<const QuaternionT<T>> q(x + 3);
-    WhitenedSe3Error(q_z_inv, t_z, sqrt_information, QuaternionT<T>(q), Vector3T<T>(t), residual);
+// Quaternion exponential of a rotation vector: (cos(|phi|/2), sin(|phi|/2) phi / |phi|).
+Eigen::Quaterniond QuaternionExp(const Eigen::Vector3d& phi) {
+  const double angle = phi.norm();
+  if (angle < 1e-10) return Eigen::Quaterniond(1.0, 0.5 * phi.x(), 0.5 * phi.y(), 0.5 * phi.z()).normalized();
+  const Eigen::Vector3d axis = phi / angle;
+  return Eigen::Quaterniond(Eigen::AngleAxisd(angle, axis));
+}
+
+class Se3TangentManifold final : public ceres::Manifold {
+ public:
+  int AmbientSize() const override { return 7; }
+  int TangentSize() const override { return 6; }
+  bool Plus(const double* x, const double* delta, double* x_plus_delta) const override {
+    Eigen::Map<const Eigen::Vector3d> t(x), dt(delta), dphi(delta + 3);
+    Eigen::Map<const Eigen::Quaterniond> q(x + 3);
+    Eigen::Map<Eigen::Vector3d> t_out(x_plus_delta);
+    Eigen::Map<Eigen::Quaterniond> q_out(x_plus_delta + 3);
+    t_out = t + dt;
+    q_out = (q * QuaternionExp(dphi)).normalized();
+    return true;
+  }
+  bool PlusJacobian(const double*, double* jacobian) const override {
+    Eigen::Map<Eigen::Matrix<double, 7, 6, Eigen::RowMajor>> J(jacobian);
+    J.setZero();
+    J.topRows<6>().setIdentity();
+    return true;
+  }
+  bool Minus(const double* y, const double* x, double* y_minus_x) const override {
+    Eigen::Map<const Eigen::Vector3d> ty(y), tx(x);
+    Eigen::Map<const Eigen::Quaterniond> qy(y + 3), qx(x + 3);
+    Eigen::Map<Eigen::Vector3d> dt(y_minus_x), dphi(y_minus_x + 3);
+    dt = ty - tx;
+    Eigen::AngleAxisd aa(qx.conjugate() * qy);
+    double angle = aa.angle();
+    if (angle > M_PI) angle -= 2.0 * M_PI;
+    dphi = angle * aa.axis();
+    return true;
+  }
+  bool MinusJacobian(const double*, double* jacobian) const override {
+    Eigen::Map<Eigen::Matrix<double, 6, 7, Eigen::RowMajor>> J(jacobian);
+    J.setZero();
+    J.leftCols<6>().setIdentity();
+    return true;
+  }
+};
+
+// EDGE_SE3:QUAT with analytic Jacobians. With E = T_a^-1 T_b and delta = Z^-1 E:
+//   t_delta = R_z^T (R_a^T (t_b - t_a) - t_z),  q_delta = q_z^* q_a^* q_b.
+// Perturbations t <- t + dt, q <- q Exp(phi) (so R <- R Exp([phi]x)) give
+//   d t_delta / d dt_a  = -R_z^T R_a^T        d t_delta / d dt_b = R_z^T R_a^T
+//   d t_delta / d phi_a = R_z^T [t_E]x         d t_delta / d phi_b = 0
+// and, writing v = vec(q_delta), w = q_delta.w (q Exp(phi) = q (1, phi/2) to first order):
+//   d v / d phi_b = 1/2 (w I + [v]x)
+//   d v / d phi_a = -1/2 (w I - [v]x) R_z^T   (q_z^* Exp(-phi/2) = Exp(-R_z^T phi/2) q_z^*)
+// e's rotation part is sign(w) v.
+class Se3BetweenCost final : public ceres::SizedCostFunction<6, 7, 7> {
+ public:
+  Se3BetweenCost(const Pose3& T_a_b, const Eigen::Matrix<double, 6, 6>& sqrt_information)
+      : q_z_inv_(T_a_b.rotation.conjugate()),
+        R_z_T_(T_a_b.rotation.conjugate().toRotationMatrix()),
+        t_z_(T_a_b.translation),
+        S_(sqrt_information) {}
+
+  bool Evaluate(double const* const* parameters, double* residuals,
+                double** jacobians) const override {
+    Eigen::Map<const Eigen::Vector3d> t_a(parameters[0]), t_b(parameters[1]);
+    Eigen::Map<const Eigen::Quaterniond> q_a(parameters[0] + 3), q_b(parameters[1] + 3);
+    const Eigen::Matrix3d R_a_T = q_a.conjugate().toRotationMatrix();
+    const Eigen::Vector3d t_E = R_a_T * (t_b - t_a);
+    const Eigen::Quaterniond q_delta = q_z_inv_ * (q_a.conjugate() * q_b);
+    const double sign = q_delta.w() < 0.0 ? -1.0 : 1.0;
+    Vector6d e;
+    e.head<3>() = R_z_T_ * (t_E - t_z_);
+    e.tail<3>() = sign * q_delta.vec();
+    Eigen::Map<Vector6d> r(residuals);
+    r = S_ * e;
+    if (!jacobians) return true;
+    const Eigen::Matrix3d Rz_Ra = R_z_T_ * R_a_T;
+    const Eigen::Vector3d v = q_delta.vec();
+    const double w = q_delta.w();
+    if (jacobians[0]) {
+      Eigen::Map<Eigen::Matrix<double, 6, 7, Eigen::RowMajor>> J(jacobians[0]);
+      Matrix6d De = Matrix6d::Zero();
+      De.topLeftCorner<3, 3>() = -Rz_Ra;
+      De.topRightCorner<3, 3>() = R_z_T_ * Skew(t_E);
+      De.bottomRightCorner<3, 3>() =
+          (-0.5 * sign) * (w * Eigen::Matrix3d::Identity() - Skew(v)) * R_z_T_;
+      J.leftCols<6>() = S_ * De;
+      J.col(6).setZero();
+    }
+    if (jacobians[1]) {
+      Eigen::Map<Eigen::Matrix<double, 6, 7, Eigen::RowMajor>> J(jacobians[1]);
+      Matrix6d De = Matrix6d::Zero();
+      De.topLeftCorner<3, 3>() = Rz_Ra;
+      De.bottomRightCorner<3, 3>() = (0.5 * sign) * (w * Eigen::Matrix3d::Identity() + Skew(v));
+      J.leftCols<6>() = S_ * De;
+      J.col(6).setZero();
+    }
     return true;
   }
 
-  Eigen::Quaterniond q_z_inv;
-  Eigen::Vector3d t_z;
-  Eigen::Matrix<double, 6, 6> sqrt_information;
-  EIGEN_MAKE_ALIGNED_OPERATOR_NEW
+ private:
+  Eigen::Quaterniond q_z_inv_;
+  Eigen::Matrix3d R_z_T_;
+  Eigen::Vector3d t_z_;
+  Matrix6d S_;
+};
+
+// Prior: delta = Z^-1 X, t_delta = R_z^T (t - t_z), q_delta = q_z^* q;
+//   d t_delta / d dt = R_z^T,  d v / d phi = 1/2 (w I + [v]x).
+class Se3PriorCost final : public ceres::SizedCostFunction<6, 7> {
+ public:
+  Se3PriorCost(const Pose3& T_map_node, const Eigen::Matrix<double, 6, 6>& sqrt_information)
+      : q_z_inv_(T_map_node.rotation.conjugate()),
+        R_z_T_(T_map_node.rotation.conjugate().toRotationMatrix()),
+        t_z_(T_map_node.translation),
+        S_(sqrt_information) {}
+
+  bool Evaluate(double const* const* parameters, double* residuals,
+                double** jacobians) const override {
+    Eigen::Map<const Eigen::Vector3d> t(parameters[0]);
+    Eigen::Map<const Eigen::Quaterniond> q(parameters[0] + 3);
+    const Eigen::Quaterniond q_delta = q_z_inv_ * q;
+    const double sign = q_delta.w() < 0.0 ? -1.0 : 1.0;
+    Vector6d e;
+    e.head<3>() = R_z_T_ * (t - t_z_);
+    e.tail<3>() = sign * q_delta.vec();
+    Eigen::Map<Vector6d> r(residuals);
+    r = S_ * e;
+    if (jacobians && jacobians[0]) {
+      Eigen::Map<Eigen::Matrix<double, 6, 7, Eigen::RowMajor>> J(jacobians[0]);
+      Matrix6d De = Matrix6d::Zero();
+      De.topLeftCorner<3, 3>() = R_z_T_;
+      De.bottomRightCorner<3, 3>() =
+          (0.5 * sign) * (q_delta.w() * Eigen::Matrix3d::Identity() + Skew(q_delta.vec()));
+      J.leftCols<6>() = S_ * De;
+      J.col(6).setZero();
+    }
+    return true;
+  }
+
+ private:
+  Eigen::Quaterniond q_z_inv_;
+  Eigen::Matrix3d R_z_T_;
+  Eigen::Vector3d t_z_;
+  Matrix6d S_;
 };
 
 Eigen::Matrix2d Rot2(double yaw) {
@@ -170,18 +304,20 @@ Eigen::MatrixXd SqrtInformation(const Eigen::MatrixXd& information) {
   return llt.matrixU();  // U = L^T, U^T U = information
 }
 
-ceres::Manifold* NewSe3Manifold() {
-  return new ceres::ProductManifold<ceres::EuclideanManifold<3>, ceres::EigenQuaternionManifold>();
-}
+ceres::Manifold* NewSe3TangentManifold() { return new Se3TangentManifold(); }
 
 ceres::CostFunction* NewSe3BetweenCost(const Pose3& T_a_b, const Eigen::MatrixXd& information) {
+  return new Se3BetweenCost(T_a_b, SqrtInformation(information));
+}
+
+ceres::CostFunction* NewSe3BetweenCostAutoDiff(const Pose3& T_a_b,
+                                               const Eigen::MatrixXd& information) {
   return new ceres::AutoDiffCostFunction<Se3BetweenFunctor, 6, kSe3BlockSize, kSe3BlockSize>(
       new Se3BetweenFunctor(T_a_b, SqrtInformation(information)));
 }
 
 ceres::CostFunction* NewSe3PriorCost(const Pose3& T_map_node, const Eigen::MatrixXd& information) {
-  return new ceres::AutoDiffCostFunction<Se3PriorFunctor, 6, kSe3BlockSize>(
-      new Se3PriorFunctor(T_map_node, SqrtInformation(information)));
+  return new Se3PriorCost(T_map_node, SqrtInformation(information));
 }
 
 ceres::CostFunction* NewSe2BetweenCost(const Eigen::Vector3d& z,

@@ -117,7 +117,7 @@ absl::StatusOr<OptimizeSummary> Optimize(PoseGraph* graph, const OptimizerOption
     if (graph->nodes[i].planar) {
       problem.AddParameterBlock(blocks[i].data(), kSe2BlockSize);
     } else {
-      if (!se3_manifold) se3_manifold = NewSe3Manifold();
+      if (!se3_manifold) se3_manifold = NewSe3TangentManifold();
       problem.AddParameterBlock(blocks[i].data(), kSe3BlockSize, se3_manifold);
     }
   }

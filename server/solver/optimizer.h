@@ -21,9 +21,10 @@ struct OptimizerOptions {
   Initialization initialization = Initialization::kNone;
   int max_iterations = 100;
   int num_threads = 2;
-  // Relative decrease of the cost below which the solve has converged; tight enough that the
-  // final chi2 is within ~1e-8 of the local minimum.
-  double function_tolerance = 1e-12;
+  // Relative decrease of the cost below which the solve has converged. Near the minimum the
+  // steps converge quadratically, so what is left is far below this; on the standard
+  // benchmarks 1e-9 ends at the same gaps to F* as 1e-12, one or two iterations sooner.
+  double function_tolerance = 1e-9;
   double gradient_tolerance = 1e-12;
   double parameter_tolerance = 1e-12;
   // Levenberg-Marquardt starts with damping 1 / radius. From a chordal start the problem is

@@ -67,19 +67,80 @@ TEST(Se3BetweenCost, ZeroAtTruthAndChi2MatchesG2oError) {
   }
 }
 
-TEST(Se3BetweenCost, JacobianMatchesNumeric) {
+// Central differences of the residual along each tangent direction of the SE(3) manifold.
+Eigen::MatrixXd NumericTangentJacobian(const ceres::CostFunction& cost,
+                                       std::vector<double*> params, size_t which) {
+  std::unique_ptr<ceres::Manifold> manifold(NewSe3TangentManifold());
+  Eigen::MatrixXd J(cost.num_residuals(), 6);
+  const double h = 1e-6;
+  const std::array<double, 7> saved = [&] {
+    std::array<double, 7> x;
+    std::copy(params[which], params[which] + 7, x.begin());
+    return x;
+  }();
+  for (int k = 0; k < 6; ++k) {
+    double delta[6] = {0, 0, 0, 0, 0, 0};
+    std::array<double, 7> moved;
+    delta[k] = h;
+    manifold->Plus(saved.data(), delta, moved.data());
+    std::copy(moved.begin(), moved.end(), params[which]);
+    const Eigen::VectorXd plus = Evaluate(cost, params);
+    delta[k] = -h;
+    manifold->Plus(saved.data(), delta, moved.data());
+    std::copy(moved.begin(), moved.end(), params[which]);
+    const Eigen::VectorXd minus = Evaluate(cost, params);
+    J.col(k) = (plus - minus) / (2 * h);
+  }
+  std::copy(saved.begin(), saved.end(), params[which]);
+  return J;
+}
+
+TEST(Se3BetweenCost, AnalyticTangentJacobianMatchesNumeric) {
   std::mt19937 rng(11);
-  for (int trial = 0; trial < 10; ++trial) {
-    const Pose3 a = RandomPose(&rng), b = RandomPose(&rng), z = RandomPose(&rng);
+  for (int trial = 0; trial < 20; ++trial) {
+    const Pose3 a = RandomPose(&rng), b = RandomPose(&rng);
+    // Measurements near and far from the estimate, both signs of q_delta.w.
+    const Pose3 z = trial % 2 ? RandomPose(&rng) : a.Inverse() * b * RandomPose(&rng);
     std::unique_ptr<ceres::CostFunction> cost(NewSe3BetweenCost(z, RandomInformation(6, &rng)));
     auto a_block = Block(a), b_block = Block(b);
     Eigen::Matrix<double, 6, 7, Eigen::RowMajor> Ja, Jb;
     Evaluate(*cost, {a_block.data(), b_block.data()}, {Ja.data(), Jb.data()});
-    const Eigen::MatrixXd Na = NumericJacobian(*cost, {a_block.data(), b_block.data()}, 0, 7);
-    const Eigen::MatrixXd Nb = NumericJacobian(*cost, {a_block.data(), b_block.data()}, 1, 7);
-    EXPECT_LT((Ja - Na).norm(), 1e-5 * (1 + Na.norm()));
-    EXPECT_LT((Jb - Nb).norm(), 1e-5 * (1 + Nb.norm()));
+    const Eigen::MatrixXd Na = NumericTangentJacobian(*cost, {a_block.data(), b_block.data()}, 0);
+    const Eigen::MatrixXd Nb = NumericTangentJacobian(*cost, {a_block.data(), b_block.data()}, 1);
+    EXPECT_LT((Ja.leftCols<6>() - Na).norm(), 1e-5 * (1 + Na.norm())) << "trial " << trial;
+    EXPECT_LT((Jb.leftCols<6>() - Nb).norm(), 1e-5 * (1 + Nb.norm())) << "trial " << trial;
+    EXPECT_EQ(Ja.col(6).norm(), 0.0);
   }
+}
+
+TEST(Se3BetweenCost, AnalyticAndAutoDiffResidualsAgreeAndAutoDiffMatchesNumeric) {
+  std::mt19937 rng(13);
+  for (int trial = 0; trial < 10; ++trial) {
+    const Pose3 a = RandomPose(&rng), b = RandomPose(&rng), z = RandomPose(&rng);
+    const Eigen::MatrixXd info = RandomInformation(6, &rng);
+    std::unique_ptr<ceres::CostFunction> analytic(NewSe3BetweenCost(z, info));
+    std::unique_ptr<ceres::CostFunction> autodiff(NewSe3BetweenCostAutoDiff(z, info));
+    auto a_block = Block(a), b_block = Block(b);
+    const Eigen::VectorXd ra = Evaluate(*analytic, {a_block.data(), b_block.data()});
+    const Eigen::VectorXd rd = Evaluate(*autodiff, {a_block.data(), b_block.data()});
+    EXPECT_LT((ra - rd).norm(), 1e-12 * (1 + ra.norm()));
+    Eigen::Matrix<double, 6, 7, Eigen::RowMajor> Ja, Jb;
+    Evaluate(*autodiff, {a_block.data(), b_block.data()}, {Ja.data(), Jb.data()});
+    const Eigen::MatrixXd Na = NumericJacobian(*autodiff, {a_block.data(), b_block.data()}, 0, 7);
+    EXPECT_LT((Ja - Na).norm(), 1e-5 * (1 + Na.norm()));
+  }
+}
+
+TEST(Se3TangentManifold, PlusThenMinusIsIdentity) {
+  std::mt19937 rng(17);
+  std::unique_ptr<ceres::Manifold> manifold(NewSe3TangentManifold());
+  auto x = Block(RandomPose(&rng));
+  const double delta[6] = {0.1, -0.2, 0.3, 0.4, -0.5, 0.6};
+  std::array<double, 7> y;
+  double back[6];
+  ASSERT_TRUE(manifold->Plus(x.data(), delta, y.data()));
+  ASSERT_TRUE(manifold->Minus(y.data(), x.data(), back));
+  for (int k = 0; k < 6; ++k) EXPECT_NEAR(back[k], delta[k], 1e-12);
 }
 
 TEST(Se2BetweenCost, ZeroAtTruthChi2AndAnalyticJacobian) {
@@ -112,6 +173,11 @@ TEST(PriorCosts, ZeroAtTruth) {
   auto block = Block(T);
   std::unique_ptr<ceres::CostFunction> se3(NewSe3PriorCost(T, RandomInformation(6, &rng)));
   EXPECT_LT(Evaluate(*se3, {block.data()}).norm(), 1e-12);
+  auto off = Block(RandomPose(&rng));
+  Eigen::Matrix<double, 6, 7, Eigen::RowMajor> J3;
+  Evaluate(*se3, {off.data()}, {J3.data()});
+  const Eigen::MatrixXd N3 = NumericTangentJacobian(*se3, {off.data()}, 0);
+  EXPECT_LT((J3.leftCols<6>() - N3).norm(), 1e-5 * (1 + N3.norm()));
   std::array<double, 3> xyt{1.0, -2.0, 0.3};
   std::unique_ptr<ceres::CostFunction> se2(
       NewSe2PriorCost(Eigen::Vector3d(1.0, -2.0, 0.3), RandomInformation(3, &rng)));
