@@ -235,9 +235,31 @@ class Parser {
   std::set<std::pair<uint64_t, uint64_t>> seen_pairs_;
 };
 
+// Appends " value" in the shortest form that reads back to the same double.
+void AppendNumber(std::string* out, double value) {
+  char buffer[32];
+  buffer[0] = ' ';
+  const auto result = std::to_chars(buffer + 1, buffer + sizeof buffer, value);
+  out->append(buffer, result.ptr);
+}
+void AppendNumber(std::string* out, uint64_t value) {
+  char buffer[24];
+  buffer[0] = ' ';
+  const auto result = std::to_chars(buffer + 1, buffer + sizeof buffer, value);
+  out->append(buffer, result.ptr);
+}
+void AppendPose(std::string* out, const Pose3& T) {
+  for (int i = 0; i < 3; ++i) AppendNumber(out, T.translation[i]);
+  for (int i = 0; i < 4; ++i) AppendNumber(out, T.rotation.coeffs()[i]);  // x, y, z, w
+}
+void AppendPlanar(std::string* out, const Pose3& T) {
+  const Eigen::Vector3d xyt = PlanarFromPose(T);
+  for (int i = 0; i < 3; ++i) AppendNumber(out, xyt[i]);
+}
+
 void AppendUpperTriangle(std::string* out, const Eigen::MatrixXd& m) {
   for (int r = 0; r < m.rows(); ++r)
-    for (int c = r; c < m.cols(); ++c) absl::StrAppendFormat(out, " %.17g", m(r, c));
+    for (int c = r; c < m.cols(); ++c) AppendNumber(out, m(r, c));
 }
 
 }  // namespace
@@ -287,29 +309,17 @@ std::string WriteG2o(const PoseGraph& graph) {
   std::string out;
   out.reserve(graph.nodes.size() * 80 + graph.edges.size() * 200);
   for (const Node& n : graph.nodes) {
-    if (n.planar) {
-      const Eigen::Vector3d xyt = PlanarFromPose(n.T_map_node);
-      absl::StrAppendFormat(&out, "VERTEX_SE2 %d %.17g %.17g %.17g\n", n.id, xyt[0], xyt[1],
-                            xyt[2]);
-    } else {
-      const auto& t = n.T_map_node.translation;
-      const auto& q = n.T_map_node.rotation;
-      absl::StrAppendFormat(&out, "VERTEX_SE3:QUAT %d %.17g %.17g %.17g %.17g %.17g %.17g %.17g\n",
-                            n.id, t.x(), t.y(), t.z(), q.x(), q.y(), q.z(), q.w());
-    }
+    out += n.planar ? "VERTEX_SE2" : "VERTEX_SE3:QUAT";
+    AppendNumber(&out, n.id);
+    n.planar ? AppendPlanar(&out, n.T_map_node) : AppendPose(&out, n.T_map_node);
+    out += '\n';
   }
   for (const Edge& e : graph.edges) {
     if (e.kind == EdgeKind::kPrior) continue;  // g2o has no unary edge in these record types
-    if (e.planar) {
-      const Eigen::Vector3d xyt = PlanarFromPose(e.T_from_to);
-      absl::StrAppendFormat(&out, "EDGE_SE2 %d %d %.17g %.17g %.17g", e.from_id, e.to_id, xyt[0],
-                            xyt[1], xyt[2]);
-    } else {
-      const auto& t = e.T_from_to.translation;
-      const auto& q = e.T_from_to.rotation;
-      absl::StrAppendFormat(&out, "EDGE_SE3:QUAT %d %d %.17g %.17g %.17g %.17g %.17g %.17g %.17g",
-                            e.from_id, e.to_id, t.x(), t.y(), t.z(), q.x(), q.y(), q.z(), q.w());
-    }
+    out += e.planar ? "EDGE_SE2" : "EDGE_SE3:QUAT";
+    AppendNumber(&out, e.from_id);
+    AppendNumber(&out, e.to_id);
+    e.planar ? AppendPlanar(&out, e.T_from_to) : AppendPose(&out, e.T_from_to);
     AppendUpperTriangle(&out, e.information);
     out += '\n';
   }
@@ -319,11 +329,12 @@ std::string WriteG2o(const PoseGraph& graph) {
 std::string WriteTum(const std::vector<Node>& nodes) {
   std::string out;
   for (const Node& n : nodes) {
-    const auto& t = n.T_map_node.translation;
-    const auto& q = n.T_map_node.rotation;
-    absl::StrAppendFormat(&out, "%.9f %.17g %.17g %.17g %.17g %.17g %.17g %.17g\n",
-                          static_cast<double>(n.stamp_ns) * 1e-9, t.x(), t.y(), t.z(), q.x(),
-                          q.y(), q.z(), q.w());
+    // Stamps in seconds with nanosecond digits, exactly: integer part, then 9 digits.
+    const int64_t s = n.stamp_ns / 1'000'000'000, ns = n.stamp_ns % 1'000'000'000;
+    absl::StrAppendFormat(&out, "%s%d.%09d", n.stamp_ns < 0 && s == 0 ? "-" : "", s,
+                          ns < 0 ? -ns : ns);
+    AppendPose(&out, n.T_map_node);
+    out += '\n';
   }
   return out;
 }
@@ -333,10 +344,12 @@ std::string WriteKitti(const std::vector<Node>& nodes) {
   for (const Node& n : nodes) {
     const Eigen::Matrix3d R = n.T_map_node.rotation.toRotationMatrix();
     const auto& t = n.T_map_node.translation;
+    std::string line;
     for (int r = 0; r < 3; ++r) {
-      absl::StrAppendFormat(&out, "%s%.17g %.17g %.17g %.17g", r ? " " : "", R(r, 0), R(r, 1),
-                            R(r, 2), t[r]);
+      for (int c = 0; c < 3; ++c) AppendNumber(&line, R(r, c));
+      AppendNumber(&line, t[r]);
     }
+    out.append(line, 1, std::string::npos);  // drop the leading space
     out += '\n';
   }
   return out;
