@@ -17,21 +17,24 @@ using graph::Edge;
 using graph::EdgeKind;
 using graph::PoseGraph;
 
+// Blocks are at most 3x3: fixed-capacity storage keeps the per-edge algebra off the heap.
+using Block = Eigen::Matrix<double, Eigen::Dynamic, Eigen::Dynamic, 0, 3, 3>;
+
 // One term w ||X_j - M X_i - C||_F^2 of a linear synchronisation problem. Index -1 names the map
 // frame, whose value is known.
 struct SyncTerm {
   int i;
   int j;
-  Eigen::MatrixXd M;  // d x d
-  Eigen::MatrixXd C;  // d x c
+  Block M;  // d x d
+  Block C;  // d x c
   double w;
 };
 
 // Minimises sum_k w_k ||X_j - M_k X_i - C_k||_F^2 over the unknown X (each d x c). `known` nodes
 // and the map frame (value map_value) stay fixed. Normal equations, sparse LDL^T with AMD.
 absl::Status SolveLinearSync(int d, int c, const std::vector<bool>& known,
-                             const Eigen::MatrixXd& map_value, const std::vector<SyncTerm>& terms,
-                             std::vector<Eigen::MatrixXd>* X) {
+                             const Block& map_value, const std::vector<SyncTerm>& terms,
+                             std::vector<Block>* X) {
   const int n = static_cast<int>(known.size());
   std::vector<int> free_index(n, -1);
   int num_free = 0;
@@ -42,16 +45,16 @@ absl::Status SolveLinearSync(int d, int c, const std::vector<bool>& known,
   std::vector<Eigen::Triplet<double>> triplets;
   triplets.reserve(terms.size() * 4 * d * d);
   Eigen::MatrixXd G = Eigen::MatrixXd::Zero(num_free * d, c);
-  const auto add_block = [&](int row_var, int col_var, const Eigen::MatrixXd& block) {
+  const auto add_block = [&](int row_var, int col_var, const Block& block) {
     for (int r = 0; r < d; ++r)
       for (int k = 0; k < d; ++k)
         if (block(r, k) != 0.0) triplets.emplace_back(row_var * d + r, col_var * d + k, block(r, k));
   };
-  const auto value_of = [&](int node) -> const Eigen::MatrixXd& {
+  const auto value_of = [&](int node) -> const Block& {
     if (node < 0) return map_value;
     return (*X)[node];
   };
-  const Eigen::MatrixXd I = Eigen::MatrixXd::Identity(d, d);
+  const Block I = Block::Identity(d, d);
   for (const SyncTerm& t : terms) {
     const int fi = t.i < 0 ? -1 : free_index[t.i];
     const int fj = t.j < 0 ? -1 : free_index[t.j];
@@ -126,7 +129,7 @@ absl::Status ChordalForDimension(PoseGraph* graph, const Gauge& gauge, bool plan
   const int cr = planar ? 1 : 3;
   const int ct = planar ? 2 : 3;
 
-  std::vector<Eigen::MatrixXd> rot(n), trans(n);
+  std::vector<Block> rot(n), trans(n);
   for (int i = 0; i < n; ++i) {
     const Pose3& T = graph->nodes[i].T_map_node;
     if (planar) {
@@ -158,13 +161,12 @@ absl::Status ChordalForDimension(PoseGraph* graph, const Gauge& gauge, bool plan
     } else {
       t.M = e.T_from_to.rotation.toRotationMatrix().transpose();
     }
-    t.C = Eigen::MatrixXd::Zero(dr, cr);
+    t.C = Block::Zero(dr, cr);
     t.w = kappa;
     terms.push_back(std::move(t));
     taus.push_back(tau);
   }
-  const Eigen::MatrixXd map_rotation =
-      planar ? Eigen::MatrixXd(Eigen::Vector2d(1.0, 0.0)) : Eigen::MatrixXd::Identity(3, 3);
+  const Block map_rotation = planar ? Block(Eigen::Vector2d(1.0, 0.0)) : Block::Identity(3, 3);
   if (auto s = SolveLinearSync(dr, cr, known, map_rotation, terms, &rot); !s.ok()) return s;
 
   std::vector<Eigen::Matrix3d> R(n);
@@ -185,12 +187,12 @@ absl::Status ChordalForDimension(PoseGraph* graph, const Gauge& gauge, bool plan
     SyncTerm& t = terms[k];
     const Eigen::Matrix3d R_i = t.i < 0 ? Eigen::Matrix3d::Identity() : R[t.i];
     const Eigen::Vector3d rotated = R_i * e.T_from_to.translation;
-    t.M = Eigen::MatrixXd::Identity(1, 1);
+    t.M = Block::Identity(1, 1);
     t.C = rotated.head(ct).transpose();
     t.w = taus[k];
     ++k;
   }
-  if (auto s = SolveLinearSync(1, ct, known, Eigen::MatrixXd::Zero(1, ct), terms, &trans);
+  if (auto s = SolveLinearSync(1, ct, known, Block::Zero(1, ct), terms, &trans);
       !s.ok()) {
     return s;
   }
