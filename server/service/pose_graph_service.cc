@@ -180,7 +180,9 @@ grpc::ServerUnaryReactor* PoseGraphService::ListMaps(grpc::CallbackServerContext
 grpc::ServerUnaryReactor* PoseGraphService::DeleteMap(grpc::CallbackServerContext* context,
                                                       const v1::DeleteMapRequest* request,
                                                       v1::DeleteMapResponse*) {
-  return Finish(context, manager_->DeleteMap(request->name()));
+  absl::Status deleted = manager_->DeleteMap(request->name());
+  if (absl::IsNotFound(deleted) && request->allow_missing()) deleted = absl::OkStatus();
+  return Finish(context, deleted);
 }
 
 grpc::ServerUnaryReactor* PoseGraphService::AddTrajectory(

@@ -246,6 +246,25 @@ TEST_F(ServiceTest, ImportStreamsChunksAndExportRoundTrips) {
   EXPECT_EQ(client_->Export(request).status().code(), absl::StatusCode::kInvalidArgument);
 }
 
+TEST_F(ServiceTest, RetriedDeleteSucceedsWithAllowMissing) {
+  ASSERT_TRUE(CreateMap("gone").ok());
+  v1::DeleteMapRequest req;
+  v1::DeleteMapResponse resp;
+  req.set_name("gone");
+  {
+    grpc::ClientContext ctx;
+    ASSERT_TRUE(client_->stub().DeleteMap(&ctx, req, &resp).ok());
+  }
+  {
+    grpc::ClientContext ctx;
+    EXPECT_EQ(client_->stub().DeleteMap(&ctx, req, &resp).error_code(),
+              grpc::StatusCode::NOT_FOUND);
+  }
+  req.set_allow_missing(true);
+  grpc::ClientContext ctx;
+  EXPECT_TRUE(client_->stub().DeleteMap(&ctx, req, &resp).ok());
+}
+
 TEST_F(ServiceTest, ImportErrorsNameTheLineAndLimitsHold) {
   v1::ImportOptions options;
   options.set_map("imp");
