@@ -25,6 +25,7 @@ int main(int argc, char** argv) {
   app.add_option("--server", server, "tether-server address HOST:PORT");
   tether::cli::Action action;
   tether::cli::AddEmbeddedCommands(&app, &action);
+  tether::cli::AddEvalCommand(&app, &action);
   tether::cli::AddRemoteCommands(&app, &server, &action);
   try {
     app.parse(argc, argv);

@@ -2,3 +2,17 @@ add_library(tether_common STATIC geometry.cc)
 target_include_directories(tether_common PUBLIC ${PROJECT_SOURCE_DIR})
 target_link_libraries(tether_common PUBLIC Eigen3::Eigen)
 tether_target_warnings(tether_common)
+
+find_package(BZip2 REQUIRED)
+find_package(PNG REQUIRED)
+
+# Dataset readers: TUM, KITTI, CARMEN (.clf/.clf.bz2), Freiburg relations.
+add_library(tether_io STATIC io/trajectory_io.cc)
+target_link_libraries(tether_io PUBLIC tether_common absl::status absl::statusor absl::strings
+                                PRIVATE BZip2::BZip2)
+tether_target_warnings(tether_io)
+
+# SLAM metrics (ATE, KITTI RPE, Freiburg relations) and top-view plots.
+add_library(tether_eval STATIC eval/trajectory_metrics.cc eval/plot_png.cc)
+target_link_libraries(tether_eval PUBLIC tether_io PRIVATE PNG::PNG)
+tether_target_warnings(tether_eval)
