@@ -30,6 +30,8 @@ find_package(spdlog REQUIRED)
 find_package(CLI11 CONFIG REQUIRED)
 find_package(nlohmann_json 3 REQUIRED)
 find_package(Threads REQUIRED)
+find_package(BZip2 REQUIRED)
+find_package(PNG REQUIRED)
 
 add_subdirectory(proto)
 add_subdirectory(common)

@@ -60,6 +60,9 @@ int RunEval(const EvalArgs& args) {
   auto estimate = io::LoadTrajectory(args.estimate, ParseFormat(args.estimate_format),
                                      args.estimate_times);
   if (!estimate.ok()) return Fail(std::string(estimate.status().message()));
+  if (auto s = eval::ValidateStamps(*estimate, args.estimate); !s.ok()) {
+    return Fail(std::string(s.message()));
+  }
   nlohmann::json report = {{"estimate", args.estimate}, {"estimate_poses", estimate->size()}};
   std::printf("estimate %s: %zu poses\n", args.estimate.c_str(), estimate->size());
   std::vector<eval::PlotLayer> layers;
@@ -68,6 +71,9 @@ int RunEval(const EvalArgs& args) {
     auto truth =
         io::LoadTrajectory(args.truth, ParseFormat(args.truth_format), args.truth_times);
     if (!truth.ok()) return Fail(std::string(truth.status().message()));
+    if (auto s = eval::ValidateStamps(*truth, args.truth); !s.ok()) {
+      return Fail(std::string(s.message()));
+    }
     const eval::Association association =
         eval::AssociateByStamp(*estimate, *truth, args.tolerance_s);
     eval::AlignOptions align{args.planar, args.with_scale};

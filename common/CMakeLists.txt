@@ -3,8 +3,6 @@ target_include_directories(tether_common PUBLIC ${PROJECT_SOURCE_DIR})
 target_link_libraries(tether_common PUBLIC Eigen3::Eigen)
 tether_target_warnings(tether_common)
 
-find_package(BZip2 REQUIRED)
-find_package(PNG REQUIRED)
 
 # Dataset readers: TUM, KITTI, CARMEN (.clf/.clf.bz2), Freiburg relations.
 add_library(tether_io STATIC io/trajectory_io.cc)

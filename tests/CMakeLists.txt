@@ -29,3 +29,6 @@ add_dependencies(api_test tether_server tether_cli)
 target_compile_definitions(api_test PRIVATE
   TETHER_SERVER_BINARY="$<TARGET_FILE:tether_server>"
   TETHER_CLI_BINARY="$<TARGET_FILE:tether_cli>")
+tether_test(eval_test
+  SOURCES unit/trajectory_io_test.cc unit/trajectory_metrics_test.cc
+  LIBS tether_eval BZip2::BZip2)

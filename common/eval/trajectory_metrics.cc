@@ -46,6 +46,19 @@ std::vector<size_t> SortedOrder(const io::Trajectory& t) {
 
 }  // namespace
 
+absl::Status ValidateStamps(const io::Trajectory& trajectory, const std::string& name) {
+  std::vector<double> stamps = Stamps(trajectory);
+  std::sort(stamps.begin(), stamps.end());
+  size_t repeated = 0;
+  for (size_t i = 1; i < stamps.size(); ++i) repeated += stamps[i] == stamps[i - 1] ? 1 : 0;
+  if (repeated > 0) {
+    return absl::InvalidArgumentError(
+        name + ": " + std::to_string(repeated) + " of " + std::to_string(stamps.size()) +
+        " poses repeat an earlier timestamp, so poses cannot be matched by time");
+  }
+  return absl::OkStatus();
+}
+
 Statistics Summarize(std::vector<double> values) {
   Statistics s;
   s.count = values.size();

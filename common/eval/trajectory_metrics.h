@@ -7,6 +7,7 @@
 //  - the Freiburg relations metric (Kuemmerle et al., Autonomous Robots 2009).
 
 #include <cstddef>
+#include <string>
 #include <vector>
 
 #include "absl/status/statusor.h"
@@ -19,6 +20,9 @@ struct Statistics {
   size_t count = 0;
 };
 Statistics Summarize(std::vector<double> values);
+
+// Timestamps must be distinct for matching by time; InvalidArgument says how many repeat.
+absl::Status ValidateStamps(const io::Trajectory& trajectory, const std::string& name);
 
 // Pairs (estimate index, ground-truth index) whose stamps are nearest neighbours within
 // tolerance_s; estimate poses without a partner are counted.
