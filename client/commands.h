@@ -16,6 +16,8 @@ int Fail(const std::string& message);
 
 // Commands that link the cores and need no server: optimize.
 void AddEmbeddedCommands(CLI::App* app, Action* action);
+// `simulate`: seeded LiDAR runs with ground truth.
+void AddSimulateCommand(CLI::App* app, Action* action);
 // `eval`: trajectory accuracy metrics and plots.
 void AddEvalCommand(CLI::App* app, Action* action);
 // Commands that talk to a tether-server at *server: map ..., graph ...

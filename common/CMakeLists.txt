@@ -5,7 +5,7 @@ tether_target_warnings(tether_common)
 
 
 # Dataset readers: TUM, KITTI, CARMEN (.clf/.clf.bz2), Freiburg relations.
-add_library(tether_io STATIC io/trajectory_io.cc)
+add_library(tether_io STATIC io/trajectory_io.cc io/ply_io.cc)
 target_link_libraries(tether_io PUBLIC tether_common absl::status absl::statusor absl::strings
                                 PRIVATE BZip2::BZip2)
 tether_target_warnings(tether_io)
@@ -14,3 +14,8 @@ tether_target_warnings(tether_io)
 add_library(tether_eval STATIC eval/trajectory_metrics.cc eval/plot_png.cc)
 target_link_libraries(tether_eval PUBLIC tether_io PRIVATE PNG::PNG)
 tether_target_warnings(tether_eval)
+
+# LiDAR simulator: procedural indoor worlds, ray casting, drifting odometry.
+add_library(tether_sim STATIC sim/world.cc sim/scenario.cc sim/simulator.cc)
+target_link_libraries(tether_sim PUBLIC tether_io absl::str_format Threads::Threads)
+tether_target_warnings(tether_sim)

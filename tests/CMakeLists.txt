@@ -32,3 +32,6 @@ target_compile_definitions(api_test PRIVATE
 tether_test(eval_test
   SOURCES unit/trajectory_io_test.cc unit/trajectory_metrics_test.cc
   LIBS tether_eval BZip2::BZip2)
+tether_test(sim_test
+  SOURCES unit/simulator_test.cc
+  LIBS tether_sim nlohmann_json::nlohmann_json)

@@ -1,0 +1,158 @@
+#include "common/io/ply_io.h"
+
+#include <cstdio>
+#include <cstring>
+#include <fstream>
+#include <sstream>
+
+#include "absl/strings/str_cat.h"
+
+namespace tether::io {
+
+absl::Status WritePly(const std::string& path, const PointCloud& cloud) {
+  const bool has_t = !cloud.time_offsets_s.empty();
+  const bool has_ring = !cloud.rings.empty();
+  if ((has_t && cloud.time_offsets_s.size() != cloud.points.size()) ||
+      (has_ring && cloud.rings.size() != cloud.points.size())) {
+    return absl::InvalidArgumentError("per-point fields must match the point count");
+  }
+  std::string out = absl::StrCat(
+      "ply\nformat binary_little_endian 1.0\ncomment stamp_ns ", cloud.stamp_ns,
+      "\ncomment frame sensor\nelement vertex ", cloud.points.size(),
+      "\nproperty float x\nproperty float y\nproperty float z\n", has_t ? "property float t\n" : "",
+      has_ring ? "property ushort ring\n" : "", "end_header\n");
+  const size_t record = 12 + (has_t ? 4 : 0) + (has_ring ? 2 : 0);
+  const size_t header = out.size();
+  out.resize(header + record * cloud.points.size());
+  char* p = out.data() + header;
+  for (size_t i = 0; i < cloud.points.size(); ++i) {
+    std::memcpy(p, cloud.points[i].data(), 12);
+    p += 12;
+    if (has_t) {
+      std::memcpy(p, &cloud.time_offsets_s[i], 4);
+      p += 4;
+    }
+    if (has_ring) {
+      std::memcpy(p, &cloud.rings[i], 2);
+      p += 2;
+    }
+  }
+  std::ofstream f(path, std::ios::binary | std::ios::trunc);
+  if (!f) return absl::PermissionDeniedError(absl::StrCat(path, ": cannot open for writing"));
+  f.write(out.data(), static_cast<std::streamsize>(out.size()));
+  f.close();
+  if (!f) return absl::DataLossError(absl::StrCat(path, ": write failed"));
+  return absl::OkStatus();
+}
+
+absl::StatusOr<PointCloud> ReadPly(const std::string& path) {
+  std::ifstream f(path, std::ios::binary);
+  if (!f) return absl::NotFoundError(absl::StrCat(path, ": cannot open"));
+  std::stringstream buffer;
+  buffer << f.rdbuf();
+  const std::string data = buffer.str();
+  const auto fail = [&](const std::string& why) {
+    return absl::InvalidArgumentError(absl::StrCat(path, ": ", why));
+  };
+  const size_t end = data.find("end_header\n");
+  if (data.compare(0, 4, "ply\n") != 0 || end == std::string::npos) return fail("not a PLY file");
+  std::istringstream header(data.substr(0, end));
+  std::string line;
+  bool binary = false, in_vertex = false;
+  size_t count = 0, record = 0;
+  struct Property {
+    std::string name;
+    size_t offset, size;
+    bool is_double;
+  };
+  std::vector<Property> props;
+  PointCloud cloud;
+  size_t line_number = 0;
+  while (std::getline(header, line)) {
+    ++line_number;
+    std::istringstream words(line);
+    std::string w;
+    words >> w;
+    if (w == "format") {
+      std::string kind;
+      words >> kind;
+      if (kind == "binary_little_endian") binary = true;
+      else if (kind != "ascii") return fail(absl::StrCat("header line ", line_number, ": format ", kind, " is not supported"));
+    } else if (w == "comment") {
+      std::string key;
+      words >> key;
+      if (key == "stamp_ns") words >> cloud.stamp_ns;
+    } else if (w == "element") {
+      std::string name;
+      words >> name;
+      in_vertex = name == "vertex";
+      if (in_vertex) words >> count;
+      else if (!props.empty() || count == 0) {
+        // Elements after the vertices (faces) are ignored; before them they would shift data.
+        if (count == 0) return fail("an element precedes the vertices");
+      }
+    } else if (w == "property" && in_vertex) {
+      std::string type, name;
+      words >> type >> name;
+      if (type == "list") return fail("list properties on vertices are not supported");
+      const size_t size = (type == "double" || type == "float64") ? 8
+                          : (type == "float" || type == "float32" || type == "int" ||
+                             type == "uint" || type == "int32" || type == "uint32") ? 4
+                          : (type == "short" || type == "ushort" || type == "int16" ||
+                             type == "uint16") ? 2 : 1;
+      props.push_back({name, record, size, size == 8});
+      record += size;
+    }
+  }
+  int ix = -1, iy = -1, iz = -1, it = -1, iring = -1;
+  for (size_t k = 0; k < props.size(); ++k) {
+    if (props[k].name == "x") ix = int(k);
+    if (props[k].name == "y") iy = int(k);
+    if (props[k].name == "z") iz = int(k);
+    if (props[k].name == "t") it = int(k);
+    if (props[k].name == "ring") iring = int(k);
+  }
+  if (ix < 0 || iy < 0 || iz < 0) return fail("vertices lack x, y or z");
+  cloud.points.reserve(count);
+  if (binary) {
+    const size_t body = end + std::strlen("end_header\n");
+    if (data.size() < body + count * record) {
+      return fail(absl::StrCat("truncated: ", count, " vertices need ", count * record,
+                               " bytes, found ", data.size() - body));
+    }
+    const auto read_float = [&](const char* rec, const Property& p) {
+      if (p.is_double) {
+        double v;
+        std::memcpy(&v, rec + p.offset, 8);
+        return static_cast<float>(v);
+      }
+      float v;
+      std::memcpy(&v, rec + p.offset, 4);
+      return v;
+    };
+    for (size_t i = 0; i < count; ++i) {
+      const char* rec = data.data() + body + i * record;
+      cloud.points.emplace_back(read_float(rec, props[ix]), read_float(rec, props[iy]),
+                                read_float(rec, props[iz]));
+      if (it >= 0) cloud.time_offsets_s.push_back(read_float(rec, props[it]));
+      if (iring >= 0 && props[iring].size == 2) {
+        uint16_t r;
+        std::memcpy(&r, rec + props[iring].offset, 2);
+        cloud.rings.push_back(r);
+      }
+    }
+  } else {
+    std::istringstream body(data.substr(end + std::strlen("end_header\n")));
+    for (size_t i = 0; i < count; ++i) {
+      std::vector<double> v(props.size());
+      for (double& x : v)
+        if (!(body >> x)) return fail(absl::StrCat("vertex ", i, " is incomplete"));
+      cloud.points.emplace_back(float(v[ix]), float(v[iy]), float(v[iz]));
+      if (it >= 0) cloud.time_offsets_s.push_back(float(v[it]));
+      if (iring >= 0) cloud.rings.push_back(uint16_t(v[iring]));
+    }
+  }
+  return cloud;
+}
+
+}  // namespace tether::io
