@@ -2,3 +2,8 @@ add_executable(posegraph_bench posegraph.cc)
 set_target_properties(posegraph_bench PROPERTIES OUTPUT_NAME posegraph)
 target_link_libraries(posegraph_bench PRIVATE tether_solver nlohmann_json::nlohmann_json)
 tether_target_warnings(posegraph_bench)
+
+add_executable(simulate_bench simulate.cc)
+set_target_properties(simulate_bench PROPERTIES OUTPUT_NAME simulate)
+target_link_libraries(simulate_bench PRIVATE tether_sim nlohmann_json::nlohmann_json)
+tether_target_warnings(simulate_bench)
