@@ -57,12 +57,15 @@ MapSummary Summarize(const store::MapRecord& record) {
 
 // Sorts incoming nodes into fresh ones and retries of stored ones; a stored or earlier id with
 // other content is ALREADY_EXISTS.
-absl::Status ClassifyNodes(const store::MapRecord& record, std::vector<Node>& incoming,
-                           std::vector<Node>* fresh, uint32_t* unchanged) {
+// `trajectories` is the record's, plus any the same write creates.
+absl::Status ClassifyNodes(const store::MapRecord& record,
+                           const std::map<std::string, bool>& trajectories,
+                           std::vector<Node>& incoming, std::vector<Node>* fresh,
+                           uint32_t* unchanged) {
   std::unordered_map<uint64_t, size_t> in_batch;
   for (Node& n : incoming) {
-    auto traj = record.trajectories.find(n.trajectory);
-    if (traj == record.trajectories.end()) {
+    auto traj = trajectories.find(n.trajectory);
+    if (traj == trajectories.end()) {
       return absl::FailedPreconditionError(absl::StrCat(
           "node ", n.id, ": trajectory '", n.trajectory, "' does not exist in map '",
           record.name, "' (add it with AddTrajectory first)"));
@@ -332,7 +335,9 @@ absl::StatusOr<WriteResult> MapManager::AddNodes(const std::string& map,
   std::lock_guard<std::mutex> lock((*state)->mutex);
   store::MapWrite write;
   uint32_t unchanged = 0;
-  if (auto s = ClassifyNodes((*state)->record, nodes, &write.new_nodes, &unchanged); !s.ok()) {
+  const store::MapRecord& record = (*state)->record;
+  if (auto s = ClassifyNodes(record, record.trajectories, nodes, &write.new_nodes, &unchanged);
+      !s.ok()) {
     return s;
   }
   return ApplyWrite(**state, std::move(write), unchanged);
@@ -426,23 +431,11 @@ absl::StatusOr<ImportResult> MapManager::ImportG2o(const std::string& map, const
                      " but the file is ", planar ? "2D" : "3D"));
   }
   uint32_t unchanged_nodes = 0, unchanged_edges = 0;
-  {
-    // Like ClassifyNodes, but the trajectory may be created by this same write.
-    std::vector<Node> fresh;
-    for (Node& n : g.nodes) {
-      n.planar = planar;
-      if (auto s = graph::ValidateNodeContent(n); !s.ok()) return s;
-      if (const Node* stored = record.graph.FindNode(n.id)) {
-        if (!graph::SameContent(*stored, n)) {
-          return absl::AlreadyExistsError(
-              absl::StrCat("import: node ", n.id, " already exists with different content"));
-        }
-        ++unchanged_nodes;
-      } else {
-        fresh.push_back(n);
-      }
-    }
-    write.new_nodes = std::move(fresh);
+  std::map<std::string, bool> trajectories = record.trajectories;
+  trajectories[trajectory] = planar;
+  if (auto s = ClassifyNodes(record, trajectories, g.nodes, &write.new_nodes, &unchanged_nodes);
+      !s.ok()) {
+    return absl::Status(s.code(), absl::StrCat("import: ", s.message()));
   }
   std::unordered_map<uint64_t, const Node*> batch_nodes;
   for (const Node& n : write.new_nodes) batch_nodes.emplace(n.id, &n);
