@@ -5,7 +5,7 @@ tether_target_warnings(tether_common)
 
 
 # Dataset readers: TUM, KITTI, CARMEN (.clf/.clf.bz2), Freiburg relations.
-add_library(tether_io STATIC io/trajectory_io.cc io/ply_io.cc)
+add_library(tether_io STATIC io/trajectory_io.cc io/ply_io.cc io/point_cloud_io.cc)
 target_link_libraries(tether_io PUBLIC tether_common absl::status absl::statusor absl::strings
                                 PRIVATE BZip2::BZip2)
 tether_target_warnings(tether_io)

@@ -30,7 +30,7 @@ target_compile_definitions(api_test PRIVATE
   TETHER_SERVER_BINARY="$<TARGET_FILE:tether_server>"
   TETHER_CLI_BINARY="$<TARGET_FILE:tether_cli>")
 tether_test(eval_test
-  SOURCES unit/trajectory_io_test.cc unit/trajectory_metrics_test.cc
+  SOURCES unit/trajectory_io_test.cc unit/trajectory_metrics_test.cc unit/point_cloud_io_test.cc
   LIBS tether_eval BZip2::BZip2)
 tether_test(sim_test
   SOURCES unit/simulator_test.cc

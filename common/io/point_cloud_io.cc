@@ -1,0 +1,217 @@
+#include "common/io/point_cloud_io.h"
+
+#include <algorithm>
+#include <cmath>
+#include <cstring>
+#include <filesystem>
+#include <fstream>
+#include <sstream>
+
+#include "absl/strings/str_cat.h"
+
+namespace tether::io {
+namespace {
+
+absl::StatusOr<std::string> Slurp(const std::string& path) {
+  std::ifstream f(path, std::ios::binary);
+  if (!f) return absl::NotFoundError(absl::StrCat(path, ": cannot open"));
+  std::stringstream s;
+  s << f.rdbuf();
+  return s.str();
+}
+
+// LZF decompression (the format of liblzf, used by PCD's binary_compressed): a control byte
+// below 32 starts a literal run of ctrl + 1 bytes; otherwise it is a back reference of length
+// (ctrl >> 5) + 2 (7 means: add the next byte) at distance ((ctrl & 31) << 8) + next byte + 1.
+bool LzfDecompress(const unsigned char* in, size_t in_size, unsigned char* out, size_t out_size) {
+  size_t ip = 0, op = 0;
+  while (ip < in_size) {
+    unsigned ctrl = in[ip++];
+    if (ctrl < 32) {
+      const size_t len = ctrl + 1;
+      if (ip + len > in_size || op + len > out_size) return false;
+      std::memcpy(out + op, in + ip, len);
+      ip += len;
+      op += len;
+    } else {
+      size_t len = ctrl >> 5;
+      if (len == 7) {
+        if (ip >= in_size) return false;
+        len += in[ip++];
+      }
+      if (ip >= in_size) return false;
+      const size_t back = ((ctrl & 0x1f) << 8) + in[ip++] + 1;
+      len += 2;
+      if (back > op || op + len > out_size) return false;
+      for (size_t k = 0; k < len; ++k, ++op) out[op] = out[op - back];  // may overlap
+    }
+  }
+  return op == out_size;
+}
+
+}  // namespace
+
+absl::StatusOr<PointCloud> ReadPcd(const std::string& path) {
+  auto data = Slurp(path);
+  if (!data.ok()) return data.status();
+  const auto fail = [&](const std::string& why) {
+    return absl::InvalidArgumentError(absl::StrCat(path, ": ", why));
+  };
+  std::vector<std::string> fields;
+  std::vector<int> sizes, counts;
+  std::vector<char> types;
+  size_t points = 0, offset = 0;
+  std::string data_kind;
+  int line_number = 0;
+  while (offset < data->size() && data_kind.empty()) {
+    size_t end = data->find('\n', offset);
+    if (end == std::string::npos) return fail("header has no DATA line");
+    std::istringstream line(data->substr(offset, end - offset));
+    offset = end + 1;
+    ++line_number;
+    std::string key;
+    line >> key;
+    if (key.empty() || key[0] == '#') continue;
+    std::string word;
+    if (key == "FIELDS") {
+      while (line >> word) fields.push_back(word);
+    } else if (key == "SIZE") {
+      int v;
+      while (line >> v) sizes.push_back(v);
+    } else if (key == "TYPE") {
+      while (line >> word) types.push_back(word[0]);
+    } else if (key == "COUNT") {
+      int v;
+      while (line >> v) counts.push_back(v);
+    } else if (key == "POINTS") {
+      line >> points;
+    } else if (key == "DATA") {
+      line >> data_kind;
+    }
+  }
+  if (counts.empty()) counts.assign(fields.size(), 1);
+  if (fields.empty() || sizes.size() != fields.size() || types.size() != fields.size() ||
+      counts.size() != fields.size()) {
+    return fail("FIELDS, SIZE, TYPE and COUNT disagree");
+  }
+  std::vector<size_t> field_offset(fields.size());
+  size_t stride = 0;
+  for (size_t k = 0; k < fields.size(); ++k) {
+    field_offset[k] = stride;
+    stride += static_cast<size_t>(sizes[k]) * counts[k];
+  }
+  int ix = -1, iy = -1, iz = -1;
+  for (size_t k = 0; k < fields.size(); ++k) {
+    if (fields[k] == "x") ix = int(k);
+    if (fields[k] == "y") iy = int(k);
+    if (fields[k] == "z") iz = int(k);
+  }
+  if (ix < 0 || iy < 0 || iz < 0) return fail("no x, y, z fields");
+  for (int k : {ix, iy, iz}) {
+    if (types[k] != 'F' || (sizes[k] != 4 && sizes[k] != 8)) return fail("x, y, z must be float");
+  }
+  PointCloud cloud;
+  cloud.points.reserve(points);
+  const auto value = [&](const unsigned char* p, int k) {
+    if (sizes[k] == 8) {
+      double v;
+      std::memcpy(&v, p, 8);
+      return static_cast<float>(v);
+    }
+    float v;
+    std::memcpy(&v, p, 4);
+    return v;
+  };
+  const auto keep = [&](float x, float y, float z) {
+    if (std::isfinite(x) && std::isfinite(y) && std::isfinite(z)) cloud.points.emplace_back(x, y, z);
+  };
+  if (data_kind == "ascii") {
+    std::istringstream body(data->substr(offset));
+    size_t values_per_point = 0;
+    for (int c : counts) values_per_point += c;
+    std::vector<size_t> first_value(fields.size());
+    for (size_t k = 0, v = 0; k < fields.size(); v += counts[k], ++k) first_value[k] = v;
+    std::vector<std::string> tokens(values_per_point);
+    for (size_t i = 0; i < points; ++i) {
+      for (auto& t : tokens)
+        if (!(body >> t)) return fail(absl::StrCat("point ", i, " is incomplete"));
+      const auto f = [&](int k) { return std::strtof(tokens[first_value[k]].c_str(), nullptr); };
+      keep(f(ix), f(iy), f(iz));
+    }
+  } else if (data_kind == "binary") {
+    if (data->size() < offset + points * stride) return fail("truncated binary data");
+    const auto* base = reinterpret_cast<const unsigned char*>(data->data() + offset);
+    for (size_t i = 0; i < points; ++i) {
+      const unsigned char* p = base + i * stride;
+      keep(value(p + field_offset[ix], ix), value(p + field_offset[iy], iy),
+           value(p + field_offset[iz], iz));
+    }
+  } else if (data_kind == "binary_compressed") {
+    uint32_t compressed = 0, raw = 0;
+    if (data->size() < offset + 8) return fail("truncated compressed header");
+    std::memcpy(&compressed, data->data() + offset, 4);
+    std::memcpy(&raw, data->data() + offset + 4, 4);
+    if (data->size() < offset + 8 + compressed || raw != points * stride) {
+      return fail("compressed sizes do not match the header");
+    }
+    std::vector<unsigned char> soa(raw);
+    if (!LzfDecompress(reinterpret_cast<const unsigned char*>(data->data() + offset + 8),
+                       compressed, soa.data(), soa.size())) {
+      return fail("corrupt LZF data");
+    }
+    // Decompressed data is field-major: all x, then all y, ...
+    std::vector<size_t> field_start(fields.size());
+    for (size_t k = 0, start = 0; k < fields.size(); ++k) {
+      field_start[k] = start;
+      start += points * static_cast<size_t>(sizes[k]) * counts[k];
+    }
+    for (size_t i = 0; i < points; ++i) {
+      const auto at = [&](int k) {
+        return value(soa.data() + field_start[k] + i * static_cast<size_t>(sizes[k]) * counts[k], k);
+      };
+      keep(at(ix), at(iy), at(iz));
+    }
+  } else {
+    return fail(absl::StrCat("DATA ", data_kind, " is not supported"));
+  }
+  return cloud;
+}
+
+absl::StatusOr<PointCloud> ReadKittiBin(const std::string& path) {
+  auto data = Slurp(path);
+  if (!data.ok()) return data.status();
+  if (data->size() % 16 != 0) {
+    return absl::InvalidArgumentError(
+        absl::StrCat(path, ": size ", data->size(), " is not a multiple of 16 bytes (x y z r)"));
+  }
+  PointCloud cloud;
+  const size_t n = data->size() / 16;
+  cloud.points.resize(n);
+  for (size_t i = 0; i < n; ++i) std::memcpy(cloud.points[i].data(), data->data() + 16 * i, 12);
+  return cloud;
+}
+
+absl::StatusOr<PointCloud> ReadPointCloud(const std::string& path) {
+  const std::string ext = std::filesystem::path(path).extension().string();
+  if (ext == ".pcd") return ReadPcd(path);
+  if (ext == ".bin") return ReadKittiBin(path);
+  if (ext == ".ply") return ReadPly(path);
+  return absl::InvalidArgumentError(absl::StrCat(path, ": unknown point-cloud extension '", ext,
+                                                 "' (.pcd, .ply, .bin)"));
+}
+
+absl::StatusOr<std::vector<std::string>> ListScans(const std::string& folder) {
+  std::error_code ec;
+  std::vector<std::string> files;
+  for (const auto& e : std::filesystem::directory_iterator(folder, ec)) {
+    const std::string ext = e.path().extension().string();
+    if (e.is_regular_file() && (ext == ".pcd" || ext == ".ply" || ext == ".bin")) {
+      files.push_back(e.path().string());
+    }
+  }
+  if (ec) return absl::NotFoundError(absl::StrCat(folder, ": ", ec.message()));
+  std::sort(files.begin(), files.end());
+  return files;
+}
+
+}  // namespace tether::io
