@@ -2,6 +2,7 @@
 
 #include <cstdio>
 #include <memory>
+#include <optional>
 #include <sstream>
 
 #include <nlohmann/json.hpp>
@@ -24,6 +25,7 @@ struct EvalArgs {
   double relations_tolerance_s = 0.1;
   std::vector<double> segments_m = {100, 200, 300, 400, 500, 600, 700, 800};
   std::string plot, json;
+  std::string loops;  // g2o graph whose loop edges the plot draws
 };
 
 io::TrajectoryFormat ParseFormat(const std::string& f) {
@@ -66,6 +68,9 @@ int RunEval(const EvalArgs& args) {
   nlohmann::json report = {{"estimate", args.estimate}, {"estimate_poses", estimate->size()}};
   std::printf("estimate %s: %zu poses\n", args.estimate.c_str(), estimate->size());
   std::vector<eval::PlotLayer> layers;
+  // The alignment of the estimate to the truth, when a truth is given (for the plot's edges).
+  std::optional<Pose3> alignment;
+  double alignment_scale = 1.0;
 
   if (!args.truth.empty()) {
     auto truth =
@@ -114,6 +119,8 @@ int RunEval(const EvalArgs& args) {
                      {"by_length", by_length}};
     layers.push_back({{TopView(*truth)}, 0, 0, 0, 2});
     layers.push_back({{TopView(*estimate, ate->T_truth_estimate, ate->scale)}, 220, 30, 30, 1});
+    alignment = ate->T_truth_estimate;
+    alignment_scale = ate->scale;
   } else {
     layers.push_back({{TopView(*estimate)}, 220, 30, 30, 1});
   }
@@ -136,6 +143,28 @@ int RunEval(const EvalArgs& args) {
                            {"rotation_deg", ToJson(rel.rotation_deg)}};
   }
 
+  if (!args.plot.empty() && !args.loops.empty()) {
+    graph::G2oReadOptions keep;
+    keep.information_policy = graph::InformationPolicy::kKeep;  // only positions are drawn
+    auto g2o = graph::ReadG2oFile(args.loops, keep);
+    if (!g2o.ok()) return Fail(std::string(g2o.status().message()));
+    // The graph is drawn in the estimate's frame, moved like the estimate.
+    const Pose3 T = alignment.value_or(Pose3::Identity());
+    eval::PlotLayer loops{{}, 40, 170, 40, 1};
+    size_t count = 0;
+    for (const auto& e : g2o->graph.edges) {
+      if (e.kind != graph::EdgeKind::kLoop) continue;
+      const auto moved = [&](uint64_t id) -> Eigen::Vector3d {
+        return alignment_scale * (T.rotation * g2o->graph.FindNode(id)->T_map_node.translation) +
+               T.translation;
+      };
+      const Eigen::Vector3d a = moved(e.from_id), b = moved(e.to_id);
+      loops.polylines.push_back({a.head<2>(), b.head<2>()});
+      ++count;
+    }
+    layers.insert(layers.begin(), loops);
+    std::printf("plot: %zu loop-closure edges of %s in green\n", count, args.loops.c_str());
+  }
   if (!args.plot.empty()) {
     auto spacing = eval::WriteTopViewPng(args.plot, layers);
     if (!spacing.ok()) return Fail(std::string(spacing.status().message()));
@@ -175,6 +204,7 @@ void AddEvalCommand(CLI::App* app, Action* action) {
       ->check(CLI::PositiveNumber);
   cmd->add_option("--segments", args->segments_m, "RPE segment lengths, m")->delimiter(',');
   cmd->add_option("--plot", args->plot, "write a top-view PNG");
+  cmd->add_option("--loops", args->loops, "draw this g2o graph's loop-closure edges on the plot");
   cmd->add_option("--json", args->json, "write the figures as JSON");
   cmd->callback([args, action] { *action = [args] { return RunEval(*args); }; });
 }
