@@ -17,6 +17,7 @@ struct SimulateArgs {
   int max_scans = 0;
   int threads = 2;
   double speed = 1.0;
+  int moving = 0;
   std::string output;
 };
 
@@ -29,6 +30,7 @@ int RunSimulate(const SimulateArgs& args) {
   config.max_scans = args.max_scans;
   config.threads = args.threads;
   config.speed_m_per_s = args.speed;
+  config.moving_objects = args.moving;
   auto summary = sim::Simulate(config, args.output);
   if (!summary.ok()) return Fail(std::string(summary.status().message()));
   size_t scans = 0, points = 0;
@@ -58,6 +60,8 @@ void AddSimulateCommand(CLI::App* app, Action* action) {
       ->check(CLI::Range(0, 1000000));
   cmd->add_option("--threads", args->threads)->check(CLI::Range(1, 64));
   cmd->add_option("--speed", args->speed, "m/s")->check(CLI::Range(0.1, 5.0));
+  cmd->add_option("--moving", args->moving, "people walking through the scene")
+      ->check(CLI::Range(0, 100));
   cmd->add_option("-o,--output", args->output, "output folder")->required();
   cmd->callback([args, action] { *action = [args] { return RunSimulate(*args); }; });
 }

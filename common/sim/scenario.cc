@@ -215,13 +215,44 @@ Scenario Corridor(uint64_t seed, int robots) {
 
 }  // namespace
 
-absl::StatusOr<Scenario> MakeScenario(const std::string& preset, uint64_t seed, int robots) {
+Cylinder MovingObject::ShapeAt(double t) const {
+  const double length = (to - from).norm();
+  double s = length > 0 ? std::fmod((t + phase_s) * speed_m_per_s, 2 * length) : 0.0;
+  if (s > length) s = 2 * length - s;  // walk back
+  const Eigen::Vector2d p = length > 0 ? from + (to - from) * (s / length) : from;
+  return Cylinder{p, 0.25, 0.0, 1.8};
+}
+
+absl::StatusOr<Scenario> MakeScenario(const std::string& preset, uint64_t seed, int robots,
+                                      int moving_objects) {
   if (robots < 1 || robots > 16) return absl::InvalidArgumentError("robots must be 1 to 16");
-  if (preset == "office") return Office(seed, robots);
-  if (preset == "warehouse") return Warehouse(seed, robots);
-  if (preset == "corridor") return Corridor(seed, robots);
-  return absl::InvalidArgumentError(
-      absl::StrCat("unknown preset '", preset, "' (office, warehouse, corridor)"));
+  if (moving_objects < 0 || moving_objects > 100) {
+    return absl::InvalidArgumentError("moving objects must be 0 to 100");
+  }
+  Scenario s;
+  if (preset == "office") s = Office(seed, robots);
+  else if (preset == "warehouse") s = Warehouse(seed, robots);
+  else if (preset == "corridor") s = Corridor(seed, robots);
+  else {
+    return absl::InvalidArgumentError(
+        absl::StrCat("unknown preset '", preset, "' (office, warehouse, corridor)"));
+  }
+  // People walk the longest straight stretches of the routes, offset sideways by 0.6 m so
+  // that they pass the robots rather than block them.
+  std::mt19937_64 rng(seed ^ 0xC0FFEEull);
+  std::uniform_real_distribution<double> u(0.0, 1.0);
+  std::vector<std::pair<Eigen::Vector2d, Eigen::Vector2d>> stretches;
+  for (const auto& route : s.routes)
+    for (size_t i = 0; i + 1 < route.size(); ++i)
+      if ((route[i + 1] - route[i]).norm() > 4.0) stretches.emplace_back(route[i], route[i + 1]);
+  for (int k = 0; k < moving_objects && !stretches.empty(); ++k) {
+    const auto& [a, b] = stretches[static_cast<size_t>(u(rng) * stretches.size()) % stretches.size()];
+    const Eigen::Vector2d dir = (b - a).normalized();
+    const Eigen::Vector2d side(-dir.y(), dir.x());
+    const Eigen::Vector2d offset = (u(rng) < 0.5 ? 0.6 : -0.6) * side;
+    s.moving.push_back({a + offset, b + offset, 0.8 + 0.6 * u(rng), 100.0 * u(rng)});
+  }
+  return s;
 }
 
 }  // namespace tether::sim

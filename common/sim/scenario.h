@@ -17,13 +17,25 @@
 
 namespace tether::sim {
 
+// A person walking back and forth between two points (a 0.25 m x 1.8 m cylinder): clutter
+// that is not part of the static world or its mesh.
+struct MovingObject {
+  Eigen::Vector2d from, to;
+  double speed_m_per_s = 1.0;
+  double phase_s = 0.0;
+  Cylinder ShapeAt(double t) const;
+};
+
 struct Scenario {
   std::string preset;
   World world;
   double wall_height_m = 3.0;
   std::vector<std::vector<Eigen::Vector2d>> routes;  // one waypoint list per robot
+  std::vector<MovingObject> moving;
 };
 
-absl::StatusOr<Scenario> MakeScenario(const std::string& preset, uint64_t seed, int robots);
+// `moving_objects` people walk along the routes' straight stretches.
+absl::StatusOr<Scenario> MakeScenario(const std::string& preset, uint64_t seed, int robots,
+                                      int moving_objects = 0);
 
 }  // namespace tether::sim

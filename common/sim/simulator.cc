@@ -77,8 +77,9 @@ Pose3 ToPose(const TimedPose& p) { return PoseFromPlanar(p.x, p.y, p.yaw); }
 
 // One scan: each column is cast from the sensor pose at its own time (a spinning sensor moves
 // while it turns), and returned in the sensor frame of the scan's start.
-io::PointCloud Scan(const World& world, const LidarModel& m, const std::vector<TimedPose>& path,
-                    double t0, uint64_t seed, int threads) {
+io::PointCloud Scan(const Scenario& scenario, const LidarModel& m,
+                    const std::vector<TimedPose>& path, double t0, uint64_t seed, int threads) {
+  const World& world = scenario.world;
   const double period = 1.0 / m.rate_hz;
   const Pose3 T_world_sensor0 = ToPose(PoseAt(path, t0)) * m.T_base_sensor;
   const Pose3 T_sensor0_world = T_world_sensor0.Inverse();
@@ -95,6 +96,8 @@ io::PointCloud Scan(const World& world, const LidarModel& m, const std::vector<T
       const double t = t0 + (m.planar ? 0.0 : frac * period);
       const Pose3 T_world_sensor = ToPose(PoseAt(path, t)) * m.T_base_sensor;
       const Pose3 T_s0_s = T_sensor0_world * T_world_sensor;
+      std::vector<Cylinder> people;
+      for (const MovingObject& o : scenario.moving) people.push_back(o.ShapeAt(t));
       const double fov = m.horizontal_fov_deg * M_PI / 180.0;
       const double azimuth = m.planar ? -fov / 2 + fov * c / std::max(1, cols - 1) : 2 * M_PI * frac;
       std::mt19937_64 rng(Mix(seed ^ Mix(static_cast<uint64_t>(c))));
@@ -110,6 +113,9 @@ io::PointCloud Scan(const World& world, const LidarModel& m, const std::vector<T
                                          std::sin(elevation));
         const Eigen::Vector3d dir_world = T_world_sensor.rotation * dir_sensor;
         double range = world.Raycast(T_world_sensor.translation, dir_world, m.max_range_m);
+        for (const Cylinder& person : people) {
+          range = std::min(range, RayCylinderDistance(person, T_world_sensor.translation, dir_world));
+        }
         const double drop = u(rng), spurious = u(rng), extra = u(rng), n = noise(rng);
         if (drop < m.dropout_probability) continue;
         if (spurious < m.spurious_probability) range = m.min_range_m + extra * (m.max_range_m - m.min_range_m);
@@ -174,7 +180,7 @@ LidarModel Default2dLidar() {
 absl::StatusOr<SimulationSummary> Simulate(const SimulationConfig& config,
                                            const std::string& out_dir) {
   const auto start = std::chrono::steady_clock::now();
-  auto scenario = MakeScenario(config.preset, config.seed, config.robots);
+  auto scenario = MakeScenario(config.preset, config.seed, config.robots, config.moving_objects);
   if (!scenario.ok()) return scenario.status();
   std::error_code ec;
   fs::create_directories(out_dir, ec);
@@ -220,7 +226,7 @@ absl::StatusOr<SimulationSummary> Simulate(const SimulationConfig& config,
       }
       previous_truth = truth;
       const uint64_t scan_seed = Mix(config.seed ^ Mix(1000u * k + 7) ^ Mix(scan_index + 0x51ull));
-      io::PointCloud cloud = Scan(scenario->world, m, path, t, scan_seed, config.threads);
+      io::PointCloud cloud = Scan(*scenario, m, path, t, scan_seed, config.threads);
       cloud.stamp_ns = static_cast<int64_t>(std::llround(t * 1e9));
       robot.points += cloud.points.size();
       const std::string file = absl::StrFormat("%06d.ply", scan_index);
@@ -237,6 +243,7 @@ absl::StatusOr<SimulationSummary> Simulate(const SimulationConfig& config,
     std::ofstream meta(fs::path(robot.folder) / "meta.json");
     meta << "{\n  \"preset\": \"" << config.preset << "\",\n  \"seed\": " << config.seed
          << ",\n  \"robot\": " << k << ",\n  \"scans\": " << robot.scans
+         << ",\n  \"moving_objects\": " << config.moving_objects
          << ",\n  \"sensor\": {\"type\": \"" << (m.planar ? "lidar_2d" : "lidar_3d")
          << "\", \"beams\": " << (m.planar ? 1 : m.beams) << ", \"columns\": " << m.columns
          << ", \"vertical_fov_deg\": " << (m.planar ? 0.0 : m.vertical_fov_deg)

@@ -58,6 +58,7 @@ struct SimulationConfig {
   OdometryNoise odometry;
   double speed_m_per_s = 1.0;
   int max_scans = 0;  // per robot; 0: until the route ends
+  int moving_objects = 0;  // people walking through the scene (not in world.ply)
   int threads = 2;
 };
 

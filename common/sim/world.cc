@@ -51,6 +51,11 @@ double RayCylinder(const Cylinder& c, const Eigen::Vector3d& o, const Eigen::Vec
 
 }  // namespace
 
+double RayCylinderDistance(const Cylinder& c, const Eigen::Vector3d& origin,
+                           const Eigen::Vector3d& dir) {
+  return RayCylinder(c, origin, dir);
+}
+
 World::World(std::vector<Box> boxes, std::vector<Cylinder> cylinders, double floor_z,
              double ceiling_z)
     : boxes_(std::move(boxes)),

@@ -23,6 +23,10 @@ struct Cylinder {
   double z_min = 0.0, z_max = 0.0;
 };
 
+// Distance along unit `dir` to the side of a vertical cylinder, or +infinity.
+double RayCylinderDistance(const Cylinder& c, const Eigen::Vector3d& origin,
+                           const Eigen::Vector3d& dir);
+
 class World {
  public:
   World() = default;

@@ -182,5 +182,39 @@ TEST_P(SimulatedRun, ReplaysAndPointsLieOnTheWorld) {
 
 INSTANTIATE_TEST_SUITE_P(Lidars, SimulatedRun, ::testing::Values(false, true));
 
+// Points nearer than the static world: returns from people walking through the scene.
+size_t PointsInFrontOfTheWorld(int moving_objects) {
+  testing::TempDir dir;
+  SimulationConfig config;
+  config.lidar = Default2dLidar();
+  config.max_scans = 60;
+  config.moving_objects = moving_objects;
+  config.lidar.spurious_probability = 0.0;
+  auto summary = Simulate(config, dir.path());
+  EXPECT_TRUE(summary.ok()) << summary.status();
+  auto scenario = MakeScenario(config.preset, config.seed, 1);
+  const fs::path robot = summary->robots[0].folder;
+  auto truth = io::ReadTum(ReadAll(robot / "groundtruth.tum"), "truth");
+  size_t nearer = 0;
+  for (int k = 0; k < config.max_scans; ++k) {
+    char name[16];
+    std::snprintf(name, sizeof name, "%06d.ply", k);
+    auto cloud = io::ReadPly((robot / "scans" / name).string());
+    const Pose3 T = (*truth)[k].T_world_body * config.lidar.T_base_sensor;
+    for (const auto& p : cloud->points) {
+      const Eigen::Vector3d d = p.cast<double>();
+      const double expected = scenario->world.Raycast(T.translation, (T.rotation * d).normalized(),
+                                                      config.lidar.max_range_m);
+      if (d.norm() < expected - 0.2) ++nearer;
+    }
+  }
+  return nearer;
+}
+
+TEST(Simulate, MovingObjectsAddReturnsTheStaticWorldDoesNotExplain) {
+  EXPECT_EQ(PointsInFrontOfTheWorld(0), 0u);
+  EXPECT_GT(PointsInFrontOfTheWorld(20), 100u);
+}
+
 }  // namespace
 }  // namespace tether::sim
