@@ -262,6 +262,34 @@ TEST(Cli, RemoteImportOptimizeExport) {
   EXPECT_THAT(output, HasSubstr("NOT_FOUND"));
 }
 
+TEST(Cli, SimulateThenEvaluateTheOdometry) {
+  testing::TempDir dir;
+  const std::string tether = TETHER_CLI_BINARY;
+  std::string output;
+  ASSERT_EQ(testing::RunCommand(tether + " simulate --preset corridor --lidar 2d --max-scans 50 -o " +
+                                    dir.path() + "/run",
+                                &output),
+            0)
+      << output;
+  EXPECT_THAT(output, HasSubstr("50 scans"));
+  const std::string robot = dir.path() + "/run/robot_0";
+  ASSERT_EQ(testing::RunCommand(tether + " eval " + robot + "/odometry.tum --truth " + robot +
+                                    "/groundtruth.tum --planar --segments 1,2 --json " +
+                                    dir.path() + "/e.json --plot " + dir.path() + "/e.png",
+                                &output),
+            0)
+      << output;
+  std::ifstream json_file(dir.path() + "/e.json");
+  const nlohmann::json e = nlohmann::json::parse(json_file);
+  EXPECT_EQ(e["ate"]["matched"], 50);
+  EXPECT_GT(e["ate"]["translation_m"]["rmse"].get<double>(), 0.0);
+  EXPECT_TRUE(std::ifstream(dir.path() + "/e.png").good());
+
+  EXPECT_EQ(testing::RunCommand(tether + " eval " + dir.path() + "/none.tum --truth x", &output), 1);
+  EXPECT_THAT(output, HasSubstr("cannot open"));
+  EXPECT_NE(testing::RunCommand(tether + " simulate --preset castle -o " + dir.path(), &output), 0);
+}
+
 TEST(Cli, CubicleImportRefusesThenRepairs) {
   REQUIRE_SHARED_DATA(data);
   testing::TempDir dir;
