@@ -36,6 +36,7 @@ find_package(PNG REQUIRED)
 add_subdirectory(proto)
 add_subdirectory(common)
 add_subdirectory(server)
+add_subdirectory(frontend)
 add_subdirectory(client)
 
 if(TETHER_BUILD_TESTS)

@@ -16,6 +16,8 @@ int Fail(const std::string& message);
 
 // Commands that link the cores and need no server: optimize.
 void AddEmbeddedCommands(CLI::App* app, Action* action);
+// `register`: point-cloud registration, embedded.
+void AddRegisterCommand(CLI::App* app, Action* action);
 // `simulate`: seeded LiDAR runs with ground truth.
 void AddSimulateCommand(CLI::App* app, Action* action);
 // `eval`: trajectory accuracy metrics and plots.

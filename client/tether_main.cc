@@ -27,6 +27,7 @@ int main(int argc, char** argv) {
   tether::cli::AddEmbeddedCommands(&app, &action);
   tether::cli::AddEvalCommand(&app, &action);
   tether::cli::AddSimulateCommand(&app, &action);
+  tether::cli::AddRegisterCommand(&app, &action);
   tether::cli::AddRemoteCommands(&app, &server, &action);
   try {
     app.parse(argc, argv);

@@ -35,3 +35,6 @@ tether_test(eval_test
 tether_test(sim_test
   SOURCES unit/simulator_test.cc
   LIBS tether_sim nlohmann_json::nlohmann_json)
+tether_test(registration_test
+  SOURCES unit/registration_test.cc
+  LIBS tether_registration tether_io)

@@ -1,0 +1,129 @@
+#include "frontend/registration/registration.h"
+
+#include <gtest/gtest.h>
+
+#include <Eigen/Eigenvalues>
+
+#include <fstream>
+#include <random>
+
+#include "common/io/point_cloud_io.h"
+#include "tests/test_util.h"
+
+namespace tether::registration {
+namespace {
+
+// Points on the walls, floor, ceiling and two boxes of a 10 x 6 x 3 m room, 2 cm apart on
+// average, with 1 cm noise: a seeded scene with known geometry.
+std::vector<Eigen::Vector3d> Room(uint64_t seed, double length = 10.0, bool end_walls = true) {
+  std::mt19937_64 rng(seed);
+  std::uniform_real_distribution<double> u(0.0, 1.0);
+  std::normal_distribution<double> noise(0.0, 0.01);
+  std::vector<Eigen::Vector3d> points;
+  const auto plane = [&](Eigen::Vector3d origin, Eigen::Vector3d a, Eigen::Vector3d b, int n) {
+    for (int i = 0; i < n; ++i) {
+      points.push_back(origin + u(rng) * a + u(rng) * b +
+                       Eigen::Vector3d(noise(rng), noise(rng), noise(rng)));
+    }
+  };
+  const double w = 6.0, h = 3.0;
+  plane({0, 0, 0}, {length, 0, 0}, {0, w, 0}, 8000);   // floor
+  plane({0, 0, h}, {length, 0, 0}, {0, w, 0}, 8000);   // ceiling
+  plane({0, 0, 0}, {length, 0, 0}, {0, 0, h}, 6000);   // side walls
+  plane({0, w, 0}, {length, 0, 0}, {0, 0, h}, 6000);
+  if (end_walls) {
+    plane({0, 0, 0}, {0, w, 0}, {0, 0, h}, 3000);
+    plane({length, 0, 0}, {0, w, 0}, {0, 0, h}, 3000);
+    plane({3, 2, 0}, {1, 0, 0}, {0, 0, 1}, 500);  // a box's faces
+    plane({3, 2, 0}, {0, 1, 0}, {0, 0, 1}, 500);
+    plane({3, 2, 1}, {1, 0, 0}, {0, 1, 0}, 500);
+  }
+  return points;
+}
+
+std::vector<Eigen::Vector3d> Transformed(const std::vector<Eigen::Vector3d>& points, const Pose3& T) {
+  std::vector<Eigen::Vector3d> out;
+  for (const auto& p : points) out.push_back(T * p);
+  return out;
+}
+
+class RegistrationMethods : public ::testing::TestWithParam<Method> {};
+
+TEST_P(RegistrationMethods, RecoversAKnownMotionFromIdentity) {
+  const std::vector<Eigen::Vector3d> target = Room(1);
+  // Source points are the same surfaces seen from a moved sensor: T_target_source maps them back.
+  const Pose3 T_target_source{
+      Eigen::Quaterniond(Eigen::AngleAxisd(0.05, Eigen::Vector3d(0.2, 0.1, 1).normalized())),
+      Eigen::Vector3d(0.3, -0.2, 0.05)};
+  const std::vector<Eigen::Vector3d> source = Transformed(Room(2), T_target_source.Inverse());
+  RegistrationConfig config;
+  config.method = GetParam();
+  config.max_iterations = 100;
+  const PreparedCloud s(VoxelDownsample(source, 0.1), config.covariance_neighbors, 2);
+  const PreparedCloud t(VoxelDownsample(target, 0.1), config.covariance_neighbors, 2);
+  const RegistrationResult r = Align(s, t, Pose3::Identity(), config);
+  EXPECT_TRUE(r.converged);
+  EXPECT_POSE_NEAR(r.T_target_source, T_target_source, 0.01, 0.1);
+  EXPECT_GT(r.overlap, 0.9);
+  EXPECT_FALSE(r.degenerate);
+  // Information is symmetric positive definite.
+  EXPECT_TRUE(r.information.isApprox(r.information.transpose()));
+  EXPECT_GT(Eigen::SelfAdjointEigenSolver<Matrix6d>(r.information).eigenvalues().minCoeff(), 0.0);
+}
+
+INSTANTIATE_TEST_SUITE_P(Methods, RegistrationMethods,
+                         ::testing::Values(Method::kPointToPoint, Method::kPointToPlane,
+                                           Method::kGicp));
+
+TEST(Registration, ACorridorIsFlaggedDegenerateAlongItsAxis) {
+  // Long walls, floor and ceiling, no end walls: motion along x is not observable.
+  const std::vector<Eigen::Vector3d> corridor = Room(3, 40.0, /*end_walls=*/false);
+  RegistrationConfig config;
+  config.method = Method::kPointToPlane;
+  const PreparedCloud s(VoxelDownsample(Room(4, 40.0, false), 0.1), 20, 2);
+  const PreparedCloud t(VoxelDownsample(corridor, 0.1), 20, 2);
+  const RegistrationResult r = Align(s, t, Pose3::Identity(), config);
+  EXPECT_TRUE(r.degenerate) << "alignability " << r.alignability;
+  EXPECT_GT(std::abs(r.degenerate_direction.x()), 0.99);
+}
+
+TEST(Registration, VoxelDownsampleKeepsOneCentroidPerVoxel) {
+  const std::vector<Eigen::Vector3d> points = {{0.01, 0.01, 0.01}, {0.03, 0.03, 0.03}, {1.5, 0, 0}};
+  const auto down = VoxelDownsample(points, 1.0);
+  ASSERT_EQ(down.size(), 2u);
+  EXPECT_TRUE(down[0].isApprox(Eigen::Vector3d(0.02, 0.02, 0.02)));
+}
+
+TEST(Registration, PublicPairsReachTheirTolerances) {
+  REQUIRE_SHARED_DATA(data);
+  struct Pair {
+    const char *source, *target, *truth;
+    double voxel, tolerance_m, tolerance_deg;
+  };
+  for (const Pair& p : {Pair{"small_gicp/source.ply", "small_gicp/target.ply",
+                             "small_gicp/T_target_source.txt", 0.25, 0.2, 2.5},
+                        Pair{"fast_gicp/251371071.pcd", "fast_gicp/251370668.pcd",
+                             "fast_gicp/relative.txt", 0.2, 0.05, 1.0}}) {
+    const auto load = [&](const char* name) {
+      auto cloud = io::ReadPointCloud(data + "/clouds/" + name);
+      EXPECT_TRUE(cloud.ok()) << cloud.status();
+      std::vector<Eigen::Vector3d> pts;
+      for (const auto& q : cloud->points) pts.push_back(q.cast<double>());
+      return VoxelDownsample(pts, p.voxel);
+    };
+    std::ifstream truth_file(data + "/clouds/" + p.truth);
+    Eigen::Matrix4d M;
+    for (int i = 0; i < 16; ++i) truth_file >> M(i / 4, i % 4);
+    const Pose3 truth{Eigen::Quaterniond(Eigen::Matrix3d(M.topLeftCorner<3, 3>())).normalized(),
+                      M.topRightCorner<3, 1>()};
+    RegistrationConfig config;
+    const PreparedCloud s(load(p.source), config.covariance_neighbors, 2);
+    const PreparedCloud t(load(p.target), config.covariance_neighbors, 2);
+    const RegistrationResult r = Align(s, t, Pose3::Identity(), config);
+    EXPECT_TRUE(r.converged) << p.source;
+    EXPECT_POSE_NEAR(r.T_target_source, truth, p.tolerance_m, p.tolerance_deg) << p.source;
+  }
+}
+
+}  // namespace
+}  // namespace tether::registration
