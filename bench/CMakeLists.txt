@@ -7,3 +7,8 @@ add_executable(simulate_bench simulate.cc)
 set_target_properties(simulate_bench PROPERTIES OUTPUT_NAME simulate)
 target_link_libraries(simulate_bench PRIVATE tether_sim nlohmann_json::nlohmann_json)
 tether_target_warnings(simulate_bench)
+
+add_executable(registration_bench registration.cc)
+set_target_properties(registration_bench PROPERTIES OUTPUT_NAME registration)
+target_link_libraries(registration_bench PRIVATE tether_registration tether_io nlohmann_json::nlohmann_json)
+tether_target_warnings(registration_bench)

@@ -1,0 +1,108 @@
+// Registration benchmark: for each shared cloud pair with ground truth, each method and each
+// voxel size, the whole pipeline (voxel downsampling, k-d trees, covariances or normals,
+// alignment from identity) is run --runs times; one JSON line with p50/p95 milliseconds and
+// the translation/rotation error against the pair's truth.
+// Usage: registration [--data DIR] [--runs N] [--threads N]
+
+#include <algorithm>
+#include <chrono>
+#include <cstdio>
+#include <fstream>
+#include <string>
+#include <vector>
+
+#include <nlohmann/json.hpp>
+
+#include "common/io/point_cloud_io.h"
+#include "frontend/registration/registration.h"
+
+using namespace tether;
+
+namespace {
+
+std::vector<Eigen::Vector3d> Load(const std::string& path) {
+  auto cloud = io::ReadPointCloud(path);
+  if (!cloud.ok()) {
+    std::fprintf(stderr, "registration: %s\n", std::string(cloud.status().message()).c_str());
+    std::exit(2);
+  }
+  std::vector<Eigen::Vector3d> points;
+  for (const auto& p : cloud->points) points.push_back(p.cast<double>());
+  return points;
+}
+
+Pose3 LoadTruth(const std::string& path) {
+  std::ifstream in(path);
+  Eigen::Matrix4d M;
+  for (int i = 0; i < 16; ++i) in >> M(i / 4, i % 4);
+  return Pose3{Eigen::Quaterniond(Eigen::Matrix3d(M.topLeftCorner<3, 3>())).normalized(),
+               M.topRightCorner<3, 1>()};
+}
+
+double Percentile(std::vector<double> v, double q) {
+  std::sort(v.begin(), v.end());
+  return v[std::min(v.size() - 1, static_cast<size_t>(q * (v.size() - 1) + 0.5))];
+}
+
+}  // namespace
+
+int main(int argc, char** argv) {
+  std::string data = "../shared/data/clouds";
+  int runs = 10, threads = 2;
+  for (int i = 1; i + 1 < argc; i += 2) {
+    const std::string arg = argv[i];
+    if (arg == "--data") data = argv[i + 1];
+    else if (arg == "--runs") runs = std::stoi(argv[i + 1]);
+    else if (arg == "--threads") threads = std::stoi(argv[i + 1]);
+    else {
+      std::fprintf(stderr, "registration: unknown argument %s\n", arg.c_str());
+      return 2;
+    }
+  }
+  struct Pair {
+    const char *name, *source, *target, *truth;
+  };
+  const Pair pairs[] = {
+      {"small_gicp", "small_gicp/source.ply", "small_gicp/target.ply", "small_gicp/T_target_source.txt"},
+      {"fast_gicp", "fast_gicp/251371071.pcd", "fast_gicp/251370668.pcd", "fast_gicp/relative.txt"}};
+  const std::pair<registration::Method, const char*> methods[] = {
+      {registration::Method::kGicp, "gicp"},
+      {registration::Method::kPointToPlane, "plane"},
+      {registration::Method::kPointToPoint, "point"}};
+  for (const Pair& pair : pairs) {
+    const auto source = Load(data + "/" + pair.source);
+    const auto target = Load(data + "/" + pair.target);
+    const Pose3 truth = LoadTruth(data + "/" + pair.truth);
+    for (double voxel : {0.25, 0.2}) {
+      for (const auto& [method, method_name] : methods) {
+        registration::RegistrationConfig config;
+        config.method = method;
+        config.num_threads = threads;
+        std::vector<double> ms;
+        registration::RegistrationResult r;
+        for (int k = 0; k < runs; ++k) {
+          const auto start = std::chrono::steady_clock::now();
+          const registration::PreparedCloud s(registration::VoxelDownsample(source, voxel),
+                                              config.covariance_neighbors, threads);
+          const registration::PreparedCloud t(registration::VoxelDownsample(target, voxel),
+                                              config.covariance_neighbors, threads);
+          r = registration::Align(s, t, Pose3::Identity(), config);
+          ms.push_back(1e3 * std::chrono::duration<double>(std::chrono::steady_clock::now() - start).count());
+        }
+        const Pose3 error = truth.Inverse() * r.T_target_source;
+        const nlohmann::json line = {
+            {"bench", "registration"}, {"pair", pair.name}, {"method", method_name},
+            {"voxel_m", voxel}, {"max_correspondence_m", config.max_correspondence_m},
+            {"threads", threads}, {"runs", runs},
+            {"p50_ms", Percentile(ms, 0.5)}, {"p95_ms", Percentile(ms, 0.95)},
+            {"align_ms", 1e3 * r.seconds}, {"iterations", r.iterations}, {"converged", r.converged},
+            {"translation_error_m", error.translation.norm()},
+            {"rotation_error_deg", error.rotation.angularDistance(Eigen::Quaterniond::Identity()) * 180.0 / M_PI},
+            {"overlap", r.overlap}, {"alignability", r.alignability}};
+        std::printf("%s\n", line.dump().c_str());
+        std::fflush(stdout);
+      }
+    }
+  }
+  return 0;
+}
