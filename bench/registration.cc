@@ -7,13 +7,13 @@
 #include <algorithm>
 #include <chrono>
 #include <cstdio>
-#include <fstream>
 #include <string>
 #include <vector>
 
 #include <nlohmann/json.hpp>
 
 #include "common/io/point_cloud_io.h"
+#include "common/io/trajectory_io.h"
 #include "frontend/registration/registration.h"
 
 using namespace tether;
@@ -29,14 +29,6 @@ std::vector<Eigen::Vector3d> Load(const std::string& path) {
   std::vector<Eigen::Vector3d> points;
   for (const auto& p : cloud->points) points.push_back(p.cast<double>());
   return points;
-}
-
-Pose3 LoadTruth(const std::string& path) {
-  std::ifstream in(path);
-  Eigen::Matrix4d M;
-  for (int i = 0; i < 16; ++i) in >> M(i / 4, i % 4);
-  return Pose3{Eigen::Quaterniond(Eigen::Matrix3d(M.topLeftCorner<3, 3>())).normalized(),
-               M.topRightCorner<3, 1>()};
 }
 
 double Percentile(std::vector<double> v, double q) {
@@ -72,7 +64,12 @@ int main(int argc, char** argv) {
   for (const Pair& pair : pairs) {
     const auto source = Load(data + "/" + pair.source);
     const auto target = Load(data + "/" + pair.target);
-    const Pose3 truth = LoadTruth(data + "/" + pair.truth);
+    auto truth_file = io::ReadTransformFile(data + "/" + pair.truth);
+    if (!truth_file.ok()) {
+      std::fprintf(stderr, "registration: %s\n", std::string(truth_file.status().message()).c_str());
+      return 2;
+    }
+    const Pose3 truth = *truth_file;
     for (double voxel : {0.25, 0.2}) {
       for (const auto& [method, method_name] : methods) {
         registration::RegistrationConfig config;

@@ -2,13 +2,13 @@
 
 #include <chrono>
 #include <cstdio>
-#include <fstream>
 #include <memory>
 
 #include <nlohmann/json.hpp>
 
 #include "client/commands.h"
 #include "common/io/point_cloud_io.h"
+#include "common/io/trajectory_io.h"
 #include "frontend/registration/registration.h"
 #include "server/graph/g2o_io.h"
 
@@ -23,23 +23,6 @@ struct RegisterArgs {
   int max_iterations = 50;
   int threads = 2;
 };
-
-// A 4x4 row-major matrix in a text file.
-absl::StatusOr<Pose3> ReadTransform(const std::string& path) {
-  std::ifstream in(path);
-  if (!in) return absl::NotFoundError(path + ": cannot open");
-  Eigen::Matrix4d M;
-  for (int i = 0; i < 16; ++i) {
-    if (!(in >> M(i / 4, i % 4))) {
-      return absl::InvalidArgumentError(path + ": expected 16 numbers (a 4x4 matrix)");
-    }
-  }
-  Eigen::Matrix3d R = M.topLeftCorner<3, 3>();
-  Eigen::JacobiSVD<Eigen::Matrix3d> svd(R, Eigen::ComputeFullU | Eigen::ComputeFullV);
-  R = svd.matrixU() * svd.matrixV().transpose();
-  if (R.determinant() < 0.0) return absl::InvalidArgumentError(path + ": not a rotation");
-  return Pose3{Eigen::Quaterniond(R).normalized(), M.topRightCorner<3, 1>()};
-}
 
 absl::StatusOr<std::vector<Eigen::Vector3d>> LoadPoints(const std::string& path) {
   auto cloud = io::ReadPointCloud(path);
@@ -58,7 +41,7 @@ int RunRegister(const RegisterArgs& args) {
   if (!target_points.ok()) return Fail(std::string(target_points.status().message()));
   Pose3 guess = Pose3::Identity();
   if (!args.init.empty()) {
-    auto g = ReadTransform(args.init);
+    auto g = io::ReadTransformFile(args.init);
     if (!g.ok()) return Fail(std::string(g.status().message()));
     guess = *g;
   }
@@ -109,7 +92,7 @@ int RunRegister(const RegisterArgs& args) {
   report["T_target_source"] = T16;
   report["information"] = info36;
   if (!args.truth.empty()) {
-    auto truth = ReadTransform(args.truth);
+    auto truth = io::ReadTransformFile(args.truth);
     if (!truth.ok()) return Fail(std::string(truth.status().message()));
     const Pose3 error = truth->Inverse() * r.T_target_source;
     const double dt = error.translation.norm();

@@ -272,6 +272,32 @@ absl::StatusOr<std::string> ReadFileMaybeCompressed(const std::string& path) {
   return out;
 }
 
+absl::StatusOr<Pose3> ReadTransformFile(const std::string& path) {
+  auto text = ReadFileMaybeCompressed(path);
+  if (!text.ok()) return text.status();
+  LineReader reader(*text, path);
+  std::vector<absl::string_view> tokens;
+  std::vector<double> values;
+  while (reader.Next(&tokens)) {
+    std::vector<double> row(tokens.size());
+    if (auto s = reader.Numbers(tokens, 0, tokens.size(), row.data()); !s.ok()) return s;
+    values.insert(values.end(), row.begin(), row.end());
+  }
+  if (values.size() != 16) {
+    return absl::InvalidArgumentError(
+        absl::StrCat(path, ": expected 16 numbers (a 4x4 matrix), found ", values.size()));
+  }
+  Eigen::Matrix3d R;
+  for (int r = 0; r < 3; ++r)
+    for (int c = 0; c < 3; ++c) R(r, c) = values[4 * r + c];
+  Eigen::JacobiSVD<Eigen::Matrix3d> svd(R, Eigen::ComputeFullU | Eigen::ComputeFullV);
+  R = svd.matrixU() * svd.matrixV().transpose();
+  if (R.determinant() < 0.0) {
+    return absl::InvalidArgumentError(absl::StrCat(path, ": the 3x3 block is not a rotation"));
+  }
+  return Pose3{Eigen::Quaterniond(R).normalized(), Eigen::Vector3d(values[3], values[7], values[11])};
+}
+
 absl::StatusOr<Trajectory> LoadTrajectory(const std::string& path, TrajectoryFormat format,
                                           const std::string& kitti_times_path) {
   auto text = ReadFileMaybeCompressed(path);

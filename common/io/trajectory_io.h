@@ -67,6 +67,10 @@ absl::StatusOr<Trajectory> LoadTrajectory(const std::string& path,
                                           TrajectoryFormat format = TrajectoryFormat::kAuto,
                                           const std::string& kitti_times_path = "");
 
+// A rigid transform written as a 4x4 row-major matrix (16 numbers; the rotation block is
+// re-orthonormalised), as registration truth files are.
+absl::StatusOr<Pose3> ReadTransformFile(const std::string& path);
+
 // Roll-pitch-yaw (x-y-z fixed axes, as ROS and the relations files use) to a rotation.
 Eigen::Quaterniond QuaternionFromRpy(double roll, double pitch, double yaw);
 Eigen::Vector3d RpyFromQuaternion(const Eigen::Quaterniond& q);

@@ -8,6 +8,7 @@
 #include <random>
 
 #include "common/io/point_cloud_io.h"
+#include "common/io/trajectory_io.h"
 #include "tests/test_util.h"
 
 namespace tether::registration {
@@ -111,11 +112,9 @@ TEST(Registration, PublicPairsReachTheirTolerances) {
       for (const auto& q : cloud->points) pts.push_back(q.cast<double>());
       return VoxelDownsample(pts, p.voxel);
     };
-    std::ifstream truth_file(data + "/clouds/" + p.truth);
-    Eigen::Matrix4d M;
-    for (int i = 0; i < 16; ++i) truth_file >> M(i / 4, i % 4);
-    const Pose3 truth{Eigen::Quaterniond(Eigen::Matrix3d(M.topLeftCorner<3, 3>())).normalized(),
-                      M.topRightCorner<3, 1>()};
+    auto truth_file = io::ReadTransformFile(data + "/clouds/" + p.truth);
+    ASSERT_TRUE(truth_file.ok()) << truth_file.status();
+    const Pose3 truth = *truth_file;
     RegistrationConfig config;
     const PreparedCloud s(load(p.source), config.covariance_neighbors, 2);
     const PreparedCloud t(load(p.target), config.covariance_neighbors, 2);

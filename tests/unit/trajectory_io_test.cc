@@ -108,6 +108,20 @@ TEST(ReadRelations, ParsesRollPitchYaw) {
   EXPECT_FALSE(ReadRelations("1.0 2.0 0.5\n", "r.relations").ok());
 }
 
+TEST(ReadTransformFile, ReadsA4x4MatrixAndRefusesOthers) {
+  testing::TempDir dir;
+  std::ofstream(dir.path() + "/t.txt") << "0 -1 0 1\n1 0 0 2\n0 0 1 3\n0 0 0 1\n";
+  auto T = ReadTransformFile(dir.path() + "/t.txt");
+  ASSERT_TRUE(T.ok()) << T.status();
+  EXPECT_EQ(T->translation, Eigen::Vector3d(1, 2, 3));
+  EXPECT_NEAR(PlanarFromPose(*T)[2], M_PI / 2, 1e-12);
+  std::ofstream(dir.path() + "/short.txt") << "1 0 0 0\n";
+  EXPECT_THAT(std::string(ReadTransformFile(dir.path() + "/short.txt").status().message()),
+              HasSubstr("expected 16 numbers"));
+  std::ofstream(dir.path() + "/mirror.txt") << "-1 0 0 0 0 1 0 0 0 0 1 0 0 0 0 1\n";
+  EXPECT_FALSE(ReadTransformFile(dir.path() + "/mirror.txt").ok());
+}
+
 TEST(Rpy, RoundTrip) {
   const Eigen::Vector3d rpy(0.1, -0.2, 2.5);
   EXPECT_TRUE(RpyFromQuaternion(QuaternionFromRpy(rpy[0], rpy[1], rpy[2])).isApprox(rpy, 1e-12));
