@@ -16,6 +16,8 @@ int Fail(const std::string& message);
 
 // Commands that link the cores and need no server: optimize.
 void AddEmbeddedCommands(CLI::App* app, Action* action);
+// `odometry`: LiDAR keyframe odometry over a run folder, embedded.
+void AddOdometryCommand(CLI::App* app, Action* action);
 // `register`: point-cloud registration, embedded.
 void AddRegisterCommand(CLI::App* app, Action* action);
 // `simulate`: seeded LiDAR runs with ground truth.

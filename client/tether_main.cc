@@ -28,6 +28,7 @@ int main(int argc, char** argv) {
   tether::cli::AddEvalCommand(&app, &action);
   tether::cli::AddSimulateCommand(&app, &action);
   tether::cli::AddRegisterCommand(&app, &action);
+  tether::cli::AddOdometryCommand(&app, &action);
   tether::cli::AddRemoteCommands(&app, &server, &action);
   try {
     app.parse(argc, argv);

@@ -38,3 +38,6 @@ tether_test(sim_test
 tether_test(registration_test
   SOURCES unit/registration_test.cc
   LIBS tether_registration tether_io)
+tether_test(odometry_test
+  SOURCES unit/keyframe_odometry_test.cc
+  LIBS tether_odometry tether_sim)

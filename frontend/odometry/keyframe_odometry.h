@@ -1,0 +1,73 @@
+#pragma once
+// LiDAR odometry against keyframes: each scan is registered to the current reference keyframe
+// (initial guess from wheel odometry when given, else constant velocity); a new keyframe starts
+// when the robot has moved far enough from the reference, or when overlap or alignability say
+// the next registration would be unreliable (AICP's rule, rather than every N scans). Keyframes
+// become graph nodes and consecutive keyframes odometry edges whose information comes from
+// the registration, in g2o's EDGE_SE3:QUAT error units.
+
+#include <cstdint>
+#include <memory>
+#include <optional>
+#include <vector>
+
+#include "common/geometry.h"
+#include "frontend/registration/registration.h"
+#include "server/graph/pose_graph.h"
+
+namespace tether::odometry {
+
+struct KeyframeConfig {
+  registration::RegistrationConfig registration;
+  double voxel_m = 0.25;
+  double keyframe_distance_m = 1.0;
+  double keyframe_angle_rad = 0.3;
+  double min_overlap = 0.7;  // below it, the scan that follows starts a new keyframe
+  std::string trajectory = "lidar";
+};
+
+struct ScanInput {
+  int64_t stamp_ns = 0;
+  std::vector<Eigen::Vector3d> points_sensor;
+  std::optional<Pose3> T_odom_base;  // wheel odometry at the scan, when the robot has it
+};
+
+struct ScanOutput {
+  Pose3 T_map_base;
+  bool new_keyframe = false;
+  uint64_t keyframe_id = 0;
+  registration::RegistrationResult registration;
+};
+
+// The information of a registration result (right perturbation, [t; theta]) in the units of
+// g2o's EDGE_SE3:QUAT error ([t; vec(q)], vec(q) ~ theta / 2): rows and columns of the
+// rotation scale by 2.
+Matrix6d ToG2oInformation(const Matrix6d& information_t_theta);
+
+class KeyframeOdometry {
+ public:
+  KeyframeOdometry(const KeyframeConfig& config, const Pose3& T_base_sensor);
+  ~KeyframeOdometry();
+
+  ScanOutput Process(const ScanInput& scan);
+
+  // Keyframe nodes (T_map_node = the odometry estimate) and the edges between them.
+  const graph::PoseGraph& graph() const { return graph_; }
+
+ private:
+  void AddKeyframe(int64_t stamp_ns, const Pose3& T_map_base,
+                   std::unique_ptr<registration::PreparedCloud> cloud);
+
+  KeyframeConfig config_;
+  Pose3 T_base_sensor_;
+  graph::PoseGraph graph_;
+  std::unique_ptr<registration::PreparedCloud> reference_;
+  Pose3 T_map_reference_;
+  uint64_t reference_id_ = 0;
+  bool have_last_ = false;
+  Pose3 T_map_last_, T_map_before_last_;
+  std::optional<Pose3> T_odom_last_;
+  bool next_is_keyframe_ = false;
+};
+
+}  // namespace tether::odometry
