@@ -21,6 +21,7 @@ void KeyframeOdometry::AddKeyframe(int64_t stamp_ns, const Pose3& T_map_base,
   node.trajectory = config_.trajectory;
   node.stamp_ns = stamp_ns;
   node.T_map_node = T_map_base;
+  node.planar = config_.registration.planar;
   graph_.AddNode(node);
   reference_ = std::move(cloud);
   T_map_reference_ = T_map_base;
@@ -31,10 +32,15 @@ ScanOutput KeyframeOdometry::Process(const ScanInput& scan) {
   // Points in the base frame, downsampled.
   std::vector<Eigen::Vector3d> base_points;
   base_points.reserve(scan.points_sensor.size());
-  for (const auto& p : scan.points_sensor) base_points.push_back(T_base_sensor_ * p);
+  const bool planar = config_.registration.planar;
+  for (const auto& p : scan.points_sensor) {
+    Eigen::Vector3d q = T_base_sensor_ * p;
+    if (planar) q.z() = 0.0;  // a 2D scan lives in the base's plane
+    base_points.push_back(q);
+  }
   auto cloud = std::make_unique<registration::PreparedCloud>(
       registration::VoxelDownsample(base_points, config_.voxel_m),
-      config_.registration.covariance_neighbors, config_.registration.num_threads);
+      config_.registration.covariance_neighbors, config_.registration.num_threads, planar);
 
   ScanOutput out;
   if (!reference_) {
@@ -53,9 +59,23 @@ ScanOutput KeyframeOdometry::Process(const ScanInput& scan) {
   } else {
     predicted = T_map_last_ * (T_map_before_last_.Inverse() * T_map_last_);
   }
+  if (planar) {
+    const Eigen::Vector3d xyt = PlanarFromPose(predicted);
+    predicted = PoseFromPlanar(xyt[0], xyt[1], xyt[2]);
+  }
   const Pose3 guess = T_map_reference_.Inverse() * predicted;
   out.registration = registration::Align(*cloud, *reference_, guess, config_.registration);
-  const Pose3 T_reference_base = out.registration.T_target_source;
+  out.registration_accepted = out.registration.overlap >= config_.min_accepted_overlap;
+  Pose3 T_reference_base = out.registration_accepted ? out.registration.T_target_source : guess;
+  const bool wheel_prediction = scan.T_odom_base.has_value() && T_odom_last_.has_value();
+  if (out.registration_accepted && out.registration.degenerate && wheel_prediction) {
+    // Along the unobserved direction (e.g. a corridor's axis) the registration only follows
+    // the initial guess or noise; keep the wheel odometry's translation there (AICP). Without
+    // wheel odometry the constant-velocity guess is no better than the registration.
+    // The Hessian's translation is that of the right perturbation: in the scan's frame.
+    const Eigen::Vector3d d = T_reference_base.rotation * out.registration.degenerate_direction;
+    T_reference_base.translation += d * d.dot(guess.translation - T_reference_base.translation);
+  }
   out.T_map_base = T_map_reference_ * T_reference_base;
   out.keyframe_id = reference_id_;
 
@@ -71,7 +91,10 @@ ScanOutput KeyframeOdometry::Process(const ScanInput& scan) {
     edge.to_id = graph_.nodes.size();
     edge.kind = graph::EdgeKind::kOdometry;
     edge.T_from_to = T_reference_base;
-    edge.information = ToG2oInformation(out.registration.information);
+    edge.planar = planar;
+    // Planar: EDGE_SE2's error is [t; yaw] for a right perturbation, as the registration's.
+    edge.information = planar ? Eigen::MatrixXd(registration::PlanarInformation(out.registration))
+                              : Eigen::MatrixXd(ToG2oInformation(out.registration.information));
     AddKeyframe(scan.stamp_ns, out.T_map_base, std::move(cloud));
     graph_.edges.push_back(std::move(edge));
     out.new_keyframe = true;

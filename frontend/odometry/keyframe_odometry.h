@@ -23,6 +23,10 @@ struct KeyframeConfig {
   double keyframe_distance_m = 1.0;
   double keyframe_angle_rad = 0.3;
   double min_overlap = 0.7;  // below it, the scan that follows starts a new keyframe
+  // A registration whose overlap is below this is not trusted: the prediction (wheel odometry
+  // or constant velocity) stands in for it. (One that ran out of iterations is usually still
+  // better than the prediction, so convergence alone does not reject it.)
+  double min_accepted_overlap = 0.5;
   std::string trajectory = "lidar";
 };
 
@@ -34,6 +38,7 @@ struct ScanInput {
 
 struct ScanOutput {
   Pose3 T_map_base;
+  bool registration_accepted = false;  // false: the prediction was used
   bool new_keyframe = false;
   uint64_t keyframe_id = 0;
   registration::RegistrationResult registration;

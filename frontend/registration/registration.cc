@@ -1,6 +1,7 @@
 #include "frontend/registration/registration.h"
 
 #include <algorithm>
+#include <array>
 #include <chrono>
 #include <cmath>
 #include <functional>
@@ -82,7 +83,7 @@ std::vector<Eigen::Vector3d> VoxelDownsample(const std::vector<Eigen::Vector3d>&
 }
 
 PreparedCloud::PreparedCloud(std::vector<Eigen::Vector3d> points, int covariance_neighbors,
-                             int num_threads)
+                             int num_threads, bool planar)
     : points_(std::move(points)), index_(std::make_unique<PointIndex>(points_)) {
   covariances_.resize(points_.size());
   normals_.resize(points_.size());
@@ -98,6 +99,13 @@ PreparedCloud::PreparedCloud(std::vector<Eigen::Vector3d> points, int covariance
       Eigen::Matrix3d C = Eigen::Matrix3d::Zero();
       for (size_t j : idx) C += (points_[j] - mean) * (points_[j] - mean).transpose();
       C /= static_cast<double>(idx.size());
+      if (planar) {
+        // Line fit in the plane: the normal is the xy eigenvector of the smaller eigenvalue.
+        Eigen::SelfAdjointEigenSolver<Eigen::Matrix2d> eig2(C.topLeftCorner<2, 2>());
+        normals_[i] = Eigen::Vector3d(eig2.eigenvectors()(0, 0), eig2.eigenvectors()(1, 0), 0.0);
+        covariances_[i] = Eigen::Matrix3d::Identity();
+        continue;
+      }
       Eigen::SelfAdjointEigenSolver<Eigen::Matrix3d> eig;
       eig.computeDirect(C);
       normals_[i] = eig.eigenvectors().col(0);  // smallest eigenvalue: the surface normal
@@ -117,6 +125,8 @@ RegistrationResult Align(const PreparedCloud& source, const PreparedCloud& targe
   Pose3 T = guess;
   const double max_d2 = config.max_correspondence_m * config.max_correspondence_m;
   const int workers = std::max(1, config.num_threads);
+  // Planar clouds have in-plane normals and no GICP covariances: point-to-line.
+  const Method method = config.planar ? Method::kPointToPlane : config.method;
   Accumulator total;
   const auto linearise = [&](const Pose3& pose) {
     std::vector<Accumulator> parts(workers);
@@ -138,7 +148,7 @@ RegistrationResult Align(const PreparedCloud& source, const PreparedCloud& targe
         J.rightCols<3>() = -R * Skew(p);
         const double w_robust = RobustWeight(std::sqrt(d2), config.robust_kernel_m);
         if (w_robust > 0.25) ++acc.inliers;
-        switch (config.method) {
+        switch (method) {
           case Method::kPointToPoint: {
             acc.H += w_robust * J.transpose() * J;
             acc.b += w_robust * J.transpose() * e;
@@ -184,11 +194,26 @@ RegistrationResult Align(const PreparedCloud& source, const PreparedCloud& targe
     return sum;
   };
 
+  // Planar: solve for x, y and yaw only.
+  const std::array<int, 3> kPlanar = {0, 1, 5};
+  const auto solve = [&](const Accumulator& a) -> Vector6d {
+    if (!config.planar) return -a.H.ldlt().solve(a.b);
+    Eigen::Matrix3d H3;
+    Eigen::Vector3d b3;
+    for (int r = 0; r < 3; ++r) {
+      b3[r] = a.b[kPlanar[r]];
+      for (int c = 0; c < 3; ++c) H3(r, c) = a.H(kPlanar[r], kPlanar[c]);
+    }
+    const Eigen::Vector3d d3 = -H3.ldlt().solve(b3);
+    Vector6d d = Vector6d::Zero();
+    for (int r = 0; r < 3; ++r) d[kPlanar[r]] = d3[r];
+    return d;
+  };
   for (int iteration = 0; iteration < config.max_iterations; ++iteration) {
     total = linearise(T);
     result.iterations = iteration + 1;
     if (total.correspondences < 6) break;
-    const Vector6d delta = -total.H.ldlt().solve(total.b);
+    const Vector6d delta = solve(total);
     if (!delta.allFinite()) break;
     const Eigen::Vector3d w = delta.tail<3>();
     const double angle = w.norm();
@@ -209,19 +234,40 @@ RegistrationResult Align(const PreparedCloud& source, const PreparedCloud& targe
   result.overlap = n ? static_cast<double>(total.correspondences) / n : 0.0;
   result.inlier_ratio = n ? static_cast<double>(total.inliers) / n : 0.0;
   result.rmse_m = total.correspondences ? std::sqrt(total.sum_sq_distance / total.correspondences) : 0.0;
-  Eigen::SelfAdjointEigenSolver<Eigen::Matrix3d> eig(total.H.topLeftCorner<3, 3>());
-  const Eigen::Vector3d values = eig.eigenvalues();  // ascending
-  result.alignability = values[2] > 0 ? std::max(0.0, values[0]) / values[2] : 0.0;
+  if (config.planar) {
+    Eigen::SelfAdjointEigenSolver<Eigen::Matrix2d> eig(total.H.topLeftCorner<2, 2>());
+    const Eigen::Vector2d values = eig.eigenvalues();
+    result.alignability = values[1] > 0 ? std::max(0.0, values[0]) / values[1] : 0.0;
+    result.degenerate_direction = Eigen::Vector3d(eig.eigenvectors()(0, 0), eig.eigenvectors()(1, 0), 0.0);
+  } else {
+    Eigen::SelfAdjointEigenSolver<Eigen::Matrix3d> eig(total.H.topLeftCorner<3, 3>());
+    const Eigen::Vector3d values = eig.eigenvalues();  // ascending
+    result.alignability = values[2] > 0 ? std::max(0.0, values[0]) / values[2] : 0.0;
+    result.degenerate_direction = eig.eigenvectors().col(0);
+  }
   result.degenerate = result.alignability < config.degenerate_ratio;
-  result.degenerate_direction = eig.eigenvectors().col(0);
   // Residual variance per residual dimension, the weights' effective count taken as is.
   const double dof = std::max(1.0, static_cast<double>(total.residual_dims) - 6.0);
   const double variance = std::max(total.weighted_chi2 / dof, 1e-12);
   result.information = total.H / variance;
   result.information = 0.5 * (result.information + result.information.transpose());
+  if (config.planar) {
+    Matrix6d planar_information = Matrix6d::Zero();
+    for (int r : kPlanar)
+      for (int c : kPlanar) planar_information(r, c) = result.information(r, c);
+    result.information = planar_information;
+  }
   result.seconds =
       std::chrono::duration<double>(std::chrono::steady_clock::now() - start).count();
   return result;
+}
+
+Eigen::Matrix3d PlanarInformation(const RegistrationResult& result) {
+  const int index[3] = {0, 1, 5};
+  Eigen::Matrix3d info;
+  for (int r = 0; r < 3; ++r)
+    for (int c = 0; c < 3; ++c) info(r, c) = result.information(index[r], index[c]);
+  return info;
 }
 
 }  // namespace tether::registration

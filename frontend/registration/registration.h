@@ -28,13 +28,17 @@ struct RegistrationConfig {
   double robust_kernel_m = 0.25;           // Geman-McClure scale
   double degenerate_ratio = 0.02;          // alignability below this flags a degenerate direction
   int num_threads = 2;
+  // Planar scans (2D LiDAR, z = 0): point-to-line in the plane, estimating x, y and yaw only.
+  bool planar = false;
 };
 
 // A cloud ready for registration: points, a search index, and per-point covariances
 // (plane-regularised, Segal et al. 2009) and normals.
 class PreparedCloud {
  public:
-  PreparedCloud(std::vector<Eigen::Vector3d> points, int covariance_neighbors, int num_threads);
+  // Planar clouds get in-plane normals (of the neighbours' xy scatter) and no GICP model.
+  PreparedCloud(std::vector<Eigen::Vector3d> points, int covariance_neighbors, int num_threads,
+                bool planar = false);
   ~PreparedCloud();
   const std::vector<Eigen::Vector3d>& points() const { return points_; }
   const std::vector<Eigen::Matrix3d>& covariances() const { return covariances_; }
@@ -65,9 +69,14 @@ struct RegistrationResult {
   double alignability = 0.0;
   bool degenerate = false;
   Eigen::Vector3d degenerate_direction = Eigen::Vector3d::Zero();
-  Matrix6d information = Matrix6d::Zero();  // Hessian / residual variance, [t; r]
+  // Hessian / residual variance, [t; r]. Planar: only x, y and yaw (indices 0, 1, 5) are
+  // filled; PlanarInformation() gives that 3x3 block.
+  Matrix6d information = Matrix6d::Zero();
   double seconds = 0.0;
 };
+
+// The (x, y, yaw) block of a planar result's information.
+Eigen::Matrix3d PlanarInformation(const RegistrationResult& result);
 
 RegistrationResult Align(const PreparedCloud& source, const PreparedCloud& target,
                          const Pose3& T_target_source_guess, const RegistrationConfig& config);

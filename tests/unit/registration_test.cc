@@ -76,6 +76,40 @@ INSTANTIATE_TEST_SUITE_P(Methods, RegistrationMethods,
                          ::testing::Values(Method::kPointToPoint, Method::kPointToPlane,
                                            Method::kGicp));
 
+TEST(Registration, PlanarScansRecoverXYAndYawOnly) {
+  // A 2D scan of a room outline with a pillar: points on line segments in the plane, 5 mm noise.
+  std::mt19937_64 rng(5);
+  std::uniform_real_distribution<double> u(0.0, 1.0);
+  std::normal_distribution<double> noise(0.0, 0.005);
+  std::vector<Eigen::Vector3d> target;
+  const auto segment = [&](Eigen::Vector2d a, Eigen::Vector2d b, int n) {
+    for (int i = 0; i < n; ++i) {
+      const Eigen::Vector2d p = a + u(rng) * (b - a);
+      target.emplace_back(p.x() + noise(rng), p.y() + noise(rng), 0.0);
+    }
+  };
+  segment({0, 0}, {8, 0}, 800);
+  segment({8, 0}, {8, 5}, 500);
+  segment({8, 5}, {0, 5}, 800);
+  segment({0, 5}, {0, 0}, 500);
+  segment({3, 2}, {4, 2}, 100);
+  segment({4, 2}, {4, 3}, 100);
+  const Pose3 T_target_source = PoseFromPlanar(0.25, -0.15, 0.08);
+  std::vector<Eigen::Vector3d> source = Transformed(target, T_target_source.Inverse());
+  RegistrationConfig config;
+  config.planar = true;
+  config.max_correspondence_m = 0.5;
+  const PreparedCloud s(VoxelDownsample(source, 0.05), 10, 2, /*planar=*/true);
+  const PreparedCloud t(VoxelDownsample(target, 0.05), 10, 2, /*planar=*/true);
+  const RegistrationResult r = Align(s, t, Pose3::Identity(), config);
+  EXPECT_TRUE(r.converged);
+  EXPECT_POSE_NEAR(r.T_target_source, T_target_source, 0.005, 0.05);
+  EXPECT_EQ(r.T_target_source.translation.z(), 0.0);
+  const Eigen::Matrix3d info = PlanarInformation(r);
+  EXPECT_GT(Eigen::SelfAdjointEigenSolver<Eigen::Matrix3d>(info).eigenvalues().minCoeff(), 0.0);
+  EXPECT_EQ(r.information(2, 2), 0.0) << "z is not estimated";
+}
+
 TEST(Registration, ACorridorIsFlaggedDegenerateAlongItsAxis) {
   // Long walls, floor and ceiling, no end walls: motion along x is not observable.
   const std::vector<Eigen::Vector3d> corridor = Room(3, 40.0, /*end_walls=*/false);
