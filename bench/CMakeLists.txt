@@ -12,3 +12,18 @@ add_executable(registration_bench registration.cc)
 set_target_properties(registration_bench PROPERTIES OUTPUT_NAME registration)
 target_link_libraries(registration_bench PRIVATE tether_registration tether_io nlohmann_json::nlohmann_json)
 tether_target_warnings(registration_bench)
+
+# PCL baselines for the same run. PCL's CMake config loads VTK, whose VTK::mpi target needs
+# MPI's C component (see BUILD-NOTES); PCL stays in this one translation unit.
+option(TETHER_PCL_BASELINES "Run PCL's registrations side by side in bench/registration" ON)
+if(TETHER_PCL_BASELINES)
+  find_package(MPI COMPONENTS C)
+  find_package(PCL 1.13 REQUIRED COMPONENTS common filters features registration search kdtree)
+  add_library(tether_pcl_baselines STATIC pcl_baselines.cc)
+  target_include_directories(tether_pcl_baselines PRIVATE ${PROJECT_SOURCE_DIR})
+  target_include_directories(tether_pcl_baselines SYSTEM PRIVATE ${PCL_INCLUDE_DIRS})
+  target_compile_definitions(tether_pcl_baselines PRIVATE ${PCL_DEFINITIONS})
+  target_link_libraries(tether_pcl_baselines PUBLIC Eigen3::Eigen PRIVATE ${PCL_LIBRARIES})
+  target_link_libraries(registration_bench PRIVATE tether_pcl_baselines)
+  target_compile_definitions(registration_bench PRIVATE TETHER_WITH_PCL_BASELINES)
+endif()

@@ -2,7 +2,10 @@
 // voxel size, the whole pipeline (voxel downsampling, k-d trees, covariances or normals,
 // alignment from identity) is run --runs times; one JSON line with p50/p95 milliseconds and
 // the translation/rotation error against the pair's truth.
-// Usage: registration [--data DIR] [--runs N] [--threads N]
+// When built with PCL, PCL 1.13's ICP, point-to-plane ICP and GICP run in the same process on
+// the same clouds with the same voxel size, correspondence distance and iteration cap
+// (--pcl-runs times; "pcl_p50_ms" and "speedup_vs_pcl" in the same line).
+// Usage: registration [--data DIR] [--runs N] [--pcl-runs N] [--threads N]
 
 #include <algorithm>
 #include <chrono>
@@ -15,6 +18,9 @@
 #include "common/io/point_cloud_io.h"
 #include "common/io/trajectory_io.h"
 #include "frontend/registration/registration.h"
+#ifdef TETHER_WITH_PCL_BASELINES
+#include "bench/pcl_baselines.h"
+#endif
 
 using namespace tether;
 
@@ -40,12 +46,13 @@ double Percentile(std::vector<double> v, double q) {
 
 int main(int argc, char** argv) {
   std::string data = "../shared/data/clouds";
-  int runs = 10, threads = 2;
+  int runs = 10, pcl_runs = 3, threads = 2;
   for (int i = 1; i + 1 < argc; i += 2) {
     const std::string arg = argv[i];
     if (arg == "--data") data = argv[i + 1];
     else if (arg == "--runs") runs = std::stoi(argv[i + 1]);
     else if (arg == "--threads") threads = std::stoi(argv[i + 1]);
+    else if (arg == "--pcl-runs") pcl_runs = std::stoi(argv[i + 1]);
     else {
       std::fprintf(stderr, "registration: unknown argument %s\n", arg.c_str());
       return 2;
@@ -87,7 +94,7 @@ int main(int argc, char** argv) {
           ms.push_back(1e3 * std::chrono::duration<double>(std::chrono::steady_clock::now() - start).count());
         }
         const Pose3 error = truth.Inverse() * r.T_target_source;
-        const nlohmann::json line = {
+        nlohmann::json line = {
             {"bench", "registration"}, {"pair", pair.name}, {"method", method_name},
             {"voxel_m", voxel}, {"max_correspondence_m", config.max_correspondence_m},
             {"threads", threads}, {"runs", runs},
@@ -96,6 +103,25 @@ int main(int argc, char** argv) {
             {"translation_error_m", error.translation.norm()},
             {"rotation_error_deg", error.rotation.angularDistance(Eigen::Quaterniond::Identity()) * 180.0 / M_PI},
             {"overlap", r.overlap}, {"alignability", r.alignability}};
+#ifdef TETHER_WITH_PCL_BASELINES
+        std::vector<double> pcl_ms;
+        bench::PclRun pcl_run;
+        for (int k = 0; k < pcl_runs; ++k) {
+          pcl_run = bench::RunPcl(method_name, source, target, voxel, config.max_correspondence_m,
+                                  config.max_iterations);
+          pcl_ms.push_back(1e3 * pcl_run.seconds);
+        }
+        const Pose3 pcl_T{Eigen::Quaterniond(Eigen::Matrix3d(pcl_run.T_target_source.topLeftCorner<3, 3>())).normalized(),
+                          pcl_run.T_target_source.topRightCorner<3, 1>()};
+        const Pose3 pcl_error = truth.Inverse() * pcl_T;
+        line["pcl_p50_ms"] = Percentile(pcl_ms, 0.5);
+        line["pcl_runs"] = pcl_runs;
+        line["pcl_converged"] = pcl_run.converged;
+        line["pcl_translation_error_m"] = pcl_error.translation.norm();
+        line["pcl_rotation_error_deg"] =
+            pcl_error.rotation.angularDistance(Eigen::Quaterniond::Identity()) * 180.0 / M_PI;
+        line["speedup_vs_pcl"] = Percentile(pcl_ms, 0.5) / Percentile(ms, 0.5);
+#endif
         std::printf("%s\n", line.dump().c_str());
         std::fflush(stdout);
       }
