@@ -24,7 +24,8 @@ struct RegistrationConfig {
   int max_iterations = 50;
   double translation_tolerance_m = 1e-4;   // converged when a step is smaller than both
   double rotation_tolerance_rad = 1e-5;
-  int covariance_neighbors = 20;           // k for normals and GICP covariances
+  int covariance_neighbors = 10;  // k for normals and GICP covariances (as small_gicp; 20 cost
+                                  // ~25 % more time on the shared pairs, no better accuracy)
   double robust_kernel_m = 0.25;           // Geman-McClure scale
   double degenerate_ratio = 0.02;          // alignability below this flags a degenerate direction
   int num_threads = 2;
