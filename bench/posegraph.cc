@@ -10,6 +10,7 @@
 //
 // Usage: posegraph [--data DIR] [--only NAME] [--objective isotropic|file|both]
 //                  [--init chordal|odometry|file] [--threads N] [--function-tolerance T]
+// With TETHER_BENCH_SOLVER_REPORT set, Ceres' full report of each solve goes to stderr.
 
 #include <algorithm>
 #include <chrono>

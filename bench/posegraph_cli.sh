@@ -18,7 +18,7 @@ for file in "$data_dir"/*.g2o; do
     "$tether" optimize "$file" -o "$work/out.g2o" --report "$work/report.json" \
       --repair-information >/dev/null
     end=$(date +%s.%N)
-    times+=("$(echo "$end - $start" | bc -l)")
+    times+=("$(awk -v a="$start" -v b="$end" 'BEGIN { printf "%.6f", b - a }')")
   done
   median=$(printf '%s\n' "${times[@]}" | sort -g | sed -n "$(( (runs + 1) / 2 ))p")
   report=$(tr -d '\n ' <"$work/report.json")
