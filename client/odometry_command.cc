@@ -36,6 +36,51 @@ struct OdometryArgs {
   std::string method = "gicp";
 };
 
+// Accumulates every scan's pose as TUM text and the per-scan statistics both inputs report.
+class OdometryRun {
+ public:
+  OdometryRun() : start_(std::chrono::steady_clock::now()) {}
+
+  void Add(double stamp_s, const odometry::ScanOutput& out) {
+    const Pose3& T = out.T_map_base;
+    tum_ += absl::StrFormat("%.6f %.9g %.9g %.9g %.9g %.9g %.9g %.9g\n", stamp_s,
+                            T.translation.x(), T.translation.y(), T.translation.z(),
+                            T.rotation.x(), T.rotation.y(), T.rotation.z(), T.rotation.w());
+    registration_seconds_ += out.registration.seconds;
+    degenerate_ += out.registration.degenerate ? 1 : 0;
+    ++scans_;
+  }
+  size_t scans() const { return scans_; }
+
+  // Writes the trajectory (and the keyframe graph) and prints the summary; the exit code.
+  int Finish(const OdometryArgs& args, const graph::PoseGraph& keyframes) const {
+    const double seconds =
+        std::chrono::duration<double>(std::chrono::steady_clock::now() - start_).count();
+    if (auto s = graph::WriteTextFile(args.out, tum_); !s.ok()) {
+      return Fail(std::string(s.message()));
+    }
+    if (!args.graph.empty()) {
+      if (auto s = graph::WriteTextFile(args.graph, graph::WriteG2o(keyframes)); !s.ok()) {
+        return Fail(std::string(s.message()));
+      }
+    }
+    std::printf(
+        "%zu scans, %zu keyframes, %.1f scans/s (%.1f ms registration per scan), %zu degenerate; "
+        "wrote %s%s%s\n",
+        scans_, keyframes.nodes.size(), scans_ / seconds,
+        1e3 * registration_seconds_ / std::max<size_t>(1, scans_ - 1), degenerate_,
+        args.out.c_str(), args.graph.empty() ? "" : " and ", args.graph.c_str());
+    return 0;
+  }
+
+ private:
+  std::chrono::steady_clock::time_point start_;
+  std::string tum_ = "# stamp x y z qx qy qz qw (T_map_base, map = the first scan's base)\n";
+  double registration_seconds_ = 0.0;
+  size_t degenerate_ = 0;
+  size_t scans_ = 0;
+};
+
 bool IsCarmenLog(const std::string& path) {
   for (const char* suffix : {".clf", ".clf.bz2", ".log", ".log.bz2"}) {
     const std::string s(suffix);
@@ -59,11 +104,9 @@ int RunOdometryOnCarmen(const OdometryArgs& args) {
   config.registration.robust_kernel_m = 0.1;
   config.keyframe_distance_m = 0.5;
   odometry::KeyframeOdometry pipeline(config, Pose3::Identity());
-  std::string tum = "# stamp x y z qx qy qz qw (T_map_base, map = the first scan's base)\n";
-  const auto start = std::chrono::steady_clock::now();
-  size_t processed = 0;
+  OdometryRun run;
   for (const io::LaserScan& scan : log->scans) {
-    if (args.max_scans > 0 && static_cast<int>(processed) >= args.max_scans) break;
+    if (args.max_scans > 0 && static_cast<int>(run.scans()) >= args.max_scans) break;
     const double max_range = scan.max_range_m > 0 ? std::min(scan.max_range_m, args.max_range_m)
                                                   : args.max_range_m;
     odometry::ScanInput input;
@@ -75,24 +118,9 @@ int RunOdometryOnCarmen(const OdometryArgs& args) {
       input.points_sensor.emplace_back(r * std::cos(a), r * std::sin(a), 0.0);
     }
     input.T_odom_base = scan.T_odom_robot;
-    const odometry::ScanOutput out = pipeline.Process(input);
-    const auto& T = out.T_map_base;
-    tum += absl::StrFormat("%.6f %.9g %.9g %.9g %.9g %.9g %.9g %.9g\n", scan.stamp_s,
-                           T.translation.x(), T.translation.y(), T.translation.z(),
-                           T.rotation.x(), T.rotation.y(), T.rotation.z(), T.rotation.w());
-    ++processed;
+    run.Add(scan.stamp_s, pipeline.Process(input));
   }
-  const double seconds =
-      std::chrono::duration<double>(std::chrono::steady_clock::now() - start).count();
-  if (auto s = graph::WriteTextFile(args.out, tum); !s.ok()) return Fail(std::string(s.message()));
-  if (!args.graph.empty()) {
-    if (auto s = graph::WriteTextFile(args.graph, graph::WriteG2o(pipeline.graph())); !s.ok()) {
-      return Fail(std::string(s.message()));
-    }
-  }
-  std::printf("%zu scans, %zu keyframes, %.1f scans/s; wrote %s\n", processed,
-              pipeline.graph().nodes.size(), processed / seconds, args.out.c_str());
-  return 0;
+  return run.Finish(args, pipeline.graph());
 }
 
 int RunOdometry(const OdometryArgs& args) {
@@ -129,10 +157,7 @@ int RunOdometry(const OdometryArgs& args) {
   config.registration.method = args.method == "plane" ? registration::Method::kPointToPlane
                                                       : registration::Method::kGicp;
   odometry::KeyframeOdometry pipeline(config, T_base_sensor);
-  std::string tum = "# stamp x y z qx qy qz qw (T_map_base, map = the first scan's base)\n";
-  const auto start = std::chrono::steady_clock::now();
-  size_t processed = 0, degenerate = 0;
-  double registration_seconds = 0.0;
+  OdometryRun run;
   for (size_t k = 0; k < scans->size(); ++k) {
     if (args.max_scans > 0 && static_cast<int>(k) >= args.max_scans) break;
     auto cloud = io::ReadPointCloud((*scans)[k]);
@@ -141,30 +166,9 @@ int RunOdometry(const OdometryArgs& args) {
     input.stamp_ns = cloud->stamp_ns;
     for (const auto& p : cloud->points) input.points_sensor.push_back(p.cast<double>());
     if (k < wheel.size()) input.T_odom_base = wheel[k].T_world_body;
-    const odometry::ScanOutput out = pipeline.Process(input);
-    registration_seconds += out.registration.seconds;
-    degenerate += out.registration.degenerate ? 1 : 0;
-    const auto& T = out.T_map_base;
-    tum += absl::StrFormat("%.6f %.9g %.9g %.9g %.9g %.9g %.9g %.9g\n", cloud->stamp_ns * 1e-9,
-                           T.translation.x(), T.translation.y(), T.translation.z(),
-                           T.rotation.x(), T.rotation.y(), T.rotation.z(), T.rotation.w());
-    ++processed;
+    run.Add(cloud->stamp_ns * 1e-9, pipeline.Process(input));
   }
-  const double seconds =
-      std::chrono::duration<double>(std::chrono::steady_clock::now() - start).count();
-  if (auto s = graph::WriteTextFile(args.out, tum); !s.ok()) return Fail(std::string(s.message()));
-  if (!args.graph.empty()) {
-    if (auto s = graph::WriteTextFile(args.graph, graph::WriteG2o(pipeline.graph())); !s.ok()) {
-      return Fail(std::string(s.message()));
-    }
-  }
-  std::printf(
-      "%zu scans, %zu keyframes, %.1f scans/s (%.1f ms registration per scan), %zu degenerate; "
-      "wrote %s%s%s\n",
-      processed, pipeline.graph().nodes.size(), processed / seconds,
-      1e3 * registration_seconds / std::max<size_t>(1, processed - 1), degenerate,
-      args.out.c_str(), args.graph.empty() ? "" : " and ", args.graph.c_str());
-  return 0;
+  return run.Finish(args, pipeline.graph());
 }
 
 }  // namespace
