@@ -1,6 +1,7 @@
 #include <chrono>
 #include <cstdio>
 #include <memory>
+#include <unordered_map>
 
 #include <nlohmann/json.hpp>
 
@@ -21,9 +22,14 @@ struct OptimizeArgs {
   bool repair_information = false;
   int max_iterations = 100;
   int threads = 2;
+  std::string robust = "none";
 };
 
 int RunOptimize(const OptimizeArgs& args) {
+  if (args.robust == "pcm+gnc") {
+    return Fail("--robust pcm+gnc: pairwise-consistency maximisation is not implemented yet; "
+                "use gnc");
+  }
   const auto start = std::chrono::steady_clock::now();
   graph::G2oReadOptions read_options;
   read_options.information_policy = args.repair_information ? graph::InformationPolicy::kRepair
@@ -42,6 +48,10 @@ int RunOptimize(const OptimizeArgs& args) {
   options.max_iterations = args.max_iterations;
   options.num_threads = args.threads;
   options.fixed_ids = g2o->fixed_ids;
+  options.robust = args.robust == "huber"    ? solver::RobustMode::kHuber
+                   : args.robust == "cauchy" ? solver::RobustMode::kCauchy
+                   : args.robust == "gnc"    ? solver::RobustMode::kGnc
+                                             : solver::RobustMode::kNone;
   auto summary = solver::Optimize(&g2o->graph, options);
   if (!summary.ok()) return Fail(std::string(summary.status().message()));
   if (!args.output.empty()) {
@@ -61,8 +71,12 @@ int RunOptimize(const OptimizeArgs& args) {
       summary->nodes, summary->edges, summary->components, summary->initial_chi2,
       summary->final_chi2, summary->iterations, summary->solve_seconds, total_seconds,
       summary->converged ? "converged" : summary->termination.c_str());
+  if (args.robust != "none") {
+    std::printf("robust %s: %zu of the loop-closure edges rejected, inlier chi2 %.6g\n",
+                args.robust.c_str(), summary->rejected_edge_ids.size(), summary->inlier_chi2);
+  }
   if (!args.report.empty()) {
-    const nlohmann::json report = {
+    nlohmann::json report = {
         {"input", args.input},
         {"nodes", summary->nodes},
         {"edges", summary->edges},
@@ -79,7 +93,20 @@ int RunOptimize(const OptimizeArgs& args) {
         {"duplicate_edges", g2o->report.duplicate_edges},
         {"nodes_without_vertex", g2o->report.nodes_without_vertex},
         {"repaired_information", g2o->report.repaired_information},
+        {"robust", args.robust},
     };
+    if (args.robust != "none") {
+      // Edge ids of a g2o file are their line order; report the node pairs.
+      std::unordered_map<uint64_t, const graph::Edge*> by_id;
+      for (const graph::Edge& e : g2o->graph.edges) by_id.emplace(e.id, &e);
+      nlohmann::json rejected = nlohmann::json::array();
+      for (uint64_t id : summary->rejected_edge_ids) {
+        rejected.push_back({by_id.at(id)->from_id, by_id.at(id)->to_id});
+      }
+      report["rejected_edges"] = rejected;
+      report["inlier_chi2"] = summary->inlier_chi2;
+      report["gnc_steps"] = summary->gnc_steps;
+    }
     if (auto s = graph::WriteTextFile(args.report, report.dump(2) + "\n"); !s.ok()) {
       return Fail(std::string(s.message()));
     }
@@ -190,6 +217,8 @@ void AddEmbeddedCommands(CLI::App* app, Action* action) {
                 "project non-positive-definite information matrices to the nearest PD ones");
   cmd->add_option("--max-iterations", args->max_iterations)->check(CLI::Range(1, 10000));
   cmd->add_option("--threads", args->threads)->check(CLI::Range(1, 64));
+  cmd->add_option("--robust", args->robust, "robust treatment of loop-closure edges")
+      ->check(CLI::IsMember({"none", "huber", "cauchy", "gnc", "pcm+gnc"}));
   cmd->callback([args, action] { *action = [args] { return RunOptimize(*args); }; });
 }
 

@@ -1,7 +1,10 @@
 #include "server/solver/optimizer.h"
 
+#include <algorithm>
 #include <chrono>
+#include <cmath>
 #include <memory>
+#include <unordered_set>
 
 #include "absl/strings/str_cat.h"
 #include "server/solver/factors.h"
@@ -50,6 +53,15 @@ std::string TerminationName(const ceres::Solver::Summary& summary) {
   return ceres::TerminationTypeToString(summary.termination_type);
 }
 
+bool IsRobustKind(const Edge& e) {
+  return e.kind == EdgeKind::kLoop || e.kind == EdgeKind::kInterRobot;
+}
+
+double Chi2Threshold(const Edge& e, double configured) {
+  if (configured > 0.0) return configured;
+  return e.planar ? 7.8147 : 12.5916;  // chi-squared 95 % quantiles, 3 and 6 degrees of freedom
+}
+
 }  // namespace
 
 absl::Status ValidateForSolve(const PoseGraph& graph) {
@@ -83,7 +95,16 @@ absl::StatusOr<OptimizeSummary> Optimize(PoseGraph* graph, const OptimizerOption
   summary.edges = graph->edges.size();
 
   const auto init_start = std::chrono::steady_clock::now();
-  if (options.initialization == Initialization::kChordal) {
+  if (options.initialization == Initialization::kChordal && options.robust != RobustMode::kNone) {
+    // Outlier-prone edges stay out of the linear (non-robust) initialisation.
+    PoseGraph trusted = *graph;
+    trusted.edges.erase(std::remove_if(trusted.edges.begin(), trusted.edges.end(), IsRobustKind),
+                        trusted.edges.end());
+    if (auto s = ChordalInitialize(&trusted, options.fixed_ids); !s.ok()) return s;
+    for (size_t i = 0; i < graph->nodes.size(); ++i) {
+      graph->nodes[i].T_map_node = trusted.nodes[i].T_map_node;
+    }
+  } else if (options.initialization == Initialization::kChordal) {
     if (auto s = ChordalInitialize(graph, options.fixed_ids); !s.ok()) return s;
   } else if (options.initialization == Initialization::kOdometry) {
     if (auto s = OdometryInitialize(graph, options.fixed_ids); !s.ok()) return s;
@@ -121,18 +142,31 @@ absl::StatusOr<OptimizeSummary> Optimize(PoseGraph* graph, const OptimizerOption
       problem.AddParameterBlock(blocks[i].data(), kSe3BlockSize, se3_manifold);
     }
   }
-  for (const Edge& e : graph->edges) {
+  // Robust edges get a loss wrapper (owned by the problem) that GNC re-weights between solves.
+  std::vector<std::pair<size_t, ceres::LossFunctionWrapper*>> robust_losses;  // edge index
+  for (size_t k = 0; k < graph->edges.size(); ++k) {
+    const Edge& e = graph->edges[k];
+    ceres::LossFunction* loss = nullptr;
+    if (options.robust != RobustMode::kNone && IsRobustKind(e)) {
+      const double scale = std::sqrt(Chi2Threshold(e, options.robust_chi2_threshold));
+      ceres::LossFunction* inner = options.robust == RobustMode::kHuber ? static_cast<ceres::LossFunction*>(new ceres::HuberLoss(scale))
+                                   : options.robust == RobustMode::kCauchy ? static_cast<ceres::LossFunction*>(new ceres::CauchyLoss(scale))
+                                   : static_cast<ceres::LossFunction*>(new ceres::ScaledLoss(nullptr, 1.0, ceres::TAKE_OWNERSHIP));
+      auto* wrapper = new ceres::LossFunctionWrapper(inner, ceres::TAKE_OWNERSHIP);
+      robust_losses.emplace_back(k, wrapper);
+      loss = wrapper;
+    }
     double* to = blocks[graph->node_index.at(e.to_id)].data();
     if (e.kind == EdgeKind::kPrior) {
       problem.AddResidualBlock(e.planar ? NewSe2PriorCost(PlanarFromPose(e.T_from_to), e.information)
                                         : NewSe3PriorCost(e.T_from_to, e.information),
-                               nullptr, to);
+                               loss, to);
       continue;
     }
     double* from = blocks[graph->node_index.at(e.from_id)].data();
     problem.AddResidualBlock(e.planar ? NewSe2BetweenCost(PlanarFromPose(e.T_from_to), e.information)
                                       : NewSe3BetweenCost(e.T_from_to, e.information),
-                             nullptr, from, to);
+                             loss, from, to);
   }
   for (size_t i : gauge.constant_nodes) problem.SetParameterBlockConstant(blocks[i].data());
 
@@ -147,22 +181,72 @@ absl::StatusOr<OptimizeSummary> Optimize(PoseGraph* graph, const OptimizerOption
   solver_options.logging_type = ceres::SILENT;
   solver_options.initial_trust_region_radius = options.initial_trust_region_radius;
 
+  const auto write_back = [&] {
+    for (size_t i = 0; i < n; ++i) {
+      Node& node = graph->nodes[i];
+      const auto& b = blocks[i];
+      if (node.planar) {
+        node.T_map_node = PoseFromPlanar(b[0], b[1], WrapAngle(b[2]));
+      } else {
+        node.T_map_node.translation = Eigen::Vector3d(b[0], b[1], b[2]);
+        node.T_map_node.rotation = Eigen::Quaterniond(b[6], b[3], b[4], b[5]).normalized();
+      }
+    }
+  };
   ceres::Solver::Summary ceres_summary;
-  ceres::Solve(solver_options, &problem, &ceres_summary);
-
-  for (size_t i = 0; i < n; ++i) {
-    Node& node = graph->nodes[i];
-    const auto& b = blocks[i];
-    if (node.planar) {
-      node.T_map_node = PoseFromPlanar(b[0], b[1], WrapAngle(b[2]));
-    } else {
-      node.T_map_node.translation = Eigen::Vector3d(b[0], b[1], b[2]);
-      node.T_map_node.rotation = Eigen::Quaterniond(b[6], b[3], b[4], b[5]).normalized();
+  int total_iterations = 0;
+  if (options.robust == RobustMode::kGnc && !robust_losses.empty()) {
+    // GNC with Geman-McClure: rho_mu(r2) = mu c2 r2 / (mu c2 + r2). Each step fixes the weights
+    // w = (mu c2 / (mu c2 + r2))^2 at the current residuals, solves the weighted problem, and
+    // lowers mu by 1.4 until mu = 1, where rho is Geman-McClure itself.
+    std::vector<double> weights(robust_losses.size(), 1.0);
+    double mu = 1.0;
+    for (size_t r = 0; r < robust_losses.size(); ++r) {
+      const Edge& e = graph->edges[robust_losses[r].first];
+      mu = std::max(mu, 2.0 * EdgeChi2(*graph, e) / Chi2Threshold(e, options.robust_chi2_threshold));
+    }
+    for (;;) {
+      for (size_t r = 0; r < robust_losses.size(); ++r) {
+        const Edge& e = graph->edges[robust_losses[r].first];
+        const double c2 = Chi2Threshold(e, options.robust_chi2_threshold);
+        const double r2 = EdgeChi2(*graph, e);
+        weights[r] = std::pow(mu * c2 / (mu * c2 + r2), 2);
+        robust_losses[r].second->Reset(new ceres::ScaledLoss(nullptr, weights[r], ceres::TAKE_OWNERSHIP),
+                                       ceres::TAKE_OWNERSHIP);
+      }
+      ceres::Solve(solver_options, &problem, &ceres_summary);
+      total_iterations += static_cast<int>(ceres_summary.iterations.size()) - 1;
+      write_back();
+      ++summary.gnc_steps;
+      if (mu <= 1.0 || summary.gnc_steps > 100) break;
+      mu = std::max(1.0, mu / 1.4);
+    }
+    for (size_t r = 0; r < robust_losses.size(); ++r) {
+      const Edge& e = graph->edges[robust_losses[r].first];
+      const double c2 = Chi2Threshold(e, options.robust_chi2_threshold);
+      if (std::pow(c2 / (c2 + EdgeChi2(*graph, e)), 2) < 0.5) summary.rejected_edge_ids.push_back(e.id);
+    }
+  } else {
+    ceres::Solve(solver_options, &problem, &ceres_summary);
+    total_iterations = static_cast<int>(ceres_summary.iterations.size()) - 1;
+    write_back();
+    if (options.robust != RobustMode::kNone) {
+      for (const auto& [k, loss] : robust_losses) {
+        const Edge& e = graph->edges[k];
+        if (EdgeChi2(*graph, e) > Chi2Threshold(e, options.robust_chi2_threshold)) {
+          summary.rejected_edge_ids.push_back(e.id);
+        }
+      }
     }
   }
   summary.solve_seconds = Seconds(solve_start);
-  summary.iterations = static_cast<int>(ceres_summary.iterations.size()) - 1;
+  summary.iterations = total_iterations;
   summary.final_chi2 = Chi2(*graph);
+  const std::unordered_set<uint64_t> rejected(summary.rejected_edge_ids.begin(),
+                                               summary.rejected_edge_ids.end());
+  summary.inlier_chi2 = 0.0;
+  for (const Edge& e : graph->edges)
+    if (!rejected.count(e.id)) summary.inlier_chi2 += EdgeChi2(*graph, e);
   summary.converged = ceres_summary.termination_type == ceres::CONVERGENCE;
   summary.termination = TerminationName(ceres_summary);
   if (options.keep_solver_report) summary.solver_report = ceres_summary.FullReport();

@@ -17,6 +17,14 @@ enum class Initialization {
   kChordal,   // rotation synchronisation, then translations
 };
 
+// Robust treatment of loop-closure and inter-robot edges (odometry and priors stay quadratic).
+enum class RobustMode {
+  kNone,
+  kHuber,   // Huber loss on each edge's whitened residual norm, threshold sqrt(chi2 threshold)
+  kCauchy,  // Cauchy loss with the same scale
+  kGnc,     // Graduated Non-Convexity with Geman-McClure (Yang et al., RA-L 2020)
+};
+
 struct OptimizerOptions {
   Initialization initialization = Initialization::kNone;
   int max_iterations = 100;
@@ -33,6 +41,10 @@ struct OptimizerOptions {
   double initial_trust_region_radius = 1e10;
   std::vector<uint64_t> fixed_ids;  // held constant in addition to the gauge choice
   bool keep_solver_report = false;  // fill OptimizeSummary::solver_report (Ceres' full report)
+  RobustMode robust = RobustMode::kNone;
+  // An edge whose chi2 e^T Omega e exceeds this is an outlier; 0: the 95 % quantile of the
+  // chi-squared distribution with the edge's dimension (7.81 for 3, 12.59 for 6).
+  double robust_chi2_threshold = 0.0;
 };
 
 struct OptimizeSummary {
@@ -47,6 +59,11 @@ struct OptimizeSummary {
   bool converged = false;
   std::string termination;
   std::string solver_report;
+  // Robust modes: edges judged outliers at the solution (GNC: final weight below 0.5; Huber,
+  // Cauchy: chi2 above the threshold), and the chi2 of the other edges.
+  std::vector<uint64_t> rejected_edge_ids;
+  double inlier_chi2 = 0.0;
+  int gnc_steps = 0;
 };
 
 // Every edge names existing nodes of its own dimension (planar edges join planar nodes).

@@ -2,6 +2,8 @@
 
 #include <gtest/gtest.h>
 
+#include <random>
+
 #include "server/graph/g2o_io.h"
 #include "server/graph/information.h"
 #include "server/graph/synthetic_graph.h"
@@ -110,6 +112,59 @@ TEST(Optimize, RefusesEmptyGraphsAndDanglingEdges) {
   auto result = Optimize(&g, {});
   EXPECT_EQ(result.status().code(), absl::StatusCode::kFailedPrecondition);
   EXPECT_NE(std::string(result.status().message()).find("node 2"), std::string::npos);
+}
+
+// Adds `count` loop closures between random node pairs with random measurements, as certain
+// as the real ones: gross outliers. Their ids start at 1'000'000.
+void AddFalseLoops(graph::PoseGraph* g, size_t count, uint64_t seed) {
+  std::mt19937_64 rng(seed);
+  std::uniform_int_distribution<size_t> node(0, g->nodes.size() - 1);
+  std::uniform_real_distribution<double> u(-1.0, 1.0);
+  const Eigen::MatrixXd info = g->edges.front().information;
+  for (size_t k = 0; k < count;) {
+    const size_t a = node(rng), b = node(rng);
+    if (a + 2 > b && b + 2 > a) continue;
+    graph::Edge e;
+    e.id = 1'000'000 + k;
+    e.from_id = g->nodes[a].id;
+    e.to_id = g->nodes[b].id;
+    e.kind = graph::EdgeKind::kLoop;
+    e.planar = true;
+    e.T_from_to = PoseFromPlanar(5 * u(rng), 5 * u(rng), 3 * u(rng));
+    e.information = info;
+    g->edges.push_back(e);
+    ++k;
+  }
+}
+
+TEST(RobustOptimize, GncRejectsThirtyPercentFalseLoopsAndMatchesTheCleanSolution) {
+  SyntheticGraphOptions o;
+  o.shape = SyntheticGraphOptions::Shape::kManhattan;
+  o.nodes = 1000;
+  o.seed = 7;
+  const graph::SyntheticGraph s = graph::MakeSyntheticGraph(o);
+  graph::PoseGraph clean = s.graph;
+  OptimizerOptions options;
+  options.initialization = Initialization::kChordal;
+  ASSERT_TRUE(Optimize(&clean, options).ok());
+
+  graph::PoseGraph corrupted = s.graph;
+  const size_t false_loops = corrupted.edges.size() * 3 / 10;
+  AddFalseLoops(&corrupted, false_loops, 11);
+  graph::PoseGraph plain = corrupted;
+  ASSERT_TRUE(Optimize(&plain, options).ok());
+
+  options.robust = RobustMode::kGnc;
+  auto summary = Optimize(&corrupted, options);
+  ASSERT_TRUE(summary.ok()) << summary.status();
+  size_t false_rejected = 0;
+  for (uint64_t id : summary->rejected_edge_ids) false_rejected += id >= 1'000'000 ? 1 : 0;
+  EXPECT_EQ(false_rejected, false_loops) << "every false loop closure is rejected";
+  EXPECT_LT(summary->rejected_edge_ids.size() - false_rejected, false_loops / 10)
+      << "few true loop closures are lost";
+  const double clean_error = MaxTranslationError(clean, s.truth);
+  EXPECT_LT(MaxTranslationError(corrupted, s.truth), clean_error + 0.1);
+  EXPECT_GT(MaxTranslationError(plain, s.truth), 5.0 * clean_error) << "without GNC the map breaks";
 }
 
 // The certified-optimum check on real benchmarks (bench/posegraph runs all of them).
