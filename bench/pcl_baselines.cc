@@ -40,6 +40,20 @@ pcl::PointCloud<pcl::PointNormal>::Ptr WithNormals(const pcl::PointCloud<pcl::Po
   return out;
 }
 
+// The same settings and call for every PCL registration class.
+template <typename Registration, typename CloudPtr>
+Eigen::Matrix4f Align(Registration* registration, const CloudPtr& source, const CloudPtr& target,
+                      double max_correspondence_m, int max_iterations, bool* converged) {
+  registration->setInputSource(source);
+  registration->setInputTarget(target);
+  registration->setMaxCorrespondenceDistance(max_correspondence_m);
+  registration->setMaximumIterations(max_iterations);
+  typename CloudPtr::element_type aligned;
+  registration->align(aligned);
+  *converged = registration->hasConverged();
+  return registration->getFinalTransformation();
+}
+
 }  // namespace
 
 PclRun RunPcl(const std::string& method, const std::vector<Eigen::Vector3d>& source_points,
@@ -52,34 +66,14 @@ PclRun RunPcl(const std::string& method, const std::vector<Eigen::Vector3d>& sou
   Eigen::Matrix4f T = Eigen::Matrix4f::Identity();
   if (method == "plane") {
     pcl::IterativeClosestPointWithNormals<pcl::PointNormal, pcl::PointNormal> icp;
-    icp.setInputSource(WithNormals(source));
-    icp.setInputTarget(WithNormals(target));
-    icp.setMaxCorrespondenceDistance(max_correspondence_m);
-    icp.setMaximumIterations(max_iterations);
-    pcl::PointCloud<pcl::PointNormal> aligned;
-    icp.align(aligned);
-    T = icp.getFinalTransformation();
-    run.converged = icp.hasConverged();
+    T = Align(&icp, WithNormals(source), WithNormals(target), max_correspondence_m,
+              max_iterations, &run.converged);
   } else if (method == "gicp") {
     pcl::GeneralizedIterativeClosestPoint<pcl::PointXYZ, pcl::PointXYZ> gicp;
-    gicp.setInputSource(source);
-    gicp.setInputTarget(target);
-    gicp.setMaxCorrespondenceDistance(max_correspondence_m);
-    gicp.setMaximumIterations(max_iterations);
-    pcl::PointCloud<pcl::PointXYZ> aligned;
-    gicp.align(aligned);
-    T = gicp.getFinalTransformation();
-    run.converged = gicp.hasConverged();
+    T = Align(&gicp, source, target, max_correspondence_m, max_iterations, &run.converged);
   } else {
     pcl::IterativeClosestPoint<pcl::PointXYZ, pcl::PointXYZ> icp;
-    icp.setInputSource(source);
-    icp.setInputTarget(target);
-    icp.setMaxCorrespondenceDistance(max_correspondence_m);
-    icp.setMaximumIterations(max_iterations);
-    pcl::PointCloud<pcl::PointXYZ> aligned;
-    icp.align(aligned);
-    T = icp.getFinalTransformation();
-    run.converged = icp.hasConverged();
+    T = Align(&icp, source, target, max_correspondence_m, max_iterations, &run.converged);
   }
   run.T_target_source = T.cast<double>();
   run.seconds = std::chrono::duration<double>(std::chrono::steady_clock::now() - start).count();

@@ -106,6 +106,26 @@ class Se3TangentManifold final : public ceres::Manifold {
   }
 };
 
+// A measured SE(3) pose Z with the square root of its information, as both analytic costs use.
+struct Se3Measurement {
+  Se3Measurement(const Pose3& Z, const Matrix6d& sqrt_information)
+      : q_z_inv(Z.rotation.conjugate()),
+        R_z_T(Z.rotation.conjugate().toRotationMatrix()),
+        t_z(Z.translation),
+        S(sqrt_information) {}
+  Eigen::Quaterniond q_z_inv;
+  Eigen::Matrix3d R_z_T;
+  Eigen::Vector3d t_z;
+  Matrix6d S;
+};
+
+// Writes S * De into the tangent columns of a 6x7 ambient Jacobian (see Se3TangentManifold).
+void WriteTangentJacobian(double* jacobian, const Matrix6d& S, const Matrix6d& De) {
+  Eigen::Map<Eigen::Matrix<double, 6, 7, Eigen::RowMajor>> J(jacobian);
+  J.leftCols<6>() = S * De;
+  J.col(6).setZero();
+}
+
 // EDGE_SE3:QUAT with analytic Jacobians. With E = T_a^-1 T_b and delta = Z^-1 E:
 //   t_delta = R_z^T (R_a^T (t_b - t_a) - t_z),  q_delta = q_z^* q_a^* q_b.
 // Perturbations t <- t + dt, q <- q Exp(phi) (so R <- R Exp([phi]x)) give
@@ -117,11 +137,8 @@ class Se3TangentManifold final : public ceres::Manifold {
 // e's rotation part is sign(w) v.
 class Se3BetweenCost final : public ceres::SizedCostFunction<6, 7, 7> {
  public:
-  Se3BetweenCost(const Pose3& T_a_b, const Eigen::Matrix<double, 6, 6>& sqrt_information)
-      : q_z_inv_(T_a_b.rotation.conjugate()),
-        R_z_T_(T_a_b.rotation.conjugate().toRotationMatrix()),
-        t_z_(T_a_b.translation),
-        S_(sqrt_information) {}
+  Se3BetweenCost(const Pose3& T_a_b, const Matrix6d& sqrt_information)
+      : z_(T_a_b, sqrt_information) {}
 
   bool Evaluate(double const* const* parameters, double* residuals,
                 double** jacobians) const override {
@@ -129,83 +146,68 @@ class Se3BetweenCost final : public ceres::SizedCostFunction<6, 7, 7> {
     Eigen::Map<const Eigen::Quaterniond> q_a(parameters[0] + 3), q_b(parameters[1] + 3);
     const Eigen::Matrix3d R_a_T = q_a.conjugate().toRotationMatrix();
     const Eigen::Vector3d t_E = R_a_T * (t_b - t_a);
-    const Eigen::Quaterniond q_delta = q_z_inv_ * (q_a.conjugate() * q_b);
+    const Eigen::Quaterniond q_delta = z_.q_z_inv * (q_a.conjugate() * q_b);
     const double sign = q_delta.w() < 0.0 ? -1.0 : 1.0;
     Vector6d e;
-    e.head<3>() = R_z_T_ * (t_E - t_z_);
+    e.head<3>() = z_.R_z_T * (t_E - z_.t_z);
     e.tail<3>() = sign * q_delta.vec();
     Eigen::Map<Vector6d> r(residuals);
-    r = S_ * e;
+    r = z_.S * e;
     if (!jacobians) return true;
-    const Eigen::Matrix3d Rz_Ra = R_z_T_ * R_a_T;
+    const Eigen::Matrix3d Rz_Ra = z_.R_z_T * R_a_T;
     const Eigen::Vector3d v = q_delta.vec();
     const double w = q_delta.w();
     if (jacobians[0]) {
-      Eigen::Map<Eigen::Matrix<double, 6, 7, Eigen::RowMajor>> J(jacobians[0]);
       Matrix6d De = Matrix6d::Zero();
       De.topLeftCorner<3, 3>() = -Rz_Ra;
-      De.topRightCorner<3, 3>() = R_z_T_ * Skew(t_E);
+      De.topRightCorner<3, 3>() = z_.R_z_T * Skew(t_E);
       De.bottomRightCorner<3, 3>() =
-          (-0.5 * sign) * (w * Eigen::Matrix3d::Identity() - Skew(v)) * R_z_T_;
-      J.leftCols<6>() = S_ * De;
-      J.col(6).setZero();
+          (-0.5 * sign) * (w * Eigen::Matrix3d::Identity() - Skew(v)) * z_.R_z_T;
+      WriteTangentJacobian(jacobians[0], z_.S, De);
     }
     if (jacobians[1]) {
-      Eigen::Map<Eigen::Matrix<double, 6, 7, Eigen::RowMajor>> J(jacobians[1]);
       Matrix6d De = Matrix6d::Zero();
       De.topLeftCorner<3, 3>() = Rz_Ra;
       De.bottomRightCorner<3, 3>() = (0.5 * sign) * (w * Eigen::Matrix3d::Identity() + Skew(v));
-      J.leftCols<6>() = S_ * De;
-      J.col(6).setZero();
+      WriteTangentJacobian(jacobians[1], z_.S, De);
     }
     return true;
   }
 
  private:
-  Eigen::Quaterniond q_z_inv_;
-  Eigen::Matrix3d R_z_T_;
-  Eigen::Vector3d t_z_;
-  Matrix6d S_;
+  Se3Measurement z_;
 };
 
 // Prior: delta = Z^-1 X, t_delta = R_z^T (t - t_z), q_delta = q_z^* q;
 //   d t_delta / d dt = R_z^T,  d v / d phi = 1/2 (w I + [v]x).
 class Se3PriorCost final : public ceres::SizedCostFunction<6, 7> {
  public:
-  Se3PriorCost(const Pose3& T_map_node, const Eigen::Matrix<double, 6, 6>& sqrt_information)
-      : q_z_inv_(T_map_node.rotation.conjugate()),
-        R_z_T_(T_map_node.rotation.conjugate().toRotationMatrix()),
-        t_z_(T_map_node.translation),
-        S_(sqrt_information) {}
+  Se3PriorCost(const Pose3& T_map_node, const Matrix6d& sqrt_information)
+      : z_(T_map_node, sqrt_information) {}
 
   bool Evaluate(double const* const* parameters, double* residuals,
                 double** jacobians) const override {
     Eigen::Map<const Eigen::Vector3d> t(parameters[0]);
     Eigen::Map<const Eigen::Quaterniond> q(parameters[0] + 3);
-    const Eigen::Quaterniond q_delta = q_z_inv_ * q;
+    const Eigen::Quaterniond q_delta = z_.q_z_inv * q;
     const double sign = q_delta.w() < 0.0 ? -1.0 : 1.0;
     Vector6d e;
-    e.head<3>() = R_z_T_ * (t - t_z_);
+    e.head<3>() = z_.R_z_T * (t - z_.t_z);
     e.tail<3>() = sign * q_delta.vec();
     Eigen::Map<Vector6d> r(residuals);
-    r = S_ * e;
+    r = z_.S * e;
     if (jacobians && jacobians[0]) {
-      Eigen::Map<Eigen::Matrix<double, 6, 7, Eigen::RowMajor>> J(jacobians[0]);
       Matrix6d De = Matrix6d::Zero();
-      De.topLeftCorner<3, 3>() = R_z_T_;
+      De.topLeftCorner<3, 3>() = z_.R_z_T;
       De.bottomRightCorner<3, 3>() =
           (0.5 * sign) * (q_delta.w() * Eigen::Matrix3d::Identity() + Skew(q_delta.vec()));
-      J.leftCols<6>() = S_ * De;
-      J.col(6).setZero();
+      WriteTangentJacobian(jacobians[0], z_.S, De);
     }
     return true;
   }
 
  private:
-  Eigen::Quaterniond q_z_inv_;
-  Eigen::Matrix3d R_z_T_;
-  Eigen::Vector3d t_z_;
-  Matrix6d S_;
+  Se3Measurement z_;
 };
 
 Eigen::Matrix2d Rot2(double yaw) {
