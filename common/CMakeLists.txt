@@ -19,3 +19,9 @@ tether_target_warnings(tether_eval)
 add_library(tether_sim STATIC sim/world.cc sim/scenario.cc sim/simulator.cc)
 target_link_libraries(tether_sim PUBLIC tether_io absl::str_format Threads::Threads)
 tether_target_warnings(tether_sim)
+
+# SQLite helpers for the services' durable stores.
+add_library(tether_sqlite STATIC store/sqlite_db.cc)
+target_link_libraries(tether_sqlite PUBLIC tether_common absl::status absl::statusor
+                                    PRIVATE absl::strings SQLite::SQLite3)
+tether_target_warnings(tether_sqlite)

@@ -20,7 +20,7 @@ tether_target_warnings(tether_solver)
 
 # Durable store: SQLite, WAL journal.
 add_library(tether_store STATIC store/sqlite_store.cc)
-target_link_libraries(tether_store PUBLIC tether_graph PRIVATE SQLite::SQLite3)
+target_link_libraries(tether_store PUBLIC tether_graph tether_sqlite)
 tether_target_warnings(tether_store)
 
 # Domain layer: maps in memory, written through to the store, one solver thread per map.

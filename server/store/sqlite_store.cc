@@ -1,9 +1,6 @@
 #include "server/store/sqlite_store.h"
 
-#include <sqlite3.h>
-
 #include <cstring>
-#include <filesystem>
 
 #include "absl/strings/str_cat.h"
 
@@ -44,147 +41,30 @@ CREATE TABLE IF NOT EXISTS optimized(
   PRIMARY KEY(map, id)) WITHOUT ROWID;
 )sql";
 
-// uint64 ids are stored bit for bit in SQLite's signed 64-bit integers.
-int64_t ToSql(uint64_t v) {
-  int64_t out;
-  std::memcpy(&out, &v, sizeof out);
-  return out;
-}
-uint64_t FromSql(int64_t v) {
-  uint64_t out;
-  std::memcpy(&out, &v, sizeof out);
-  return out;
-}
-
-// A prepared statement that finalises itself.
-class Statement {
- public:
-  Statement(sqlite3* db, const char* sql) : db_(db) {
-    status_ = sqlite3_prepare_v2(db, sql, -1, &stmt_, nullptr);
-  }
-  ~Statement() { sqlite3_finalize(stmt_); }
-  Statement(const Statement&) = delete;
-  Statement& operator=(const Statement&) = delete;
-
-  bool ok() const { return status_ == SQLITE_OK; }
-  Statement& Bind(int i, const std::string& v) {
-    sqlite3_bind_text(stmt_, i, v.data(), static_cast<int>(v.size()), SQLITE_TRANSIENT);
-    return *this;
-  }
-  Statement& Bind(int i, int64_t v) {
-    sqlite3_bind_int64(stmt_, i, v);
-    return *this;
-  }
-  Statement& Bind(int i, double v) {
-    sqlite3_bind_double(stmt_, i, v);
-    return *this;
-  }
-  Statement& BindBlob(int i, const void* data, int bytes) {
-    sqlite3_bind_blob(stmt_, i, data, bytes, SQLITE_TRANSIENT);
-    return *this;
-  }
-  Statement& BindPose(int first, const Pose3& p) {
-    Bind(first, p.translation.x()).Bind(first + 1, p.translation.y());
-    Bind(first + 2, p.translation.z()).Bind(first + 3, p.rotation.x());
-    Bind(first + 4, p.rotation.y()).Bind(first + 5, p.rotation.z());
-    return Bind(first + 6, p.rotation.w());
-  }
-  // Runs a statement that returns no rows, then resets it for reuse.
-  absl::Status Run() {
-    const int rc = sqlite3_step(stmt_);
-    sqlite3_reset(stmt_);
-    sqlite3_clear_bindings(stmt_);
-    if (rc != SQLITE_DONE) return absl::InternalError(absl::StrCat("sqlite: ", sqlite3_errmsg(db_)));
-    return absl::OkStatus();
-  }
-  bool Step() { return sqlite3_step(stmt_) == SQLITE_ROW; }
-  int64_t Int(int col) const { return sqlite3_column_int64(stmt_, col); }
-  double Real(int col) const { return sqlite3_column_double(stmt_, col); }
-  std::string Text(int col) const {
-    const auto* p = sqlite3_column_text(stmt_, col);
-    return p ? std::string(reinterpret_cast<const char*>(p), sqlite3_column_bytes(stmt_, col))
-             : std::string();
-  }
-  Pose3 PoseAt(int first) const {
-    Pose3 p;
-    p.translation = Eigen::Vector3d(Real(first), Real(first + 1), Real(first + 2));
-    p.rotation = Eigen::Quaterniond(Real(first + 6), Real(first + 3), Real(first + 4),
-                                    Real(first + 5));
-    return p;
-  }
-  const void* Blob(int col) const { return sqlite3_column_blob(stmt_, col); }
-  int BlobBytes(int col) const { return sqlite3_column_bytes(stmt_, col); }
-
- private:
-  sqlite3* db_;
-  sqlite3_stmt* stmt_ = nullptr;
-  int status_;
-};
-
-absl::Status PrepareError(sqlite3* db) {
-  return absl::InternalError(absl::StrCat("sqlite prepare: ", sqlite3_errmsg(db)));
-}
+using sqlite::FromSql;
+using sqlite::Statement;
+using sqlite::ToSql;
 
 }  // namespace
 
 absl::StatusOr<std::unique_ptr<SqliteStore>> SqliteStore::Open(const std::string& data_dir) {
-  std::error_code ec;
-  std::filesystem::create_directories(data_dir, ec);
-  if (ec) {
-    return absl::FailedPreconditionError(
-        absl::StrCat("cannot create data dir ", data_dir, ": ", ec.message()));
-  }
-  const std::string path = (std::filesystem::path(data_dir) / "tether.db").string();
-  sqlite3* db = nullptr;
-  if (sqlite3_open_v2(path.c_str(), &db, SQLITE_OPEN_READWRITE | SQLITE_OPEN_CREATE |
-                                             SQLITE_OPEN_FULLMUTEX,
-                      nullptr) != SQLITE_OK) {
-    std::string why = db ? sqlite3_errmsg(db) : "out of memory";
-    sqlite3_close(db);
-    return absl::FailedPreconditionError(absl::StrCat("cannot open ", path, ": ", why));
-  }
-  std::unique_ptr<SqliteStore> store(new SqliteStore(db));
-  sqlite3_busy_timeout(db, 5000);
-  for (const char* pragma : {"PRAGMA journal_mode=WAL;", "PRAGMA synchronous=FULL;",
-                             "PRAGMA foreign_keys=OFF;"}) {
-    if (auto s = store->Exec(pragma); !s.ok()) return s;
-  }
-  if (auto s = store->Exec(kSchema); !s.ok()) return s;
-  return store;
+  auto db = sqlite::Database::Open(data_dir, "tether.db", kSchema);
+  if (!db.ok()) return db.status();
+  return std::unique_ptr<SqliteStore>(new SqliteStore(std::move(*db)));
 }
 
-SqliteStore::~SqliteStore() { sqlite3_close(db_); }
-
-absl::Status SqliteStore::Exec(const char* sql) {
-  char* error = nullptr;
-  if (sqlite3_exec(db_, sql, nullptr, nullptr, &error) != SQLITE_OK) {
-    std::string why = error ? error : "unknown error";
-    sqlite3_free(error);
-    return absl::InternalError(absl::StrCat("sqlite: ", why));
-  }
-  return absl::OkStatus();
-}
-
-absl::Status SqliteStore::InTransaction(const std::function<absl::Status()>& body) {
-  if (auto s = Exec("BEGIN IMMEDIATE;"); !s.ok()) return s;
-  absl::Status s = body();
-  if (!s.ok()) {
-    Exec("ROLLBACK;").IgnoreError();
-    return s;
-  }
-  return Exec("COMMIT;");
-}
+SqliteStore::~SqliteStore() = default;
 
 absl::StatusOr<std::vector<MapRecord>> SqliteStore::LoadAll() {
   std::lock_guard<std::mutex> lock(mutex_);
   std::vector<MapRecord> maps;
   std::map<std::string, size_t> index;
   {
-    Statement q(db_,
+    Statement q(*db_,
                 "SELECT name, revision, opt_revision, opt_initial_chi2, opt_final_chi2, "
                 "opt_iterations, opt_seconds, opt_termination, opt_converged, opt_nodes, "
                 "opt_edges, opt_components, opt_initialization FROM maps ORDER BY name");
-    if (!q.ok()) return PrepareError(db_);
+    if (!q.ok()) return db_->PrepareError();
     while (q.Step()) {
       MapRecord m;
       m.name = q.Text(0);
@@ -206,15 +86,15 @@ absl::StatusOr<std::vector<MapRecord>> SqliteStore::LoadAll() {
     }
   }
   {
-    Statement q(db_, "SELECT map, name, planar FROM trajectories");
-    if (!q.ok()) return PrepareError(db_);
+    Statement q(*db_, "SELECT map, name, planar FROM trajectories");
+    if (!q.ok()) return db_->PrepareError();
     while (q.Step()) maps[index.at(q.Text(0))].trajectories[q.Text(1)] = q.Int(2) != 0;
   }
   {
-    Statement q2(db_,
+    Statement q2(*db_,
                  "SELECT map, id, trajectory, stamp_ns, x, y, z, qx, qy, qz, qw FROM nodes "
                  "ORDER BY map, id");
-    if (!q2.ok()) return PrepareError(db_);
+    if (!q2.ok()) return db_->PrepareError();
     while (q2.Step()) {
       MapRecord& m = maps[index.at(q2.Text(0))];
       graph::Node n;
@@ -227,10 +107,10 @@ absl::StatusOr<std::vector<MapRecord>> SqliteStore::LoadAll() {
     }
   }
   {
-    Statement q(db_,
+    Statement q(*db_,
                 "SELECT map, id, from_id, to_id, kind, planar, x, y, z, qx, qy, qz, qw, "
                 "information FROM edges ORDER BY map, id");
-    if (!q.ok()) return PrepareError(db_);
+    if (!q.ok()) return db_->PrepareError();
     while (q.Step()) {
       MapRecord& m = maps[index.at(q.Text(0))];
       graph::Edge e;
@@ -241,7 +121,7 @@ absl::StatusOr<std::vector<MapRecord>> SqliteStore::LoadAll() {
       e.planar = q.Int(5) != 0;
       e.T_from_to = q.PoseAt(6);
       const int dim = e.planar ? 3 : 6;
-      if (q.BlobBytes(13) != dim * dim * static_cast<int>(sizeof(double))) {
+      if (q.BlobBytes(13) != static_cast<size_t>(dim * dim) * sizeof(double)) {
         return absl::DataLossError(absl::StrCat("map ", m.name, " edge ", e.id,
                                                 ": stored information has the wrong size"));
       }
@@ -251,8 +131,8 @@ absl::StatusOr<std::vector<MapRecord>> SqliteStore::LoadAll() {
     }
   }
   {
-    Statement q(db_, "SELECT map, id, x, y, z, qx, qy, qz, qw FROM optimized");
-    if (!q.ok()) return PrepareError(db_);
+    Statement q(*db_, "SELECT map, id, x, y, z, qx, qy, qz, qw FROM optimized");
+    if (!q.ok()) return db_->PrepareError();
     while (q.Step()) maps[index.at(q.Text(0))].optimized[FromSql(q.Int(1))] = q.PoseAt(2);
   }
   return maps;
@@ -260,20 +140,20 @@ absl::StatusOr<std::vector<MapRecord>> SqliteStore::LoadAll() {
 
 absl::Status SqliteStore::CreateMap(const std::string& name) {
   std::lock_guard<std::mutex> lock(mutex_);
-  Statement q(db_, "INSERT INTO maps(name, revision) VALUES(?, 1)");
-  if (!q.ok()) return PrepareError(db_);
+  Statement q(*db_, "INSERT INTO maps(name, revision) VALUES(?, 1)");
+  if (!q.ok()) return db_->PrepareError();
   return q.Bind(1, name).Run();
 }
 
 absl::Status SqliteStore::DeleteMap(const std::string& name) {
   std::lock_guard<std::mutex> lock(mutex_);
-  return InTransaction([&]() -> absl::Status {
+  return db_->InTransaction([&]() -> absl::Status {
     for (const char* sql :
          {"DELETE FROM maps WHERE name = ?", "DELETE FROM trajectories WHERE map = ?",
           "DELETE FROM nodes WHERE map = ?", "DELETE FROM edges WHERE map = ?",
           "DELETE FROM optimized WHERE map = ?"}) {
-      Statement q(db_, sql);
-      if (!q.ok()) return PrepareError(db_);
+      Statement q(*db_, sql);
+      if (!q.ok()) return db_->PrepareError();
       if (auto s = q.Bind(1, name).Run(); !s.ok()) return s;
     }
     return absl::OkStatus();
@@ -282,10 +162,10 @@ absl::Status SqliteStore::DeleteMap(const std::string& name) {
 
 absl::Status SqliteStore::Apply(const std::string& map, const MapWrite& write) {
   std::lock_guard<std::mutex> lock(mutex_);
-  return InTransaction([&]() -> absl::Status {
+  return db_->InTransaction([&]() -> absl::Status {
     if (!write.new_trajectories.empty()) {
-      Statement q(db_, "INSERT INTO trajectories(map, name, planar) VALUES(?, ?, ?)");
-      if (!q.ok()) return PrepareError(db_);
+      Statement q(*db_, "INSERT INTO trajectories(map, name, planar) VALUES(?, ?, ?)");
+      if (!q.ok()) return db_->PrepareError();
       for (const auto& [name, planar] : write.new_trajectories) {
         if (auto s = q.Bind(1, map).Bind(2, name).Bind(3, int64_t{planar}).Run(); !s.ok()) {
           return s;
@@ -293,20 +173,20 @@ absl::Status SqliteStore::Apply(const std::string& map, const MapWrite& write) {
       }
     }
     if (!write.new_nodes.empty()) {
-      Statement q(db_,
+      Statement q(*db_,
                   "INSERT INTO nodes(map, id, trajectory, stamp_ns, x, y, z, qx, qy, qz, qw) "
                   "VALUES(?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?)");
-      if (!q.ok()) return PrepareError(db_);
+      if (!q.ok()) return db_->PrepareError();
       for (const graph::Node& n : write.new_nodes) {
         q.Bind(1, map).Bind(2, ToSql(n.id)).Bind(3, n.trajectory).Bind(4, n.stamp_ns);
         if (auto s = q.BindPose(5, n.T_map_node).Run(); !s.ok()) return s;
       }
     }
     if (!write.new_edges.empty()) {
-      Statement q(db_,
+      Statement q(*db_,
                   "INSERT INTO edges(map, id, from_id, to_id, kind, planar, x, y, z, qx, qy, "
                   "qz, qw, information) VALUES(?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?)");
-      if (!q.ok()) return PrepareError(db_);
+      if (!q.ok()) return db_->PrepareError();
       for (const graph::Edge& e : write.new_edges) {
         q.Bind(1, map).Bind(2, ToSql(e.id)).Bind(3, ToSql(e.from_id)).Bind(4, ToSql(e.to_id));
         q.Bind(5, int64_t{static_cast<int>(e.kind)}).Bind(6, int64_t{e.planar});
@@ -317,14 +197,14 @@ absl::Status SqliteStore::Apply(const std::string& map, const MapWrite& write) {
       }
     }
     if (!write.removed_edge_ids.empty()) {
-      Statement q(db_, "DELETE FROM edges WHERE map = ? AND id = ?");
-      if (!q.ok()) return PrepareError(db_);
+      Statement q(*db_, "DELETE FROM edges WHERE map = ? AND id = ?");
+      if (!q.ok()) return db_->PrepareError();
       for (uint64_t id : write.removed_edge_ids) {
         if (auto s = q.Bind(1, map).Bind(2, ToSql(id)).Run(); !s.ok()) return s;
       }
     }
-    Statement q(db_, "UPDATE maps SET revision = ? WHERE name = ?");
-    if (!q.ok()) return PrepareError(db_);
+    Statement q(*db_, "UPDATE maps SET revision = ? WHERE name = ?");
+    if (!q.ok()) return db_->PrepareError();
     return q.Bind(1, ToSql(write.new_revision)).Bind(2, map).Run();
   });
 }
@@ -333,28 +213,28 @@ absl::Status SqliteStore::SaveOptimization(const std::string& map,
                                            const OptimizationRecord& o,
                                            const std::vector<std::pair<uint64_t, Pose3>>& poses) {
   std::lock_guard<std::mutex> lock(mutex_);
-  return InTransaction([&]() -> absl::Status {
+  return db_->InTransaction([&]() -> absl::Status {
     {
-      Statement q(db_, "DELETE FROM optimized WHERE map = ?");
-      if (!q.ok()) return PrepareError(db_);
+      Statement q(*db_, "DELETE FROM optimized WHERE map = ?");
+      if (!q.ok()) return db_->PrepareError();
       if (auto s = q.Bind(1, map).Run(); !s.ok()) return s;
     }
     {
-      Statement q(db_,
+      Statement q(*db_,
                   "INSERT INTO optimized(map, id, x, y, z, qx, qy, qz, qw) "
                   "VALUES(?, ?, ?, ?, ?, ?, ?, ?, ?)");
-      if (!q.ok()) return PrepareError(db_);
+      if (!q.ok()) return db_->PrepareError();
       for (const auto& [id, pose] : poses) {
         q.Bind(1, map).Bind(2, ToSql(id));
         if (auto s = q.BindPose(3, pose).Run(); !s.ok()) return s;
       }
     }
-    Statement q(db_,
+    Statement q(*db_,
                 "UPDATE maps SET opt_revision = ?, opt_initial_chi2 = ?, opt_final_chi2 = ?, "
                 "opt_iterations = ?, opt_seconds = ?, opt_termination = ?, opt_converged = ?, "
                 "opt_nodes = ?, opt_edges = ?, opt_components = ?, opt_initialization = ? "
                 "WHERE name = ?");
-    if (!q.ok()) return PrepareError(db_);
+    if (!q.ok()) return db_->PrepareError();
     q.Bind(1, ToSql(o.revision)).Bind(2, o.initial_chi2).Bind(3, o.final_chi2);
     q.Bind(4, int64_t{o.iterations}).Bind(5, o.seconds).Bind(6, o.termination);
     q.Bind(7, int64_t{o.converged}).Bind(8, ToSql(o.nodes)).Bind(9, ToSql(o.edges));

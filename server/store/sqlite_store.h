@@ -13,9 +13,8 @@
 #include <vector>
 
 #include "absl/status/statusor.h"
+#include "common/store/sqlite_db.h"
 #include "server/graph/pose_graph.h"
-
-struct sqlite3;
 
 namespace tether::store {
 
@@ -68,12 +67,10 @@ class SqliteStore {
                                 const std::vector<std::pair<uint64_t, Pose3>>& poses);
 
  private:
-  explicit SqliteStore(sqlite3* db) : db_(db) {}
-  absl::Status Exec(const char* sql);
-  absl::Status InTransaction(const std::function<absl::Status()>& body);
+  explicit SqliteStore(std::unique_ptr<sqlite::Database> db) : db_(std::move(db)) {}
 
   std::mutex mutex_;
-  sqlite3* db_;
+  std::unique_ptr<sqlite::Database> db_;
 };
 
 }  // namespace tether::store
