@@ -22,6 +22,8 @@ void AddOdometryCommand(CLI::App* app, Action* action);
 void AddRegisterCommand(CLI::App* app, Action* action);
 // `simulate`: seeded LiDAR runs with ground truth.
 void AddSimulateCommand(CLI::App* app, Action* action);
+// `replay`: streams a run through a tether-frontend and writes every scan's optimised pose.
+void AddReplayCommand(CLI::App* app, Action* action);
 // `eval`: trajectory accuracy metrics and plots.
 void AddEvalCommand(CLI::App* app, Action* action);
 // Commands that talk to a tether-server at *server: map ..., graph ...

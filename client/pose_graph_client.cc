@@ -3,23 +3,28 @@
 #include <chrono>
 
 #include "absl/strings/str_cat.h"
+#include "proto/wire.h"
 
 namespace tether::client {
 
-absl::Status FromGrpc(const grpc::Status& status) {
-  if (status.ok()) return absl::OkStatus();
-  return absl::Status(static_cast<absl::StatusCode>(status.error_code()), status.error_message());
-}
+absl::Status FromGrpc(const grpc::Status& status) { return wire::FromGrpcStatus(status); }
 
 PoseGraphClient::PoseGraphClient(std::shared_ptr<grpc::Channel> channel)
     : channel_(std::move(channel)), stub_(v1::PoseGraph::NewStub(channel_)) {}
 
-absl::StatusOr<std::unique_ptr<PoseGraphClient>> PoseGraphClient::Connect(
-    const std::string& target, double timeout_s) {
+std::shared_ptr<grpc::Channel> PoseGraphClient::MakeChannel(const std::string& target) {
   grpc::ChannelArguments args;
   args.SetMaxReceiveMessageSize(64 << 20);
   args.SetMaxSendMessageSize(64 << 20);
-  auto channel = grpc::CreateCustomChannel(target, grpc::InsecureChannelCredentials(), args);
+  args.SetInt(GRPC_ARG_INITIAL_RECONNECT_BACKOFF_MS, 100);
+  args.SetInt(GRPC_ARG_MIN_RECONNECT_BACKOFF_MS, 100);
+  args.SetInt(GRPC_ARG_MAX_RECONNECT_BACKOFF_MS, 1000);
+  return grpc::CreateCustomChannel(target, grpc::InsecureChannelCredentials(), args);
+}
+
+absl::StatusOr<std::unique_ptr<PoseGraphClient>> PoseGraphClient::Connect(
+    const std::string& target, double timeout_s) {
+  auto channel = MakeChannel(target);
   const auto deadline =
       std::chrono::system_clock::now() + std::chrono::milliseconds(int64_t(timeout_s * 1000));
   if (!channel->WaitForConnected(deadline)) {
@@ -65,7 +70,8 @@ absl::StatusOr<std::string> PoseGraphClient::Export(const v1::ExportGraphRequest
 absl::StatusOr<std::vector<v1::PoseEntry>> PoseGraphClient::AllPoses(const std::string& map,
                                                                      const std::string& trajectory,
                                                                      uint64_t* revision,
-                                                                     uint32_t page_size) {
+                                                                     uint32_t page_size,
+                                                                     double timeout_s) {
   std::vector<v1::PoseEntry> poses;
   v1::GetPosesRequest request;
   request.set_map(map);
@@ -73,6 +79,10 @@ absl::StatusOr<std::vector<v1::PoseEntry>> PoseGraphClient::AllPoses(const std::
   request.set_page_size(page_size);
   for (;;) {
     grpc::ClientContext context;
+    if (timeout_s > 0) {
+      context.set_deadline(std::chrono::system_clock::now() +
+                           std::chrono::milliseconds(static_cast<int64_t>(timeout_s * 1e3)));
+    }
     v1::GetPosesResponse response;
     const grpc::Status status = stub_->GetPoses(&context, request, &response);
     if (!status.ok()) return FromGrpc(status);

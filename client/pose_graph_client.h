@@ -18,6 +18,9 @@ absl::Status FromGrpc(const grpc::Status& status);
 class PoseGraphClient {
  public:
   explicit PoseGraphClient(std::shared_ptr<grpc::Channel> channel);
+  // A channel to HOST:PORT without TLS that reconnects within a second after its server
+  // restarts (gRPC's default reconnect backoff grows to two minutes).
+  static std::shared_ptr<grpc::Channel> MakeChannel(const std::string& target);
   // Connects to HOST:PORT without TLS and waits up to `timeout_s` for the channel.
   static absl::StatusOr<std::unique_ptr<PoseGraphClient>> Connect(const std::string& target,
                                                                   double timeout_s = 5.0);
@@ -31,11 +34,12 @@ class PoseGraphClient {
   // Collects an export stream; `revision` receives the revision of the exported poses.
   absl::StatusOr<std::string> Export(const v1::ExportGraphRequest& request,
                                      uint64_t* revision = nullptr);
-  // Follows page tokens until the last page.
+  // Follows page tokens until the last page; each page call gets `timeout_s` (0: no deadline).
   absl::StatusOr<std::vector<v1::PoseEntry>> AllPoses(const std::string& map,
                                                       const std::string& trajectory = "",
                                                       uint64_t* revision = nullptr,
-                                                      uint32_t page_size = 0);
+                                                      uint32_t page_size = 0,
+                                                      double timeout_s = 0.0);
 
  private:
   std::shared_ptr<grpc::Channel> channel_;

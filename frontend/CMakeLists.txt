@@ -10,3 +10,26 @@ tether_target_warnings(tether_registration)
 add_library(tether_odometry STATIC odometry/keyframe_odometry.cc)
 target_link_libraries(tether_odometry PUBLIC tether_registration tether_graph)
 tether_target_warnings(tether_odometry)
+
+# Durable scan, keyframe and outbox store.
+add_library(tether_scan_store STATIC store/scan_store.cc)
+target_link_libraries(tether_scan_store PUBLIC tether_odometry tether_sqlite)
+tether_target_warnings(tether_scan_store)
+
+# Frontend engine: workers per trajectory, delivery to the backend with retries. No gRPC.
+add_library(tether_frontend_engine STATIC engine/frontend_engine.cc)
+target_link_libraries(tether_frontend_engine PUBLIC tether_scan_store Threads::Threads
+                                             PRIVATE spdlog::spdlog)
+tether_target_warnings(tether_frontend_engine)
+
+# gRPC layer: tether.v1.Frontend handlers and the backend client.
+add_library(tether_frontend_service STATIC service/frontend_service.cc service/backend_client.cc)
+target_link_libraries(tether_frontend_service PUBLIC tether_frontend_engine tether_client
+                                              tether_wire PRIVATE PkgConfig::ZSTD)
+tether_target_warnings(tether_frontend_service)
+
+add_executable(tether_frontend main.cc)
+set_target_properties(tether_frontend PROPERTIES OUTPUT_NAME tether-frontend)
+target_link_libraries(tether_frontend PRIVATE tether_frontend_service gRPC::grpc++_reflection
+                                              CLI11::CLI11 spdlog::spdlog)
+tether_target_warnings(tether_frontend)

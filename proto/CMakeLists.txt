@@ -1,3 +1,10 @@
 tether_grpc_library(tether_proto
   PROTO_ROOT ${CMAKE_CURRENT_SOURCE_DIR}
-  PROTOS tether/v1/common.proto tether/v1/pose_graph.proto)
+  PROTOS tether/v1/common.proto tether/v1/pose_graph.proto tether/v1/frontend.proto)
+
+# Status and pose conversions shared by the services and the client.
+add_library(tether_wire STATIC wire.cc)
+target_include_directories(tether_wire PUBLIC ${PROJECT_SOURCE_DIR})
+target_link_libraries(tether_wire PUBLIC tether_proto tether_common absl::status absl::statusor
+                                  PRIVATE absl::strings)
+tether_target_warnings(tether_wire)

@@ -9,15 +9,60 @@ Matrix6d ToG2oInformation(const Matrix6d& information_t_theta) {
   return d_inv.asDiagonal() * information_t_theta * d_inv.asDiagonal();
 }
 
+KeyframeConfig DefaultConfig3d() {
+  KeyframeConfig c;
+  c.voxel_m = 0.15;
+  return c;
+}
+
+KeyframeConfig DefaultConfigPlanar() {
+  KeyframeConfig c;
+  c.voxel_m = 0.05;
+  c.registration.planar = true;
+  c.registration.max_correspondence_m = 0.5;
+  c.registration.robust_kernel_m = 0.1;
+  c.keyframe_distance_m = 0.5;
+  return c;
+}
+
 KeyframeOdometry::KeyframeOdometry(const KeyframeConfig& config, const Pose3& T_base_sensor)
     : config_(config), T_base_sensor_(T_base_sensor) {}
 
 KeyframeOdometry::~KeyframeOdometry() = default;
 
-void KeyframeOdometry::AddKeyframe(int64_t stamp_ns, const Pose3& T_map_base,
+OdometryState KeyframeOdometry::State() const {
+  OdometryState state;
+  state.reference_id = reference_id_;
+  state.T_map_reference = T_map_reference_;
+  if (reference_) state.reference_points = reference_->points();
+  state.T_map_last = T_map_last_;
+  state.T_map_before_last = T_map_before_last_;
+  state.T_odom_last = T_odom_last_;
+  state.next_is_keyframe = next_is_keyframe_;
+  return state;
+}
+
+void KeyframeOdometry::Restore(const OdometryState& state) {
+  graph_ = graph::PoseGraph();
+  reference_id_ = state.reference_id;
+  T_map_reference_ = state.T_map_reference;
+  reference_.reset();
+  have_last_ = !state.reference_points.empty();
+  if (have_last_) {
+    reference_ = std::make_unique<registration::PreparedCloud>(
+        state.reference_points, config_.registration.covariance_neighbors,
+        config_.registration.num_threads, config_.registration.planar);
+  }
+  T_map_last_ = state.T_map_last;
+  T_map_before_last_ = state.T_map_before_last;
+  T_odom_last_ = state.T_odom_last;
+  next_is_keyframe_ = state.next_is_keyframe;
+}
+
+void KeyframeOdometry::AddKeyframe(uint64_t id, int64_t stamp_ns, const Pose3& T_map_base,
                                    std::unique_ptr<registration::PreparedCloud> cloud) {
   graph::Node node;
-  node.id = graph_.nodes.size();
+  node.id = id;
   node.trajectory = config_.trajectory;
   node.stamp_ns = stamp_ns;
   node.T_map_node = T_map_base;
@@ -44,7 +89,8 @@ ScanOutput KeyframeOdometry::Process(const ScanInput& scan) {
 
   ScanOutput out;
   if (!reference_) {
-    AddKeyframe(scan.stamp_ns, Pose3::Identity(), std::move(cloud));
+    AddKeyframe(scan.node_id.value_or(graph_.nodes.size()), scan.stamp_ns, Pose3::Identity(),
+                std::move(cloud));
     out.new_keyframe = true;
     out.keyframe_id = reference_id_;
     T_map_last_ = T_map_before_last_ = Pose3::Identity();
@@ -78,6 +124,7 @@ ScanOutput KeyframeOdometry::Process(const ScanInput& scan) {
   }
   out.T_map_base = T_map_reference_ * T_reference_base;
   out.keyframe_id = reference_id_;
+  out.T_keyframe_base = T_reference_base;
 
   const double moved = T_reference_base.translation.norm();
   const double turned = T_reference_base.rotation.angularDistance(Eigen::Quaterniond::Identity());
@@ -88,17 +135,19 @@ ScanOutput KeyframeOdometry::Process(const ScanInput& scan) {
     graph::Edge edge;
     edge.id = graph_.edges.size();
     edge.from_id = reference_id_;
-    edge.to_id = graph_.nodes.size();
+    edge.to_id = scan.node_id.value_or(graph_.nodes.size());
     edge.kind = graph::EdgeKind::kOdometry;
     edge.T_from_to = T_reference_base;
     edge.planar = planar;
     // Planar: EDGE_SE2's error is [t; yaw] for a right perturbation, as the registration's.
     edge.information = planar ? Eigen::MatrixXd(registration::PlanarInformation(out.registration))
                               : Eigen::MatrixXd(ToG2oInformation(out.registration.information));
-    AddKeyframe(scan.stamp_ns, out.T_map_base, std::move(cloud));
-    graph_.edges.push_back(std::move(edge));
+    AddKeyframe(edge.to_id, scan.stamp_ns, out.T_map_base, std::move(cloud));
+    graph_.edges.push_back(edge);
+    out.new_edge = std::move(edge);
     out.new_keyframe = true;
     out.keyframe_id = reference_id_;
+    out.T_keyframe_base = Pose3::Identity();
     next_is_keyframe_ = false;
   } else if (unreliable) {
     // The overlap is falling: make the next scan a keyframe before tracking is lost.

@@ -36,10 +36,21 @@ struct KeyframeConfig {
   std::string trajectory = "lidar";
 };
 
+// Defaults for 16-beam indoor 3D LiDAR: a 0.15 m voxel keeps walls and edges (ATE 0.018 m over
+// 40 m of the simulated office against 0.033 m at 0.25 m, at about half the speed).
+KeyframeConfig DefaultConfig3d();
+// Defaults for planar laser scans: kept nearly whole (5 cm voxel), point-to-line with tight
+// correspondence gating, a keyframe every 0.5 m. On the simulated 2D office run (seed 3) these
+// give ATE 0.12 m where the 3D settings give 0.64 m; on the ACES log they are what the
+// relations figures in the README were measured with.
+KeyframeConfig DefaultConfigPlanar();
+
 struct ScanInput {
   int64_t stamp_ns = 0;
   std::vector<Eigen::Vector3d> points_sensor;
   std::optional<Pose3> T_odom_base;  // wheel odometry at the scan, when the robot has it
+  // The node id this scan gets if it becomes a keyframe (default: the next index).
+  std::optional<uint64_t> node_id;
 };
 
 struct ScanOutput {
@@ -47,7 +58,21 @@ struct ScanOutput {
   bool registration_accepted = false;  // false: the prediction was used
   bool new_keyframe = false;
   uint64_t keyframe_id = 0;
+  Pose3 T_keyframe_base;  // the scan in the frame of keyframe `keyframe_id`
+  // When the scan started a keyframe after the first: the odometry edge to it.
+  std::optional<graph::Edge> new_edge;
   registration::RegistrationResult registration;
+};
+
+// Everything the odometry carries from one scan to the next, so that a restarted service
+// continues a trajectory where it stopped.
+struct OdometryState {
+  uint64_t reference_id = 0;
+  Pose3 T_map_reference;
+  std::vector<Eigen::Vector3d> reference_points;  // the keyframe's cloud, base frame, downsampled
+  Pose3 T_map_last, T_map_before_last;
+  std::optional<Pose3> T_odom_last;
+  bool next_is_keyframe = false;
 };
 
 // The information of a registration result (right perturbation, [t; theta]) in the units of
@@ -62,11 +87,16 @@ class KeyframeOdometry {
 
   ScanOutput Process(const ScanInput& scan);
 
+  // The state after the last scan (empty reference_points before the first).
+  OdometryState State() const;
+  // Continues from a saved state; the keyframe graph starts empty.
+  void Restore(const OdometryState& state);
+
   // Keyframe nodes (T_map_node = the odometry estimate) and the edges between them.
   const graph::PoseGraph& graph() const { return graph_; }
 
  private:
-  void AddKeyframe(int64_t stamp_ns, const Pose3& T_map_base,
+  void AddKeyframe(uint64_t id, int64_t stamp_ns, const Pose3& T_map_base,
                    std::unique_ptr<registration::PreparedCloud> cloud);
 
   KeyframeConfig config_;

@@ -1,5 +1,6 @@
 #include "server/graph/pose_graph.h"
 
+#include <cctype>
 #include <cmath>
 #include <numeric>
 
@@ -151,6 +152,31 @@ ComponentInfo ConnectedComponents(const PoseGraph& graph) {
     }
   }
   return info;
+}
+
+absl::Status ValidateMapName(const std::string& name) {
+  if (name.empty() || name.size() > 128) {
+    return absl::InvalidArgumentError("map name must have 1 to 128 characters");
+  }
+  for (char c : name) {
+    if (!(std::isalnum(static_cast<unsigned char>(c)) || c == '_' || c == '-' || c == '.')) {
+      return absl::InvalidArgumentError(
+          absl::StrCat("map name '", name, "' may only contain letters, digits, '_', '-', '.'"));
+    }
+  }
+  return absl::OkStatus();
+}
+
+absl::Status ValidateTrajectoryName(const std::string& name) {
+  if (name.empty() || name.size() > 128) {
+    return absl::InvalidArgumentError("trajectory name must have 1 to 128 characters");
+  }
+  for (char c : name) {
+    if (!std::isprint(static_cast<unsigned char>(c))) {
+      return absl::InvalidArgumentError("trajectory name must be printable");
+    }
+  }
+  return absl::OkStatus();
 }
 
 }  // namespace tether::graph

@@ -70,4 +70,8 @@ struct ComponentInfo {
 };
 ComponentInfo ConnectedComponents(const PoseGraph& graph);
 
+// Map names: 1-128 characters of [A-Za-z0-9_.-]. Trajectory names: 1-128 printable characters.
+absl::Status ValidateMapName(const std::string& name);
+absl::Status ValidateTrajectoryName(const std::string& name);
+
 }  // namespace tether::graph

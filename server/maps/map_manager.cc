@@ -164,31 +164,6 @@ std::vector<PoseRecord> LatestPoses(const store::MapRecord& record) {
 
 }  // namespace
 
-absl::Status ValidateMapName(const std::string& name) {
-  if (name.empty() || name.size() > 128) {
-    return absl::InvalidArgumentError("map name must have 1 to 128 characters");
-  }
-  for (char c : name) {
-    if (!(std::isalnum(static_cast<unsigned char>(c)) || c == '_' || c == '-' || c == '.')) {
-      return absl::InvalidArgumentError(
-          absl::StrCat("map name '", name, "' may only contain letters, digits, '_', '-', '.'"));
-    }
-  }
-  return absl::OkStatus();
-}
-
-absl::Status ValidateTrajectoryName(const std::string& name) {
-  if (name.empty() || name.size() > 128) {
-    return absl::InvalidArgumentError("trajectory name must have 1 to 128 characters");
-  }
-  for (char c : name) {
-    if (!std::isprint(static_cast<unsigned char>(c))) {
-      return absl::InvalidArgumentError("trajectory name must be printable");
-    }
-  }
-  return absl::OkStatus();
-}
-
 MapManager::MapManager(std::unique_ptr<store::SqliteStore> store, const ManagerOptions& options)
     : store_(std::move(store)), options_(options) {}
 

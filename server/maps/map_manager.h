@@ -98,9 +98,8 @@ struct ExportResult {
   std::string text;
 };
 
-// Map names: 1-128 characters of [A-Za-z0-9_.-]. Trajectory names: 1-128 printable characters.
-absl::Status ValidateMapName(const std::string& name);
-absl::Status ValidateTrajectoryName(const std::string& name);
+using graph::ValidateMapName;
+using graph::ValidateTrajectoryName;
 
 class MapManager {
  public:

@@ -5,17 +5,16 @@
 #include <grpcpp/support/status.h>
 
 #include "absl/status/statusor.h"
+#include "proto/wire.h"
 #include "server/graph/pose_graph.h"
 #include "server/maps/map_manager.h"
 #include "tether/v1/pose_graph.pb.h"
 
 namespace tether::service {
 
-// absl and gRPC share their status code numbering.
-grpc::Status ToGrpcStatus(const absl::Status& status);
-
-absl::StatusOr<Pose3> FromProto(const v1::Pose& pose, const char* what);
-void ToProto(const Pose3& pose, v1::Pose* out);
+using wire::FromProto;
+using wire::ToGrpcStatus;
+using wire::ToProto;
 
 absl::StatusOr<graph::Node> FromProto(const v1::Node& node);
 absl::StatusOr<graph::Edge> FromProto(const v1::Edge& edge);

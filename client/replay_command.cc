@@ -1,0 +1,295 @@
+// `tether replay SOURCE --frontend ADDR`: streams a recorded or simulated run through a
+// tether-frontend, optionally at the recording's pace, shows progress, then has the map relaxed
+// and writes the optimised pose of every scan as TUM with the source's timestamps.
+
+#include <unistd.h>
+#include <zstd.h>
+
+#include <atomic>
+#include <chrono>
+#include <cmath>
+#include <cstdio>
+#include <cstring>
+#include <fstream>
+#include <memory>
+#include <thread>
+
+#include <grpcpp/grpcpp.h>
+#include <nlohmann/json.hpp>
+
+#include "absl/strings/str_format.h"
+#include "client/commands.h"
+#include "client/pose_graph_client.h"
+#include "client/scan_source.h"
+#include "proto/wire.h"
+#include "server/graph/g2o_io.h"
+#include "tether/v1/frontend.grpc.pb.h"
+
+namespace tether::cli {
+namespace {
+
+struct ReplayArgs {
+  std::string source;
+  std::string frontend = "127.0.0.1:50052";
+  std::string map = "replay";
+  std::string trajectory;  // default: the source's name
+  std::string out;
+  std::string report;
+  double rate = 0.0;  // 0: as fast as the frontend takes them
+  bool compress = false;
+  bool use_wheel_odometry = true;
+  bool optimize = true;
+  int max_scans = 0;
+  size_t min_points = 10;  // the frontend's default minimum
+  double max_range_m = 40.0;
+};
+
+// Packs a scan for the wire; planar laser readings go as ranges, everything else as points.
+absl::Status BuildScan(const ReplayArgs& args, const ScanSource& source, const std::string& trajectory,
+                       uint64_t scan_id, const SourceScan& in, v1::Scan* out) {
+  out->set_map(args.map);
+  out->set_trajectory(trajectory);
+  out->set_scan_id(scan_id);
+  out->set_stamp_ns(in.stamp_ns);
+  out->set_planar(source.planar());
+  if (in.laser) {
+    v1::LaserScan* laser = out->mutable_laser();
+    laser->set_angle_min(static_cast<float>(in.laser->angle_min_rad));
+    laser->set_angle_increment(static_cast<float>(in.laser->angle_increment_rad));
+    laser->set_range_min(static_cast<float>(in.laser->range_min_m));
+    laser->set_range_max(static_cast<float>(in.laser->range_max_m));
+    laser->mutable_ranges()->Add(in.laser->ranges_m.begin(), in.laser->ranges_m.end());
+  } else {
+    v1::PointCloud* cloud = out->mutable_points();
+    cloud->set_point_count(static_cast<uint32_t>(in.points.size()));
+    const size_t bytes = in.points.size() * 3 * sizeof(float);
+    std::string raw(bytes, '\0');
+    for (size_t i = 0; i < in.points.size(); ++i) {
+      std::memcpy(&raw[i * 3 * sizeof(float)], in.points[i].data(), 3 * sizeof(float));
+    }
+    if (args.compress) {
+      std::string packed(ZSTD_compressBound(bytes), '\0');
+      const size_t n = ZSTD_compress(packed.data(), packed.size(), raw.data(), bytes, 1);
+      if (ZSTD_isError(n)) return absl::InternalError(ZSTD_getErrorName(n));
+      packed.resize(n);
+      cloud->set_data(std::move(packed));
+      cloud->set_compression(v1::COMPRESSION_ZSTD);
+    } else {
+      cloud->set_data(std::move(raw));
+    }
+  }
+  if (in.T_odom_base) {
+    out->set_has_odometry(true);
+    wire::ToProto(*in.T_odom_base, out->mutable_t_odom_base());
+  }
+  wire::ToProto(source.T_base_sensor(), out->mutable_t_base_sensor());
+  return absl::OkStatus();
+}
+
+// A one-line progress bar on a terminal; a line every tenth of the run otherwise.
+class Progress {
+ public:
+  explicit Progress(size_t total) : total_(total), tty_(isatty(STDERR_FILENO) != 0) {}
+  void Update(size_t done, double seconds, bool final = false) {
+    const auto now = std::chrono::steady_clock::now();
+    const size_t tenth = std::max<size_t>(1, total_ / 10);
+    if (tty_) {
+      if (!final && now - last_ < std::chrono::milliseconds(200)) return;
+    } else if (!final && done / tenth == last_tenth_) {
+      return;
+    }
+    last_ = now;
+    last_tenth_ = done / tenth;
+    const int width = 30;
+    const int filled = total_ ? static_cast<int>(width * done / total_) : width;
+    std::fprintf(stderr, "%s[%s%s] %zu/%zu scans, %.1f scans/s%s", tty_ ? "\r" : "",
+                 std::string(filled, '#').c_str(), std::string(width - filled, ' ').c_str(), done,
+                 total_, seconds > 0 ? done / seconds : 0.0, tty_ && !final ? "" : "\n");
+    std::fflush(stderr);
+  }
+
+ private:
+  size_t total_;
+  bool tty_;
+  std::chrono::steady_clock::time_point last_{};
+  size_t last_tenth_ = static_cast<size_t>(-1);
+};
+
+int RunReplay(const ReplayArgs& args) {
+  ScanSourceOptions source_options;
+  source_options.use_wheel_odometry = args.use_wheel_odometry;
+  source_options.max_range_m = args.max_range_m;
+  auto opened = ScanSource::Open(args.source, source_options);
+  if (!opened.ok()) return Fail(std::string(opened.status().message()));
+  const ScanSource& source = **opened;
+  const std::string trajectory = args.trajectory.empty() ? source.name() : args.trajectory;
+  size_t total = source.size();
+  if (args.max_scans > 0) total = std::min<size_t>(total, static_cast<size_t>(args.max_scans));
+
+  auto channel = client::PoseGraphClient::MakeChannel(args.frontend);
+  if (!channel->WaitForConnected(std::chrono::system_clock::now() + std::chrono::seconds(5))) {
+    return Fail("cannot connect to the frontend at " + args.frontend);
+  }
+  auto stub = v1::Frontend::NewStub(channel);
+
+  const auto start = std::chrono::steady_clock::now();
+  auto elapsed = [&] {
+    return std::chrono::duration<double>(std::chrono::steady_clock::now() - start).count();
+  };
+  grpc::ClientContext context;
+  auto stream = stub->StreamScans(&context);
+  // The writer paces the scans; the main thread reads the results.
+  std::atomic<size_t> sent{0}, skipped{0};
+  absl::Status source_error;
+  std::thread writer([&] {
+    int64_t first_stamp = 0;
+    for (size_t k = 0; k < total; ++k) {
+      auto scan = source.Read(k);
+      if (!scan.ok()) {
+        source_error = scan.status();
+        break;
+      }
+      if (scan->points.size() < args.min_points) {
+        ++skipped;  // the frontend would refuse it; it gets no pose
+        continue;
+      }
+      if (k == 0) first_stamp = scan->stamp_ns;
+      if (args.rate > 0) {
+        const double due_s = (scan->stamp_ns - first_stamp) * 1e-9 / args.rate;
+        const double wait_s = due_s - elapsed();
+        if (wait_s > 0) std::this_thread::sleep_for(std::chrono::duration<double>(wait_s));
+      }
+      v1::Scan message;
+      if (auto s = BuildScan(args, source, trajectory, k, *scan, &message); !s.ok()) {
+        source_error = s;
+        break;
+      }
+      if (!stream->Write(message)) break;  // the stream ended; Finish says why
+      ++sent;
+    }
+    stream->WritesDone();
+  });
+
+  Progress progress(total);
+  v1::ScanResult result;
+  size_t results = 0, keyframes = 0, degenerate = 0, rejected = 0;
+  double registration_s = 0.0;
+  while (stream->Read(&result)) {
+    ++results;
+    keyframes += result.new_keyframe() ? 1 : 0;
+    if (result.has_registration()) {
+      degenerate += result.registration().degenerate() ? 1 : 0;
+      rejected += result.registration().accepted() ? 0 : 1;
+      registration_s += result.registration().seconds();
+    }
+    progress.Update(results + skipped, elapsed());
+  }
+  writer.join();
+  const grpc::Status status = stream->Finish();
+  const double stream_s = elapsed();
+  progress.Update(results + skipped, stream_s, true);
+  if (!source_error.ok()) return Fail(std::string(source_error.message()));
+  if (!status.ok()) return Fail("frontend: " + status.error_message());
+  if (results != sent) {
+    return Fail(absl::StrFormat("frontend answered %zu of %zu scans", results, sent.load()));
+  }
+
+  v1::FlushRequest flush;
+  flush.set_map(args.map);
+  flush.set_optimize(args.optimize);
+  flush.set_timeout_s(120);
+  v1::FlushResponse flushed;
+  {
+    grpc::ClientContext flush_context;
+    flush_context.set_deadline(std::chrono::system_clock::now() + std::chrono::seconds(600));
+    const grpc::Status s = stub->Flush(&flush_context, flush, &flushed);
+    if (!s.ok()) return Fail("frontend flush: " + s.error_message());
+  }
+
+  v1::GetScanPosesRequest poses_request;
+  poses_request.set_map(args.map);
+  poses_request.set_trajectory(trajectory);
+  v1::GetScanPosesResponse poses;
+  {
+    grpc::ClientContext poses_context;
+    poses_context.set_deadline(std::chrono::system_clock::now() + std::chrono::seconds(60));
+    const grpc::Status s = stub->GetScanPoses(&poses_context, poses_request, &poses);
+    if (!s.ok()) return Fail("frontend poses: " + s.error_message());
+  }
+  std::string tum = "# stamp x y z qx qy qz qw (T_map_base, optimised keyframes)\n";
+  size_t optimized = 0;
+  for (const v1::ScanPose& p : poses.poses()) {
+    const v1::Pose& T = p.t_map_base();
+    // The source's own stamps: integer nanoseconds printed as seconds, exact to the ns.
+    const int64_t ns = p.stamp_ns();
+    tum += absl::StrFormat("%d.%09d %.9g %.9g %.9g %.9g %.9g %.9g %.9g\n", ns / 1000000000,
+                           ns % 1000000000, T.x(), T.y(), T.z(), T.qx(), T.qy(), T.qz(), T.qw());
+    optimized += p.optimized() ? 1 : 0;
+  }
+  if (!args.out.empty()) {
+    if (auto s = graph::WriteTextFile(args.out, tum); !s.ok()) return Fail(std::string(s.message()));
+  }
+  const double seconds = elapsed();
+  std::printf(
+      "replayed %zu scans of %s (%zu skipped with fewer than %zu points) in %.2f s: %.1f scans/s, "
+      "%zu keyframes, %zu degenerate, %zu registrations replaced by the prediction; "
+      "backend revision %llu%s%s\n",
+      results, trajectory.c_str(), skipped.load(), args.min_points, stream_s,
+      results / std::max(stream_s, 1e-9), keyframes, degenerate, rejected,
+      static_cast<unsigned long long>(flushed.revision()), args.out.empty() ? "" : "; wrote ",
+      args.out.c_str());
+  if (!args.report.empty()) {
+    nlohmann::json report = {
+        {"source", args.source},
+        {"map", args.map},
+        {"trajectory", trajectory},
+        {"scans", results},
+        {"skipped", skipped.load()},
+        {"keyframes", keyframes},
+        {"degenerate", degenerate},
+        {"prediction_used", rejected},
+        {"stream_seconds", stream_s},
+        {"scans_per_second", results / std::max(stream_s, 1e-9)},
+        {"registration_ms_mean", 1e3 * registration_s / std::max<size_t>(1, results - 1)},
+        {"nodes_delivered", flushed.nodes_delivered()},
+        {"edges_delivered", flushed.edges_delivered()},
+        {"optimized", flushed.optimized()},
+        {"revision", flushed.revision()},
+        {"final_chi2", flushed.final_chi2()},
+        {"optimize_seconds", flushed.seconds()},
+        {"poses", poses.poses_size()},
+        {"poses_optimized", optimized},
+        {"seconds", seconds}};
+    if (auto s = graph::WriteTextFile(args.report, report.dump(2) + "\n"); !s.ok()) {
+      return Fail(std::string(s.message()));
+    }
+  }
+  return 0;
+}
+
+}  // namespace
+
+void AddReplayCommand(CLI::App* app, Action* action) {
+  auto args = std::make_shared<ReplayArgs>();
+  CLI::App* cmd = app->add_subcommand(
+      "replay", "stream a run folder or CARMEN log through a tether-frontend, then optimise");
+  cmd->add_option("source", args->source, "robot folder (RUN/robot_0) or CARMEN log")
+      ->required()
+      ->check(CLI::ExistingPath);
+  cmd->add_option("--frontend", args->frontend, "tether-frontend address HOST:PORT");
+  cmd->add_option("--map", args->map, "map to build");
+  cmd->add_option("--trajectory", args->trajectory, "trajectory name (default: the source's)");
+  cmd->add_option("--out", args->out, "TUM file: the optimised pose of every scan");
+  cmd->add_option("--report", args->report, "JSON summary");
+  cmd->add_option("--rate", args->rate, "playback speed relative to the recording (0: unpaced)")
+      ->check(CLI::Range(0.0, 1000.0));
+  cmd->add_flag("--compress", args->compress, "zstd-compress point clouds on the wire");
+  cmd->add_flag("!--no-wheel-odometry", args->use_wheel_odometry, "send no odometry");
+  cmd->add_flag("!--no-optimize", args->optimize, "deliver to the backend without relaxing");
+  cmd->add_option("--max-scans", args->max_scans)->check(CLI::Range(0, 100000000));
+  cmd->add_option("--max-range", args->max_range_m, "CARMEN: no-return threshold, m")
+      ->check(CLI::PositiveNumber);
+  cmd->callback([args, action] { *action = [args] { return RunReplay(*args); }; });
+}
+
+}  // namespace tether::cli

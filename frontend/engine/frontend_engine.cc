@@ -1,0 +1,420 @@
+#include "frontend/engine/frontend_engine.h"
+
+#include <chrono>
+#include <set>
+#include <utility>
+
+#include <spdlog/spdlog.h>
+
+#include "absl/strings/str_cat.h"
+
+namespace tether::frontend {
+
+bool IsTransient(const absl::Status& status) {
+  switch (status.code()) {
+    case absl::StatusCode::kUnavailable:
+    case absl::StatusCode::kDeadlineExceeded:
+    case absl::StatusCode::kAborted:
+    case absl::StatusCode::kResourceExhausted:
+    case absl::StatusCode::kInternal:
+    case absl::StatusCode::kUnknown:
+    case absl::StatusCode::kCancelled:
+      return true;
+    default:
+      return false;
+  }
+}
+
+uint64_t NodeIdFor(const std::string& trajectory, uint64_t scan_id) {
+  // FNV-1a, folded to 24 bits.
+  uint64_t h = 1469598103934665603ull;
+  for (unsigned char c : trajectory) {
+    h ^= c;
+    h *= 1099511628211ull;
+  }
+  const uint64_t folded = (h ^ (h >> 24) ^ (h >> 48)) & 0xFFFFFFull;
+  return (folded << 40) | (scan_id & kMaxScanId);
+}
+
+struct FrontendEngine::Trajectory {
+  TrajectoryRecord record;
+  std::unique_ptr<odometry::KeyframeOdometry> odometry;
+};
+
+struct FrontendEngine::Worker {
+  std::thread thread;
+  std::mutex mutex;
+  std::condition_variable wakeup;
+  std::deque<std::pair<ScanRequest, Done>> queue;
+  bool stop = false;
+  // Touched only by this worker's thread.
+  std::map<std::pair<std::string, std::string>, std::unique_ptr<Trajectory>> trajectories;
+};
+
+absl::StatusOr<std::unique_ptr<FrontendEngine>> FrontendEngine::Open(
+    const std::string& data_dir, const EngineOptions& options,
+    std::unique_ptr<BackendSink> sink) {
+  if (options.workers < 1) return absl::InvalidArgumentError("workers must be at least 1");
+  auto store = ScanStore::Open(data_dir);
+  if (!store.ok()) return store.status();
+  return std::unique_ptr<FrontendEngine>(
+      new FrontendEngine(options, std::move(*store), std::move(sink)));
+}
+
+FrontendEngine::FrontendEngine(const EngineOptions& options, std::unique_ptr<ScanStore> store,
+                               std::unique_ptr<BackendSink> sink)
+    : options_(options), store_(std::move(store)), sink_(std::move(sink)) {
+  for (int i = 0; i < options_.workers; ++i) {
+    workers_.push_back(std::make_unique<Worker>());
+    Worker* w = workers_.back().get();
+    w->thread = std::thread([this, w] { WorkerLoop(w); });
+  }
+  delivery_thread_ = std::thread([this] { DeliveryLoop(); });
+}
+
+FrontendEngine::~FrontendEngine() {
+  for (auto& w : workers_) {
+    {
+      std::lock_guard<std::mutex> lock(w->mutex);
+      w->stop = true;
+    }
+    w->wakeup.notify_all();
+    w->thread.join();
+  }
+  {
+    std::lock_guard<std::mutex> lock(delivery_mutex_);
+    stopping_ = true;
+  }
+  delivery_wakeup_.notify_all();
+  delivery_thread_.join();
+}
+
+void FrontendEngine::Submit(ScanRequest scan, Done done) {
+  const size_t h = std::hash<std::string>()(scan.map + '\n' + scan.trajectory);
+  Worker* w = workers_[h % workers_.size()].get();
+  ++in_flight_;
+  {
+    std::lock_guard<std::mutex> lock(w->mutex);
+    w->queue.emplace_back(std::move(scan), std::move(done));
+  }
+  w->wakeup.notify_one();
+}
+
+void FrontendEngine::WorkerLoop(Worker* w) {
+  while (true) {
+    std::pair<ScanRequest, Done> item;
+    {
+      std::unique_lock<std::mutex> lock(w->mutex);
+      w->wakeup.wait(lock, [w] { return w->stop || !w->queue.empty(); });
+      if (w->queue.empty()) return;  // stopping, and every queued scan is done
+      item = std::move(w->queue.front());
+      w->queue.pop_front();
+    }
+    absl::StatusOr<ScanReply> reply = Process(w, item.first);
+    --in_flight_;
+    item.second(std::move(reply));
+  }
+}
+
+absl::StatusOr<FrontendEngine::Trajectory*> FrontendEngine::FindOrCreateTrajectory(
+    Worker* w, const ScanRequest& scan) {
+  auto key = std::make_pair(scan.map, scan.trajectory);
+  if (auto it = w->trajectories.find(key); it != w->trajectories.end()) return it->second.get();
+  auto loaded = store_->LoadTrajectory(scan.map, scan.trajectory);
+  if (!loaded.ok()) return loaded.status();
+  auto t = std::make_unique<Trajectory>();
+  if (loaded->has_value()) {
+    t->record = std::move(**loaded);
+  } else {
+    t->record.map = scan.map;
+    t->record.name = scan.trajectory;
+    t->record.planar = scan.planar;
+    t->record.T_base_sensor = scan.T_base_sensor;
+    if (auto s = store_->CreateTrajectory(t->record); !s.ok()) return s;
+  }
+  odometry::KeyframeConfig config =
+      t->record.planar ? options_.config_planar : options_.config_3d;
+  config.trajectory = scan.trajectory;
+  config.registration.num_threads = options_.registration_threads;
+  t->odometry = std::make_unique<odometry::KeyframeOdometry>(config, t->record.T_base_sensor);
+  if (t->record.last_scan_id >= 0) t->odometry->Restore(t->record.state);
+  t->record.state.reference_points.clear();
+  Trajectory* raw = t.get();
+  w->trajectories[key] = std::move(t);
+  return raw;
+}
+
+namespace {
+
+bool SamePose(const Pose3& a, const Pose3& b) {
+  return (a.translation - b.translation).norm() < 1e-6 &&
+         a.rotation.angularDistance(b.rotation) < 1e-6;
+}
+
+ScanQuality QualityOf(const odometry::ScanOutput& out, bool has_registration) {
+  ScanQuality q;
+  if (!has_registration) return q;
+  const registration::RegistrationResult& r = out.registration;
+  q.has_registration = true;
+  q.converged = r.converged;
+  q.iterations = r.iterations;
+  q.inlier_ratio = r.inlier_ratio;
+  q.overlap = r.overlap;
+  q.rmse_m = r.rmse_m;
+  q.alignability = r.alignability;
+  q.degenerate = r.degenerate;
+  q.degenerate_direction = r.degenerate_direction;
+  q.information = r.information;
+  q.accepted = out.registration_accepted;
+  q.seconds = r.seconds;
+  return q;
+}
+
+}  // namespace
+
+absl::StatusOr<ScanReply> FrontendEngine::Process(Worker* w, const ScanRequest& scan) {
+  if (scan.scan_id > kMaxScanId) {
+    return absl::InvalidArgumentError(
+        absl::StrCat("scan_id ", scan.scan_id, " is above the limit 2^40 - 1"));
+  }
+  auto found = FindOrCreateTrajectory(w, scan);
+  if (!found.ok()) return found.status();
+  Trajectory* t = *found;
+  TrajectoryRecord& record = t->record;
+  const std::string name = absl::StrCat("trajectory '", scan.trajectory, "' of map '", scan.map,
+                                        "'");
+  if (static_cast<int64_t>(scan.scan_id) <= record.last_scan_id) {
+    auto stored = store_->FindScan(scan.map, scan.trajectory, scan.scan_id);
+    if (!stored.ok()) return stored.status();
+    if (!stored->has_value()) {
+      return absl::FailedPreconditionError(
+          absl::StrCat("scan ", scan.scan_id, " of ", name, " arrived after scan ",
+                       record.last_scan_id, ": scans must arrive in increasing scan_id order"));
+    }
+    return ScanReply{std::move(**stored), true};
+  }
+  if (record.planar != scan.planar) {
+    return absl::FailedPreconditionError(absl::StrCat(name, " is ", record.planar ? "planar" : "3D",
+                                                      "; this scan is ",
+                                                      scan.planar ? "planar" : "3D"));
+  }
+  if (!SamePose(record.T_base_sensor, scan.T_base_sensor)) {
+    return absl::InvalidArgumentError(absl::StrCat(
+        "scan ", scan.scan_id, ": T_base_sensor differs from the one ", name,
+        " started with (the extrinsic is fixed per trajectory)"));
+  }
+  if (record.last_scan_id >= 0 && scan.stamp_ns < record.last_stamp_ns) {
+    return absl::InvalidArgumentError(absl::StrCat("scan ", scan.scan_id, ": stamp ", scan.stamp_ns,
+                                                   " ns is before the previous scan's ",
+                                                   record.last_stamp_ns, " ns"));
+  }
+  if (scan.points_sensor.size() < options_.min_points) {
+    return absl::InvalidArgumentError(absl::StrCat("scan ", scan.scan_id, " has ",
+                                                   scan.points_sensor.size(),
+                                                   " valid points; at least ",
+                                                   options_.min_points, " are needed"));
+  }
+
+  odometry::ScanInput input;
+  input.stamp_ns = scan.stamp_ns;
+  input.points_sensor = scan.points_sensor;
+  input.T_odom_base = scan.T_odom_base;
+  input.node_id = NodeIdFor(scan.trajectory, scan.scan_id);
+  const bool first = record.last_scan_id < 0;
+  odometry::ScanOutput out = t->odometry->Process(input);
+
+  ScanCommit commit;
+  ScanRecord& s = commit.scan;
+  s.map = scan.map;
+  s.trajectory = scan.trajectory;
+  s.scan_id = scan.scan_id;
+  s.stamp_ns = scan.stamp_ns;
+  s.keyframe_id = out.keyframe_id;
+  s.T_keyframe_base = out.T_keyframe_base;
+  s.T_map_base = out.T_map_base;
+  s.new_keyframe = out.new_keyframe;
+  s.quality = QualityOf(out, !first);
+  commit.state_after = t->odometry->State();
+  if (out.new_keyframe) {
+    KeyframeRecord k;
+    k.node.id = out.keyframe_id;
+    k.node.trajectory = scan.trajectory;
+    k.node.stamp_ns = scan.stamp_ns;
+    k.node.T_map_node = out.T_map_base;
+    k.node.planar = record.planar;
+    k.scan_id = scan.scan_id;
+    k.points_base.reserve(commit.state_after.reference_points.size());
+    for (const auto& p : commit.state_after.reference_points) k.points_base.push_back(p.cast<float>());
+    commit.keyframe = std::move(k);
+  }
+  commit.state_after.reference_points.clear();
+  if (out.new_edge) {
+    commit.edge = *out.new_edge;
+    commit.edge->id = out.new_edge->to_id;
+  }
+  if (auto st = store_->Commit(commit); !st.ok()) {
+    // The odometry moved on but the store did not: reload the trajectory from the store.
+    w->trajectories.erase(std::make_pair(scan.map, scan.trajectory));
+    return st;
+  }
+  record.last_scan_id = static_cast<int64_t>(scan.scan_id);
+  record.last_stamp_ns = scan.stamp_ns;
+  if (out.new_keyframe) {
+    {
+      std::lock_guard<std::mutex> lock(delivery_mutex_);
+      ++work_generation_;
+    }
+    delivery_wakeup_.notify_all();
+  }
+  return ScanReply{std::move(commit.scan), false};
+}
+
+void FrontendEngine::DeliveryLoop() {
+  double backoff_s = options_.retry_initial_s;
+  std::unique_lock<std::mutex> lock(delivery_mutex_);
+  while (!stopping_) {
+    const uint64_t generation = work_generation_;
+    lock.unlock();
+    bool delivered_any = false;
+    const absl::Status status = DeliverOnce(&delivered_any);
+    lock.lock();
+    if (!status.ok() && last_delivery_error_.ok()) {
+      spdlog::warn("delivery to the backend failed, retrying: {}", std::string(status.message()));
+    } else if (status.ok() && !last_delivery_error_.ok()) {
+      spdlog::info("delivery to the backend resumed");
+    }
+    last_delivery_error_ = status;
+    delivery_progress_.notify_all();
+    if (!status.ok()) {
+      delivery_wakeup_.wait_for(lock, std::chrono::duration<double>(backoff_s),
+                                [this] { return stopping_; });
+      backoff_s = std::min(2.0 * backoff_s, options_.retry_max_s);
+      continue;
+    }
+    backoff_s = options_.retry_initial_s;
+    if (delivered_any) continue;  // there may be more
+    delivery_wakeup_.wait(lock,
+                          [&] { return stopping_ || work_generation_ != generation; });
+  }
+}
+
+absl::Status FrontendEngine::DeliverOnce(bool* delivered_any) {
+  auto pending = store_->PendingDeliveries(options_.delivery_batch);
+  if (!pending.ok()) return pending.status();
+  absl::Status transient;
+  for (const Pending& p : *pending) {
+    {
+      std::lock_guard<std::mutex> lock(delivery_mutex_);
+      if (permanent_errors_.count(p.map)) continue;
+    }
+    // A permanent error (the backend refuses the data) stops this map's delivery and is
+    // reported by Flush; a transient one is retried with backoff.
+    auto fail = [&](const absl::Status& s, const std::string& what) {
+      const absl::Status annotated(s.code(), absl::StrCat(what, ": ", s.message()));
+      if (IsTransient(s) || s.code() == absl::StatusCode::kNotFound) {
+        transient = annotated;
+      } else {
+        spdlog::error("map {}: {}; its delivery stops", p.map, std::string(annotated.message()));
+        std::lock_guard<std::mutex> lock(delivery_mutex_);
+        permanent_errors_[p.map] = annotated;
+      }
+    };
+    std::set<std::pair<std::string, bool>> trajectories;
+    for (const graph::Node& n : p.nodes) trajectories.emplace(n.trajectory, n.planar);
+    bool ok = true;
+    for (const auto& [trajectory, planar] : trajectories) {
+      if (auto s = sink_->EnsureTrajectory(p.map, trajectory, planar); !s.ok()) {
+        fail(s, absl::StrCat("creating trajectory ", trajectory, " of map ", p.map));
+        ok = false;
+        break;
+      }
+    }
+    if (!ok) continue;
+    std::vector<uint64_t> node_ids, edge_ids;
+    if (!p.nodes.empty()) {
+      if (auto s = sink_->AddNodes(p.map, p.nodes); !s.ok()) {
+        fail(s, absl::StrCat("adding ", p.nodes.size(), " nodes to map ", p.map));
+        continue;
+      }
+      for (const graph::Node& n : p.nodes) node_ids.push_back(n.id);
+    }
+    // Edges only once every pending node is delivered, so that their endpoints exist.
+    if (p.nodes.size() < options_.delivery_batch && !p.edges.empty()) {
+      if (auto s = sink_->AddEdges(p.map, p.edges); !s.ok()) {
+        fail(s, absl::StrCat("adding ", p.edges.size(), " edges to map ", p.map));
+      } else {
+        for (const graph::Edge& e : p.edges) edge_ids.push_back(e.id);
+      }
+    }
+    if (node_ids.empty() && edge_ids.empty()) continue;
+    if (auto s = store_->MarkDelivered(p.map, node_ids, edge_ids); !s.ok()) return s;
+    *delivered_any = true;
+  }
+  return transient;
+}
+
+absl::StatusOr<FlushResult> FrontendEngine::Flush(const std::string& map, double timeout_s,
+                                                  bool optimize) {
+  const auto deadline = std::chrono::steady_clock::now() + std::chrono::duration<double>(timeout_s);
+  FlushResult result;
+  while (true) {
+    auto counts = store_->CountDeliveries(map);
+    if (!counts.ok()) return counts.status();
+    result.nodes_delivered = counts->nodes_delivered;
+    result.edges_delivered = counts->edges_delivered;
+    if (counts->nodes_pending == 0 && counts->edges_pending == 0) break;
+    std::unique_lock<std::mutex> lock(delivery_mutex_);
+    if (auto it = permanent_errors_.find(map); it != permanent_errors_.end()) {
+      return absl::FailedPreconditionError(
+          absl::StrCat("the backend refused map ", map, "'s data: ", it->second.message()));
+    }
+    if (std::chrono::steady_clock::now() > deadline) {
+      return absl::DeadlineExceededError(absl::StrCat(
+          counts->nodes_pending, " keyframes and ", counts->edges_pending,
+          " edges of map ", map, " are not delivered to the backend yet",
+          last_delivery_error_.ok() ? std::string()
+                                    : absl::StrCat("; last error: ", last_delivery_error_.message())));
+    }
+    ++work_generation_;  // wake the delivery thread in case it waits for work
+    delivery_wakeup_.notify_all();
+    delivery_progress_.wait_for(lock, std::chrono::milliseconds(100));
+  }
+  if (optimize) {
+    auto optimized = sink_->Optimize(map);
+    if (!optimized.ok()) return optimized.status();
+    result.optimization = *optimized;
+  }
+  return result;
+}
+
+absl::StatusOr<ScanPoses> FrontendEngine::GetScanPoses(const std::string& map,
+                                                       const std::string& trajectory) {
+  auto record = store_->LoadTrajectory(map, trajectory);
+  if (!record.ok()) return record.status();
+  if (!record->has_value()) {
+    return absl::NotFoundError(
+        absl::StrCat("no trajectory '", trajectory, "' of map '", map, "' in this frontend"));
+  }
+  auto scans = store_->Scans(map, trajectory);
+  if (!scans.ok()) return scans.status();
+  auto backend = sink_->Poses(map, trajectory);
+  if (!backend.ok()) return backend.status();
+  ScanPoses out;
+  out.revision = backend->revision;
+  out.poses.reserve(scans->size());
+  for (const ScanRecord& s : *scans) {
+    ScanPoseEntry e;
+    e.scan_id = s.scan_id;
+    e.stamp_ns = s.stamp_ns;
+    if (auto it = backend->optimized.find(s.keyframe_id); it != backend->optimized.end()) {
+      e.T_map_base = it->second * s.T_keyframe_base;
+      e.optimized = true;
+    } else {
+      e.T_map_base = s.T_map_base;
+    }
+    out.poses.push_back(e);
+  }
+  return out;
+}
+
+}  // namespace tether::frontend

@@ -1,0 +1,126 @@
+#pragma once
+// The frontend's core, free of gRPC: per-trajectory keyframe odometry on worker threads (a
+// trajectory always goes to the same worker, so its scans are processed in order and its state
+// needs no lock), a durable store committed before each scan is acknowledged, and a delivery
+// thread that pushes keyframe nodes and odometry edges to the backend with retries and backoff.
+//
+// Node ids derive from the trajectory and the scan: (24-bit hash of the trajectory) << 40 | the
+// scan id of the keyframe; the odometry edge into a keyframe has that keyframe's node id. A
+// resent scan, a restarted frontend or a retried delivery therefore writes the same ids.
+
+#include <atomic>
+#include <condition_variable>
+#include <cstdint>
+#include <deque>
+#include <functional>
+#include <map>
+#include <memory>
+#include <mutex>
+#include <optional>
+#include <string>
+#include <thread>
+#include <vector>
+
+#include "absl/status/statusor.h"
+#include "frontend/engine/backend_sink.h"
+#include "frontend/odometry/keyframe_odometry.h"
+#include "frontend/store/scan_store.h"
+
+namespace tether::frontend {
+
+constexpr uint64_t kMaxScanId = (uint64_t{1} << 40) - 1;
+uint64_t NodeIdFor(const std::string& trajectory, uint64_t scan_id);
+
+struct ScanRequest {
+  std::string map;
+  std::string trajectory;
+  uint64_t scan_id = 0;
+  int64_t stamp_ns = 0;
+  bool planar = false;
+  std::vector<Eigen::Vector3d> points_sensor;
+  std::optional<Pose3> T_odom_base;
+  Pose3 T_base_sensor;
+};
+
+struct ScanReply {
+  ScanRecord record;
+  bool already_processed = false;
+};
+
+struct ScanPoseEntry {
+  uint64_t scan_id = 0;
+  int64_t stamp_ns = 0;
+  Pose3 T_map_base;
+  bool optimized = false;
+};
+
+struct ScanPoses {
+  uint64_t revision = 0;
+  std::vector<ScanPoseEntry> poses;
+};
+
+struct FlushResult {
+  uint64_t nodes_delivered = 0;
+  uint64_t edges_delivered = 0;
+  std::optional<BackendOptimizeResult> optimization;
+};
+
+struct EngineOptions {
+  int workers = 2;
+  int registration_threads = 2;
+  size_t min_points = 10;  // scans with fewer valid points are rejected
+  // Odometry settings for 3D and planar trajectories (voxel, keyframe rule, registration).
+  odometry::KeyframeConfig config_3d = odometry::DefaultConfig3d();
+  odometry::KeyframeConfig config_planar = odometry::DefaultConfigPlanar();
+  size_t delivery_batch = 512;
+  double retry_initial_s = 0.05;
+  double retry_max_s = 2.0;
+};
+
+class FrontendEngine {
+ public:
+  static absl::StatusOr<std::unique_ptr<FrontendEngine>> Open(const std::string& data_dir,
+                                                              const EngineOptions& options,
+                                                              std::unique_ptr<BackendSink> sink);
+  ~FrontendEngine();  // finishes queued scans, then stops; undelivered work stays in the store
+
+  using Done = std::function<void(absl::StatusOr<ScanReply>)>;
+  // Queues the scan on its trajectory's worker; `done` runs on that worker once the result is
+  // durable (or with the error that refused the scan).
+  void Submit(ScanRequest scan, Done done);
+  // Scans queued or being processed, over all workers.
+  size_t InFlight() const { return in_flight_.load(); }
+
+  // Waits until the map's keyframes and edges have all reached the backend (or the timeout),
+  // then optionally relaxes the map there.
+  absl::StatusOr<FlushResult> Flush(const std::string& map, double timeout_s, bool optimize);
+  absl::StatusOr<ScanPoses> GetScanPoses(const std::string& map, const std::string& trajectory);
+
+ private:
+  struct Trajectory;
+  struct Worker;
+  FrontendEngine(const EngineOptions& options, std::unique_ptr<ScanStore> store,
+                 std::unique_ptr<BackendSink> sink);
+  void WorkerLoop(Worker* worker);
+  absl::StatusOr<ScanReply> Process(Worker* worker, const ScanRequest& scan);
+  absl::StatusOr<Trajectory*> FindOrCreateTrajectory(Worker* worker, const ScanRequest& scan);
+  void DeliveryLoop();
+  absl::Status DeliverOnce(bool* delivered_any);
+
+  EngineOptions options_;
+  std::unique_ptr<ScanStore> store_;
+  std::unique_ptr<BackendSink> sink_;
+  std::vector<std::unique_ptr<Worker>> workers_;
+  std::atomic<size_t> in_flight_{0};
+
+  std::mutex delivery_mutex_;
+  std::condition_variable delivery_wakeup_;  // new work, or stop
+  std::condition_variable delivery_progress_;  // a batch was delivered or failed
+  bool stopping_ = false;
+  uint64_t work_generation_ = 0;
+  absl::Status last_delivery_error_;
+  std::map<std::string, absl::Status> permanent_errors_;  // by map
+  std::thread delivery_thread_;
+};
+
+}  // namespace tether::frontend

@@ -1,0 +1,83 @@
+// tether-frontend: scans in, keyframe nodes and odometry edges out to tether-server.
+//   tether-frontend --listen 127.0.0.1:50052 --backend 127.0.0.1:50051 --data-dir DIR
+// Port 0 picks a free port; the chosen address is printed as "listening on HOST:PORT".
+// SIGTERM or SIGINT stops accepting calls, finishes the scans already queued, then exits 0;
+// what has not reached the backend yet is delivered by the next start.
+
+#include <csignal>
+#include <cstdio>
+#include <memory>
+#include <string>
+
+#include <CLI/CLI.hpp>
+#include <grpcpp/ext/proto_server_reflection_plugin.h>
+#include <grpcpp/grpcpp.h>
+#include <grpcpp/health_check_service_interface.h>
+#include <spdlog/spdlog.h>
+
+#include "frontend/engine/frontend_engine.h"
+#include "frontend/service/backend_client.h"
+#include "frontend/service/frontend_service.h"
+
+int main(int argc, char** argv) {
+  CLI::App app{"tether-frontend: scan registration and keyframes for tether-server"};
+  std::string listen = "127.0.0.1:50052";
+  std::string backend;
+  std::string data_dir;
+  tether::frontend::EngineOptions options;
+  int max_message_mb = 64;
+  app.add_option("--listen", listen, "address to listen on (port 0: pick a free port)");
+  app.add_option("--backend", backend, "tether-server address, HOST:PORT")->required();
+  app.add_option("--data-dir", data_dir, "folder holding the scan and keyframe store")
+      ->required();
+  app.add_option("--workers", options.workers, "trajectories registered in parallel")
+      ->check(CLI::Range(1, 64));
+  app.add_option("--registration-threads", options.registration_threads,
+                 "threads per registration")
+      ->check(CLI::Range(1, 64));
+  app.add_option("--max-message-mb", max_message_mb, "largest gRPC message accepted, MiB")
+      ->check(CLI::Range(1, 1024));
+  CLI11_PARSE(app, argc, argv);
+  spdlog::set_pattern("%Y-%m-%dT%H:%M:%S.%e %^%l%$ %v");
+
+  sigset_t stop_signals;
+  sigemptyset(&stop_signals);
+  sigaddset(&stop_signals, SIGTERM);
+  sigaddset(&stop_signals, SIGINT);
+  pthread_sigmask(SIG_BLOCK, &stop_signals, nullptr);
+
+  auto engine = tether::frontend::FrontendEngine::Open(
+      data_dir, options, std::make_unique<tether::frontend::GrpcBackendSink>(backend));
+  if (!engine.ok()) {
+    std::fprintf(stderr, "tether-frontend: %s\n", std::string(engine.status().message()).c_str());
+    return 1;
+  }
+  auto service = std::make_unique<tether::frontend::FrontendService>(engine->get());
+
+  grpc::EnableDefaultHealthCheckService(true);
+  grpc::reflection::InitProtoReflectionServerBuilderPlugin();
+  grpc::ServerBuilder builder;
+  int bound_port = 0;
+  builder.AddListeningPort(listen, grpc::InsecureServerCredentials(), &bound_port);
+  builder.SetMaxReceiveMessageSize(max_message_mb << 20);
+  builder.SetMaxSendMessageSize(max_message_mb << 20);
+  builder.RegisterService(service.get());
+  std::unique_ptr<grpc::Server> server = builder.BuildAndStart();
+  if (!server || bound_port == 0) {
+    std::fprintf(stderr, "tether-frontend: cannot listen on %s\n", listen.c_str());
+    return 1;
+  }
+  const std::string host = listen.substr(0, listen.rfind(':'));
+  std::printf("listening on %s:%d\n", host.c_str(), bound_port);
+  std::fflush(stdout);
+  spdlog::info("frontend for backend {}, store in {}", backend, data_dir);
+
+  int signal_number = 0;
+  sigwait(&stop_signals, &signal_number);
+  spdlog::info("signal {}: draining", signal_number);
+  server->Shutdown(std::chrono::system_clock::now() + std::chrono::seconds(10));
+  service.reset();
+  engine->reset();
+  spdlog::info("stopped");
+  return 0;
+}

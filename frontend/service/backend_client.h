@@ -1,0 +1,37 @@
+#pragma once
+// The frontend's BackendSink over gRPC: tether.v1.PoseGraph calls with deadlines, on a channel
+// that reconnects quickly after the backend restarts.
+
+#include <memory>
+#include <mutex>
+#include <set>
+#include <string>
+
+#include "client/pose_graph_client.h"
+#include "frontend/engine/backend_sink.h"
+
+namespace tether::frontend {
+
+class GrpcBackendSink final : public BackendSink {
+ public:
+  explicit GrpcBackendSink(const std::string& target, double call_timeout_s = 10.0);
+
+  absl::Status EnsureTrajectory(const std::string& map, const std::string& trajectory,
+                                bool planar) override;
+  absl::Status AddNodes(const std::string& map, const std::vector<graph::Node>& nodes) override;
+  absl::Status AddEdges(const std::string& map, const std::vector<graph::Edge>& edges) override;
+  absl::StatusOr<BackendOptimizeResult> Optimize(const std::string& map) override;
+  absl::StatusOr<BackendPoses> Poses(const std::string& map,
+                                     const std::string& trajectory) override;
+
+ private:
+  void SetDeadline(grpc::ClientContext* context, double seconds) const;
+
+  std::string target_;
+  double call_timeout_s_;
+  client::PoseGraphClient client_;
+  std::mutex mutex_;
+  std::set<std::pair<std::string, std::string>> ensured_;  // (map, trajectory) known to exist
+};
+
+}  // namespace tether::frontend

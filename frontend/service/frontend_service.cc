@@ -1,0 +1,345 @@
+#include "frontend/service/frontend_service.h"
+
+#include <zstd.h>
+
+#include <cmath>
+#include <cstring>
+#include <deque>
+#include <thread>
+
+#include "absl/strings/str_cat.h"
+#include "proto/wire.h"
+
+namespace tether::frontend {
+namespace {
+
+absl::Status ScanError(const v1::Scan& scan, const std::string& what) {
+  return absl::InvalidArgumentError(absl::StrCat("scan ", scan.scan_id(), " of trajectory '",
+                                                 scan.trajectory(), "': ", what));
+}
+
+absl::Status DecodePoints(const v1::Scan& scan, size_t max_points,
+                          std::vector<Eigen::Vector3d>* points) {
+  const v1::PointCloud& cloud = scan.points();
+  const size_t stride = cloud.has_intensity() ? 4 : 3;
+  const size_t count = cloud.point_count();
+  if (count > max_points) {
+    return ScanError(scan, absl::StrCat(count, " points exceed the limit of ", max_points));
+  }
+  const size_t bytes = count * stride * sizeof(float);
+  std::string decompressed;
+  const std::string* data = &cloud.data();
+  if (cloud.compression() == v1::COMPRESSION_ZSTD) {
+    const unsigned long long size = ZSTD_getFrameContentSize(cloud.data().data(), cloud.data().size());
+    if (size == ZSTD_CONTENTSIZE_ERROR || size == ZSTD_CONTENTSIZE_UNKNOWN) {
+      return ScanError(scan, "points are not a zstd frame with its content size");
+    }
+    if (size != bytes) {
+      return ScanError(scan, absl::StrCat("zstd content is ", size, " bytes; point_count ", count,
+                                          " needs ", bytes));
+    }
+    decompressed.resize(bytes);
+    const size_t got =
+        ZSTD_decompress(decompressed.data(), bytes, cloud.data().data(), cloud.data().size());
+    if (ZSTD_isError(got) || got != bytes) {
+      return ScanError(scan, absl::StrCat("zstd: ", ZSTD_isError(got) ? ZSTD_getErrorName(got)
+                                                                      : "short frame"));
+    }
+    data = &decompressed;
+  } else if (cloud.compression() != v1::COMPRESSION_NONE) {
+    return ScanError(scan, absl::StrCat("unknown compression ", cloud.compression()));
+  }
+  if (data->size() != bytes) {
+    return ScanError(scan, absl::StrCat("points carry ", data->size(), " bytes; point_count ",
+                                        count, " needs ", bytes));
+  }
+  points->reserve(count);
+  for (size_t i = 0; i < count; ++i) {
+    float xyz[3];  // little-endian on every platform this builds for
+    std::memcpy(xyz, data->data() + i * stride * sizeof(float), sizeof xyz);
+    if (std::isfinite(xyz[0]) && std::isfinite(xyz[1]) && std::isfinite(xyz[2])) {
+      points->emplace_back(xyz[0], xyz[1], xyz[2]);
+    }
+  }
+  return absl::OkStatus();
+}
+
+absl::Status DecodeLaser(const v1::Scan& scan, size_t max_points,
+                         std::vector<Eigen::Vector3d>* points) {
+  const v1::LaserScan& laser = scan.laser();
+  if (static_cast<size_t>(laser.ranges_size()) > max_points) {
+    return ScanError(scan, absl::StrCat(laser.ranges_size(), " ranges exceed the limit"));
+  }
+  if (!std::isfinite(laser.angle_min()) || !std::isfinite(laser.angle_increment())) {
+    return ScanError(scan, "laser angles are not finite");
+  }
+  const double range_max = laser.range_max() > 0 ? laser.range_max() : INFINITY;
+  for (int i = 0; i < laser.ranges_size(); ++i) {
+    const double r = laser.ranges(i);
+    if (!std::isfinite(r) || r < laser.range_min() || r >= range_max) continue;
+    const double a = laser.angle_min() + static_cast<double>(i) * laser.angle_increment();
+    points->emplace_back(r * std::cos(a), r * std::sin(a), 0.0);
+  }
+  return absl::OkStatus();
+}
+
+}  // namespace
+
+absl::StatusOr<ScanRequest> DecodeScan(const v1::Scan& scan, size_t max_points) {
+  if (auto s = graph::ValidateMapName(scan.map()); !s.ok()) return s;
+  if (auto s = graph::ValidateTrajectoryName(scan.trajectory()); !s.ok()) return s;
+  ScanRequest r;
+  r.map = scan.map();
+  r.trajectory = scan.trajectory();
+  r.scan_id = scan.scan_id();
+  r.stamp_ns = scan.stamp_ns();
+  switch (scan.data_case()) {
+    case v1::Scan::kPoints:
+      r.planar = scan.planar();
+      if (auto s = DecodePoints(scan, max_points, &r.points_sensor); !s.ok()) return s;
+      break;
+    case v1::Scan::kLaser:
+      r.planar = true;
+      if (auto s = DecodeLaser(scan, max_points, &r.points_sensor); !s.ok()) return s;
+      break;
+    default:
+      return ScanError(scan, "carries neither points nor a laser scan");
+  }
+  if (scan.has_odometry()) {
+    auto pose = wire::FromProto(scan.t_odom_base(), "T_odom_base");
+    if (!pose.ok()) return ScanError(scan, std::string(pose.status().message()));
+    r.T_odom_base = *pose;
+  }
+  if (scan.has_t_base_sensor()) {
+    auto pose = wire::FromProto(scan.t_base_sensor(), "T_base_sensor");
+    if (!pose.ok()) return ScanError(scan, std::string(pose.status().message()));
+    r.T_base_sensor = *pose;
+  }
+  return r;
+}
+
+void EncodeReply(const ScanReply& reply, v1::ScanResult* out) {
+  const ScanRecord& s = reply.record;
+  out->set_map(s.map);
+  out->set_trajectory(s.trajectory);
+  out->set_scan_id(s.scan_id);
+  out->set_already_processed(reply.already_processed);
+  wire::ToProto(s.T_map_base, out->mutable_t_map_base());
+  out->set_keyframe_node_id(s.keyframe_id);
+  wire::ToProto(s.T_keyframe_base, out->mutable_t_keyframe_base());
+  out->set_new_keyframe(s.new_keyframe);
+  if (!s.quality.has_registration) return;
+  const ScanQuality& q = s.quality;
+  v1::RegistrationQuality* r = out->mutable_registration();
+  r->set_converged(q.converged);
+  r->set_iterations(static_cast<uint32_t>(q.iterations));
+  r->set_inlier_ratio(q.inlier_ratio);
+  r->set_overlap(q.overlap);
+  r->set_rmse_m(q.rmse_m);
+  r->set_alignability(q.alignability);
+  r->set_degenerate(q.degenerate);
+  for (int i = 0; i < 3; ++i) r->add_degenerate_direction(q.degenerate_direction[i]);
+  for (int i = 0; i < 6; ++i) {
+    for (int j = 0; j < 6; ++j) r->mutable_information()->add_values(q.information(i, j));
+  }
+  r->set_accepted(q.accepted);
+  r->set_seconds(q.seconds);
+}
+
+namespace {
+
+// One StreamScans call. Reads run ahead of processing by at most `max_in_flight` scans (the
+// stream's backpressure); results are written as the workers finish them. The call finishes
+// once reading has ended, nothing is in flight and every result is written.
+class ScanStreamReactor final : public grpc::ServerBidiReactor<v1::Scan, v1::ScanResult> {
+ public:
+  ScanStreamReactor(FrontendEngine* engine, size_t max_points, size_t max_in_flight)
+      : engine_(engine), max_points_(max_points), max_in_flight_(max_in_flight) {
+    reading_ = true;
+    StartRead(&incoming_);
+  }
+
+  void OnReadDone(bool ok) override {
+    std::unique_lock<std::mutex> lock(mutex_);
+    reading_ = false;
+    if (!ok || !error_.ok()) {
+      reads_done_ = true;
+      MaybeFinishLocked();
+      return;
+    }
+    absl::StatusOr<ScanRequest> request = DecodeScan(incoming_, max_points_);
+    if (!request.ok()) {
+      error_ = request.status();
+      reads_done_ = true;
+      MaybeFinishLocked();
+      return;
+    }
+    ++in_flight_;
+    lock.unlock();
+    engine_->Submit(std::move(*request),
+                    [this](absl::StatusOr<ScanReply> reply) { OnProcessed(std::move(reply)); });
+    lock.lock();
+    ReadMoreLocked();
+  }
+
+  void OnWriteDone(bool ok) override {
+    std::lock_guard<std::mutex> lock(mutex_);
+    writing_ = false;
+    outgoing_.pop_front();
+    if (!ok) {
+      // The client is gone: drop what is left to write; processing still completes and is
+      // stored, so a resent scan gets its result.
+      outgoing_.clear();
+      if (error_.ok()) error_ = absl::CancelledError("the client went away");
+    }
+    WriteNextLocked();
+    MaybeFinishLocked();
+  }
+
+  void OnDone() override { delete this; }
+
+ private:
+  void OnProcessed(absl::StatusOr<ScanReply> reply) {
+    std::lock_guard<std::mutex> lock(mutex_);
+    --in_flight_;
+    if (!reply.ok()) {
+      if (error_.ok()) error_ = reply.status();
+      if (!reading_) reads_done_ = true;
+    } else if (error_.ok()) {
+      outgoing_.emplace_back();
+      EncodeReply(*reply, &outgoing_.back());
+      WriteNextLocked();
+    }
+    ReadMoreLocked();
+    MaybeFinishLocked();
+  }
+
+  void ReadMoreLocked() {
+    if (reading_ || reads_done_ || !error_.ok() || in_flight_ >= max_in_flight_) return;
+    reading_ = true;
+    StartRead(&incoming_);
+  }
+
+  void WriteNextLocked() {
+    if (writing_ || outgoing_.empty()) return;
+    writing_ = true;
+    StartWrite(&outgoing_.front());
+  }
+
+  void MaybeFinishLocked() {
+    if (finished_ || !reads_done_ || reading_ || in_flight_ > 0 || writing_ || !outgoing_.empty()) {
+      return;
+    }
+    finished_ = true;
+    Finish(wire::ToGrpcStatus(error_));
+  }
+
+  FrontendEngine* engine_;
+  size_t max_points_;
+  size_t max_in_flight_;
+  std::mutex mutex_;
+  v1::Scan incoming_;
+  std::deque<v1::ScanResult> outgoing_;  // front() is being written while writing_
+  size_t in_flight_ = 0;
+  bool reading_ = false;
+  bool reads_done_ = false;
+  bool writing_ = false;
+  bool finished_ = false;
+  absl::Status error_;
+};
+
+}  // namespace
+
+FrontendService::FrontendService(FrontendEngine* engine, size_t max_points,
+                                 size_t max_in_flight_per_stream)
+    : engine_(engine),
+      max_points_(max_points),
+      max_in_flight_per_stream_(max_in_flight_per_stream) {}
+
+FrontendService::~FrontendService() {
+  std::unique_lock<std::mutex> lock(blocking_mutex_);
+  blocking_done_.wait(lock, [this] { return blocking_calls_ == 0; });
+}
+
+grpc::ServerUnaryReactor* FrontendService::SubmitScan(grpc::CallbackServerContext* context,
+                                                      const v1::Scan* request,
+                                                      v1::ScanResult* response) {
+  grpc::ServerUnaryReactor* reactor = context->DefaultReactor();
+  absl::StatusOr<ScanRequest> scan = DecodeScan(*request, max_points_);
+  if (!scan.ok()) {
+    reactor->Finish(wire::ToGrpcStatus(scan.status()));
+    return reactor;
+  }
+  engine_->Submit(std::move(*scan), [reactor, response](absl::StatusOr<ScanReply> reply) {
+    if (reply.ok()) EncodeReply(*reply, response);
+    reactor->Finish(wire::ToGrpcStatus(reply.status()));
+  });
+  return reactor;
+}
+
+grpc::ServerBidiReactor<v1::Scan, v1::ScanResult>* FrontendService::StreamScans(
+    grpc::CallbackServerContext* context) {
+  return new ScanStreamReactor(engine_, max_points_, max_in_flight_per_stream_);
+}
+
+void FrontendService::RunBlocking(grpc::ServerUnaryReactor* reactor,
+                                  std::function<absl::Status()> body) {
+  {
+    std::lock_guard<std::mutex> lock(blocking_mutex_);
+    ++blocking_calls_;
+  }
+  std::thread([this, reactor, body = std::move(body)] {
+    reactor->Finish(wire::ToGrpcStatus(body()));
+    std::lock_guard<std::mutex> lock(blocking_mutex_);
+    --blocking_calls_;
+    blocking_done_.notify_all();
+  }).detach();
+}
+
+grpc::ServerUnaryReactor* FrontendService::Flush(grpc::CallbackServerContext* context,
+                                                 const v1::FlushRequest* request,
+                                                 v1::FlushResponse* response) {
+  grpc::ServerUnaryReactor* reactor = context->DefaultReactor();
+  if (auto s = graph::ValidateMapName(request->map()); !s.ok()) {
+    reactor->Finish(wire::ToGrpcStatus(s));
+    return reactor;
+  }
+  const double timeout_s = request->timeout_s() > 0 ? request->timeout_s() : 30.0;
+  RunBlocking(reactor, [this, request, response, timeout_s]() -> absl::Status {
+    auto result = engine_->Flush(request->map(), timeout_s, request->optimize());
+    if (!result.ok()) return result.status();
+    response->set_nodes_delivered(result->nodes_delivered);
+    response->set_edges_delivered(result->edges_delivered);
+    if (result->optimization) {
+      response->set_optimized(true);
+      response->set_revision(result->optimization->revision);
+      response->set_final_chi2(result->optimization->final_chi2);
+      response->set_iterations(static_cast<uint32_t>(result->optimization->iterations));
+      response->set_seconds(result->optimization->seconds);
+    }
+    return absl::OkStatus();
+  });
+  return reactor;
+}
+
+grpc::ServerUnaryReactor* FrontendService::GetScanPoses(grpc::CallbackServerContext* context,
+                                                        const v1::GetScanPosesRequest* request,
+                                                        v1::GetScanPosesResponse* response) {
+  grpc::ServerUnaryReactor* reactor = context->DefaultReactor();
+  RunBlocking(reactor, [this, request, response]() -> absl::Status {
+    auto poses = engine_->GetScanPoses(request->map(), request->trajectory());
+    if (!poses.ok()) return poses.status();
+    response->set_revision(poses->revision);
+    for (const ScanPoseEntry& e : poses->poses) {
+      v1::ScanPose* p = response->add_poses();
+      p->set_scan_id(e.scan_id);
+      p->set_stamp_ns(e.stamp_ns);
+      wire::ToProto(e.T_map_base, p->mutable_t_map_base());
+      p->set_optimized(e.optimized);
+    }
+    return absl::OkStatus();
+  });
+  return reactor;
+}
+
+}  // namespace tether::frontend

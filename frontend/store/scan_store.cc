@@ -1,0 +1,413 @@
+#include "frontend/store/scan_store.h"
+
+#include <cstring>
+#include <map>
+
+#include "absl/strings/str_cat.h"
+
+namespace tether::frontend {
+namespace {
+
+using sqlite::FromSql;
+using sqlite::Statement;
+using sqlite::ToSql;
+
+constexpr const char* kSchema = R"sql(
+CREATE TABLE IF NOT EXISTS trajectories(
+  map TEXT NOT NULL, name TEXT NOT NULL, planar INTEGER NOT NULL,
+  base_sensor BLOB NOT NULL,
+  last_scan_id INTEGER NOT NULL, last_stamp_ns INTEGER NOT NULL,
+  reference_id INTEGER NOT NULL, state BLOB NOT NULL,
+  PRIMARY KEY(map, name)) WITHOUT ROWID;
+CREATE TABLE IF NOT EXISTS scans(
+  map TEXT NOT NULL, trajectory TEXT NOT NULL, scan_id INTEGER NOT NULL,
+  stamp_ns INTEGER NOT NULL, keyframe_id INTEGER NOT NULL, new_keyframe INTEGER NOT NULL,
+  poses BLOB NOT NULL, quality BLOB NOT NULL,
+  PRIMARY KEY(map, trajectory, scan_id)) WITHOUT ROWID;
+CREATE TABLE IF NOT EXISTS keyframes(
+  map TEXT NOT NULL, id INTEGER NOT NULL, trajectory TEXT NOT NULL, scan_id INTEGER NOT NULL,
+  stamp_ns INTEGER NOT NULL, planar INTEGER NOT NULL,
+  x REAL, y REAL, z REAL, qx REAL, qy REAL, qz REAL, qw REAL,
+  points BLOB NOT NULL, delivered INTEGER NOT NULL,
+  PRIMARY KEY(map, id)) WITHOUT ROWID;
+CREATE INDEX IF NOT EXISTS keyframes_pending ON keyframes(delivered, map);
+CREATE TABLE IF NOT EXISTS edges(
+  map TEXT NOT NULL, id INTEGER NOT NULL, from_id INTEGER NOT NULL, to_id INTEGER NOT NULL,
+  kind INTEGER NOT NULL, planar INTEGER NOT NULL,
+  x REAL, y REAL, z REAL, qx REAL, qy REAL, qz REAL, qw REAL,
+  information BLOB NOT NULL, delivered INTEGER NOT NULL,
+  PRIMARY KEY(map, id)) WITHOUT ROWID;
+CREATE INDEX IF NOT EXISTS edges_pending ON edges(delivered, map);
+)sql";
+
+// Poses and small records travel as packed doubles.
+void AppendPose(const Pose3& p, std::vector<double>* out) {
+  out->insert(out->end(), {p.translation.x(), p.translation.y(), p.translation.z(),
+                           p.rotation.x(), p.rotation.y(), p.rotation.z(), p.rotation.w()});
+}
+
+Pose3 PoseAt(const double* v) {
+  return Pose3{Eigen::Quaterniond(v[6], v[3], v[4], v[5]), Eigen::Vector3d(v[0], v[1], v[2])};
+}
+
+std::vector<double> ReadDoubles(const Statement& q, int col) {
+  std::vector<double> v(q.BlobBytes(col) / sizeof(double));
+  if (!v.empty()) std::memcpy(v.data(), q.Blob(col), v.size() * sizeof(double));
+  return v;
+}
+
+Statement& BindDoubles(Statement& q, int col, const std::vector<double>& v) {
+  return q.BindBlob(col, v.data(), v.size() * sizeof(double));
+}
+
+// State blob: T_map_reference, T_map_last, T_map_before_last, has_odom, T_odom_last,
+// next_is_keyframe.
+constexpr size_t kStateDoubles = 7 * 4 + 2;
+
+std::vector<double> PackState(const odometry::OdometryState& s) {
+  std::vector<double> v;
+  AppendPose(s.T_map_reference, &v);
+  AppendPose(s.T_map_last, &v);
+  AppendPose(s.T_map_before_last, &v);
+  v.push_back(s.T_odom_last ? 1.0 : 0.0);
+  AppendPose(s.T_odom_last.value_or(Pose3::Identity()), &v);
+  v.push_back(s.next_is_keyframe ? 1.0 : 0.0);
+  return v;
+}
+
+odometry::OdometryState UnpackState(const std::vector<double>& v) {
+  odometry::OdometryState s;
+  s.T_map_reference = PoseAt(&v[0]);
+  s.T_map_last = PoseAt(&v[7]);
+  s.T_map_before_last = PoseAt(&v[14]);
+  if (v[21] != 0.0) s.T_odom_last = PoseAt(&v[22]);
+  s.next_is_keyframe = v[29] != 0.0;
+  return s;
+}
+
+// Quality blob: 13 scalars, then the 36 information values.
+constexpr size_t kQualityDoubles = 13 + 36;
+
+std::vector<double> PackQuality(const ScanQuality& q) {
+  std::vector<double> v = {q.has_registration ? 1.0 : 0.0,
+                           q.converged ? 1.0 : 0.0,
+                           static_cast<double>(q.iterations),
+                           q.inlier_ratio,
+                           q.overlap,
+                           q.rmse_m,
+                           q.alignability,
+                           q.degenerate ? 1.0 : 0.0,
+                           q.degenerate_direction.x(),
+                           q.degenerate_direction.y(),
+                           q.degenerate_direction.z(),
+                           q.accepted ? 1.0 : 0.0};
+  v.push_back(q.seconds);
+  v.insert(v.end(), q.information.data(), q.information.data() + 36);
+  return v;
+}
+
+ScanQuality UnpackQuality(const std::vector<double>& v) {
+  ScanQuality q;
+  q.has_registration = v[0] != 0.0;
+  q.converged = v[1] != 0.0;
+  q.iterations = static_cast<int>(v[2]);
+  q.inlier_ratio = v[3];
+  q.overlap = v[4];
+  q.rmse_m = v[5];
+  q.alignability = v[6];
+  q.degenerate = v[7] != 0.0;
+  q.degenerate_direction = Eigen::Vector3d(v[8], v[9], v[10]);
+  q.accepted = v[11] != 0.0;
+  q.seconds = v[12];
+  std::memcpy(q.information.data(), &v[13], 36 * sizeof(double));
+  return q;
+}
+
+absl::Status Corrupt(const std::string& what) {
+  return absl::DataLossError(absl::StrCat("frontend store: ", what, " has the wrong size"));
+}
+
+// A row of "SELECT scan_id, stamp_ns, keyframe_id, new_keyframe, poses, quality FROM scans".
+absl::StatusOr<ScanRecord> ReadScan(const Statement& q, const std::string& map,
+                                    const std::string& trajectory) {
+  ScanRecord r;
+  r.map = map;
+  r.trajectory = trajectory;
+  r.scan_id = FromSql(q.Int(0));
+  r.stamp_ns = q.Int(1);
+  r.keyframe_id = FromSql(q.Int(2));
+  r.new_keyframe = q.Int(3) != 0;
+  const std::vector<double> poses = ReadDoubles(q, 4);
+  const std::vector<double> quality = ReadDoubles(q, 5);
+  if (poses.size() != 14 || quality.size() != kQualityDoubles) return Corrupt("scan record");
+  r.T_keyframe_base = PoseAt(&poses[0]);
+  r.T_map_base = PoseAt(&poses[7]);
+  r.quality = UnpackQuality(quality);
+  return r;
+}
+
+}  // namespace
+
+absl::StatusOr<std::unique_ptr<ScanStore>> ScanStore::Open(const std::string& data_dir) {
+  auto db = sqlite::Database::Open(data_dir, "frontend.db", kSchema);
+  if (!db.ok()) return db.status();
+  return std::unique_ptr<ScanStore>(new ScanStore(std::move(*db)));
+}
+
+absl::StatusOr<std::optional<TrajectoryRecord>> ScanStore::LoadTrajectory(
+    const std::string& map, const std::string& name) {
+  std::lock_guard<std::mutex> lock(mutex_);
+  Statement q(*db_,
+              "SELECT planar, base_sensor, last_scan_id, last_stamp_ns, reference_id, state "
+              "FROM trajectories WHERE map = ? AND name = ?");
+  if (!q.ok()) return db_->PrepareError();
+  q.Bind(1, map).Bind(2, name);
+  if (!q.Step()) return std::optional<TrajectoryRecord>();
+  TrajectoryRecord r;
+  r.map = map;
+  r.name = name;
+  r.planar = q.Int(0) != 0;
+  const std::vector<double> base_sensor = ReadDoubles(q, 1);
+  const std::vector<double> state = ReadDoubles(q, 5);
+  if (base_sensor.size() != 7) return Corrupt("trajectory " + name + " extrinsic");
+  if (state.size() != kStateDoubles) return Corrupt("trajectory " + name + " state");
+  r.T_base_sensor = PoseAt(base_sensor.data());
+  r.last_scan_id = q.Int(2);
+  r.last_stamp_ns = q.Int(3);
+  r.state = UnpackState(state);
+  r.state.reference_id = FromSql(q.Int(4));
+  if (r.last_scan_id >= 0) {
+    Statement k(*db_, "SELECT points FROM keyframes WHERE map = ? AND id = ?");
+    if (!k.ok()) return db_->PrepareError();
+    k.Bind(1, map).Bind(2, ToSql(r.state.reference_id));
+    if (!k.Step()) {
+      return absl::DataLossError(absl::StrCat("frontend store: reference keyframe ",
+                                              r.state.reference_id, " of ", name, " is missing"));
+    }
+    const size_t n = k.BlobBytes(0) / (3 * sizeof(float));
+    const auto* f = static_cast<const float*>(k.Blob(0));
+    r.state.reference_points.reserve(n);
+    for (size_t i = 0; i < n; ++i) {
+      r.state.reference_points.emplace_back(f[3 * i], f[3 * i + 1], f[3 * i + 2]);
+    }
+  }
+  return std::optional<TrajectoryRecord>(std::move(r));
+}
+
+absl::Status ScanStore::CreateTrajectory(const TrajectoryRecord& r) {
+  std::lock_guard<std::mutex> lock(mutex_);
+  Statement q(*db_,
+              "INSERT INTO trajectories(map, name, planar, base_sensor, last_scan_id, "
+              "last_stamp_ns, reference_id, state) VALUES(?, ?, ?, ?, ?, ?, ?, ?)");
+  if (!q.ok()) return db_->PrepareError();
+  std::vector<double> base_sensor;
+  AppendPose(r.T_base_sensor, &base_sensor);
+  q.Bind(1, r.map).Bind(2, r.name).Bind(3, int64_t{r.planar});
+  BindDoubles(q, 4, base_sensor).Bind(5, r.last_scan_id).Bind(6, r.last_stamp_ns);
+  q.Bind(7, ToSql(r.state.reference_id));
+  return BindDoubles(q, 8, PackState(r.state)).Run();
+}
+
+absl::StatusOr<std::optional<ScanRecord>> ScanStore::FindScan(const std::string& map,
+                                                              const std::string& trajectory,
+                                                              uint64_t scan_id) {
+  std::lock_guard<std::mutex> lock(mutex_);
+  Statement q(*db_,
+              "SELECT scan_id, stamp_ns, keyframe_id, new_keyframe, poses, quality FROM scans "
+              "WHERE map = ? AND trajectory = ? AND scan_id = ?");
+  if (!q.ok()) return db_->PrepareError();
+  q.Bind(1, map).Bind(2, trajectory).Bind(3, ToSql(scan_id));
+  if (!q.Step()) return std::optional<ScanRecord>();
+  auto r = ReadScan(q, map, trajectory);
+  if (!r.ok()) return r.status();
+  return std::optional<ScanRecord>(std::move(*r));
+}
+
+absl::Status ScanStore::Commit(const ScanCommit& c) {
+  std::lock_guard<std::mutex> lock(mutex_);
+  return db_->InTransaction([&]() -> absl::Status {
+    const ScanRecord& s = c.scan;
+    {
+      Statement q(*db_,
+                  "INSERT INTO scans(map, trajectory, scan_id, stamp_ns, keyframe_id, "
+                  "new_keyframe, poses, quality) VALUES(?, ?, ?, ?, ?, ?, ?, ?)");
+      if (!q.ok()) return db_->PrepareError();
+      std::vector<double> poses;
+      AppendPose(s.T_keyframe_base, &poses);
+      AppendPose(s.T_map_base, &poses);
+      q.Bind(1, s.map).Bind(2, s.trajectory).Bind(3, ToSql(s.scan_id)).Bind(4, s.stamp_ns);
+      q.Bind(5, ToSql(s.keyframe_id)).Bind(6, int64_t{s.new_keyframe});
+      BindDoubles(q, 7, poses);
+      if (auto st = BindDoubles(q, 8, PackQuality(s.quality)).Run(); !st.ok()) return st;
+    }
+    if (c.keyframe) {
+      const KeyframeRecord& k = *c.keyframe;
+      Statement q(*db_,
+                  "INSERT INTO keyframes(map, id, trajectory, scan_id, stamp_ns, planar, x, y, "
+                  "z, qx, qy, qz, qw, points, delivered) "
+                  "VALUES(?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, 0)");
+      if (!q.ok()) return db_->PrepareError();
+      q.Bind(1, s.map).Bind(2, ToSql(k.node.id)).Bind(3, k.node.trajectory);
+      q.Bind(4, ToSql(k.scan_id)).Bind(5, k.node.stamp_ns).Bind(6, int64_t{k.node.planar});
+      q.BindPose(7, k.node.T_map_node);
+      q.BindBlob(14, k.points_base.data(), k.points_base.size() * 3 * sizeof(float));
+      if (auto st = q.Run(); !st.ok()) return st;
+    }
+    if (c.edge) {
+      const graph::Edge& e = *c.edge;
+      Statement q(*db_,
+                  "INSERT INTO edges(map, id, from_id, to_id, kind, planar, x, y, z, qx, qy, "
+                  "qz, qw, information, delivered) "
+                  "VALUES(?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, 0)");
+      if (!q.ok()) return db_->PrepareError();
+      q.Bind(1, s.map).Bind(2, ToSql(e.id)).Bind(3, ToSql(e.from_id)).Bind(4, ToSql(e.to_id));
+      q.Bind(5, int64_t{static_cast<int>(e.kind)}).Bind(6, int64_t{e.planar});
+      q.BindPose(7, e.T_from_to);
+      q.BindBlob(14, e.information.data(), e.information.size() * sizeof(double));
+      if (auto st = q.Run(); !st.ok()) return st;
+    }
+    Statement q(*db_,
+                "UPDATE trajectories SET last_scan_id = ?, last_stamp_ns = ?, reference_id = ?, "
+                "state = ? WHERE map = ? AND name = ?");
+    if (!q.ok()) return db_->PrepareError();
+    q.Bind(1, static_cast<int64_t>(s.scan_id)).Bind(2, s.stamp_ns);
+    q.Bind(3, ToSql(c.state_after.reference_id));
+    BindDoubles(q, 4, PackState(c.state_after)).Bind(5, s.map).Bind(6, s.trajectory);
+    return q.Run();
+  });
+}
+
+absl::StatusOr<std::vector<Pending>> ScanStore::PendingDeliveries(size_t limit) {
+  std::lock_guard<std::mutex> lock(mutex_);
+  std::map<std::string, Pending> by_map;
+  {
+    Statement q(*db_,
+                "SELECT map, id, trajectory, stamp_ns, planar, x, y, z, qx, qy, qz, qw "
+                "FROM keyframes WHERE delivered = 0 ORDER BY map, id LIMIT ?");
+    if (!q.ok()) return db_->PrepareError();
+    q.Bind(1, static_cast<int64_t>(limit));
+    while (q.Step()) {
+      graph::Node n;
+      n.id = FromSql(q.Int(1));
+      n.trajectory = q.Text(2);
+      n.stamp_ns = q.Int(3);
+      n.planar = q.Int(4) != 0;
+      n.T_map_node = q.PoseAt(5);
+      by_map[q.Text(0)].nodes.push_back(std::move(n));
+    }
+  }
+  {
+    Statement q(*db_,
+                "SELECT map, id, from_id, to_id, kind, planar, x, y, z, qx, qy, qz, qw, "
+                "information FROM edges WHERE delivered = 0 ORDER BY map, id LIMIT ?");
+    if (!q.ok()) return db_->PrepareError();
+    q.Bind(1, static_cast<int64_t>(limit));
+    while (q.Step()) {
+      graph::Edge e;
+      e.id = FromSql(q.Int(1));
+      e.from_id = FromSql(q.Int(2));
+      e.to_id = FromSql(q.Int(3));
+      e.kind = static_cast<graph::EdgeKind>(q.Int(4));
+      e.planar = q.Int(5) != 0;
+      e.T_from_to = q.PoseAt(6);
+      const int dim = e.planar ? 3 : 6;
+      if (q.BlobBytes(13) != static_cast<size_t>(dim * dim) * sizeof(double)) {
+        return Corrupt("edge information");
+      }
+      e.information.resize(dim, dim);
+      std::memcpy(e.information.data(), q.Blob(13), dim * dim * sizeof(double));
+      by_map[q.Text(0)].edges.push_back(std::move(e));
+    }
+  }
+  std::vector<Pending> out;
+  for (auto& [map, pending] : by_map) {
+    pending.map = map;
+    out.push_back(std::move(pending));
+  }
+  return out;
+}
+
+absl::Status ScanStore::MarkDelivered(const std::string& map,
+                                      const std::vector<uint64_t>& node_ids,
+                                      const std::vector<uint64_t>& edge_ids) {
+  std::lock_guard<std::mutex> lock(mutex_);
+  return db_->InTransaction([&]() -> absl::Status {
+    Statement nodes(*db_, "UPDATE keyframes SET delivered = 1 WHERE map = ? AND id = ?");
+    Statement edges(*db_, "UPDATE edges SET delivered = 1 WHERE map = ? AND id = ?");
+    if (!nodes.ok() || !edges.ok()) return db_->PrepareError();
+    for (uint64_t id : node_ids) {
+      if (auto s = nodes.Bind(1, map).Bind(2, ToSql(id)).Run(); !s.ok()) return s;
+    }
+    for (uint64_t id : edge_ids) {
+      if (auto s = edges.Bind(1, map).Bind(2, ToSql(id)).Run(); !s.ok()) return s;
+    }
+    return absl::OkStatus();
+  });
+}
+
+absl::StatusOr<ScanStore::DeliveryCounts> ScanStore::CountDeliveries(const std::string& map) {
+  std::lock_guard<std::mutex> lock(mutex_);
+  DeliveryCounts counts;
+  for (const char* table : {"keyframes", "edges"}) {
+    const std::string sql =
+        absl::StrCat("SELECT delivered, COUNT(*) FROM ", table, " WHERE map = ? GROUP BY delivered");
+    Statement q(*db_, sql.c_str());
+    if (!q.ok()) return db_->PrepareError();
+    q.Bind(1, map);
+    const bool nodes = std::string(table) == "keyframes";
+    while (q.Step()) {
+      const auto n = static_cast<uint64_t>(q.Int(1));
+      const bool delivered = q.Int(0) != 0;
+      (nodes ? (delivered ? counts.nodes_delivered : counts.nodes_pending)
+             : (delivered ? counts.edges_delivered : counts.edges_pending)) += n;
+    }
+  }
+  return counts;
+}
+
+absl::StatusOr<std::vector<ScanRecord>> ScanStore::Scans(const std::string& map,
+                                                         const std::string& trajectory) {
+  std::lock_guard<std::mutex> lock(mutex_);
+  Statement q(*db_,
+              "SELECT scan_id, stamp_ns, keyframe_id, new_keyframe, poses, quality FROM scans "
+              "WHERE map = ? AND trajectory = ? ORDER BY scan_id");
+  if (!q.ok()) return db_->PrepareError();
+  q.Bind(1, map).Bind(2, trajectory);
+  std::vector<ScanRecord> out;
+  while (q.Step()) {
+    auto r = ReadScan(q, map, trajectory);
+    if (!r.ok()) return r.status();
+    out.push_back(std::move(*r));
+  }
+  return out;
+}
+
+absl::StatusOr<std::vector<KeyframeRecord>> ScanStore::Keyframes(const std::string& map,
+                                                                 const std::string& trajectory,
+                                                                 bool with_points) {
+  std::lock_guard<std::mutex> lock(mutex_);
+  Statement q(*db_,
+              "SELECT id, trajectory, scan_id, stamp_ns, planar, x, y, z, qx, qy, qz, qw, points "
+              "FROM keyframes WHERE map = ? AND (? = '' OR trajectory = ?) ORDER BY id");
+  if (!q.ok()) return db_->PrepareError();
+  q.Bind(1, map).Bind(2, trajectory).Bind(3, trajectory);
+  std::vector<KeyframeRecord> out;
+  while (q.Step()) {
+    KeyframeRecord k;
+    k.node.id = FromSql(q.Int(0));
+    k.node.trajectory = q.Text(1);
+    k.scan_id = FromSql(q.Int(2));
+    k.node.stamp_ns = q.Int(3);
+    k.node.planar = q.Int(4) != 0;
+    k.node.T_map_node = q.PoseAt(5);
+    if (with_points) {
+      const size_t n = q.BlobBytes(12) / (3 * sizeof(float));
+      k.points_base.resize(n);
+      if (n > 0) std::memcpy(k.points_base.data(), q.Blob(12), n * 3 * sizeof(float));
+    }
+    out.push_back(std::move(k));
+  }
+  return out;
+}
+
+}  // namespace tether::frontend
