@@ -41,3 +41,14 @@ tether_test(registration_test
 tether_test(odometry_test
   SOURCES unit/keyframe_odometry_test.cc
   LIBS tether_odometry tether_sim)
+tether_test(frontend_test
+  SOURCES unit/frontend_engine_test.cc
+  LIBS tether_frontend_engine tether_sim)
+tether_test(frontend_api_test
+  SOURCES api/frontend_api_test.cc
+  LIBS tether_client nlohmann_json::nlohmann_json PkgConfig::ZSTD Eigen3::Eigen)
+add_dependencies(frontend_api_test tether_server tether_frontend tether_cli)
+target_compile_definitions(frontend_api_test PRIVATE
+  TETHER_SERVER_BINARY="$<TARGET_FILE:tether_server>"
+  TETHER_FRONTEND_BINARY="$<TARGET_FILE:tether_frontend>"
+  TETHER_CLI_BINARY="$<TARGET_FILE:tether_cli>")

@@ -190,6 +190,7 @@ class ScanStreamReactor final : public grpc::ServerBidiReactor<v1::Scan, v1::Sca
       // The client is gone: drop what is left to write; processing still completes and is
       // stored, so a resent scan gets its result.
       outgoing_.clear();
+      client_gone_ = true;
       if (error_.ok()) error_ = absl::CancelledError("the client went away");
     }
     WriteNextLocked();
@@ -205,7 +206,8 @@ class ScanStreamReactor final : public grpc::ServerBidiReactor<v1::Scan, v1::Sca
     if (!reply.ok()) {
       if (error_.ok()) error_ = reply.status();
       if (!reading_) reads_done_ = true;
-    } else if (error_.ok()) {
+    } else if (!client_gone_) {
+      // Also after an error: the scans before it were accepted and get their results.
       outgoing_.emplace_back();
       EncodeReply(*reply, &outgoing_.back());
       WriteNextLocked();
@@ -245,6 +247,7 @@ class ScanStreamReactor final : public grpc::ServerBidiReactor<v1::Scan, v1::Sca
   bool reads_done_ = false;
   bool writing_ = false;
   bool finished_ = false;
+  bool client_gone_ = false;
   absl::Status error_;
 };
 
