@@ -1,16 +1,22 @@
 // `tether odometry`: LiDAR keyframe odometry over a run folder (as `tether simulate` writes),
 // embedded, no server: every scan's pose as TUM, the keyframe graph as g2o.
 
+#include <algorithm>
 #include <chrono>
 #include <cmath>
 #include <cstdio>
+#include <filesystem>
 #include <memory>
+#include <unordered_map>
+
+#include <nlohmann/json.hpp>
 
 #include "absl/strings/str_format.h"
 #include "client/commands.h"
 #include "client/scan_source.h"
 #include "frontend/odometry/keyframe_odometry.h"
 #include "server/graph/g2o_io.h"
+#include "server/graph/trajectory_error.h"
 
 namespace tether::cli {
 namespace {
@@ -19,6 +25,7 @@ struct OdometryArgs {
   std::string run;
   std::string out;
   std::string graph;
+  std::string report;
   bool use_wheel_odometry = true;
   int max_scans = 0;
   double voxel_m = odometry::DefaultConfig3d().voxel_m;
@@ -44,7 +51,9 @@ class OdometryRun {
   size_t scans() const { return scans_; }
 
   // Writes the trajectory (and the keyframe graph) and prints the summary; the exit code.
-  int Finish(const OdometryArgs& args, const graph::PoseGraph& keyframes) const {
+  // `truth`: the run's ground truth when it has one, for the consistency of the edges.
+  int Finish(const OdometryArgs& args, const graph::PoseGraph& keyframes,
+             const io::Trajectory& truth) const {
     const double seconds =
         std::chrono::duration<double>(std::chrono::steady_clock::now() - start_).count();
     if (auto s = graph::WriteTextFile(args.out, tum_); !s.ok()) {
@@ -61,7 +70,44 @@ class OdometryRun {
         scans_, keyframes.nodes.size(), scans_ / seconds,
         1e3 * registration_seconds_ / std::max<size_t>(1, scans_ - 1), degenerate_,
         args.out.c_str(), args.graph.empty() ? "" : " and ", args.graph.c_str());
+    nlohmann::json report = {{"scans", scans_},
+                             {"keyframes", keyframes.nodes.size()},
+                             {"seconds", seconds},
+                             {"scans_per_second", scans_ / seconds},
+                             {"degenerate", degenerate_}};
+    if (!truth.empty()) {
+      const graph::EdgeConsistency c = graph::EdgeNees(keyframes, TruthAtNodes(keyframes, truth));
+      std::printf(
+          "odometry edges against the ground truth: NEES mean %.2f, median %.2f (%d degrees of "
+          "freedom: calibrated near %d), %.0f %% within the chi2 95 %% bound, over %zu edges\n",
+          c.mean_nees, c.median_nees, c.dof, c.dof, 100.0 * c.fraction_within_95, c.edges);
+      report["nees"] = {{"edges", c.edges},
+                        {"dof", c.dof},
+                        {"mean", c.mean_nees},
+                        {"median", c.median_nees},
+                        {"fraction_within_95", c.fraction_within_95}};
+    }
+    if (!args.report.empty()) {
+      if (auto s = graph::WriteTextFile(args.report, report.dump(2) + "\n"); !s.ok()) {
+        return Fail(std::string(s.message()));
+      }
+    }
     return 0;
+  }
+
+  // The true pose at each keyframe, by stamp (the simulator writes one per scan).
+  static std::unordered_map<uint64_t, Pose3> TruthAtNodes(const graph::PoseGraph& keyframes,
+                                                         const io::Trajectory& truth) {
+    std::unordered_map<uint64_t, Pose3> out;
+    for (const graph::Node& n : keyframes.nodes) {
+      const double t = n.stamp_ns * 1e-9;
+      auto it = std::lower_bound(truth.begin(), truth.end(), t,
+                                 [](const io::StampedPose& p, double s) { return p.stamp_s < s; });
+      for (auto c : {it, it == truth.begin() ? it : std::prev(it)}) {
+        if (c != truth.end() && std::abs(c->stamp_s - t) < 1e-3) out[n.id] = c->T_world_body;
+      }
+    }
+    return out;
   }
 
  private:
@@ -98,7 +144,13 @@ int RunOdometry(const OdometryArgs& args) {
     input.T_odom_base = scan->T_odom_base;
     run.Add(scan->stamp_ns * 1e-9, pipeline.Process(input));
   }
-  return run.Finish(args, pipeline.graph());
+  io::Trajectory truth;
+  if (!IsCarmenLog(args.run) && std::filesystem::exists(args.run + "/groundtruth.tum")) {
+    auto loaded = io::LoadTrajectory(args.run + "/groundtruth.tum");
+    if (!loaded.ok()) return Fail(std::string(loaded.status().message()));
+    truth = std::move(*loaded);
+  }
+  return run.Finish(args, pipeline.graph(), truth);
 }
 
 }  // namespace
@@ -112,6 +164,7 @@ void AddOdometryCommand(CLI::App* app, Action* action) {
       ->check(CLI::ExistingPath);
   cmd->add_option("--out", args->out, "TUM trajectory of every scan")->required();
   cmd->add_option("--graph", args->graph, "keyframe graph as g2o");
+  cmd->add_option("--report", args->report, "JSON summary (with the edges' NEES on simulated runs)");
   cmd->add_flag("!--no-wheel-odometry", args->use_wheel_odometry,
                 "predict with constant velocity instead of the wheel odometry");
   cmd->add_option("--max-scans", args->max_scans)->check(CLI::Range(0, 10000000));

@@ -18,6 +18,7 @@ struct SimulateArgs {
   int threads = 2;
   double speed = 1.0;
   int moving = 0;
+  int beams = 0;  // 3D rings; 0: the default sensor's 16
   std::string output;
 };
 
@@ -27,6 +28,7 @@ int RunSimulate(const SimulateArgs& args) {
   config.seed = args.seed;
   config.robots = args.robots;
   config.lidar = args.lidar == "2d" ? sim::Default2dLidar() : sim::Default3dLidar();
+  if (args.beams > 0 && args.lidar == "3d") config.lidar.beams = args.beams;
   config.max_scans = args.max_scans;
   config.threads = args.threads;
   config.speed_m_per_s = args.speed;
@@ -58,6 +60,8 @@ void AddSimulateCommand(CLI::App* app, Action* action) {
   cmd->add_option("--lidar", args->lidar)->check(CLI::IsMember({"2d", "3d"}));
   cmd->add_option("--max-scans", args->max_scans, "per robot; 0: the whole route")
       ->check(CLI::Range(0, 1000000));
+  cmd->add_option("--beams", args->beams, "3D LiDAR rings (default 16; 64 gives ~60k points)")
+      ->check(CLI::Range(2, 256));
   cmd->add_option("--threads", args->threads)->check(CLI::Range(1, 64));
   cmd->add_option("--speed", args->speed, "m/s")->check(CLI::Range(0.1, 5.0));
   cmd->add_option("--moving", args->moving, "people walking through the scene")

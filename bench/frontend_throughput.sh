@@ -1,0 +1,60 @@
+#!/usr/bin/env bash
+# End-to-end frontend throughput: tether-server and tether-frontend on loopback, ROBOTS robots
+# of a simulated office (64-ring LiDAR, ~64k points per scan) replayed in parallel, unpaced,
+# each through its own `tether replay` stream. Prints one JSON line per robot and a total line.
+# Usage: bench/frontend_throughput.sh [BUILD_DIR] [SCANS_PER_ROBOT] [ROBOTS] [BEAMS]
+set -euo pipefail
+build_dir=${1:-build}
+scans=${2:-200}
+robots=${3:-2}
+beams=${4:-64}
+tether="$build_dir/client/tether"
+work=$(mktemp -d)
+pids=()
+cleanup() {
+  for pid in "${pids[@]}"; do kill -TERM "$pid" 2>/dev/null || true; done
+  wait 2>/dev/null || true
+  rm -rf "$work"
+}
+trap cleanup EXIT
+
+wait_address() {
+  for _ in $(seq 1 100); do
+    local address
+    address=$(sed -n 's/^listening on //p' "$1")
+    if [[ -n "$address" ]]; then echo "$address"; return; fi
+    sleep 0.1
+  done
+  echo "frontend_throughput: a service did not start" >&2
+  exit 1
+}
+
+"$tether" simulate --preset office --seed 1 --robots "$robots" --lidar 3d --beams "$beams" \
+  --max-scans "$scans" -o "$work/run" >/dev/null
+"$build_dir/server/tether-server" --listen 127.0.0.1:0 --data-dir "$work/server" \
+  >"$work/server.out" 2>/dev/null &
+pids+=($!)
+backend=$(wait_address "$work/server.out")
+"$build_dir/frontend/tether-frontend" --listen 127.0.0.1:0 --backend "$backend" \
+  --data-dir "$work/frontend" >"$work/frontend.out" 2>/dev/null &
+pids+=($!)
+frontend=$(wait_address "$work/frontend.out")
+
+start=$(date +%s.%N)
+replays=()
+for ((r = 0; r < robots; ++r)); do
+  "$tether" replay "$work/run/robot_$r" --frontend "$frontend" --map bench --no-optimize \
+    --report "$work/robot_$r.json" >/dev/null 2>&1 &
+  replays+=($!)
+done
+for pid in "${replays[@]}"; do wait "$pid"; done
+end=$(date +%s.%N)
+
+total=0
+for ((r = 0; r < robots; ++r)); do
+  report=$(tr -d '\n ' <"$work/robot_$r.json")
+  printf '{"bench":"frontend_throughput","robot":%d,"beams":%d,"report":%s}\n' "$r" "$beams" "$report"
+  total=$((total + $(sed -n 's/.*"scans":\([0-9]*\).*/\1/p' <<<"$report")))
+done
+awk -v s="$start" -v e="$end" -v n="$total" -v r="$robots" -v b="$beams" 'BEGIN {
+  printf "{\"bench\":\"frontend_throughput\",\"robots\":%d,\"beams\":%d,\"scans\":%d,\"wall_seconds\":%.3f,\"scans_per_second\":%.1f}\n", r, b, n, e - s, n / (e - s) }'
