@@ -38,7 +38,7 @@ void PrintMap(const v1::MapInfo& m) {
 }
 
 struct Args {
-  std::string map, file, trajectory, output, format = "g2o", init = "default";
+  std::string map, file, trajectory, output, format = "g2o", init = "default", robust = "none";
   bool repair_information = false;
   uint64_t edge_id_offset = 0;
   uint32_t max_iterations = 0;
@@ -159,6 +159,8 @@ void AddRemoteCommands(CLI::App* app, const std::string* server, Action* action)
   optimize->add_option("--init", args->init)
       ->check(CLI::IsMember({"default", "warm", "odometry", "chordal", "initial"}));
   optimize->add_option("--max-iterations", args->max_iterations)->check(CLI::Range(0, 10000));
+  optimize->add_option("--robust", args->robust, "treatment of loop-closure edges")
+      ->check(CLI::IsMember({"none", "huber", "cauchy", "gnc"}));
   optimize->callback([=] {
     *action = [=] {
       return WithClient(*server, [&](client::PoseGraphClient& c) {
@@ -173,6 +175,11 @@ void AddRemoteCommands(CLI::App* app, const std::string* server, Action* action)
                                : i == "chordal"  ? v1::INITIALIZATION_CHORDAL
                                : i == "initial"  ? v1::INITIALIZATION_INITIAL_GUESS
                                                  : v1::INITIALIZATION_DEFAULT);
+        const std::string& r = args->robust;
+        req.set_robust(r == "huber"    ? v1::ROBUST_MODE_HUBER
+                       : r == "cauchy" ? v1::ROBUST_MODE_CAUCHY
+                       : r == "gnc"    ? v1::ROBUST_MODE_GNC
+                                       : v1::ROBUST_MODE_NONE);
         auto s = client::FromGrpc(c.stub().Optimize(&ctx, req, &resp));
         if (!s.ok()) return FailStatus(s);
         const auto& m = resp.summary();
@@ -182,6 +189,10 @@ void AddRemoteCommands(CLI::App* app, const std::string* server, Action* action)
             args->map.c_str(), (unsigned long long)m.revision(), (unsigned long long)m.nodes(),
             (unsigned long long)m.edges(), m.initial_chi2(), m.final_chi2(), m.iterations(),
             m.seconds(), m.converged() ? "converged" : m.termination().c_str());
+        if (m.robust() != v1::ROBUST_MODE_NONE) {
+          std::printf("  %d edges rejected as outliers; inlier chi2 %.6g\n",
+                      m.rejected_edge_ids_size(), m.inlier_chi2());
+        }
         return 0;
       });
     };

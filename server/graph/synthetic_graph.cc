@@ -168,4 +168,41 @@ SyntheticGraph MakeSyntheticGraph(const SyntheticGraphOptions& options) {
                                                                 : Manhattan(options);
 }
 
+std::vector<uint64_t> AddFalseLoopClosures(PoseGraph* graph, size_t count, uint64_t seed,
+                                           uint64_t first_id) {
+  std::vector<uint64_t> ids;
+  if (graph->nodes.size() < 3 || graph->edges.empty()) return ids;
+  std::mt19937_64 rng(seed);
+  std::uniform_int_distribution<size_t> node(0, graph->nodes.size() - 1);
+  std::uniform_int_distribution<size_t> edge(0, graph->edges.size() - 1);
+  std::uniform_real_distribution<double> u(-1.0, 1.0);
+  const size_t real_edges = graph->edges.size();
+  while (ids.size() < count) {
+    const size_t a = node(rng), b = node(rng);
+    if (a + 2 > b && b + 2 > a) continue;
+    const Node& from = graph->nodes[a];
+    const Node& to = graph->nodes[b];
+    const bool planar = from.planar && to.planar;
+    const Edge& like = graph->edges[edge(rng) % real_edges];
+    if (like.planar != planar || like.kind == EdgeKind::kPrior) continue;
+    Edge e;
+    e.id = first_id + ids.size();
+    e.from_id = from.id;
+    e.to_id = to.id;
+    e.kind = EdgeKind::kLoop;
+    e.planar = planar;
+    if (planar) {
+      e.T_from_to = PoseFromPlanar(5 * u(rng), 5 * u(rng), M_PI * u(rng));
+    } else {
+      const Eigen::Quaterniond q =
+          Eigen::Quaterniond(u(rng), u(rng), u(rng), u(rng)).normalized();
+      e.T_from_to = Pose3{q, Eigen::Vector3d(5 * u(rng), 5 * u(rng), 5 * u(rng))};
+    }
+    e.information = like.information;
+    ids.push_back(e.id);
+    graph->edges.push_back(std::move(e));
+  }
+  return ids;
+}
+
 }  // namespace tether::graph

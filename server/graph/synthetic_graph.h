@@ -2,6 +2,7 @@
 // Seeded synthetic pose graphs with known ground truth, for tests, demos and benchmarks.
 
 #include <cstdint>
+#include <vector>
 
 #include "server/graph/pose_graph.h"
 
@@ -28,5 +29,12 @@ struct SyntheticGraph {
 // Measurements are truth perturbed by Gaussian noise of the given sigmas; each edge's
 // information is the matching inverse covariance in g2o's error coordinates.
 SyntheticGraph MakeSyntheticGraph(const SyntheticGraphOptions& options);
+
+// Adds `count` false loop closures between random pairs of nodes at least two apart, with
+// random measurements (translation up to 5 m per axis, any heading; 3D: any rotation) and the
+// information of a random existing edge of the same dimension, so that they are as certain as
+// the real ones: gross outliers. Their ids are first_id, first_id + 1, ...; returned in order.
+std::vector<uint64_t> AddFalseLoopClosures(PoseGraph* graph, size_t count, uint64_t seed,
+                                           uint64_t first_id);
 
 }  // namespace tether::graph

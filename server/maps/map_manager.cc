@@ -37,7 +37,8 @@ struct MapManager::MapState {
 namespace {
 
 bool SameOptions(const OptimizeOptions& a, const OptimizeOptions& b) {
-  return a.initialization == b.initialization && a.max_iterations == b.max_iterations;
+  return a.initialization == b.initialization && a.max_iterations == b.max_iterations &&
+         a.robust == b.robust;
 }
 
 MapSummary Summarize(const store::MapRecord& record) {
@@ -502,7 +503,7 @@ void MapManager::SolverLoop(std::shared_ptr<MapState> st) {
       last = st->record.last_optimization;
       const bool warm = options.initialization == InitChoice::kWarmStart ||
                         (options.initialization == InitChoice::kDefault && last.revision != 0);
-      if (warm && last.revision == revision) {
+      if (warm && last.revision == revision && last.robust == static_cast<int>(options.robust)) {
         // Nothing changed since the last solve: its result stands.
         lock.unlock();
         for (auto& p : batch) p.done(last);
@@ -528,6 +529,7 @@ void MapManager::SolverLoop(std::shared_ptr<MapState> st) {
     solver_options.initialization = used == InitChoice::kChordal    ? solver::Initialization::kChordal
                                     : used == InitChoice::kOdometry ? solver::Initialization::kOdometry
                                                                     : solver::Initialization::kNone;
+    solver_options.robust = options.robust;
     auto summary = solver::Optimize(&working, solver_options);
     absl::StatusOr<store::OptimizationRecord> result =
         absl::InternalError("solve produced no result");
@@ -546,6 +548,9 @@ void MapManager::SolverLoop(std::shared_ptr<MapState> st) {
       record.edges = summary->edges;
       record.components = summary->components;
       record.initialization = static_cast<int>(used);
+      record.robust = static_cast<int>(options.robust);
+      record.inlier_chi2 = summary->inlier_chi2;
+      record.rejected_edge_ids = summary->rejected_edge_ids;
       std::vector<std::pair<uint64_t, Pose3>> poses;
       poses.reserve(working.nodes.size());
       for (const Node& n : working.nodes) poses.emplace_back(n.id, n.T_map_node);

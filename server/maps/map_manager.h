@@ -14,6 +14,8 @@
 
 #include "absl/status/statusor.h"
 #include "server/graph/pose_graph.h"
+#include "server/solver/optimizer.h"
+#include "server/solver/optimizer.h"
 #include "server/store/sqlite_store.h"
 
 namespace tether::maps {
@@ -56,6 +58,7 @@ struct WriteResult {
 struct OptimizeOptions {
   InitChoice initialization = InitChoice::kDefault;
   int max_iterations = 0;  // 0: the manager's default
+  solver::RobustMode robust = solver::RobustMode::kNone;
 };
 
 struct PoseRecord {

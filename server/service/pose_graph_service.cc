@@ -258,6 +258,12 @@ grpc::ServerUnaryReactor* PoseGraphService::Optimize(grpc::CallbackServerContext
     return reactor;
   }
   options.max_iterations = static_cast<int>(request->max_iterations());
+  if (!v1::RobustMode_IsValid(request->robust())) {
+    reactor->Finish(ToGrpcStatus(absl::InvalidArgumentError(
+        absl::StrCat("unknown robust mode ", request->robust()))));
+    return reactor;
+  }
+  options.robust = static_cast<solver::RobustMode>(request->robust());
   // The reply is sent from the map's solver thread when its solve ends.
   manager_->Optimize(request->map(), options,
                      [reactor, response](absl::StatusOr<store::OptimizationRecord> result) {

@@ -74,6 +74,10 @@ void ToProto(const store::OptimizationRecord& record, v1::OptimizeSummary* out) 
   out->set_edges(record.edges);
   out->set_components(static_cast<uint32_t>(record.components));
   out->set_initialization(static_cast<v1::Initialization>(record.initialization));
+  out->set_robust(static_cast<v1::RobustMode>(record.robust));
+  out->mutable_rejected_edge_ids()->Add(record.rejected_edge_ids.begin(),
+                                        record.rejected_edge_ids.end());
+  out->set_inlier_chi2(record.inlier_chi2);
 }
 
 void ToProto(const maps::MapSummary& summary, v1::MapInfo* out) {

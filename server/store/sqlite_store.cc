@@ -35,6 +35,9 @@ CREATE TABLE IF NOT EXISTS edges(
   x REAL, y REAL, z REAL, qx REAL, qy REAL, qz REAL, qw REAL,
   information BLOB NOT NULL,
   PRIMARY KEY(map, id)) WITHOUT ROWID;
+CREATE TABLE IF NOT EXISTS robust_results(
+  map TEXT PRIMARY KEY, robust INTEGER NOT NULL, inlier_chi2 REAL NOT NULL,
+  rejected BLOB NOT NULL) WITHOUT ROWID;
 CREATE TABLE IF NOT EXISTS optimized(
   map TEXT NOT NULL, id INTEGER NOT NULL,
   x REAL, y REAL, z REAL, qx REAL, qy REAL, qz REAL, qw REAL,
@@ -131,6 +134,20 @@ absl::StatusOr<std::vector<MapRecord>> SqliteStore::LoadAll() {
     }
   }
   {
+    Statement q(*db_, "SELECT map, robust, inlier_chi2, rejected FROM robust_results");
+    if (!q.ok()) return db_->PrepareError();
+    while (q.Step()) {
+      OptimizationRecord& o = maps[index.at(q.Text(0))].last_optimization;
+      o.robust = static_cast<int>(q.Int(1));
+      o.inlier_chi2 = q.Real(2);
+      o.rejected_edge_ids.resize(q.BlobBytes(3) / sizeof(uint64_t));
+      if (!o.rejected_edge_ids.empty()) {
+        std::memcpy(o.rejected_edge_ids.data(), q.Blob(3),
+                    o.rejected_edge_ids.size() * sizeof(uint64_t));
+      }
+    }
+  }
+  {
     Statement q(*db_, "SELECT map, id, x, y, z, qx, qy, qz, qw FROM optimized");
     if (!q.ok()) return db_->PrepareError();
     while (q.Step()) maps[index.at(q.Text(0))].optimized[FromSql(q.Int(1))] = q.PoseAt(2);
@@ -151,7 +168,7 @@ absl::Status SqliteStore::DeleteMap(const std::string& name) {
     for (const char* sql :
          {"DELETE FROM maps WHERE name = ?", "DELETE FROM trajectories WHERE map = ?",
           "DELETE FROM nodes WHERE map = ?", "DELETE FROM edges WHERE map = ?",
-          "DELETE FROM optimized WHERE map = ?"}) {
+          "DELETE FROM optimized WHERE map = ?", "DELETE FROM robust_results WHERE map = ?"}) {
       Statement q(*db_, sql);
       if (!q.ok()) return db_->PrepareError();
       if (auto s = q.Bind(1, name).Run(); !s.ok()) return s;
@@ -228,6 +245,15 @@ absl::Status SqliteStore::SaveOptimization(const std::string& map,
         q.Bind(1, map).Bind(2, ToSql(id));
         if (auto s = q.BindPose(3, pose).Run(); !s.ok()) return s;
       }
+    }
+    {
+      Statement q(*db_,
+                  "INSERT OR REPLACE INTO robust_results(map, robust, inlier_chi2, rejected) "
+                  "VALUES(?, ?, ?, ?)");
+      if (!q.ok()) return db_->PrepareError();
+      q.Bind(1, map).Bind(2, int64_t{o.robust}).Bind(3, o.inlier_chi2);
+      q.BindBlob(4, o.rejected_edge_ids.data(), o.rejected_edge_ids.size() * sizeof(uint64_t));
+      if (auto s = q.Run(); !s.ok()) return s;
     }
     Statement q(*db_,
                 "UPDATE maps SET opt_revision = ?, opt_initial_chi2 = ?, opt_final_chi2 = ?, "

@@ -31,6 +31,9 @@ struct OptimizationRecord {
   uint64_t edges = 0;
   int components = 0;
   int initialization = 0;  // tether.v1.Initialization value actually used
+  int robust = 0;          // tether.v1.RobustMode value
+  double inlier_chi2 = 0.0;
+  std::vector<uint64_t> rejected_edge_ids;  // robust modes: edges judged outliers
 };
 
 struct MapRecord {

@@ -246,6 +246,46 @@ TEST_F(ServiceTest, ImportStreamsChunksAndExportRoundTrips) {
   EXPECT_EQ(client_->Export(request).status().code(), absl::StatusCode::kInvalidArgument);
 }
 
+TEST_F(ServiceTest, RobustOptimizeRejectsFalseLoopClosuresAndKeepsTheVerdict) {
+  graph::SyntheticGraphOptions o;
+  o.shape = graph::SyntheticGraphOptions::Shape::kManhattan;
+  o.nodes = 400;
+  graph::PoseGraph corrupted = graph::MakeSyntheticGraph(o).graph;
+  const size_t real_edges = corrupted.edges.size();
+  const auto false_ids = graph::AddFalseLoopClosures(&corrupted, real_edges / 5, 3, 1'000'000);
+  v1::ImportOptions options;
+  options.set_map("loops");
+  options.set_create_map(true);
+  // Imported edges get id = k for the k-th edge line: the false loops come last.
+  ASSERT_TRUE(client_->ImportG2o(options, graph::WriteG2o(corrupted)).ok());
+
+  grpc::ClientContext ctx;
+  v1::OptimizeRequest req;
+  req.set_map("loops");
+  req.set_robust(v1::ROBUST_MODE_GNC);
+  v1::OptimizeResponse resp;
+  ASSERT_TRUE(client_->stub().Optimize(&ctx, req, &resp).ok());
+  const auto& rejected = resp.summary().rejected_edge_ids();
+  EXPECT_EQ(resp.summary().robust(), v1::ROBUST_MODE_GNC);
+  size_t false_rejected = 0;
+  for (uint64_t id : rejected) false_rejected += id >= real_edges ? 1 : 0;
+  EXPECT_EQ(false_rejected, false_ids.size());
+  EXPECT_LE(static_cast<size_t>(rejected.size()) - false_rejected, false_ids.size() / 10);
+
+  grpc::ClientContext get_ctx;
+  v1::GetMapRequest get;
+  get.set_name("loops");
+  v1::MapInfo info;
+  ASSERT_TRUE(client_->stub().GetMap(&get_ctx, get, &info).ok());
+  EXPECT_EQ(info.last_optimization().rejected_edge_ids_size(), rejected.size());
+
+  grpc::ClientContext bad_ctx;
+  req.set_robust(static_cast<v1::RobustMode>(42));
+  const grpc::Status bad = client_->stub().Optimize(&bad_ctx, req, &resp);
+  EXPECT_EQ(bad.error_code(), grpc::StatusCode::INVALID_ARGUMENT);
+  EXPECT_THAT(bad.error_message(), HasSubstr("robust mode"));
+}
+
 TEST_F(ServiceTest, RetriedDeleteSucceedsWithAllowMissing) {
   ASSERT_TRUE(CreateMap("gone").ok());
   v1::DeleteMapRequest req;

@@ -2,7 +2,6 @@
 
 #include <gtest/gtest.h>
 
-#include <random>
 
 #include "server/graph/g2o_io.h"
 #include "server/graph/information.h"
@@ -114,29 +113,6 @@ TEST(Optimize, RefusesEmptyGraphsAndDanglingEdges) {
   EXPECT_NE(std::string(result.status().message()).find("node 2"), std::string::npos);
 }
 
-// Adds `count` loop closures between random node pairs with random measurements, as certain
-// as the real ones: gross outliers. Their ids start at 1'000'000.
-void AddFalseLoops(graph::PoseGraph* g, size_t count, uint64_t seed) {
-  std::mt19937_64 rng(seed);
-  std::uniform_int_distribution<size_t> node(0, g->nodes.size() - 1);
-  std::uniform_real_distribution<double> u(-1.0, 1.0);
-  const Eigen::MatrixXd info = g->edges.front().information;
-  for (size_t k = 0; k < count;) {
-    const size_t a = node(rng), b = node(rng);
-    if (a + 2 > b && b + 2 > a) continue;
-    graph::Edge e;
-    e.id = 1'000'000 + k;
-    e.from_id = g->nodes[a].id;
-    e.to_id = g->nodes[b].id;
-    e.kind = graph::EdgeKind::kLoop;
-    e.planar = true;
-    e.T_from_to = PoseFromPlanar(5 * u(rng), 5 * u(rng), 3 * u(rng));
-    e.information = info;
-    g->edges.push_back(e);
-    ++k;
-  }
-}
-
 TEST(RobustOptimize, GncRejectsThirtyPercentFalseLoopsAndMatchesTheCleanSolution) {
   SyntheticGraphOptions o;
   o.shape = SyntheticGraphOptions::Shape::kManhattan;
@@ -150,7 +126,7 @@ TEST(RobustOptimize, GncRejectsThirtyPercentFalseLoopsAndMatchesTheCleanSolution
 
   graph::PoseGraph corrupted = s.graph;
   const size_t false_loops = corrupted.edges.size() * 3 / 10;
-  AddFalseLoops(&corrupted, false_loops, 11);
+  graph::AddFalseLoopClosures(&corrupted, false_loops, 11, 1'000'000);
   graph::PoseGraph plain = corrupted;
   ASSERT_TRUE(Optimize(&plain, options).ok());
 
