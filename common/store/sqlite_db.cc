@@ -102,6 +102,11 @@ Statement& Statement::BindNull(int i) {
 }
 
 Statement& Statement::BindBlob(int i, const void* data, size_t bytes) {
+  // A null pointer would bind SQL NULL; an empty blob is what an empty vector means.
+  if (bytes == 0) {
+    sqlite3_bind_zeroblob(stmt_, i, 0);
+    return *this;
+  }
   sqlite3_bind_blob64(stmt_, i, data, bytes, SQLITE_TRANSIENT);
   return *this;
 }
