@@ -5,12 +5,15 @@
 #include <unistd.h>
 #include <zstd.h>
 
+#include <algorithm>
 #include <atomic>
+#include <cctype>
 #include <chrono>
 #include <cmath>
 #include <cstdio>
 #include <cstring>
 #include <fstream>
+#include <map>
 #include <memory>
 #include <thread>
 
@@ -173,10 +176,23 @@ int RunReplay(const ReplayArgs& args) {
   Progress progress(total);
   v1::ScanResult result;
   size_t results = 0, keyframes = 0, degenerate = 0, rejected = 0;
+  size_t loop_candidates = 0, loops_verified = 0;
+  std::map<std::string, size_t> loop_refusals;  // by reason, numbers stripped
   double registration_s = 0.0;
   while (stream->Read(&result)) {
     ++results;
     keyframes += result.new_keyframe() ? 1 : 0;
+    for (const v1::LoopClosure& l : result.loop_closures()) {
+      ++loop_candidates;
+      loops_verified += l.verified() ? 1 : 0;
+      if (!l.verified()) {
+        std::string reason = l.reason();
+        reason.erase(std::remove_if(reason.begin(), reason.end(),
+                                    [](char c) { return std::isdigit(c) || c == '.'; }),
+                     reason.end());
+        ++loop_refusals[reason];
+      }
+    }
     if (result.has_registration()) {
       degenerate += result.registration().degenerate() ? 1 : 0;
       rejected += result.registration().accepted() ? 0 : 1;
@@ -233,9 +249,11 @@ int RunReplay(const ReplayArgs& args) {
   std::printf(
       "replayed %zu scans of %s (%zu skipped with fewer than %zu points) in %.2f s: %.1f scans/s, "
       "%zu keyframes, %zu degenerate, %zu registrations replaced by the prediction; "
+      "%zu loop-closure candidates, %zu verified, %d rejected by the backend; "
       "backend revision %llu%s%s\n",
       results, trajectory.c_str(), skipped.load(), args.min_points, stream_s,
-      results / std::max(stream_s, 1e-9), keyframes, degenerate, rejected,
+      results / std::max(stream_s, 1e-9), keyframes, degenerate, rejected, loop_candidates,
+      loops_verified, flushed.rejected_edge_ids_size(),
       static_cast<unsigned long long>(flushed.revision()), args.out.empty() ? "" : "; wrote ",
       args.out.c_str());
   if (!args.report.empty()) {
@@ -248,6 +266,10 @@ int RunReplay(const ReplayArgs& args) {
         {"keyframes", keyframes},
         {"degenerate", degenerate},
         {"prediction_used", rejected},
+        {"loop_candidates", loop_candidates},
+        {"loops_verified", loops_verified},
+        {"loops_rejected_by_backend", flushed.rejected_edge_ids_size()},
+        {"loop_refusals", loop_refusals},
         {"stream_seconds", stream_s},
         {"scans_per_second", results / std::max(stream_s, 1e-9)},
         {"registration_ms_mean", 1e3 * registration_s / std::max<size_t>(1, results - 1)},

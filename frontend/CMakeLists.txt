@@ -18,7 +18,7 @@ tether_target_warnings(tether_scan_store)
 
 # Frontend engine: workers per trajectory, delivery to the backend with retries. No gRPC.
 add_library(tether_frontend_engine STATIC engine/frontend_engine.cc)
-target_link_libraries(tether_frontend_engine PUBLIC tether_scan_store Threads::Threads
+target_link_libraries(tether_frontend_engine PUBLIC tether_scan_store tether_loops Threads::Threads
                                              PRIVATE spdlog::spdlog)
 tether_target_warnings(tether_frontend_engine)
 
@@ -33,3 +33,8 @@ set_target_properties(tether_frontend PROPERTIES OUTPUT_NAME tether-frontend)
 target_link_libraries(tether_frontend PRIVATE tether_frontend_service gRPC::grpc++_reflection
                                               CLI11::CLI11 spdlog::spdlog)
 tether_target_warnings(tether_frontend)
+
+# Loop-closure candidates (S, E, O) and their verification by registration.
+add_library(tether_loops STATIC loops/loop_closer.cc)
+target_link_libraries(tether_loops PUBLIC tether_odometry PRIVATE absl::str_format)
+tether_target_warnings(tether_loops)

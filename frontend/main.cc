@@ -35,6 +35,19 @@ int main(int argc, char** argv) {
   app.add_option("--registration-threads", options.registration_threads,
                  "threads per registration")
       ->check(CLI::Range(1, 64));
+  auto& loops = options.loops;
+  app.add_flag("!--no-loop-closure", loops.enabled, "register keyframes to odometry only");
+  app.add_option("--loop-sample", loops.sample_every, "S: candidates are every S-th keyframe")
+      ->check(CLI::Range(1, 1000));
+  app.add_option("--loop-distance", loops.max_distance_m,
+                 "E: largest distance between the estimates of a candidate pair, m")
+      ->check(CLI::Range(0.1, 1000.0));
+  app.add_option("--loop-overlap", loops.min_view_overlap,
+                 "O: smallest estimated view overlap of a candidate pair (0: no filter)")
+      ->check(CLI::Range(0.0, 1.0));
+  app.add_option("--loop-separation", loops.min_separation_m,
+                 "path length between a candidate pair, m")
+      ->check(CLI::Range(0.0, 1e6));
   app.add_option("--max-message-mb", max_message_mb, "largest gRPC message accepted, MiB")
       ->check(CLI::Range(1, 1024));
   CLI11_PARSE(app, argc, argv);

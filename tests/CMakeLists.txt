@@ -46,7 +46,7 @@ tether_test(frontend_test
   LIBS tether_frontend_engine tether_sim)
 tether_test(frontend_api_test
   SOURCES api/frontend_api_test.cc
-  LIBS tether_client nlohmann_json::nlohmann_json PkgConfig::ZSTD Eigen3::Eigen)
+  LIBS tether_client tether_loops tether_io nlohmann_json::nlohmann_json PkgConfig::ZSTD)
 add_dependencies(frontend_api_test tether_server tether_frontend tether_cli)
 target_compile_definitions(frontend_api_test PRIVATE
   TETHER_SERVER_BINARY="$<TARGET_FILE:tether_server>"

@@ -18,6 +18,7 @@ struct BackendOptimizeResult {
   double final_chi2 = 0.0;
   int iterations = 0;
   double seconds = 0.0;
+  std::vector<uint64_t> rejected_edge_ids;
 };
 
 struct BackendPoses {
@@ -33,7 +34,9 @@ class BackendSink {
                                         bool planar) = 0;
   virtual absl::Status AddNodes(const std::string& map, const std::vector<graph::Node>& nodes) = 0;
   virtual absl::Status AddEdges(const std::string& map, const std::vector<graph::Edge>& edges) = 0;
-  virtual absl::StatusOr<BackendOptimizeResult> Optimize(const std::string& map) = 0;
+  // `robust`: relax loop-closure edges with GNC, rejecting those that do not fit.
+  virtual absl::StatusOr<BackendOptimizeResult> Optimize(const std::string& map, bool robust) = 0;
+  // Every trajectory's when `trajectory` is empty.
   virtual absl::StatusOr<BackendPoses> Poses(const std::string& map,
                                              const std::string& trajectory) = 0;
 };

@@ -1,5 +1,6 @@
 #include "frontend/engine/frontend_engine.h"
 
+#include <algorithm>
 #include <chrono>
 #include <set>
 #include <utility>
@@ -39,6 +40,9 @@ uint64_t NodeIdFor(const std::string& trajectory, uint64_t scan_id) {
 struct FrontendEngine::Trajectory {
   TrajectoryRecord record;
   std::unique_ptr<odometry::KeyframeOdometry> odometry;
+  std::unique_ptr<loops::LoopCloser> loops;
+  double path_length_m = 0.0;  // along the keyframes' odometry estimates
+  std::optional<Pose3> T_map_last_keyframe;
 };
 
 struct FrontendEngine::Worker {
@@ -137,11 +141,36 @@ absl::StatusOr<FrontendEngine::Trajectory*> FrontendEngine::FindOrCreateTrajecto
   config.trajectory = scan.trajectory;
   config.registration.num_threads = options_.registration_threads;
   t->odometry = std::make_unique<odometry::KeyframeOdometry>(config, t->record.T_base_sensor);
-  if (t->record.last_scan_id >= 0) t->odometry->Restore(t->record.state);
+  t->loops = std::make_unique<loops::LoopCloser>(options_.loops, config.registration);
+  if (t->record.last_scan_id >= 0) {
+    t->odometry->Restore(t->record.state);
+    // The loop closer's keyframes, from the store.
+    auto keyframes = store_->Keyframes(scan.map, scan.trajectory, /*with_points=*/true);
+    if (!keyframes.ok()) return keyframes.status();
+    for (KeyframeRecord& k : *keyframes) {
+      AddLoopKeyframe(t.get(), k.node, k.points_base);
+    }
+  }
   t->record.state.reference_points.clear();
   Trajectory* raw = t.get();
   w->trajectories[key] = std::move(t);
   return raw;
+}
+
+void FrontendEngine::AddLoopKeyframe(Trajectory* t, const graph::Node& node,
+                                     const std::vector<Eigen::Vector3f>& points) {
+  if (t->T_map_last_keyframe) {
+    t->path_length_m += (node.T_map_node.translation - t->T_map_last_keyframe->translation).norm();
+  }
+  t->T_map_last_keyframe = node.T_map_node;
+  loops::LoopKeyframe k;
+  k.id = node.id;
+  k.stamp_ns = node.stamp_ns;
+  k.T_map_odometry = node.T_map_node;
+  k.path_length_m = t->path_length_m;
+  k.points_base.reserve(points.size());
+  for (const auto& p : points) k.points_base.push_back(p.cast<double>());
+  t->loops->AddKeyframe(std::move(k));
 }
 
 namespace {
@@ -191,7 +220,7 @@ absl::StatusOr<ScanReply> FrontendEngine::Process(Worker* w, const ScanRequest& 
           absl::StrCat("scan ", scan.scan_id, " of ", name, " arrived after scan ",
                        record.last_scan_id, ": scans must arrive in increasing scan_id order"));
     }
-    return ScanReply{std::move(**stored), true};
+    return ScanReply{std::move(**stored), true, {}};
   }
   if (record.planar != scan.planar) {
     return absl::FailedPreconditionError(absl::StrCat(name, " is ", record.planar ? "planar" : "3D",
@@ -252,6 +281,14 @@ absl::StatusOr<ScanReply> FrontendEngine::Process(Worker* w, const ScanRequest& 
     commit.edge = *out.new_edge;
     commit.edge->id = out.new_edge->to_id;
   }
+  std::vector<loops::LoopCandidate> candidates;
+  if (commit.keyframe) {
+    AddLoopKeyframe(t, commit.keyframe->node, commit.keyframe->points_base);
+    candidates = t->loops->Search(OptimizedPoses(scan.map));
+    for (const loops::LoopCandidate& c : candidates) {
+      if (c.verified) commit.loop_edges.push_back(c.edge);
+    }
+  }
   if (auto st = store_->Commit(commit); !st.ok()) {
     // The odometry moved on but the store did not: reload the trajectory from the store.
     w->trajectories.erase(std::make_pair(scan.map, scan.trajectory));
@@ -266,7 +303,7 @@ absl::StatusOr<ScanReply> FrontendEngine::Process(Worker* w, const ScanRequest& 
     }
     delivery_wakeup_.notify_all();
   }
-  return ScanReply{std::move(commit.scan), false};
+  return ScanReply{std::move(commit.scan), false, std::move(candidates)};
 }
 
 void FrontendEngine::DeliveryLoop() {
@@ -349,8 +386,33 @@ absl::Status FrontendEngine::DeliverOnce(bool* delivered_any) {
     if (node_ids.empty() && edge_ids.empty()) continue;
     if (auto s = store_->MarkDelivered(p.map, node_ids, edge_ids); !s.ok()) return s;
     *delivered_any = true;
+    const bool loops = std::any_of(p.edges.begin(), p.edges.end(), [](const graph::Edge& e) {
+      return e.kind == graph::EdgeKind::kLoop;
+    });
+    if (loops && !edge_ids.empty()) {
+      // A failed relaxation only leaves the searches on older estimates: no reason to stop.
+      if (auto s = RefreshOptimizedPoses(p.map); !s.ok()) {
+        spdlog::warn("map {}: relaxing after loop closures: {}", p.map, std::string(s.message()));
+      }
+    }
   }
   return transient;
+}
+
+absl::Status FrontendEngine::RefreshOptimizedPoses(const std::string& map) {
+  auto optimized = sink_->Optimize(map, /*robust=*/true);
+  if (!optimized.ok()) return optimized.status();
+  auto poses = sink_->Poses(map, "");
+  if (!poses.ok()) return poses.status();
+  std::lock_guard<std::mutex> lock(optimized_mutex_);
+  optimized_[map] = std::move(poses->optimized);
+  return absl::OkStatus();
+}
+
+std::unordered_map<uint64_t, Pose3> FrontendEngine::OptimizedPoses(const std::string& map) {
+  std::lock_guard<std::mutex> lock(optimized_mutex_);
+  auto it = optimized_.find(map);
+  return it == optimized_.end() ? std::unordered_map<uint64_t, Pose3>() : it->second;
 }
 
 absl::StatusOr<FlushResult> FrontendEngine::Flush(const std::string& map, double timeout_s,
@@ -380,7 +442,7 @@ absl::StatusOr<FlushResult> FrontendEngine::Flush(const std::string& map, double
     delivery_progress_.wait_for(lock, std::chrono::milliseconds(100));
   }
   if (optimize) {
-    auto optimized = sink_->Optimize(map);
+    auto optimized = sink_->Optimize(map, /*robust=*/true);
     if (!optimized.ok()) return optimized.status();
     result.optimization = *optimized;
   }

@@ -19,10 +19,12 @@
 #include <optional>
 #include <string>
 #include <thread>
+#include <unordered_map>
 #include <vector>
 
 #include "absl/status/statusor.h"
 #include "frontend/engine/backend_sink.h"
+#include "frontend/loops/loop_closer.h"
 #include "frontend/odometry/keyframe_odometry.h"
 #include "frontend/store/scan_store.h"
 
@@ -45,6 +47,7 @@ struct ScanRequest {
 struct ScanReply {
   ScanRecord record;
   bool already_processed = false;
+  std::vector<loops::LoopCandidate> loop_candidates;  // checked for a new keyframe
 };
 
 struct ScanPoseEntry {
@@ -72,6 +75,7 @@ struct EngineOptions {
   // Odometry settings for 3D and planar trajectories (voxel, keyframe rule, registration).
   odometry::KeyframeConfig config_3d = odometry::DefaultConfig3d();
   odometry::KeyframeConfig config_planar = odometry::DefaultConfigPlanar();
+  loops::LoopClosureConfig loops;
   size_t delivery_batch = 512;
   double retry_initial_s = 0.05;
   double retry_max_s = 2.0;
@@ -104,8 +108,14 @@ class FrontendEngine {
   void WorkerLoop(Worker* worker);
   absl::StatusOr<ScanReply> Process(Worker* worker, const ScanRequest& scan);
   absl::StatusOr<Trajectory*> FindOrCreateTrajectory(Worker* worker, const ScanRequest& scan);
+  void AddLoopKeyframe(Trajectory* t, const graph::Node& node,
+                       const std::vector<Eigen::Vector3f>& points);
   void DeliveryLoop();
   absl::Status DeliverOnce(bool* delivered_any);
+  // After loop edges reach the backend: relax the map there (robustly) and keep its poses for
+  // the next proximity searches.
+  absl::Status RefreshOptimizedPoses(const std::string& map);
+  std::unordered_map<uint64_t, Pose3> OptimizedPoses(const std::string& map);
 
   EngineOptions options_;
   std::unique_ptr<ScanStore> store_;
@@ -120,6 +130,8 @@ class FrontendEngine {
   uint64_t work_generation_ = 0;
   absl::Status last_delivery_error_;
   std::map<std::string, absl::Status> permanent_errors_;  // by map
+  std::mutex optimized_mutex_;
+  std::map<std::string, std::unordered_map<uint64_t, Pose3>> optimized_;  // by map
   std::thread delivery_thread_;
 };
 

@@ -9,9 +9,14 @@ Matrix6d ToG2oInformation(const Matrix6d& information_t_theta) {
   return d_inv.asDiagonal() * information_t_theta * d_inv.asDiagonal();
 }
 
+// The correlation lengths come from bench/odometry_consistency.sh (seed 11, 300 scans per
+// preset): with every point independent the odometry edges' NEES was 3-40 times its degrees of
+// freedom; 1.5 m (3D) and 0.5 m (planar) bring the office and corridor runs near or below it,
+// the warehouse within a factor of 2.5 (3D) and 1 (planar).
 KeyframeConfig DefaultConfig3d() {
   KeyframeConfig c;
   c.voxel_m = 0.15;
+  c.registration.information_correlation_m = 1.5;
   return c;
 }
 
@@ -22,6 +27,7 @@ KeyframeConfig DefaultConfigPlanar() {
   c.registration.max_correspondence_m = 0.5;
   c.registration.robust_kernel_m = 0.1;
   c.keyframe_distance_m = 0.5;
+  c.registration.information_correlation_m = 0.5;
   return c;
 }
 
@@ -121,6 +127,30 @@ ScanOutput KeyframeOdometry::Process(const ScanInput& scan) {
     // The Hessian's translation is that of the right perturbation: in the scan's frame.
     const Eigen::Vector3d d = T_reference_base.rotation * out.registration.degenerate_direction;
     T_reference_base.translation += d * d.dot(guess.translation - T_reference_base.translation);
+    // The information along that direction is then the wheel odometry's, not the
+    // registration's: with u the direction in the perturbation's coordinates and Q = I - u u^T,
+    // Omega' = Q Omega Q + u u^T / sigma^2, sigma growing with the distance from the keyframe.
+    Vector6d u = Vector6d::Zero();
+    u.head<3>() = out.registration.degenerate_direction.normalized();
+    const Matrix6d Q = Matrix6d::Identity() - u * u.transpose();
+    const double sigma = config_.wheel_sigma_floor_m +
+                         config_.wheel_sigma_fraction * T_reference_base.translation.norm();
+    out.registration.information =
+        Q * out.registration.information * Q + u * u.transpose() / (sigma * sigma);
+  }
+  if (!out.registration_accepted) {
+    // The prediction stands in: so does its uncertainty. Wheel odometry's, growing with the
+    // distance and turn from the keyframe; a constant-velocity guess knows next to nothing.
+    const double distance = T_reference_base.translation.norm();
+    const double turn = T_reference_base.rotation.angularDistance(Eigen::Quaterniond::Identity());
+    const double sigma_t = wheel_prediction
+                               ? config_.wheel_sigma_floor_m + config_.wheel_sigma_fraction * distance
+                               : 1.0;
+    const double sigma_r = wheel_prediction ? 0.01 + config_.wheel_sigma_fraction * turn : 0.5;
+    Vector6d diagonal;
+    diagonal << Eigen::Vector3d::Constant(1.0 / (sigma_t * sigma_t)),
+        Eigen::Vector3d::Constant(1.0 / (sigma_r * sigma_r));
+    out.registration.information = diagonal.asDiagonal();
   }
   out.T_map_base = T_map_reference_ * T_reference_base;
   out.keyframe_id = reference_id_;

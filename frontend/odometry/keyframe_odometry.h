@@ -33,6 +33,10 @@ struct KeyframeConfig {
   // or constant velocity) stands in for it. (One that ran out of iterations is usually still
   // better than the prediction, so convergence alone does not reject it.)
   double min_accepted_overlap = 0.5;
+  // Wheel odometry's translation noise, for the information along a degenerate direction that
+  // the wheels fill in: sigma = floor + fraction * distance from the keyframe.
+  double wheel_sigma_floor_m = 0.01;
+  double wheel_sigma_fraction = 0.05;
   std::string trajectory = "lidar";
 };
 

@@ -251,6 +251,14 @@ RegistrationResult Align(const PreparedCloud& source, const PreparedCloud& targe
   const double variance = std::max(total.weighted_chi2 / dof, 1e-12);
   result.information = total.H / variance;
   result.information = 0.5 * (result.information + result.information.transpose());
+  if (config.information_correlation_m > 0 && n > 0) {
+    // Residuals of nearby points are not independent (the same surface, the same systematic
+    // deviation): count one measurement per cell of the correlation length, so that the
+    // information is that of the cloud's N_eff independent cells rather than of its N points.
+    const double effective =
+        static_cast<double>(VoxelDownsample(source.points(), config.information_correlation_m).size());
+    result.information *= std::min(1.0, effective / static_cast<double>(n));
+  }
   if (config.planar) {
     Matrix6d planar_information = Matrix6d::Zero();
     for (int r : kPlanar)

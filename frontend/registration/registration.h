@@ -28,6 +28,9 @@ struct RegistrationConfig {
                                   // ~25 % more time on the shared pairs, no better accuracy)
   double robust_kernel_m = 0.25;           // Geman-McClure scale
   double degenerate_ratio = 0.02;          // alignability below this flags a degenerate direction
+  // Length over which residuals are treated as correlated when the information is computed
+  // (0: every point independent). See Align().
+  double information_correlation_m = 0.0;
   int num_threads = 2;
   // Planar scans (2D LiDAR, z = 0): point-to-line in the plane, estimating x, y and yaw only.
   bool planar = false;

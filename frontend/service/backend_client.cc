@@ -103,11 +103,13 @@ absl::Status GrpcBackendSink::AddEdges(const std::string& map,
   return Annotate(client_.stub().AddEdges(&context, request, &response), target_);
 }
 
-absl::StatusOr<BackendOptimizeResult> GrpcBackendSink::Optimize(const std::string& map) {
+absl::StatusOr<BackendOptimizeResult> GrpcBackendSink::Optimize(const std::string& map,
+                                                                bool robust) {
   grpc::ClientContext context;
   SetDeadline(&context, 600.0);
   v1::OptimizeRequest request;
   request.set_map(map);
+  request.set_robust(robust ? v1::ROBUST_MODE_GNC : v1::ROBUST_MODE_NONE);
   v1::OptimizeResponse response;
   if (auto s = Annotate(client_.stub().Optimize(&context, request, &response), target_); !s.ok()) {
     return s;
@@ -117,6 +119,8 @@ absl::StatusOr<BackendOptimizeResult> GrpcBackendSink::Optimize(const std::strin
   r.final_chi2 = response.summary().final_chi2();
   r.iterations = static_cast<int>(response.summary().iterations());
   r.seconds = response.summary().seconds();
+  r.rejected_edge_ids.assign(response.summary().rejected_edge_ids().begin(),
+                             response.summary().rejected_edge_ids().end());
   return r;
 }
 

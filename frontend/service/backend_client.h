@@ -20,7 +20,7 @@ class GrpcBackendSink final : public BackendSink {
                                 bool planar) override;
   absl::Status AddNodes(const std::string& map, const std::vector<graph::Node>& nodes) override;
   absl::Status AddEdges(const std::string& map, const std::vector<graph::Edge>& edges) override;
-  absl::StatusOr<BackendOptimizeResult> Optimize(const std::string& map) override;
+  absl::StatusOr<BackendOptimizeResult> Optimize(const std::string& map, bool robust) override;
   absl::StatusOr<BackendPoses> Poses(const std::string& map,
                                      const std::string& trajectory) override;
 

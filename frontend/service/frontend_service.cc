@@ -128,6 +128,17 @@ void EncodeReply(const ScanReply& reply, v1::ScanResult* out) {
   out->set_keyframe_node_id(s.keyframe_id);
   wire::ToProto(s.T_keyframe_base, out->mutable_t_keyframe_base());
   out->set_new_keyframe(s.new_keyframe);
+  for (const loops::LoopCandidate& c : reply.loop_candidates) {
+    v1::LoopClosure* l = out->add_loop_closures();
+    l->set_from_node_id(c.from_id);
+    l->set_to_node_id(c.to_id);
+    l->set_distance_m(c.distance_m);
+    l->set_view_overlap(c.view_overlap);
+    l->set_verified(c.verified);
+    l->set_reason(c.reason);
+    l->set_registered_overlap(c.registration.overlap);
+    if (c.verified) l->set_edge_id(c.edge.id);
+  }
   if (!s.quality.has_registration) return;
   const ScanQuality& q = s.quality;
   v1::RegistrationQuality* r = out->mutable_registration();
@@ -319,6 +330,8 @@ grpc::ServerUnaryReactor* FrontendService::Flush(grpc::CallbackServerContext* co
       response->set_final_chi2(result->optimization->final_chi2);
       response->set_iterations(static_cast<uint32_t>(result->optimization->iterations));
       response->set_seconds(result->optimization->seconds);
+      response->mutable_rejected_edge_ids()->Add(result->optimization->rejected_edge_ids.begin(),
+                                                 result->optimization->rejected_edge_ids.end());
     }
     return absl::OkStatus();
   });

@@ -253,18 +253,22 @@ absl::Status ScanStore::Commit(const ScanCommit& c) {
       q.BindBlob(14, k.points_base.data(), k.points_base.size() * 3 * sizeof(float));
       if (auto st = q.Run(); !st.ok()) return st;
     }
-    if (c.edge) {
-      const graph::Edge& e = *c.edge;
+    std::vector<const graph::Edge*> edges;
+    if (c.edge) edges.push_back(&*c.edge);
+    for (const graph::Edge& e : c.loop_edges) edges.push_back(&e);
+    if (!edges.empty()) {
       Statement q(*db_,
-                  "INSERT INTO edges(map, id, from_id, to_id, kind, planar, x, y, z, qx, qy, "
-                  "qz, qw, information, delivered) "
+                  "INSERT OR IGNORE INTO edges(map, id, from_id, to_id, kind, planar, x, y, z, "
+                  "qx, qy, qz, qw, information, delivered) "
                   "VALUES(?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, 0)");
       if (!q.ok()) return db_->PrepareError();
-      q.Bind(1, s.map).Bind(2, ToSql(e.id)).Bind(3, ToSql(e.from_id)).Bind(4, ToSql(e.to_id));
-      q.Bind(5, int64_t{static_cast<int>(e.kind)}).Bind(6, int64_t{e.planar});
-      q.BindPose(7, e.T_from_to);
-      q.BindBlob(14, e.information.data(), e.information.size() * sizeof(double));
-      if (auto st = q.Run(); !st.ok()) return st;
+      for (const graph::Edge* e : edges) {
+        q.Bind(1, s.map).Bind(2, ToSql(e->id)).Bind(3, ToSql(e->from_id));
+        q.Bind(4, ToSql(e->to_id)).Bind(5, int64_t{static_cast<int>(e->kind)});
+        q.Bind(6, int64_t{e->planar}).BindPose(7, e->T_from_to);
+        q.BindBlob(14, e->information.data(), e->information.size() * sizeof(double));
+        if (auto st = q.Run(); !st.ok()) return st;
+      }
     }
     Statement q(*db_,
                 "UPDATE trajectories SET last_scan_id = ?, last_stamp_ns = ?, reference_id = ?, "

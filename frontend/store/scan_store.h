@@ -71,6 +71,7 @@ struct ScanCommit {
   odometry::OdometryState state_after;  // reference_points are not stored here
   std::optional<KeyframeRecord> keyframe;
   std::optional<graph::Edge> edge;
+  std::vector<graph::Edge> loop_edges;  // verified loop closures from the new keyframe
 };
 
 struct Pending {

@@ -6,12 +6,17 @@
 #include <zstd.h>
 
 #include <cstring>
+#include <algorithm>
 #include <fstream>
+#include <set>
 #include <thread>
 
 #include <nlohmann/json.hpp>
 
 #include "client/pose_graph_client.h"
+#include "common/io/trajectory_io.h"
+#include "frontend/loops/loop_closer.h"
+#include "server/graph/g2o_io.h"
 #include "tests/api/process.h"
 #include "tests/test_util.h"
 #include "tether/v1/frontend.grpc.pb.h"
@@ -20,6 +25,7 @@ namespace tether {
 namespace {
 
 using ::testing::HasSubstr;
+constexpr uint64_t kScanBits = (uint64_t{1} << 40) - 1;
 
 std::string Listen(testing::ChildProcess& process) { return process.WaitForLine("listening on "); }
 
@@ -96,10 +102,49 @@ TEST(FrontendApi, AStreamedRunSurvivesABackendKilledMidRunAndEndsAccurate) {
   const auto keyframes = r["keyframes"].get<uint64_t>();
   EXPECT_GT(keyframes, 100u);
   EXPECT_EQ(map.node_count(), keyframes);
-  EXPECT_EQ(map.edge_count(), keyframes - 1);
+  // Odometry edges between consecutive keyframes, plus the verified loop closures.
+  EXPECT_GT(r["loops_verified"].get<uint64_t>(), 50u);
+  EXPECT_EQ(map.edge_count(), keyframes - 1 + r["loops_verified"].get<uint64_t>());
 
-  // Accuracy against the ground truth: LiDAR odometry, no loop closure yet. The wheel odometry
-  // of this run has an ATE of 0.37 m; the pipeline measured 0.12 m.
+  // Precision of the loop closures that survived the backend's robust relaxation: each
+  // measures its two keyframes' true relative pose (node id = hash << 40 | scan index).
+  std::set<uint64_t> rejected(map.last_optimization().rejected_edge_ids().begin(),
+                              map.last_optimization().rejected_edge_ids().end());
+  v1::ExportGraphRequest export_request;
+  export_request.set_map("office");
+  export_request.set_format(v1::EXPORT_FORMAT_G2O);
+  auto exported = (*client)->Export(export_request);
+  ASSERT_TRUE(exported.ok()) << exported.status();
+  auto graph = graph::ReadG2o(*exported, "export");
+  ASSERT_TRUE(graph.ok()) << graph.status();
+  auto truth = io::LoadTrajectory(run + "/robot_0/groundtruth.tum");
+  ASSERT_TRUE(truth.ok());
+  // Keyframes in scan order: odometry edges join neighbours, loop edges anything else.
+  std::vector<uint64_t> order;
+  for (const graph::Node& n : graph->graph.nodes) order.push_back(n.id & kScanBits);
+  std::sort(order.begin(), order.end());
+  size_t loops = 0, kept = 0, wrong_kept = 0;
+  for (const graph::Edge& e : graph->graph.edges) {
+    const uint64_t from = e.from_id & kScanBits, to = e.to_id & kScanBits;
+    const auto at = std::lower_bound(order.begin(), order.end(), from);
+    if (at + 1 != order.end() && *(at + 1) == to) continue;  // odometry
+    ++loops;
+    if (rejected.count(loops::LoopEdgeId(e.from_id, e.to_id))) continue;
+    ++kept;
+    const Pose3 truth_from_to =
+        (*truth)[from].T_world_body.Inverse() * (*truth)[to].T_world_body;
+    const Pose3 error = e.T_from_to.Inverse() * truth_from_to;
+    if (error.translation.norm() > 0.2 ||
+        error.rotation.angularDistance(Eigen::Quaterniond::Identity()) > 2.0 * M_PI / 180) {
+      ++wrong_kept;
+    }
+  }
+  EXPECT_EQ(loops, r["loops_verified"].get<size_t>());
+  EXPECT_GT(kept, 50u);
+  EXPECT_EQ(wrong_kept, 0u) << "loop closures off by more than 0.2 m or 2 deg survived";
+
+  // Accuracy against the ground truth. The wheel odometry of this run has an ATE of 0.37 m, the
+  // LiDAR odometry alone 0.12 m; with loop closure the pipeline measured 0.034 m.
   const std::string eval_json = dir.path() + "/eval.json";
   ASSERT_EQ(testing::RunCommand(Cli("eval " + est + " --truth " + run +
                                     "/robot_0/groundtruth.tum --planar --json " + eval_json),
@@ -108,7 +153,7 @@ TEST(FrontendApi, AStreamedRunSurvivesABackendKilledMidRunAndEndsAccurate) {
       << output;
   const nlohmann::json ate = ReadJson(eval_json)["ate"];
   EXPECT_EQ(ate["matched"].get<int>(), 1585);
-  EXPECT_LT(ate["translation_m"]["rmse"].get<double>(), 0.2);
+  EXPECT_LT(ate["translation_m"]["rmse"].get<double>(), 0.08);
 }
 
 // Packs xyz records as the wire format wants them.

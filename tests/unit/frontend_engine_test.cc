@@ -49,11 +49,11 @@ class FakeBackend final : public BackendSink {
     }
     return absl::OkStatus();
   }
-  absl::StatusOr<BackendOptimizeResult> Optimize(const std::string& map) override {
+  absl::StatusOr<BackendOptimizeResult> Optimize(const std::string& map, bool robust) override {
     std::lock_guard<std::mutex> lock(mutex_);
     if (auto s = Fail(); !s.ok()) return s;
     optimized = true;
-    return BackendOptimizeResult{7, 0.0, 1, 0.0};
+    return BackendOptimizeResult{7, 0.0, 1, 0.0, {}};
   }
   // "Optimised" poses: the nodes' initial guesses shifted by `offset`, so that composition
   // with each scan's keyframe-relative pose can be checked.

@@ -1,0 +1,177 @@
+#include "frontend/loops/loop_closer.h"
+
+#include <algorithm>
+#include <cmath>
+#include <memory>
+
+#include "absl/strings/str_format.h"
+#include "frontend/odometry/keyframe_odometry.h"
+
+namespace tether::loops {
+namespace {
+
+// 21 bits per axis, offset so that negative cells pack too.
+uint64_t VoxelKey(const Eigen::Vector3d& p, double voxel_m, bool planar) {
+  auto cell = [voxel_m](double v) {
+    return static_cast<uint64_t>(static_cast<int64_t>(std::floor(v / voxel_m)) + (1 << 20)) &
+           0x1FFFFFu;
+  };
+  return (cell(p.x()) << 42) | (cell(p.y()) << 21) | (planar ? 0 : cell(p.z()));
+}
+
+std::vector<uint64_t> VoxelSet(const std::vector<Eigen::Vector3d>& points, const Pose3& T,
+                               double voxel_m, bool planar) {
+  std::vector<uint64_t> keys;
+  keys.reserve(points.size());
+  for (const auto& p : points) keys.push_back(VoxelKey(T * p, voxel_m, planar));
+  std::sort(keys.begin(), keys.end());
+  keys.erase(std::unique(keys.begin(), keys.end()), keys.end());
+  return keys;
+}
+
+}  // namespace
+
+uint64_t LoopEdgeId(uint64_t from_id, uint64_t to_id) {
+  // splitmix64 of the pair, top bit set.
+  uint64_t h = from_id * 0x9E3779B97F4A7C15ull ^ (to_id + 0x632BE59BD9B4E019ull);
+  h ^= h >> 30;
+  h *= 0xBF58476D1CE4E5B9ull;
+  h ^= h >> 27;
+  h *= 0x94D049BB133111EBull;
+  h ^= h >> 31;
+  return h | (uint64_t{1} << 63);
+}
+
+LoopCloser::LoopCloser(const LoopClosureConfig& config,
+                       const registration::RegistrationConfig& registration)
+    : config_(config), registration_(registration) {}
+
+void LoopCloser::AddKeyframe(LoopKeyframe keyframe) {
+  voxels_.push_back(VoxelSet(keyframe.points_base, Pose3::Identity(), config_.overlap_voxel_m,
+                             registration_.planar));
+  keyframes_.push_back(std::move(keyframe));
+}
+
+std::vector<Pose3> LoopCloser::CurrentEstimates(
+    const std::unordered_map<uint64_t, Pose3>& optimized) const {
+  // est(i) = opt(i) when the backend has it, else opt(j) * odo(j)^-1 * odo(i) for the latest
+  // earlier keyframe j it has, else odo(i).
+  std::vector<Pose3> estimates(keyframes_.size());
+  Pose3 correction = Pose3::Identity();  // opt(j) * odo(j)^-1
+  for (size_t i = 0; i < keyframes_.size(); ++i) {
+    const LoopKeyframe& k = keyframes_[i];
+    if (auto it = optimized.find(k.id); it != optimized.end()) {
+      estimates[i] = it->second;
+      correction = it->second * k.T_map_odometry.Inverse();
+    } else {
+      estimates[i] = correction * k.T_map_odometry;
+    }
+  }
+  return estimates;
+}
+
+double LoopCloser::ViewOverlap(size_t query, size_t candidate,
+                               const Pose3& T_query_candidate) const {
+  const std::vector<uint64_t> placed =
+      VoxelSet(keyframes_[candidate].points_base, T_query_candidate, config_.overlap_voxel_m,
+               registration_.planar);
+  const std::vector<uint64_t>& own = voxels_[query];
+  if (placed.empty() || own.empty()) return 0.0;
+  size_t shared = 0;
+  for (size_t a = 0, b = 0; a < placed.size() && b < own.size();) {
+    if (placed[a] < own[b]) {
+      ++a;
+    } else if (own[b] < placed[a]) {
+      ++b;
+    } else {
+      ++shared, ++a, ++b;
+    }
+  }
+  return static_cast<double>(shared) / static_cast<double>(std::min(placed.size(), own.size()));
+}
+
+std::vector<LoopCandidate> LoopCloser::Search(
+    const std::unordered_map<uint64_t, Pose3>& optimized) const {
+  std::vector<LoopCandidate> out;
+  if (!config_.enabled || keyframes_.size() < 2) return out;
+  const size_t query = keyframes_.size() - 1;
+  const LoopKeyframe& q = keyframes_[query];
+  const std::vector<Pose3> estimates = CurrentEstimates(optimized);
+  const Pose3 T_map_query = estimates[query];
+
+  struct Proximate {
+    size_t index;
+    double distance_m, view_overlap;
+    Pose3 T_candidate_query;
+  };
+  std::vector<Proximate> proximate;
+  const int S = std::max(1, config_.sample_every);
+  for (size_t c = 0; c < query; ++c) {
+    if (c % static_cast<size_t>(S) != 0) continue;  // S
+    if (q.path_length_m - keyframes_[c].path_length_m < config_.min_separation_m) continue;
+    const double distance = (estimates[c].translation - T_map_query.translation).norm();
+    if (distance > config_.max_distance_m) continue;  // E
+    const Pose3 T_candidate_query = estimates[c].Inverse() * T_map_query;
+    const double overlap =
+        config_.min_view_overlap > 0 ? ViewOverlap(query, c, T_candidate_query.Inverse()) : 1.0;
+    if (overlap < config_.min_view_overlap) continue;  // O
+    proximate.push_back({c, distance, overlap, T_candidate_query});
+  }
+  std::sort(proximate.begin(), proximate.end(), [](const Proximate& a, const Proximate& b) {
+    return a.view_overlap > b.view_overlap;
+  });
+  if (proximate.size() > static_cast<size_t>(config_.max_verified)) {
+    proximate.resize(static_cast<size_t>(config_.max_verified));
+  }
+  if (proximate.empty()) return out;
+
+  const registration::PreparedCloud query_cloud(q.points_base, registration_.covariance_neighbors,
+                                                registration_.num_threads, registration_.planar);
+  registration::RegistrationConfig coarse = registration_;
+  coarse.max_correspondence_m = config_.coarse_correspondence_m;
+  coarse.robust_kernel_m = std::max(registration_.robust_kernel_m, config_.coarse_correspondence_m / 4);
+  for (const Proximate& p : proximate) {
+    const LoopKeyframe& c = keyframes_[p.index];
+    LoopCandidate candidate;
+    candidate.from_id = c.id;
+    candidate.to_id = q.id;
+    candidate.distance_m = p.distance_m;
+    candidate.view_overlap = p.view_overlap;
+    const registration::PreparedCloud target(c.points_base, registration_.covariance_neighbors,
+                                             registration_.num_threads, registration_.planar);
+    const registration::RegistrationResult first =
+        registration::Align(query_cloud, target, p.T_candidate_query, coarse);
+    candidate.registration =
+        registration::Align(query_cloud, target, first.T_target_source, registration_);
+    const registration::RegistrationResult& r = candidate.registration;
+    const double correction = (r.T_target_source.translation - p.T_candidate_query.translation).norm();
+    if (!r.converged) {
+      candidate.reason = "registration did not converge";
+    } else if (r.overlap < config_.min_verified_overlap) {
+      candidate.reason = absl::StrFormat("registered overlap %.2f below %.2f", r.overlap,
+                                         config_.min_verified_overlap);
+    } else if (r.degenerate) {
+      candidate.reason = "registration is degenerate";
+    } else if (correction > config_.max_distance_m) {
+      // The estimates were off by more than the search radius: the match is more likely a
+      // look-alike place than the candidate.
+      candidate.reason = absl::StrFormat("correction %.2f m exceeds the search radius", correction);
+    } else {
+      candidate.verified = true;
+      graph::Edge& e = candidate.edge;
+      e.id = LoopEdgeId(c.id, q.id);
+      e.from_id = c.id;
+      e.to_id = q.id;
+      e.kind = graph::EdgeKind::kLoop;
+      e.T_from_to = r.T_target_source;
+      e.planar = registration_.planar;
+      e.information = registration_.planar
+                          ? Eigen::MatrixXd(registration::PlanarInformation(r))
+                          : Eigen::MatrixXd(odometry::ToG2oInformation(r.information));
+    }
+    out.push_back(std::move(candidate));
+  }
+  return out;
+}
+
+}  // namespace tether::loops

@@ -1,0 +1,82 @@
+#pragma once
+// Loop-closure candidates and their verification, per trajectory, as the seed design describes
+// them: three proximity filters on the keyframes — time sampling (every S-th keyframe),
+// Euclidean distance below E between the current pose estimates (with a minimum separation
+// along the path, so that a robot does not close a loop with its own recent past), and view
+// overlap above O (voxel overlap of the two clouds placed by those estimates) — then each
+// surviving candidate is verified by registration, coarse then fine, and becomes a loop edge
+// with the registration's information. The backend decides what survives relaxation.
+
+#include <cstdint>
+#include <string>
+#include <unordered_map>
+#include <vector>
+
+#include "common/geometry.h"
+#include "frontend/registration/registration.h"
+#include "server/graph/pose_graph.h"
+
+namespace tether::loops {
+
+struct LoopClosureConfig {
+  bool enabled = true;
+  int sample_every = 1;             // S: candidate keyframes are every S-th one
+  double max_distance_m = 3.0;      // E: between the current estimates of the two keyframes
+  double min_separation_m = 10.0;   // path length between them
+  double min_view_overlap = 0.3;    // O: fraction of voxels the two clouds share (0: no filter)
+  double overlap_voxel_m = 0.5;
+  int max_verified = 3;             // candidates verified per new keyframe, best O first
+  // Verification: the fine registration must converge, see this much of the query keyframe
+  // within its correspondence distance, and be well conditioned.
+  double min_verified_overlap = 0.7;
+  double coarse_correspondence_m = 2.0;  // first pass, from the estimates' relative pose
+};
+
+struct LoopKeyframe {
+  uint64_t id = 0;
+  int64_t stamp_ns = 0;
+  Pose3 T_map_odometry;  // the frontend's odometry estimate
+  double path_length_m = 0.0;  // travelled from the trajectory's start
+  std::vector<Eigen::Vector3d> points_base;  // downsampled keyframe cloud
+};
+
+struct LoopCandidate {
+  uint64_t from_id = 0;  // the older keyframe
+  uint64_t to_id = 0;    // the new one
+  double distance_m = 0.0;
+  double view_overlap = 0.0;
+  bool verified = false;  // false: verification refused it, `reason` says why
+  std::string reason;
+  registration::RegistrationResult registration;  // T_target_source = T_from_to
+  graph::Edge edge;  // when verified: kind loop, id from the endpoints
+};
+
+// Loop edges get ids with the top bit set, derived from their endpoints: no clash with the
+// node-derived odometry edge ids, and a retried search writes the same id.
+uint64_t LoopEdgeId(uint64_t from_id, uint64_t to_id);
+
+class LoopCloser {
+ public:
+  // `registration`: the trajectory's keyframe registration settings (planar or 3D).
+  LoopCloser(const LoopClosureConfig& config, const registration::RegistrationConfig& registration);
+
+  // Keyframes arrive in order; the last one added is the query of Search.
+  void AddKeyframe(LoopKeyframe keyframe);
+  size_t size() const { return keyframes_.size(); }
+
+  // Candidates for the newest keyframe that pass S, E and O, verified best-first.
+  // `optimized`: the backend's latest poses by node id (keyframes it has not optimised yet are
+  // placed by odometry from the latest one it has).
+  std::vector<LoopCandidate> Search(const std::unordered_map<uint64_t, Pose3>& optimized) const;
+
+ private:
+  std::vector<Pose3> CurrentEstimates(const std::unordered_map<uint64_t, Pose3>& optimized) const;
+  double ViewOverlap(size_t query, size_t candidate, const Pose3& T_query_candidate) const;
+
+  LoopClosureConfig config_;
+  registration::RegistrationConfig registration_;
+  std::vector<LoopKeyframe> keyframes_;
+  std::vector<std::vector<uint64_t>> voxels_;  // sorted voxel keys of each keyframe, base frame
+};
+
+}  // namespace tether::loops
