@@ -27,3 +27,8 @@ if(TETHER_PCL_BASELINES)
   target_link_libraries(registration_bench PRIVATE tether_pcl_baselines)
   target_compile_definitions(registration_bench PRIVATE TETHER_WITH_PCL_BASELINES)
 endif()
+
+add_executable(loops_bench loops.cc)
+set_target_properties(loops_bench PROPERTIES OUTPUT_NAME loops)
+target_link_libraries(loops_bench PRIVATE tether_solver nlohmann_json::nlohmann_json)
+tether_target_warnings(loops_bench)

@@ -1,0 +1,152 @@
+// Loop-closure outliers: every .g2o file of a folder, relaxed clean and then with 10 %, 30 %
+// and 50 % extra false loop closures (as many as that fraction of the file's edges, from the
+// seeded generator in server/graph/synthetic_graph.h), robustly. One JSON line per file and
+// fraction:
+//  - "chi2_relative_gap": (chi2 of the file's own edges at the robust solution - clean optimum)
+//    / clean optimum: 0 when the outliers changed nothing;
+//  - "translation_rmse_vs_clean_m": node positions against the clean solution (same gauge);
+//  - "false_rejected" of "false_loops", "true_rejected" of the file's loop edges;
+//  - "seconds": the robust solve (initialisation included).
+//
+// Usage: loops [--data DIR] [--only NAME] [--fractions 0.1,0.3,0.5] [--seed S]
+
+#include <chrono>
+#include <cmath>
+#include <cstdio>
+#include <filesystem>
+#include <set>
+#include <sstream>
+#include <string>
+#include <vector>
+
+#include <nlohmann/json.hpp>
+
+#include "server/graph/g2o_io.h"
+#include "server/graph/synthetic_graph.h"
+#include "server/solver/optimizer.h"
+
+namespace fs = std::filesystem;
+using namespace tether;
+
+int main(int argc, char** argv) {
+  std::string data = "../shared/data/posegraph";
+  std::string only;
+  std::vector<double> fractions = {0.1, 0.3, 0.5};
+  uint64_t seed = 1;
+  for (int i = 1; i < argc; ++i) {
+    const std::string arg = argv[i];
+    auto value = [&]() -> std::string {
+      if (i + 1 >= argc) {
+        std::fprintf(stderr, "loops: %s needs a value\n", arg.c_str());
+        std::exit(2);
+      }
+      return argv[++i];
+    };
+    if (arg == "--data") {
+      data = value();
+    } else if (arg == "--only") {
+      only = value();
+    } else if (arg == "--seed") {
+      seed = std::stoull(value());
+    } else if (arg == "--fractions") {
+      fractions.clear();
+      std::stringstream list(value());
+      for (std::string f; std::getline(list, f, ',');) fractions.push_back(std::stod(f));
+    } else {
+      std::fprintf(stderr, "loops: unknown argument %s\n", arg.c_str());
+      return 2;
+    }
+  }
+  std::vector<fs::path> files;
+  std::error_code ec;
+  for (const auto& entry : fs::directory_iterator(data, ec)) {
+    if (entry.path().extension() == ".g2o" && (only.empty() || entry.path().stem() == only)) {
+      files.push_back(entry.path());
+    }
+  }
+  if (ec || files.empty()) {
+    std::fprintf(stderr, "loops: no .g2o files in %s\n", data.c_str());
+    return 1;
+  }
+  std::sort(files.begin(), files.end());
+
+  int failures = 0;
+  for (const fs::path& file : files) {
+    graph::G2oReadOptions read_options;
+    read_options.information_policy = graph::InformationPolicy::kRepair;
+    auto g2o = graph::ReadG2oFile(file.string(), read_options);
+    if (!g2o.ok()) {
+      std::fprintf(stderr, "loops: %s\n", g2o.status().ToString().c_str());
+      ++failures;
+      continue;
+    }
+    solver::OptimizerOptions options;
+    options.initialization = solver::Initialization::kChordal;
+    options.fixed_ids = g2o->fixed_ids;
+    graph::PoseGraph clean = g2o->graph;
+    auto clean_summary = solver::Optimize(&clean, options);
+    if (!clean_summary.ok()) {
+      std::fprintf(stderr, "loops: %s: %s\n", file.c_str(),
+                   clean_summary.status().ToString().c_str());
+      ++failures;
+      continue;
+    }
+    size_t file_loops = 0;
+    for (const graph::Edge& e : g2o->graph.edges) file_loops += e.kind == graph::EdgeKind::kLoop;
+    for (double fraction : fractions) {
+      graph::PoseGraph corrupted = g2o->graph;
+      // Edge ids of the file are its line order; the false ones come after.
+      const uint64_t first_false = corrupted.edges.size();
+      const auto count = static_cast<size_t>(std::llround(fraction * g2o->graph.edges.size()));
+      const std::vector<uint64_t> false_ids =
+          graph::AddFalseLoopClosures(&corrupted, count, seed, first_false);
+      solver::OptimizerOptions robust = options;
+      robust.robust = solver::RobustMode::kGnc;
+      const auto start = std::chrono::steady_clock::now();
+      auto summary = solver::Optimize(&corrupted, robust);
+      const double seconds =
+          std::chrono::duration<double>(std::chrono::steady_clock::now() - start).count();
+      if (!summary.ok()) {
+        std::fprintf(stderr, "loops: %s: %s\n", file.c_str(), summary.status().ToString().c_str());
+        ++failures;
+        continue;
+      }
+      // The file's own edges at the robust solution.
+      graph::PoseGraph own = corrupted;
+      own.edges.resize(g2o->graph.edges.size());
+      const double chi2_own = solver::Chi2(own);
+      size_t false_rejected = 0, true_rejected = 0;
+      for (uint64_t id : summary->rejected_edge_ids) {
+        (id >= first_false ? false_rejected : true_rejected) += 1;
+      }
+      double sum_sq = 0.0;
+      for (size_t k = 0; k < clean.nodes.size(); ++k) {
+        sum_sq += (corrupted.nodes[k].T_map_node.translation - clean.nodes[k].T_map_node.translation)
+                      .squaredNorm();
+      }
+      nlohmann::json line = {
+          {"bench", "loops"},
+          {"dataset", file.stem().string()},
+          {"robust", "gnc"},
+          {"outlier_fraction", fraction},
+          {"seed", seed},
+          {"nodes", clean.nodes.size()},
+          {"edges", g2o->graph.edges.size()},
+          {"file_loop_edges", file_loops},
+          {"false_loops", false_ids.size()},
+          {"false_rejected", false_rejected},
+          {"true_rejected", true_rejected},
+          {"clean_chi2", clean_summary->final_chi2},
+          {"robust_chi2_own_edges", chi2_own},
+          {"chi2_relative_gap", (chi2_own - clean_summary->final_chi2) / clean_summary->final_chi2},
+          {"translation_rmse_vs_clean_m", std::sqrt(sum_sq / std::max<size_t>(1, clean.nodes.size()))},
+          {"gnc_steps", summary->gnc_steps},
+          {"iterations", summary->iterations},
+          {"seconds", seconds},
+          {"clean_seconds", clean_summary->init_seconds + clean_summary->solve_seconds}};
+      std::printf("%s\n", line.dump().c_str());
+      std::fflush(stdout);
+    }
+  }
+  return failures == 0 ? 0 : 1;
+}
