@@ -21,6 +21,7 @@
 #include <nlohmann/json.hpp>
 
 #include "absl/strings/str_format.h"
+#include "absl/strings/str_cat.h"
 #include "client/commands.h"
 #include "client/pose_graph_client.h"
 #include "client/scan_source.h"
@@ -34,9 +35,12 @@ namespace {
 struct ReplayArgs {
   std::string source;
   std::string frontend = "127.0.0.1:50052";
+  std::string backend = "127.0.0.1:50051";
   std::string map = "replay";
   std::string trajectory;  // default: the source's name
   std::string out;
+  std::string odometry_out;  // the frontend's odometry estimate of every scan, before relaxation
+  std::string graph_out;     // the backend's relaxed graph as g2o
   std::string report;
   double rate = 0.0;  // 0: as fast as the frontend takes them
   bool compress = false;
@@ -144,6 +148,10 @@ int RunReplay(const ReplayArgs& args) {
   // The writer paces the scans; the main thread reads the results.
   std::atomic<size_t> sent{0}, skipped{0};
   absl::Status source_error;
+  // Each scan's stamp, written by the writer before it sends the scan, read once its result is
+  // back (atomics: the two threads share no lock).
+  std::unique_ptr<std::atomic<int64_t>[]> stamps(new std::atomic<int64_t>[total]);
+  for (size_t k = 0; k < total; ++k) stamps[k] = 0;
   std::thread writer([&] {
     int64_t first_stamp = 0;
     for (size_t k = 0; k < total; ++k) {
@@ -157,6 +165,7 @@ int RunReplay(const ReplayArgs& args) {
         continue;
       }
       if (k == 0) first_stamp = scan->stamp_ns;
+      stamps[k] = scan->stamp_ns;  // written before the scan is sent, read after its result
       if (args.rate > 0) {
         const double due_s = (scan->stamp_ns - first_stamp) * 1e-9 / args.rate;
         const double wait_s = due_s - elapsed();
@@ -179,8 +188,17 @@ int RunReplay(const ReplayArgs& args) {
   size_t loop_candidates = 0, loops_verified = 0;
   std::map<std::string, size_t> loop_refusals;  // by reason, numbers stripped
   double registration_s = 0.0;
+  std::string odometry_tum = "# stamp x y z qx qy qz qw (T_map_base, the frontend's odometry)\n";
+  auto append_tum = [](std::string* text, int64_t ns, const v1::Pose& T) {
+    // The source's own stamps: integer nanoseconds printed as seconds, exact to the ns.
+    absl::StrAppendFormat(text, "%d.%09d %.9g %.9g %.9g %.9g %.9g %.9g %.9g\n", ns / 1000000000,
+                          ns % 1000000000, T.x(), T.y(), T.z(), T.qx(), T.qy(), T.qz(), T.qw());
+  };
   while (stream->Read(&result)) {
     ++results;
+    if (result.scan_id() < total) {
+      append_tum(&odometry_tum, stamps[result.scan_id()].load(), result.t_map_base());
+    }
     keyframes += result.new_keyframe() ? 1 : 0;
     for (const v1::LoopClosure& l : result.loop_closures()) {
       ++loop_candidates;
@@ -235,15 +253,29 @@ int RunReplay(const ReplayArgs& args) {
   std::string tum = "# stamp x y z qx qy qz qw (T_map_base, optimised keyframes)\n";
   size_t optimized = 0;
   for (const v1::ScanPose& p : poses.poses()) {
-    const v1::Pose& T = p.t_map_base();
-    // The source's own stamps: integer nanoseconds printed as seconds, exact to the ns.
-    const int64_t ns = p.stamp_ns();
-    tum += absl::StrFormat("%d.%09d %.9g %.9g %.9g %.9g %.9g %.9g %.9g\n", ns / 1000000000,
-                           ns % 1000000000, T.x(), T.y(), T.z(), T.qx(), T.qy(), T.qz(), T.qw());
+    append_tum(&tum, p.stamp_ns(), p.t_map_base());
     optimized += p.optimized() ? 1 : 0;
   }
   if (!args.out.empty()) {
     if (auto s = graph::WriteTextFile(args.out, tum); !s.ok()) return Fail(std::string(s.message()));
+  }
+  if (!args.odometry_out.empty()) {
+    if (auto s = graph::WriteTextFile(args.odometry_out, odometry_tum); !s.ok()) {
+      return Fail(std::string(s.message()));
+    }
+  }
+  if (!args.graph_out.empty()) {
+    // The backend's graph: the frontend owns scans, the server owns graphs.
+    auto backend = client::PoseGraphClient::Connect(args.backend);
+    if (!backend.ok()) return Fail(std::string(backend.status().message()));
+    v1::ExportGraphRequest request;
+    request.set_map(args.map);
+    request.set_format(v1::EXPORT_FORMAT_G2O);
+    auto text = (*backend)->Export(request);
+    if (!text.ok()) return Fail("backend export: " + std::string(text.status().message()));
+    if (auto s = graph::WriteTextFile(args.graph_out, *text); !s.ok()) {
+      return Fail(std::string(s.message()));
+    }
   }
   const double seconds = elapsed();
   std::printf(
@@ -302,6 +334,11 @@ void AddReplayCommand(CLI::App* app, Action* action) {
   cmd->add_option("--map", args->map, "map to build");
   cmd->add_option("--trajectory", args->trajectory, "trajectory name (default: the source's)");
   cmd->add_option("--out", args->out, "TUM file: the optimised pose of every scan");
+  cmd->add_option("--odometry-out", args->odometry_out,
+                  "TUM file: every scan's odometry estimate, before relaxation");
+  cmd->add_option("--graph-out", args->graph_out,
+                  "g2o file: the relaxed graph, exported from the backend (needs --backend)");
+  cmd->add_option("--backend", args->backend, "tether-server address, for --graph-out");
   cmd->add_option("--report", args->report, "JSON summary");
   cmd->add_option("--rate", args->rate, "playback speed relative to the recording (0: unpaced)")
       ->check(CLI::Range(0.0, 1000.0));

@@ -1,5 +1,6 @@
 #include "server/graph/g2o_io.h"
 
+#include <algorithm>
 #include <charconv>
 #include <cstdio>
 #include <fstream>
@@ -102,10 +103,25 @@ class Parser {
     }
     out_.report.nodes_without_vertex = 0;
     for (bool has : out_.has_initial_pose) out_.report.nodes_without_vertex += has ? 0 : 1;
+    ClassifyEdges();
     return std::move(out_);
   }
 
  private:
+  // g2o records no edge kinds: an edge from a node to the next one in id order is odometry
+  // (to == from + 1 in the standard datasets; Tether's node ids step by more), the rest loops.
+  void ClassifyEdges() {
+    std::vector<uint64_t> ids;
+    ids.reserve(out_.graph.nodes.size());
+    for (const Node& n : out_.graph.nodes) ids.push_back(n.id);
+    std::sort(ids.begin(), ids.end());
+    for (Edge& e : out_.graph.edges) {
+      const auto at = std::lower_bound(ids.begin(), ids.end(), e.from_id);
+      const bool next = at != ids.end() && at + 1 != ids.end() && *(at + 1) == e.to_id;
+      e.kind = next ? EdgeKind::kOdometry : EdgeKind::kLoop;
+    }
+  }
+
   absl::Status Error(absl::string_view what) const {
     return absl::InvalidArgumentError(absl::StrCat(source_, ":", line_number_, ": ", what));
   }
@@ -193,7 +209,7 @@ class Parser {
     edge.from_id = from;
     edge.to_id = to;
     edge.planar = planar;
-    edge.kind = (to == from + 1) ? EdgeKind::kOdometry : EdgeKind::kLoop;
+    edge.kind = EdgeKind::kLoop;  // ClassifyEdges decides once every node is known
     double v[28];
     if (planar) {
       if (auto s = ParseNumbers(tokens, 3, 3 + 6, v); !s.ok()) return s;
