@@ -24,6 +24,8 @@ void AddRegisterCommand(CLI::App* app, Action* action);
 void AddSimulateCommand(CLI::App* app, Action* action);
 // `replay`: streams a run through a tether-frontend and writes every scan's optimised pose.
 void AddReplayCommand(CLI::App* app, Action* action);
+// `loops`: a map's loop-closure candidates and verdicts, from a tether-frontend.
+void AddLoopsCommand(CLI::App* app, Action* action);
 // `eval`: trajectory accuracy metrics and plots.
 void AddEvalCommand(CLI::App* app, Action* action);
 // Commands that talk to a tether-server at *server: map ..., graph ...

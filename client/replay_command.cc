@@ -321,7 +321,56 @@ int RunReplay(const ReplayArgs& args) {
   return 0;
 }
 
+struct LoopsArgs {
+  std::string frontend = "127.0.0.1:50052";
+  std::string map;
+  std::string trajectory;
+  bool all = false;
+};
+
+int RunLoops(const LoopsArgs& args) {
+  auto channel = client::PoseGraphClient::MakeChannel(args.frontend);
+  if (!channel->WaitForConnected(std::chrono::system_clock::now() + std::chrono::seconds(5))) {
+    return Fail("cannot connect to the frontend at " + args.frontend);
+  }
+  auto stub = v1::Frontend::NewStub(channel);
+  grpc::ClientContext context;
+  context.set_deadline(std::chrono::system_clock::now() + std::chrono::seconds(60));
+  v1::GetLoopClosuresRequest request;
+  request.set_map(args.map);
+  request.set_trajectory(args.trajectory);
+  v1::GetLoopClosuresResponse response;
+  const grpc::Status s = stub->GetLoopClosures(&context, request, &response);
+  if (!s.ok()) return Fail("frontend: " + s.error_message());
+  for (const v1::LoopClosure& c : response.closures()) {
+    const bool accepted = c.verified() && !c.rejected_by_backend();
+    if (!args.all && !accepted) continue;
+    std::printf("%s %llu -> %llu  %s  distance %.2f m, view overlap %.2f, registered overlap %.2f, "
+                "rmse %.3f m%s%s\n",
+                c.trajectory().c_str(), static_cast<unsigned long long>(c.from_node_id()),
+                static_cast<unsigned long long>(c.to_node_id()),
+                accepted ? "accepted" : c.verified() ? "rejected by the backend" : "refused",
+                c.distance_m(), c.view_overlap(), c.registered_overlap(), c.rmse_m(),
+                c.reason().empty() ? "" : ": ", c.reason().c_str());
+  }
+  std::printf("%llu candidates, %llu verified, %llu rejected by the backend's relaxation\n",
+              static_cast<unsigned long long>(response.candidates()),
+              static_cast<unsigned long long>(response.verified()),
+              static_cast<unsigned long long>(response.rejected_by_backend()));
+  return 0;
+}
+
 }  // namespace
+
+void AddLoopsCommand(CLI::App* app, Action* action) {
+  auto args = std::make_shared<LoopsArgs>();
+  CLI::App* cmd = app->add_subcommand("loops", "a map's loop closures, from a tether-frontend");
+  cmd->add_option("map", args->map)->required();
+  cmd->add_option("--trajectory", args->trajectory, "one trajectory (default: all)");
+  cmd->add_option("--frontend", args->frontend, "tether-frontend address HOST:PORT");
+  cmd->add_flag("--all", args->all, "also the candidates refused or rejected, with the reason");
+  cmd->callback([args, action] { *action = [args] { return RunLoops(*args); }; });
+}
 
 void AddReplayCommand(CLI::App* app, Action* action) {
   auto args = std::make_shared<ReplayArgs>();

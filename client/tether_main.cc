@@ -30,6 +30,7 @@ int main(int argc, char** argv) {
   tether::cli::AddRegisterCommand(&app, &action);
   tether::cli::AddOdometryCommand(&app, &action);
   tether::cli::AddReplayCommand(&app, &action);
+  tether::cli::AddLoopsCommand(&app, &action);
   tether::cli::AddRemoteCommands(&app, &server, &action);
   try {
     app.parse(argc, argv);

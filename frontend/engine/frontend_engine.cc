@@ -287,6 +287,18 @@ absl::StatusOr<ScanReply> FrontendEngine::Process(Worker* w, const ScanRequest& 
     candidates = t->loops->Search(OptimizedPoses(scan.map));
     for (const loops::LoopCandidate& c : candidates) {
       if (c.verified) commit.loop_edges.push_back(c.edge);
+      LoopRecord l;
+      l.trajectory = scan.trajectory;
+      l.from_id = c.from_id;
+      l.to_id = c.to_id;
+      l.verified = c.verified;
+      l.reason = c.reason;
+      l.distance_m = c.distance_m;
+      l.view_overlap = c.view_overlap;
+      l.registered_overlap = c.registration.overlap;
+      l.rmse_m = c.registration.rmse_m;
+      l.edge_id = c.verified ? c.edge.id : 0;
+      commit.loop_records.push_back(std::move(l));
     }
   }
   if (auto st = store_->Commit(commit); !st.ok()) {
@@ -406,7 +418,20 @@ absl::Status FrontendEngine::RefreshOptimizedPoses(const std::string& map) {
   if (!poses.ok()) return poses.status();
   std::lock_guard<std::mutex> lock(optimized_mutex_);
   optimized_[map] = std::move(poses->optimized);
+  rejected_[map] = std::set<uint64_t>(optimized->rejected_edge_ids.begin(),
+                                      optimized->rejected_edge_ids.end());
   return absl::OkStatus();
+}
+
+absl::StatusOr<FrontendEngine::LoopClosures> FrontendEngine::GetLoopClosures(
+    const std::string& map, const std::string& trajectory) {
+  auto candidates = store_->Loops(map, trajectory);
+  if (!candidates.ok()) return candidates.status();
+  LoopClosures out;
+  out.candidates = std::move(*candidates);
+  std::lock_guard<std::mutex> lock(optimized_mutex_);
+  if (auto it = rejected_.find(map); it != rejected_.end()) out.rejected_by_backend = it->second;
+  return out;
 }
 
 std::unordered_map<uint64_t, Pose3> FrontendEngine::OptimizedPoses(const std::string& map) {
@@ -445,6 +470,9 @@ absl::StatusOr<FlushResult> FrontendEngine::Flush(const std::string& map, double
     auto optimized = sink_->Optimize(map, /*robust=*/true);
     if (!optimized.ok()) return optimized.status();
     result.optimization = *optimized;
+    std::lock_guard<std::mutex> lock(optimized_mutex_);
+    rejected_[map] = std::set<uint64_t>(optimized->rejected_edge_ids.begin(),
+                                        optimized->rejected_edge_ids.end());
   }
   return result;
 }

@@ -17,6 +17,7 @@
 #include <memory>
 #include <mutex>
 #include <optional>
+#include <set>
 #include <string>
 #include <thread>
 #include <unordered_map>
@@ -100,6 +101,13 @@ class FrontendEngine {
   absl::StatusOr<FlushResult> Flush(const std::string& map, double timeout_s, bool optimize);
   absl::StatusOr<ScanPoses> GetScanPoses(const std::string& map, const std::string& trajectory);
 
+  struct LoopClosures {
+    std::vector<LoopRecord> candidates;
+    std::set<uint64_t> rejected_by_backend;  // verified loop edges the last relaxation rejected
+  };
+  absl::StatusOr<LoopClosures> GetLoopClosures(const std::string& map,
+                                               const std::string& trajectory);
+
  private:
   struct Trajectory;
   struct Worker;
@@ -132,6 +140,7 @@ class FrontendEngine {
   std::map<std::string, absl::Status> permanent_errors_;  // by map
   std::mutex optimized_mutex_;
   std::map<std::string, std::unordered_map<uint64_t, Pose3>> optimized_;  // by map
+  std::map<std::string, std::set<uint64_t>> rejected_;  // by map: from the last relaxation
   std::thread delivery_thread_;
 };
 

@@ -358,4 +358,34 @@ grpc::ServerUnaryReactor* FrontendService::GetScanPoses(grpc::CallbackServerCont
   return reactor;
 }
 
+grpc::ServerUnaryReactor* FrontendService::GetLoopClosures(
+    grpc::CallbackServerContext* context, const v1::GetLoopClosuresRequest* request,
+    v1::GetLoopClosuresResponse* response) {
+  grpc::ServerUnaryReactor* reactor = context->DefaultReactor();
+  RunBlocking(reactor, [this, request, response]() -> absl::Status {
+    auto loops = engine_->GetLoopClosures(request->map(), request->trajectory());
+    if (!loops.ok()) return loops.status();
+    for (const LoopRecord& l : loops->candidates) {
+      v1::LoopClosure* c = response->add_closures();
+      c->set_trajectory(l.trajectory);
+      c->set_from_node_id(l.from_id);
+      c->set_to_node_id(l.to_id);
+      c->set_distance_m(l.distance_m);
+      c->set_view_overlap(l.view_overlap);
+      c->set_verified(l.verified);
+      c->set_reason(l.reason);
+      c->set_registered_overlap(l.registered_overlap);
+      c->set_rmse_m(l.rmse_m);
+      c->set_edge_id(l.edge_id);
+      const bool rejected = l.verified && loops->rejected_by_backend.count(l.edge_id) > 0;
+      c->set_rejected_by_backend(rejected);
+      response->set_candidates(response->candidates() + 1);
+      response->set_verified(response->verified() + (l.verified ? 1 : 0));
+      response->set_rejected_by_backend(response->rejected_by_backend() + (rejected ? 1 : 0));
+    }
+    return absl::OkStatus();
+  });
+  return reactor;
+}
+
 }  // namespace tether::frontend

@@ -31,6 +31,9 @@ class FrontendService final : public v1::Frontend::CallbackService {
   grpc::ServerUnaryReactor* Flush(grpc::CallbackServerContext* context,
                                   const v1::FlushRequest* request,
                                   v1::FlushResponse* response) override;
+  grpc::ServerUnaryReactor* GetLoopClosures(grpc::CallbackServerContext* context,
+                                            const v1::GetLoopClosuresRequest* request,
+                                            v1::GetLoopClosuresResponse* response) override;
   grpc::ServerUnaryReactor* GetScanPoses(grpc::CallbackServerContext* context,
                                          const v1::GetScanPosesRequest* request,
                                          v1::GetScanPosesResponse* response) override;

@@ -38,6 +38,11 @@ CREATE TABLE IF NOT EXISTS edges(
   information BLOB NOT NULL, delivered INTEGER NOT NULL,
   PRIMARY KEY(map, id)) WITHOUT ROWID;
 CREATE INDEX IF NOT EXISTS edges_pending ON edges(delivered, map);
+CREATE TABLE IF NOT EXISTS loop_candidates(
+  map TEXT NOT NULL, trajectory TEXT NOT NULL, from_id INTEGER NOT NULL, to_id INTEGER NOT NULL,
+  verified INTEGER NOT NULL, reason TEXT NOT NULL, distance_m REAL, view_overlap REAL,
+  registered_overlap REAL, rmse_m REAL, edge_id INTEGER NOT NULL,
+  PRIMARY KEY(map, from_id, to_id)) WITHOUT ROWID;
 )sql";
 
 // Poses and small records travel as packed doubles.
@@ -270,6 +275,19 @@ absl::Status ScanStore::Commit(const ScanCommit& c) {
         if (auto st = q.Run(); !st.ok()) return st;
       }
     }
+    if (!c.loop_records.empty()) {
+      Statement q(*db_,
+                  "INSERT OR REPLACE INTO loop_candidates(map, trajectory, from_id, to_id, "
+                  "verified, reason, distance_m, view_overlap, registered_overlap, rmse_m, "
+                  "edge_id) VALUES(?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?)");
+      if (!q.ok()) return db_->PrepareError();
+      for (const LoopRecord& l : c.loop_records) {
+        q.Bind(1, s.map).Bind(2, l.trajectory).Bind(3, ToSql(l.from_id)).Bind(4, ToSql(l.to_id));
+        q.Bind(5, int64_t{l.verified}).Bind(6, l.reason).Bind(7, l.distance_m);
+        q.Bind(8, l.view_overlap).Bind(9, l.registered_overlap).Bind(10, l.rmse_m);
+        if (auto st = q.Bind(11, ToSql(l.edge_id)).Run(); !st.ok()) return st;
+      }
+    }
     Statement q(*db_,
                 "UPDATE trajectories SET last_scan_id = ?, last_stamp_ns = ?, reference_id = ?, "
                 "state = ? WHERE map = ? AND name = ?");
@@ -367,6 +385,33 @@ absl::StatusOr<ScanStore::DeliveryCounts> ScanStore::CountDeliveries(const std::
     }
   }
   return counts;
+}
+
+absl::StatusOr<std::vector<LoopRecord>> ScanStore::Loops(const std::string& map,
+                                                         const std::string& trajectory) {
+  std::lock_guard<std::mutex> lock(mutex_);
+  Statement q(*db_,
+              "SELECT trajectory, from_id, to_id, verified, reason, distance_m, view_overlap, "
+              "registered_overlap, rmse_m, edge_id FROM loop_candidates "
+              "WHERE map = ? AND (? = '' OR trajectory = ?) ORDER BY to_id, from_id");
+  if (!q.ok()) return db_->PrepareError();
+  q.Bind(1, map).Bind(2, trajectory).Bind(3, trajectory);
+  std::vector<LoopRecord> out;
+  while (q.Step()) {
+    LoopRecord l;
+    l.trajectory = q.Text(0);
+    l.from_id = FromSql(q.Int(1));
+    l.to_id = FromSql(q.Int(2));
+    l.verified = q.Int(3) != 0;
+    l.reason = q.Text(4);
+    l.distance_m = q.Real(5);
+    l.view_overlap = q.Real(6);
+    l.registered_overlap = q.Real(7);
+    l.rmse_m = q.Real(8);
+    l.edge_id = FromSql(q.Int(9));
+    out.push_back(std::move(l));
+  }
+  return out;
 }
 
 absl::StatusOr<std::vector<ScanRecord>> ScanStore::Scans(const std::string& map,

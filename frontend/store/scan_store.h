@@ -65,6 +65,16 @@ struct KeyframeRecord {
   std::vector<Eigen::Vector3f> points_base;  // downsampled, base frame
 };
 
+// A loop-closure candidate and what verification said of it.
+struct LoopRecord {
+  std::string trajectory;
+  uint64_t from_id = 0, to_id = 0;
+  bool verified = false;
+  std::string reason;
+  double distance_m = 0.0, view_overlap = 0.0, registered_overlap = 0.0, rmse_m = 0.0;
+  uint64_t edge_id = 0;
+};
+
 // Everything one processed scan changes.
 struct ScanCommit {
   ScanRecord scan;
@@ -72,6 +82,7 @@ struct ScanCommit {
   std::optional<KeyframeRecord> keyframe;
   std::optional<graph::Edge> edge;
   std::vector<graph::Edge> loop_edges;  // verified loop closures from the new keyframe
+  std::vector<LoopRecord> loop_records;  // every candidate checked, verified or not
 };
 
 struct Pending {
@@ -101,6 +112,10 @@ class ScanStore {
     uint64_t nodes_pending = 0, edges_pending = 0, nodes_delivered = 0, edges_delivered = 0;
   };
   absl::StatusOr<DeliveryCounts> CountDeliveries(const std::string& map);
+
+  // Loop-closure candidates of a trajectory (every trajectory of the map when empty).
+  absl::StatusOr<std::vector<LoopRecord>> Loops(const std::string& map,
+                                                const std::string& trajectory);
 
   absl::StatusOr<std::vector<ScanRecord>> Scans(const std::string& map,
                                                 const std::string& trajectory);

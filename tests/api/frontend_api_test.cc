@@ -140,6 +140,12 @@ TEST(FrontendApi, AStreamedRunSurvivesABackendKilledMidRunAndEndsAccurate) {
     }
   }
   EXPECT_EQ(loops, r["loops_verified"].get<size_t>());
+  // The frontend lists the same verdicts.
+  ASSERT_EQ(testing::RunCommand(Cli("loops office --frontend " + frontend_address), &output), 0)
+      << output;
+  EXPECT_THAT(output, HasSubstr(std::to_string(r["loop_candidates"].get<size_t>()) +
+                                " candidates, " + std::to_string(loops) + " verified, " +
+                                std::to_string(loops - kept) + " rejected by the backend"));
   EXPECT_GT(kept, 50u);
   EXPECT_EQ(wrong_kept, 0u) << "loop closures off by more than 0.2 m or 2 deg survived";
 
