@@ -48,6 +48,10 @@ struct ReplayArgs {
   bool optimize = true;
   int max_scans = 0;
   size_t min_points = 10;  // the frontend's default minimum
+  // Loop-closure options for the trajectory (0: the frontend's defaults).
+  bool loop_closure = true;
+  uint32_t loop_sample = 0;
+  double loop_distance_m = 0.0, loop_overlap = 0.0, loop_separation_m = 0.0;
   double max_range_m = 40.0;
 };
 
@@ -90,6 +94,16 @@ absl::Status BuildScan(const ReplayArgs& args, const ScanSource& source, const s
     wire::ToProto(*in.T_odom_base, out->mutable_t_odom_base());
   }
   wire::ToProto(source.T_base_sensor(), out->mutable_t_base_sensor());
+  const bool loop_options = !args.loop_closure || args.loop_sample > 0 ||
+                            args.loop_distance_m > 0 || args.loop_overlap != 0 ||
+                            args.loop_separation_m > 0;
+  if (!loop_options) return absl::OkStatus();  // the frontend's own settings
+  v1::LoopClosureOptions* loops = out->mutable_loop_closure();
+  loops->set_disabled(!args.loop_closure);
+  loops->set_sample_every(args.loop_sample);
+  loops->set_max_distance_m(args.loop_distance_m);
+  loops->set_min_view_overlap(args.loop_overlap);
+  loops->set_min_separation_m(args.loop_separation_m);
   return absl::OkStatus();
 }
 
@@ -395,6 +409,16 @@ void AddReplayCommand(CLI::App* app, Action* action) {
   cmd->add_flag("!--no-wheel-odometry", args->use_wheel_odometry, "send no odometry");
   cmd->add_flag("!--no-optimize", args->optimize, "deliver to the backend without relaxing");
   cmd->add_option("--max-scans", args->max_scans)->check(CLI::Range(0, 100000000));
+  cmd->add_flag("!--no-loop-closure", args->loop_closure, "odometry only for this trajectory");
+  cmd->add_option("--loop-sample", args->loop_sample, "S: candidates are every S-th keyframe")
+      ->check(CLI::Range(0u, 1000u));
+  cmd->add_option("--loop-distance", args->loop_distance_m, "E: largest candidate distance, m")
+      ->check(CLI::Range(0.0, 1000.0));
+  cmd->add_option("--loop-overlap", args->loop_overlap,
+                  "O: smallest estimated view overlap (negative: no filter)")
+      ->check(CLI::Range(-1.0, 1.0));
+  cmd->add_option("--loop-separation", args->loop_separation_m, "path between candidates, m")
+      ->check(CLI::Range(0.0, 1e6));
   cmd->add_option("--max-range", args->max_range_m, "CARMEN: no-return threshold, m")
       ->check(CLI::PositiveNumber);
   cmd->callback([args, action] { *action = [args] { return RunReplay(*args); }; });

@@ -134,6 +134,7 @@ absl::StatusOr<FrontendEngine::Trajectory*> FrontendEngine::FindOrCreateTrajecto
     t->record.name = scan.trajectory;
     t->record.planar = scan.planar;
     t->record.T_base_sensor = scan.T_base_sensor;
+    t->record.loop_closure = scan.loop_closure.value_or(options_.loops);
     if (auto s = store_->CreateTrajectory(t->record); !s.ok()) return s;
   }
   odometry::KeyframeConfig config =
@@ -141,7 +142,7 @@ absl::StatusOr<FrontendEngine::Trajectory*> FrontendEngine::FindOrCreateTrajecto
   config.trajectory = scan.trajectory;
   config.registration.num_threads = options_.registration_threads;
   t->odometry = std::make_unique<odometry::KeyframeOdometry>(config, t->record.T_base_sensor);
-  t->loops = std::make_unique<loops::LoopCloser>(options_.loops, config.registration);
+  t->loops = std::make_unique<loops::LoopCloser>(t->record.loop_closure, config.registration);
   if (t->record.last_scan_id >= 0) {
     t->odometry->Restore(t->record.state);
     // The loop closer's keyframes, from the store.

@@ -43,6 +43,8 @@ struct ScanRequest {
   std::vector<Eigen::Vector3d> points_sensor;
   std::optional<Pose3> T_odom_base;
   Pose3 T_base_sensor;
+  // Loop-closure parameters for a new trajectory (the engine's defaults when unset).
+  std::optional<loops::LoopClosureConfig> loop_closure;
 };
 
 struct ScanReply {
@@ -93,6 +95,7 @@ class FrontendEngine {
   // Queues the scan on its trajectory's worker; `done` runs on that worker once the result is
   // durable (or with the error that refused the scan).
   void Submit(ScanRequest scan, Done done);
+  const EngineOptions& options() const { return options_; }
   // Scans queued or being processed, over all workers.
   size_t InFlight() const { return in_flight_.load(); }
 

@@ -2,6 +2,7 @@
 
 #include <zstd.h>
 
+#include <algorithm>
 #include <cmath>
 #include <cstring>
 #include <deque>
@@ -85,7 +86,8 @@ absl::Status DecodeLaser(const v1::Scan& scan, size_t max_points,
 
 }  // namespace
 
-absl::StatusOr<ScanRequest> DecodeScan(const v1::Scan& scan, size_t max_points) {
+absl::StatusOr<ScanRequest> DecodeScan(const v1::Scan& scan, size_t max_points,
+                                       const loops::LoopClosureConfig& loop_defaults) {
   if (auto s = graph::ValidateMapName(scan.map()); !s.ok()) return s;
   if (auto s = graph::ValidateTrajectoryName(scan.trajectory()); !s.ok()) return s;
   ScanRequest r;
@@ -114,6 +116,21 @@ absl::StatusOr<ScanRequest> DecodeScan(const v1::Scan& scan, size_t max_points) 
     auto pose = wire::FromProto(scan.t_base_sensor(), "T_base_sensor");
     if (!pose.ok()) return ScanError(scan, std::string(pose.status().message()));
     r.T_base_sensor = *pose;
+  }
+  if (scan.has_loop_closure()) {
+    const v1::LoopClosureOptions& o = scan.loop_closure();
+    loops::LoopClosureConfig c = loop_defaults;
+    c.enabled = !o.disabled();
+    if (o.sample_every() > 0) c.sample_every = static_cast<int>(std::min(o.sample_every(), 1000u));
+    if (o.max_distance_m() != 0) c.max_distance_m = o.max_distance_m();
+    if (o.min_view_overlap() != 0) c.min_view_overlap = std::max(0.0, o.min_view_overlap());
+    if (o.min_separation_m() != 0) c.min_separation_m = o.min_separation_m();
+    if (!(c.max_distance_m > 0) || !std::isfinite(c.max_distance_m) || c.min_view_overlap > 1 ||
+        !(c.min_separation_m >= 0) || !std::isfinite(c.min_separation_m)) {
+      return ScanError(scan, "loop_closure: max_distance_m must be positive, min_view_overlap at "
+                             "most 1, min_separation_m non-negative");
+    }
+    r.loop_closure = c;
   }
   return r;
 }
@@ -178,7 +195,8 @@ class ScanStreamReactor final : public grpc::ServerBidiReactor<v1::Scan, v1::Sca
       MaybeFinishLocked();
       return;
     }
-    absl::StatusOr<ScanRequest> request = DecodeScan(incoming_, max_points_);
+    absl::StatusOr<ScanRequest> request =
+        DecodeScan(incoming_, max_points_, engine_->options().loops);
     if (!request.ok()) {
       error_ = request.status();
       reads_done_ = true;
@@ -279,7 +297,7 @@ grpc::ServerUnaryReactor* FrontendService::SubmitScan(grpc::CallbackServerContex
                                                       const v1::Scan* request,
                                                       v1::ScanResult* response) {
   grpc::ServerUnaryReactor* reactor = context->DefaultReactor();
-  absl::StatusOr<ScanRequest> scan = DecodeScan(*request, max_points_);
+  absl::StatusOr<ScanRequest> scan = DecodeScan(*request, max_points_, engine_->options().loops);
   if (!scan.ok()) {
     reactor->Finish(wire::ToGrpcStatus(scan.status()));
     return reactor;

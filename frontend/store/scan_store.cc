@@ -17,7 +17,7 @@ CREATE TABLE IF NOT EXISTS trajectories(
   map TEXT NOT NULL, name TEXT NOT NULL, planar INTEGER NOT NULL,
   base_sensor BLOB NOT NULL,
   last_scan_id INTEGER NOT NULL, last_stamp_ns INTEGER NOT NULL,
-  reference_id INTEGER NOT NULL, state BLOB NOT NULL,
+  reference_id INTEGER NOT NULL, state BLOB NOT NULL, loop_closure BLOB NOT NULL,
   PRIMARY KEY(map, name)) WITHOUT ROWID;
 CREATE TABLE IF NOT EXISTS scans(
   map TEXT NOT NULL, trajectory TEXT NOT NULL, scan_id INTEGER NOT NULL,
@@ -128,6 +128,29 @@ ScanQuality UnpackQuality(const std::vector<double>& v) {
   return q;
 }
 
+// Loop-closure blob: enabled, S, E, O, separation, overlap voxel, max verified, verified
+// overlap, coarse correspondence distance.
+std::vector<double> PackLoops(const loops::LoopClosureConfig& c) {
+  return {c.enabled ? 1.0 : 0.0, static_cast<double>(c.sample_every), c.max_distance_m,
+          c.min_view_overlap, c.min_separation_m, c.overlap_voxel_m,
+          static_cast<double>(c.max_verified), c.min_verified_overlap,
+          c.coarse_correspondence_m};
+}
+
+loops::LoopClosureConfig UnpackLoops(const std::vector<double>& v) {
+  loops::LoopClosureConfig c;
+  c.enabled = v[0] != 0.0;
+  c.sample_every = static_cast<int>(v[1]);
+  c.max_distance_m = v[2];
+  c.min_view_overlap = v[3];
+  c.min_separation_m = v[4];
+  c.overlap_voxel_m = v[5];
+  c.max_verified = static_cast<int>(v[6]);
+  c.min_verified_overlap = v[7];
+  c.coarse_correspondence_m = v[8];
+  return c;
+}
+
 absl::Status Corrupt(const std::string& what) {
   return absl::DataLossError(absl::StrCat("frontend store: ", what, " has the wrong size"));
 }
@@ -163,8 +186,8 @@ absl::StatusOr<std::optional<TrajectoryRecord>> ScanStore::LoadTrajectory(
     const std::string& map, const std::string& name) {
   std::lock_guard<std::mutex> lock(mutex_);
   Statement q(*db_,
-              "SELECT planar, base_sensor, last_scan_id, last_stamp_ns, reference_id, state "
-              "FROM trajectories WHERE map = ? AND name = ?");
+              "SELECT planar, base_sensor, last_scan_id, last_stamp_ns, reference_id, state, "
+              "loop_closure FROM trajectories WHERE map = ? AND name = ?");
   if (!q.ok()) return db_->PrepareError();
   q.Bind(1, map).Bind(2, name);
   if (!q.Step()) return std::optional<TrajectoryRecord>();
@@ -181,6 +204,9 @@ absl::StatusOr<std::optional<TrajectoryRecord>> ScanStore::LoadTrajectory(
   r.last_stamp_ns = q.Int(3);
   r.state = UnpackState(state);
   r.state.reference_id = FromSql(q.Int(4));
+  const std::vector<double> loop_closure = ReadDoubles(q, 6);
+  if (loop_closure.size() != 9) return Corrupt("trajectory " + name + " loop-closure options");
+  r.loop_closure = UnpackLoops(loop_closure);
   if (r.last_scan_id >= 0) {
     Statement k(*db_, "SELECT points FROM keyframes WHERE map = ? AND id = ?");
     if (!k.ok()) return db_->PrepareError();
@@ -203,14 +229,15 @@ absl::Status ScanStore::CreateTrajectory(const TrajectoryRecord& r) {
   std::lock_guard<std::mutex> lock(mutex_);
   Statement q(*db_,
               "INSERT INTO trajectories(map, name, planar, base_sensor, last_scan_id, "
-              "last_stamp_ns, reference_id, state) VALUES(?, ?, ?, ?, ?, ?, ?, ?)");
+              "last_stamp_ns, reference_id, state, loop_closure) VALUES(?, ?, ?, ?, ?, ?, ?, ?, ?)");
   if (!q.ok()) return db_->PrepareError();
   std::vector<double> base_sensor;
   AppendPose(r.T_base_sensor, &base_sensor);
   q.Bind(1, r.map).Bind(2, r.name).Bind(3, int64_t{r.planar});
   BindDoubles(q, 4, base_sensor).Bind(5, r.last_scan_id).Bind(6, r.last_stamp_ns);
   q.Bind(7, ToSql(r.state.reference_id));
-  return BindDoubles(q, 8, PackState(r.state)).Run();
+  BindDoubles(q, 8, PackState(r.state));
+  return BindDoubles(q, 9, PackLoops(r.loop_closure)).Run();
 }
 
 absl::StatusOr<std::optional<ScanRecord>> ScanStore::FindScan(const std::string& map,

@@ -15,6 +15,7 @@
 
 #include "absl/status/statusor.h"
 #include "common/store/sqlite_db.h"
+#include "frontend/loops/loop_closer.h"
 #include "frontend/odometry/keyframe_odometry.h"
 #include "server/graph/pose_graph.h"
 
@@ -29,6 +30,7 @@ struct TrajectoryRecord {
   int64_t last_stamp_ns = 0;
   // The odometry state after the last scan; reference_points come from the keyframe's cloud.
   odometry::OdometryState state;
+  loops::LoopClosureConfig loop_closure;
 };
 
 // What one registration reported, kept to answer a resent scan with the same result.

@@ -278,6 +278,12 @@ TEST_F(FrontendService, MalformedScansGetInvalidArgumentWithTheReason) {
   EXPECT_EQ(s.error_code(), grpc::StatusCode::INVALID_ARGUMENT);
   EXPECT_THAT(s.error_message(), HasSubstr("neither points nor a laser scan"));
 
+  v1::Scan bad_loops = Scan(0, 0.0f);
+  bad_loops.mutable_loop_closure()->set_max_distance_m(-2.0);
+  s = Submit(bad_loops, &result);
+  EXPECT_EQ(s.error_code(), grpc::StatusCode::INVALID_ARGUMENT);
+  EXPECT_THAT(s.error_message(), HasSubstr("max_distance_m"));
+
   // None of it reached the trajectory: its first real scan is still scan 0.
   ASSERT_TRUE(Submit(Scan(0, 0.0f), &result).ok());
   EXPECT_FALSE(result.already_processed());
