@@ -9,6 +9,7 @@
 //  - "seconds": the robust solve (initialisation included).
 //
 // Usage: loops [--data DIR] [--only NAME] [--fractions 0.1,0.3,0.5] [--seed S]
+//              [--robust gnc|pcm+gnc]
 
 #include <chrono>
 #include <cmath>
@@ -33,6 +34,7 @@ int main(int argc, char** argv) {
   std::string only;
   std::vector<double> fractions = {0.1, 0.3, 0.5};
   uint64_t seed = 1;
+  std::string robust_mode = "pcm+gnc";
   for (int i = 1; i < argc; ++i) {
     const std::string arg = argv[i];
     auto value = [&]() -> std::string {
@@ -46,6 +48,12 @@ int main(int argc, char** argv) {
       data = value();
     } else if (arg == "--only") {
       only = value();
+    } else if (arg == "--robust") {
+      robust_mode = value();
+      if (robust_mode != "gnc" && robust_mode != "pcm+gnc") {
+        std::fprintf(stderr, "loops: --robust must be gnc or pcm+gnc\n");
+        return 2;
+      }
     } else if (arg == "--seed") {
       seed = std::stoull(value());
     } else if (arg == "--fractions") {
@@ -101,7 +109,7 @@ int main(int argc, char** argv) {
       const std::vector<uint64_t> false_ids =
           graph::AddFalseLoopClosures(&corrupted, count, seed, first_false);
       solver::OptimizerOptions robust = options;
-      robust.robust = solver::RobustMode::kGnc;
+      robust.robust = robust_mode == "gnc" ? solver::RobustMode::kGnc : solver::RobustMode::kPcmGnc;
       const auto start = std::chrono::steady_clock::now();
       auto summary = solver::Optimize(&corrupted, robust);
       const double seconds =
@@ -127,7 +135,8 @@ int main(int argc, char** argv) {
       nlohmann::json line = {
           {"bench", "loops"},
           {"dataset", file.stem().string()},
-          {"robust", "gnc"},
+          {"robust", robust_mode},
+          {"pairwise_rejected", summary->pairwise_rejected},
           {"outlier_fraction", fraction},
           {"seed", seed},
           {"nodes", clean.nodes.size()},

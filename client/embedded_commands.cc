@@ -26,10 +26,6 @@ struct OptimizeArgs {
 };
 
 int RunOptimize(const OptimizeArgs& args) {
-  if (args.robust == "pcm+gnc") {
-    return Fail("--robust pcm+gnc: pairwise-consistency maximisation is not implemented yet; "
-                "use gnc");
-  }
   const auto start = std::chrono::steady_clock::now();
   graph::G2oReadOptions read_options;
   read_options.information_policy = args.repair_information ? graph::InformationPolicy::kRepair
@@ -51,6 +47,7 @@ int RunOptimize(const OptimizeArgs& args) {
   options.robust = args.robust == "huber"    ? solver::RobustMode::kHuber
                    : args.robust == "cauchy" ? solver::RobustMode::kCauchy
                    : args.robust == "gnc"    ? solver::RobustMode::kGnc
+                   : args.robust == "pcm+gnc" ? solver::RobustMode::kPcmGnc
                                              : solver::RobustMode::kNone;
   auto summary = solver::Optimize(&g2o->graph, options);
   if (!summary.ok()) return Fail(std::string(summary.status().message()));

@@ -160,7 +160,7 @@ void AddRemoteCommands(CLI::App* app, const std::string* server, Action* action)
       ->check(CLI::IsMember({"default", "warm", "odometry", "chordal", "initial"}));
   optimize->add_option("--max-iterations", args->max_iterations)->check(CLI::Range(0, 10000));
   optimize->add_option("--robust", args->robust, "treatment of loop-closure edges")
-      ->check(CLI::IsMember({"none", "huber", "cauchy", "gnc"}));
+      ->check(CLI::IsMember({"none", "huber", "cauchy", "gnc", "pcm+gnc"}));
   optimize->callback([=] {
     *action = [=] {
       return WithClient(*server, [&](client::PoseGraphClient& c) {
@@ -179,6 +179,7 @@ void AddRemoteCommands(CLI::App* app, const std::string* server, Action* action)
         req.set_robust(r == "huber"    ? v1::ROBUST_MODE_HUBER
                        : r == "cauchy" ? v1::ROBUST_MODE_CAUCHY
                        : r == "gnc"    ? v1::ROBUST_MODE_GNC
+                       : r == "pcm+gnc" ? v1::ROBUST_MODE_PCM_GNC
                                        : v1::ROBUST_MODE_NONE);
         auto s = client::FromGrpc(c.stub().Optimize(&ctx, req, &resp));
         if (!s.ok()) return FailStatus(s);

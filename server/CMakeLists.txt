@@ -14,7 +14,8 @@ add_library(tether_solver STATIC
   solver/factors.cc
   solver/gauge.cc
   solver/initialization.cc
-  solver/optimizer.cc)
+  solver/optimizer.cc
+  solver/pairwise_consistency.cc)
 target_link_libraries(tether_solver PUBLIC tether_graph PRIVATE Ceres::ceres)
 tether_target_warnings(tether_solver)
 

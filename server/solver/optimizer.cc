@@ -10,6 +10,7 @@
 #include "server/solver/factors.h"
 #include "server/solver/gauge.h"
 #include "server/solver/initialization.h"
+#include "server/solver/pairwise_consistency.h"
 
 namespace tether::solver {
 namespace {
@@ -94,6 +95,16 @@ absl::StatusOr<OptimizeSummary> Optimize(PoseGraph* graph, const OptimizerOption
   summary.nodes = graph->nodes.size();
   summary.edges = graph->edges.size();
 
+  // Pairwise-inconsistent loop closures never enter the problem.
+  std::unordered_set<uint64_t> pairwise_rejected;
+  if (options.robust == RobustMode::kPcmGnc) {
+    const PairwiseConsistencyResult pcm = CheckPairwiseConsistency(*graph, {});
+    pairwise_rejected.insert(pcm.rejected_edge_ids.begin(), pcm.rejected_edge_ids.end());
+    summary.rejected_edge_ids = pcm.rejected_edge_ids;
+    summary.pairwise_rejected = pcm.rejected_edge_ids.size();
+  }
+  const bool gnc = options.robust == RobustMode::kGnc || options.robust == RobustMode::kPcmGnc;
+
   const auto init_start = std::chrono::steady_clock::now();
   if (options.initialization == Initialization::kChordal && options.robust != RobustMode::kNone) {
     // Outlier-prone edges stay out of the linear (non-robust) initialisation.
@@ -146,6 +157,7 @@ absl::StatusOr<OptimizeSummary> Optimize(PoseGraph* graph, const OptimizerOption
   std::vector<std::pair<size_t, ceres::LossFunctionWrapper*>> robust_losses;  // edge index
   for (size_t k = 0; k < graph->edges.size(); ++k) {
     const Edge& e = graph->edges[k];
+    if (pairwise_rejected.count(e.id)) continue;
     ceres::LossFunction* loss = nullptr;
     if (options.robust != RobustMode::kNone && IsRobustKind(e)) {
       const double scale = std::sqrt(Chi2Threshold(e, options.robust_chi2_threshold));
@@ -195,7 +207,7 @@ absl::StatusOr<OptimizeSummary> Optimize(PoseGraph* graph, const OptimizerOption
   };
   ceres::Solver::Summary ceres_summary;
   int total_iterations = 0;
-  if (options.robust == RobustMode::kGnc && !robust_losses.empty()) {
+  if (gnc && !robust_losses.empty()) {
     // GNC with Geman-McClure: rho_mu(r2) = mu c2 r2 / (mu c2 + r2). Each step fixes the weights
     // w = (mu c2 / (mu c2 + r2))^2 at the current residuals, solves the weighted problem, and
     // lowers mu by 1.4 until mu = 1, where rho is Geman-McClure itself.
@@ -239,6 +251,29 @@ absl::StatusOr<OptimizeSummary> Optimize(PoseGraph* graph, const OptimizerOption
       }
     }
   }
+  if (gnc && !robust_losses.empty() && options.initialization == Initialization::kChordal) {
+    // GNC decides which edges are outliers; its poses can still sit in a poorer basin than the
+    // inliers' optimum (seen on intel with 10 % false loops: every outlier found, poses metres
+    // off). The inliers, chordally initialised with their loop closures, relax to that optimum.
+    const std::unordered_set<uint64_t> outliers(summary.rejected_edge_ids.begin(),
+                                                summary.rejected_edge_ids.end());
+    PoseGraph inliers = *graph;
+    inliers.edges.erase(std::remove_if(inliers.edges.begin(), inliers.edges.end(),
+                                       [&](const Edge& e) { return outliers.count(e.id) > 0; }),
+                        inliers.edges.end());
+    OptimizerOptions plain = options;
+    plain.robust = RobustMode::kNone;
+    auto final_solve = Optimize(&inliers, plain);
+    if (final_solve.ok()) {
+      for (size_t i = 0; i < graph->nodes.size(); ++i) {
+        graph->nodes[i].T_map_node = inliers.nodes[i].T_map_node;
+      }
+      total_iterations += final_solve->iterations;
+      summary.init_seconds += final_solve->init_seconds;
+      ceres_summary.termination_type =
+          final_solve->converged ? ceres::CONVERGENCE : ceres::NO_CONVERGENCE;
+    }
+  }
   summary.solve_seconds = Seconds(solve_start);
   summary.iterations = total_iterations;
   summary.final_chi2 = Chi2(*graph);
@@ -247,6 +282,7 @@ absl::StatusOr<OptimizeSummary> Optimize(PoseGraph* graph, const OptimizerOption
   summary.inlier_chi2 = 0.0;
   for (const Edge& e : graph->edges)
     if (!rejected.count(e.id)) summary.inlier_chi2 += EdgeChi2(*graph, e);
+  std::sort(summary.rejected_edge_ids.begin(), summary.rejected_edge_ids.end());
   summary.converged = ceres_summary.termination_type == ceres::CONVERGENCE;
   summary.termination = TerminationName(ceres_summary);
   if (options.keep_solver_report) summary.solver_report = ceres_summary.FullReport();

@@ -23,6 +23,7 @@ enum class RobustMode {
   kHuber,   // Huber loss on each edge's whitened residual norm, threshold sqrt(chi2 threshold)
   kCauchy,  // Cauchy loss with the same scale
   kGnc,     // Graduated Non-Convexity with Geman-McClure (Yang et al., RA-L 2020)
+  kPcmGnc,  // pairwise-consistency filter (pairwise_consistency.h), then GNC on what is left
 };
 
 struct OptimizerOptions {
@@ -64,6 +65,7 @@ struct OptimizeSummary {
   std::vector<uint64_t> rejected_edge_ids;
   double inlier_chi2 = 0.0;
   int gnc_steps = 0;
+  size_t pairwise_rejected = 0;  // kPcmGnc: of rejected_edge_ids, those the filter removed
 };
 
 // Every edge names existing nodes of its own dimension (planar edges join planar nodes).

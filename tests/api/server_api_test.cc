@@ -229,17 +229,18 @@ TEST(Cli, RobustOptimizeReportsRejectedEdges) {
   // One gross false loop closure between nodes 10 and 200.
   std::ofstream(in, std::ios::app) << "EDGE_SE2 10 200 3 -4 2 400 0 0 400 0 10000\n";
   const std::string report = dir.path() + "/r.json";
-  ASSERT_EQ(testing::RunCommand(tether + " optimize " + in + " --robust gnc --report " + report,
-                                &output),
-            0)
-      << output;
-  std::ifstream report_file(report);
-  const nlohmann::json r = nlohmann::json::parse(report_file);
-  bool found = false;
-  for (const auto& pair : r["rejected_edges"]) found |= pair[0] == 10 && pair[1] == 200;
-  EXPECT_TRUE(found) << r.dump();
-  EXPECT_EQ(testing::RunCommand(tether + " optimize " + in + " --robust pcm+gnc", &output), 1);
-  EXPECT_THAT(output, HasSubstr("not implemented"));
+  for (const std::string mode : {"gnc", "pcm+gnc"}) {
+    ASSERT_EQ(testing::RunCommand(tether + " optimize " + in + " --robust " + mode +
+                                      " --report " + report,
+                                  &output),
+              0)
+        << output;
+    std::ifstream report_file(report);
+    const nlohmann::json r = nlohmann::json::parse(report_file);
+    bool found = false;
+    for (const auto& pair : r["rejected_edges"]) found |= pair[0] == 10 && pair[1] == 200;
+    EXPECT_TRUE(found) << mode << ": " << r.dump();
+  }
 }
 
 TEST(Cli, ErrorsAreOneLineWithNonZeroExit) {

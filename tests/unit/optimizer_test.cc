@@ -6,6 +6,7 @@
 #include "server/graph/g2o_io.h"
 #include "server/graph/information.h"
 #include "server/graph/synthetic_graph.h"
+#include "server/solver/pairwise_consistency.h"
 #include "tests/test_util.h"
 
 namespace tether::solver {
@@ -170,6 +171,33 @@ INSTANTIATE_TEST_SUITE_P(Benchmarks, CertifiedOptimum,
                                            std::make_pair("kitti_00", 125.694),
                                            std::make_pair("parking-garage", 1.26252),
                                            std::make_pair("sphere2500", 1687.006)));
+
+}  // namespace
+}  // namespace tether::solver
+
+namespace tether::solver {
+namespace {
+
+TEST(RobustOptimize, PairwiseConsistencyFilterOnIntelWithHalfTheLoopClosuresFalse) {
+  REQUIRE_SHARED_DATA(data);
+  graph::G2oReadOptions read;
+  read.information_policy = graph::InformationPolicy::kRepair;
+  auto g2o = graph::ReadG2oFile(data + "/posegraph/intel.g2o", read);
+  ASSERT_TRUE(g2o.ok()) << g2o.status();
+  size_t true_loops = 0;
+  for (const graph::Edge& e : g2o->graph.edges) true_loops += e.kind == graph::EdgeKind::kLoop;
+  graph::PoseGraph corrupted = g2o->graph;
+  const uint64_t first_false = corrupted.edges.size();
+  const auto false_ids =
+      graph::AddFalseLoopClosures(&corrupted, corrupted.edges.size() / 2, 1, first_false);
+  // The filter alone: it must remove nearly every false loop closure and keep nearly every
+  // true one (measured: 1225 of 1256 and 774 of 785).
+  const PairwiseConsistencyResult pcm = CheckPairwiseConsistency(corrupted, {});
+  size_t false_removed = 0;
+  for (uint64_t id : pcm.rejected_edge_ids) false_removed += id >= first_false ? 1 : 0;
+  EXPECT_GT(false_removed, false_ids.size() * 95 / 100);
+  EXPECT_LT(pcm.rejected_edge_ids.size() - false_removed, true_loops * 3 / 100);
+}
 
 }  // namespace
 }  // namespace tether::solver

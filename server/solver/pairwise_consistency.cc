@@ -1,0 +1,140 @@
+#include "server/solver/pairwise_consistency.h"
+
+#include <algorithm>
+#include <cmath>
+#include <unordered_map>
+
+namespace tether::solver {
+namespace {
+
+using graph::Edge;
+using graph::EdgeKind;
+
+// Mean variances of an edge's translation (per axis) and rotation (per axis, radians) from its
+// information, in g2o's error units (3D rotation error vec(q) ~ theta / 2).
+void EdgeVariances(const Edge& e, double* var_t, double* var_r) {
+  const Eigen::MatrixXd cov = e.information.inverse();
+  if (e.planar) {
+    *var_t = (cov(0, 0) + cov(1, 1)) / 2;
+    *var_r = cov(2, 2);
+  } else {
+    *var_t = (cov(0, 0) + cov(1, 1) + cov(2, 2)) / 3;
+    *var_r = 4.0 * (cov(3, 3) + cov(4, 4) + cov(5, 5)) / 3;
+  }
+}
+
+}  // namespace
+
+PairwiseConsistencyResult CheckPairwiseConsistency(const graph::PoseGraph& graph,
+                                                   const PairwiseConsistencyOptions& options) {
+  PairwiseConsistencyResult result;
+  // The odometry chain: nodes in id order; dead-reckoned poses along it, restarting at each gap.
+  std::vector<size_t> order(graph.nodes.size());
+  for (size_t i = 0; i < order.size(); ++i) order[i] = i;
+  std::sort(order.begin(), order.end(),
+            [&](size_t a, size_t b) { return graph.nodes[a].id < graph.nodes[b].id; });
+  std::unordered_map<uint64_t, size_t> rank;  // node id -> position in the chain
+  for (size_t r = 0; r < order.size(); ++r) rank[graph.nodes[order[r]].id] = r;
+  std::unordered_map<uint64_t, const Edge*> odometry_from;  // chain position -> edge to next
+  double var_t_step = 0.0, var_r_step = 0.0;
+  size_t steps = 0;
+  for (const Edge& e : graph.edges) {
+    if (e.kind != EdgeKind::kOdometry) continue;
+    const size_t a = rank.at(e.from_id), b = rank.at(e.to_id);
+    if (b != a + 1) continue;
+    odometry_from[a] = &e;
+    double vt, vr;
+    EdgeVariances(e, &vt, &vr);
+    var_t_step += vt;
+    var_r_step += vr;
+    ++steps;
+  }
+  if (steps == 0) return result;
+  var_t_step /= static_cast<double>(steps);
+  var_r_step /= static_cast<double>(steps);
+  std::vector<Pose3> dead_reckoned(order.size());
+  std::vector<int> segment(order.size(), 0);  // chain pieces without gaps
+  std::vector<double> path(order.size(), 0.0);
+  for (size_t r = 1; r < order.size(); ++r) {
+    auto it = odometry_from.find(r - 1);
+    if (it == odometry_from.end()) {
+      segment[r] = segment[r - 1] + 1;
+      continue;
+    }
+    segment[r] = segment[r - 1];
+    dead_reckoned[r] = dead_reckoned[r - 1] * it->second->T_from_to;
+    path[r] = path[r - 1] + it->second->T_from_to.translation.norm();
+  }
+
+  struct Loop {
+    const Edge* edge;
+    size_t from, to;  // chain positions, from < to
+    Pose3 T_from_to;
+    double var_t, var_r;
+  };
+  std::vector<Loop> loops;
+  for (const Edge& e : graph.edges) {
+    if (e.kind != EdgeKind::kLoop) continue;
+    Loop l{&e, rank.at(e.from_id), rank.at(e.to_id), e.T_from_to, 0, 0};
+    if (l.from > l.to) {
+      std::swap(l.from, l.to);
+      l.T_from_to = e.T_from_to.Inverse();
+    }
+    EdgeVariances(e, &l.var_t, &l.var_r);
+    loops.push_back(l);
+  }
+  result.loops = loops.size();
+  std::sort(loops.begin(), loops.end(), [](const Loop& a, const Loop& b) { return a.from < b.from; });
+
+  const auto odometry = [&](size_t a, size_t b) {  // T_a_b along the chain
+    return dead_reckoned[a].Inverse() * dead_reckoned[b];
+  };
+  const size_t window = static_cast<size_t>(std::max(1, options.window));
+  std::vector<size_t> neighbours(loops.size(), 0), consistent(loops.size(), 0);
+  for (size_t x = 0; x < loops.size(); ++x) {
+    const Loop& a = loops[x];
+    for (size_t y = x + 1; y < loops.size() && loops[y].from <= a.from + window; ++y) {
+      const Loop& b = loops[y];
+      if (b.to + window < a.to || a.to + window < b.to) continue;
+      if (segment[a.from] != segment[b.from] || segment[a.to] != segment[b.to]) continue;
+      // Cycle: a.from -> a.to (loop a) -> b.to (odometry) -> b.from (loop b reversed) -> a.from.
+      const Pose3 cycle = a.T_from_to * odometry(a.to, b.to) * b.T_from_to.Inverse() *
+                          odometry(b.from, a.from);
+      const double n1 = std::abs(static_cast<double>(b.to) - static_cast<double>(a.to));
+      const double n2 = std::abs(static_cast<double>(b.from) - static_cast<double>(a.from));
+      const double l1 = std::abs(path[b.to] - path[a.to]);
+      const double l2 = std::abs(path[b.from] - path[a.from]);
+      const double loop_lever2 = a.T_from_to.translation.squaredNorm();
+      // Rotation errors of the pieces, swung through their lever arms, add to the translation.
+      const double var_r = a.var_r + b.var_r + (n1 + n2) * var_r_step;
+      const double var_t = a.var_t + b.var_t + (n1 + n2) * var_t_step +
+                           var_r_step * (n1 * l1 * l1 + n2 * l2 * l2) / 3.0 +
+                           (a.var_r + b.var_r) * loop_lever2;
+      const double k = options.sigma_bound;
+      const double dims = graph.nodes.front().planar ? 2.0 : 3.0;
+      const bool ok = cycle.translation.norm() <= k * std::sqrt(dims * var_t) &&
+                      cycle.rotation.angularDistance(Eigen::Quaterniond::Identity()) <=
+                          k * std::sqrt((dims == 2.0 ? 1.0 : 3.0) * var_r);
+      ++neighbours[x];
+      ++neighbours[y];
+      ++result.pairs_checked;
+      if (ok) {
+        ++consistent[x];
+        ++consistent[y];
+        ++result.pairs_consistent;
+      }
+    }
+  }
+  for (size_t x = 0; x < loops.size(); ++x) {
+    if (neighbours[x] == 0) {
+      ++result.isolated;
+    } else if (static_cast<double>(consistent[x]) <
+               options.min_consistent_fraction * static_cast<double>(neighbours[x])) {
+      result.rejected_edge_ids.push_back(loops[x].edge->id);
+    }
+  }
+  std::sort(result.rejected_edge_ids.begin(), result.rejected_edge_ids.end());
+  return result;
+}
+
+}  // namespace tether::solver
