@@ -10,35 +10,17 @@ robots=${3:-2}
 beams=${4:-64}
 tether="$build_dir/client/tether"
 work=$(mktemp -d)
-pids=()
-cleanup() {
-  for pid in "${pids[@]}"; do kill -TERM "$pid" 2>/dev/null || true; done
-  wait 2>/dev/null || true
-  rm -rf "$work"
-}
-trap cleanup EXIT
-
-wait_address() {
-  for _ in $(seq 1 100); do
-    local address
-    address=$(sed -n 's/^listening on //p' "$1")
-    if [[ -n "$address" ]]; then echo "$address"; return; fi
-    sleep 0.1
-  done
-  echo "frontend_throughput: a service did not start" >&2
-  exit 1
-}
+source "$(dirname "$0")/../scripts/lib/services.sh"
+trap 'stop_services; rm -rf "$work"' EXIT
 
 "$tether" simulate --preset office --seed 1 --robots "$robots" --lidar 3d --beams "$beams" \
   --max-scans "$scans" -o "$work/run" >/dev/null
-"$build_dir/server/tether-server" --listen 127.0.0.1:0 --data-dir "$work/server" \
-  >"$work/server.out" 2>/dev/null &
-pids+=($!)
-backend=$(wait_address "$work/server.out")
-"$build_dir/frontend/tether-frontend" --listen 127.0.0.1:0 --backend "$backend" \
-  --data-dir "$work/frontend" >"$work/frontend.out" 2>/dev/null &
-pids+=($!)
-frontend=$(wait_address "$work/frontend.out")
+start_service server "$work" "$build_dir/server/tether-server" --listen 127.0.0.1:0 \
+  --data-dir "$work/server"
+backend=$SERVICE_ADDRESS
+start_service frontend "$work" "$build_dir/frontend/tether-frontend" --listen 127.0.0.1:0 \
+  --backend "$backend" --data-dir "$work/frontend"
+frontend=$SERVICE_ADDRESS
 
 start=$(date +%s.%N)
 replays=()

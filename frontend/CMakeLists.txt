@@ -30,7 +30,7 @@ tether_target_warnings(tether_frontend_service)
 
 add_executable(tether_frontend main.cc)
 set_target_properties(tether_frontend PROPERTIES OUTPUT_NAME tether-frontend)
-target_link_libraries(tether_frontend PRIVATE tether_frontend_service gRPC::grpc++_reflection
+target_link_libraries(tether_frontend PRIVATE tether_frontend_service tether_serve
                                               CLI11::CLI11 spdlog::spdlog)
 tether_target_warnings(tether_frontend)
 

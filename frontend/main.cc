@@ -4,17 +4,15 @@
 // SIGTERM or SIGINT stops accepting calls, finishes the scans already queued, then exits 0;
 // what has not reached the backend yet is delivered by the next start.
 
-#include <csignal>
 #include <cstdio>
 #include <memory>
 #include <string>
 
 #include <CLI/CLI.hpp>
-#include <grpcpp/ext/proto_server_reflection_plugin.h>
 #include <grpcpp/grpcpp.h>
-#include <grpcpp/health_check_service_interface.h>
 #include <spdlog/spdlog.h>
 
+#include "proto/serve.h"
 #include "frontend/engine/frontend_engine.h"
 #include "frontend/service/backend_client.h"
 #include "frontend/service/frontend_service.h"
@@ -53,11 +51,7 @@ int main(int argc, char** argv) {
   CLI11_PARSE(app, argc, argv);
   spdlog::set_pattern("%Y-%m-%dT%H:%M:%S.%e %^%l%$ %v");
 
-  sigset_t stop_signals;
-  sigemptyset(&stop_signals);
-  sigaddset(&stop_signals, SIGTERM);
-  sigaddset(&stop_signals, SIGINT);
-  pthread_sigmask(SIG_BLOCK, &stop_signals, nullptr);
+  const sigset_t stop_signals = tether::wire::BlockStopSignals();
 
   auto engine = tether::frontend::FrontendEngine::Open(
       data_dir, options, std::make_unique<tether::frontend::GrpcBackendSink>(backend));
@@ -67,28 +61,16 @@ int main(int argc, char** argv) {
   }
   auto service = std::make_unique<tether::frontend::FrontendService>(engine->get());
 
-  grpc::EnableDefaultHealthCheckService(true);
-  grpc::reflection::InitProtoReflectionServerBuilderPlugin();
-  grpc::ServerBuilder builder;
-  int bound_port = 0;
-  builder.AddListeningPort(listen, grpc::InsecureServerCredentials(), &bound_port);
-  builder.SetMaxReceiveMessageSize(max_message_mb << 20);
-  builder.SetMaxSendMessageSize(max_message_mb << 20);
-  builder.RegisterService(service.get());
-  std::unique_ptr<grpc::Server> server = builder.BuildAndStart();
-  if (!server || bound_port == 0) {
-    std::fprintf(stderr, "tether-frontend: cannot listen on %s\n", listen.c_str());
+  auto server = tether::wire::StartServer({listen, max_message_mb}, {service.get()});
+  if (!server.ok()) {
+    std::fprintf(stderr, "tether-frontend: %s\n", std::string(server.status().message()).c_str());
     return 1;
   }
-  const std::string host = listen.substr(0, listen.rfind(':'));
-  std::printf("listening on %s:%d\n", host.c_str(), bound_port);
-  std::fflush(stdout);
   spdlog::info("frontend for backend {}, store in {}", backend, data_dir);
 
-  int signal_number = 0;
-  sigwait(&stop_signals, &signal_number);
+  const int signal_number = tether::wire::WaitForStopSignal(stop_signals);
   spdlog::info("signal {}: draining", signal_number);
-  server->Shutdown(std::chrono::system_clock::now() + std::chrono::seconds(10));
+  (*server)->Shutdown(std::chrono::system_clock::now() + std::chrono::seconds(10));
   service.reset();
   engine->reset();
   spdlog::info("stopped");

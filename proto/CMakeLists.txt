@@ -8,3 +8,10 @@ target_include_directories(tether_wire PUBLIC ${PROJECT_SOURCE_DIR})
 target_link_libraries(tether_wire PUBLIC tether_proto tether_common absl::status absl::statusor
                                   PRIVATE absl::strings)
 tether_target_warnings(tether_wire)
+
+# Start-up shared by the services: stop signals, listening, health and reflection.
+add_library(tether_serve STATIC serve.cc)
+target_include_directories(tether_serve PUBLIC ${PROJECT_SOURCE_DIR})
+target_link_libraries(tether_serve PUBLIC gRPC::grpc++ absl::status absl::statusor
+                                   PRIVATE gRPC::grpc++_reflection absl::strings)
+tether_target_warnings(tether_serve)

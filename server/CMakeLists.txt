@@ -36,6 +36,6 @@ tether_target_warnings(tether_service)
 
 add_executable(tether_server main.cc)
 set_target_properties(tether_server PROPERTIES OUTPUT_NAME tether-server)
-target_link_libraries(tether_server PRIVATE tether_service gRPC::grpc++_reflection CLI11::CLI11
+target_link_libraries(tether_server PRIVATE tether_service tether_serve CLI11::CLI11
                                             spdlog::spdlog Ceres::ceres)
 tether_target_warnings(tether_server)

@@ -3,18 +3,16 @@
 // Port 0 picks a free port; the chosen address is printed as "listening on HOST:PORT".
 // SIGTERM or SIGINT drains in-flight calls and queued solves, then exits 0.
 
-#include <csignal>
 #include <cstdio>
 #include <memory>
 #include <string>
 
 #include <CLI/CLI.hpp>
 #include <glog/logging.h>
-#include <grpcpp/ext/proto_server_reflection_plugin.h>
 #include <grpcpp/grpcpp.h>
-#include <grpcpp/health_check_service_interface.h>
 #include <spdlog/spdlog.h>
 
+#include "proto/serve.h"
 #include "server/maps/map_manager.h"
 #include "server/service/pose_graph_service.h"
 
@@ -35,12 +33,7 @@ int main(int argc, char** argv) {
   google::InitGoogleLogging(argv[0]);
   spdlog::set_pattern("%Y-%m-%dT%H:%M:%S.%e %^%l%$ %v");
 
-  // Block the stop signals in every thread; main waits for them with sigwait below.
-  sigset_t stop_signals;
-  sigemptyset(&stop_signals);
-  sigaddset(&stop_signals, SIGTERM);
-  sigaddset(&stop_signals, SIGINT);
-  pthread_sigmask(SIG_BLOCK, &stop_signals, nullptr);
+  const sigset_t stop_signals = tether::wire::BlockStopSignals();
 
   tether::maps::ManagerOptions manager_options;
   manager_options.solver_threads = solver_threads;
@@ -51,28 +44,16 @@ int main(int argc, char** argv) {
   }
   tether::service::PoseGraphService service(manager->get());
 
-  grpc::EnableDefaultHealthCheckService(true);
-  grpc::reflection::InitProtoReflectionServerBuilderPlugin();
-  grpc::ServerBuilder builder;
-  int bound_port = 0;
-  builder.AddListeningPort(listen, grpc::InsecureServerCredentials(), &bound_port);
-  builder.SetMaxReceiveMessageSize(max_message_mb << 20);
-  builder.SetMaxSendMessageSize(max_message_mb << 20);
-  builder.RegisterService(&service);
-  std::unique_ptr<grpc::Server> server = builder.BuildAndStart();
-  if (!server || bound_port == 0) {
-    std::fprintf(stderr, "tether-server: cannot listen on %s\n", listen.c_str());
+  auto server = tether::wire::StartServer({listen, max_message_mb}, {&service});
+  if (!server.ok()) {
+    std::fprintf(stderr, "tether-server: %s\n", std::string(server.status().message()).c_str());
     return 1;
   }
-  const std::string host = listen.substr(0, listen.rfind(':'));
-  std::printf("listening on %s:%d\n", host.c_str(), bound_port);
-  std::fflush(stdout);
   spdlog::info("serving {} maps from {}", (*manager)->ListMaps().size(), data_dir);
 
-  int signal_number = 0;
-  sigwait(&stop_signals, &signal_number);
+  const int signal_number = tether::wire::WaitForStopSignal(stop_signals);
   spdlog::info("signal {}: draining", signal_number);
-  server->Shutdown(std::chrono::system_clock::now() + std::chrono::seconds(10));
+  (*server)->Shutdown(std::chrono::system_clock::now() + std::chrono::seconds(10));
   (*manager)->Shutdown();
   spdlog::info("stopped");
   return 0;
