@@ -236,7 +236,10 @@ absl::StatusOr<OptimizeSummary> Optimize(PoseGraph* graph, const OptimizerOption
     for (size_t r = 0; r < robust_losses.size(); ++r) {
       const Edge& e = graph->edges[robust_losses[r].first];
       const double c2 = Chi2Threshold(e, options.robust_chi2_threshold);
-      if (std::pow(c2 / (c2 + EdgeChi2(*graph, e)), 2) < 0.5) summary.rejected_edge_ids.push_back(e.id);
+      // An outlier lies beyond the chi2 bound (Geman-McClure weight below 1/4), the same rule
+      // as for Huber and Cauchy; a weight-1/2 cut would also drop inliers in the distribution's
+      // tail (chi2 above 0.41 of the bound), which the benchmarks' true loops reach.
+      if (EdgeChi2(*graph, e) > c2) summary.rejected_edge_ids.push_back(e.id);
     }
   } else {
     ceres::Solve(solver_options, &problem, &ceres_summary);
@@ -255,16 +258,20 @@ absl::StatusOr<OptimizeSummary> Optimize(PoseGraph* graph, const OptimizerOption
     // GNC decides which edges are outliers; its poses can still sit in a poorer basin than the
     // inliers' optimum (seen on intel with 10 % false loops: every outlier found, poses metres
     // off). The inliers, chordally initialised with their loop closures, relax to that optimum.
-    const std::unordered_set<uint64_t> outliers(summary.rejected_edge_ids.begin(),
-                                                summary.rejected_edge_ids.end());
-    PoseGraph inliers = *graph;
-    inliers.edges.erase(std::remove_if(inliers.edges.begin(), inliers.edges.end(),
-                                       [&](const Edge& e) { return outliers.count(e.id) > 0; }),
-                        inliers.edges.end());
+    // Rejected edges that fit that optimum within the bound (true loop closures GNC or the
+    // pairwise filter were unsure of) are then taken back, kept ones that do not fit are
+    // dropped, and the graph relaxed again, until nothing changes (at most four rounds).
+    std::unordered_set<uint64_t> outliers(summary.rejected_edge_ids.begin(),
+                                          summary.rejected_edge_ids.end());
     OptimizerOptions plain = options;
     plain.robust = RobustMode::kNone;
-    auto final_solve = Optimize(&inliers, plain);
-    if (final_solve.ok()) {
+    for (int round = 0; round < 4; ++round) {
+      PoseGraph inliers = *graph;
+      inliers.edges.erase(std::remove_if(inliers.edges.begin(), inliers.edges.end(),
+                                         [&](const Edge& e) { return outliers.count(e.id) > 0; }),
+                          inliers.edges.end());
+      auto final_solve = Optimize(&inliers, plain);
+      if (!final_solve.ok()) break;
       for (size_t i = 0; i < graph->nodes.size(); ++i) {
         graph->nodes[i].T_map_node = inliers.nodes[i].T_map_node;
       }
@@ -272,7 +279,25 @@ absl::StatusOr<OptimizeSummary> Optimize(PoseGraph* graph, const OptimizerOption
       summary.init_seconds += final_solve->init_seconds;
       ceres_summary.termination_type =
           final_solve->converged ? ceres::CONVERGENCE : ceres::NO_CONVERGENCE;
+      plain.initialization = Initialization::kNone;  // later rounds start from this optimum
+      // Loop closures are judged against this optimum: in when they fit the bound, out when
+      // they exceed it (a false one that slipped through and still does not fit).
+      size_t changed = 0;
+      for (const Edge& e : graph->edges) {
+        if (!IsRobustKind(e)) continue;
+        const bool fits = EdgeChi2(*graph, e) <= Chi2Threshold(e, options.robust_chi2_threshold);
+        if (fits == (outliers.count(e.id) > 0)) {
+          if (fits) {
+            outliers.erase(e.id);
+          } else {
+            outliers.insert(e.id);
+          }
+          ++changed;
+        }
+      }
+      if (changed == 0) break;
     }
+    summary.rejected_edge_ids.assign(outliers.begin(), outliers.end());
   }
   summary.solve_seconds = Seconds(solve_start);
   summary.iterations = total_iterations;

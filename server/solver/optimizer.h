@@ -60,8 +60,8 @@ struct OptimizeSummary {
   bool converged = false;
   std::string termination;
   std::string solver_report;
-  // Robust modes: edges judged outliers at the solution (GNC: final weight below 0.5; Huber,
-  // Cauchy: chi2 above the threshold), and the chi2 of the other edges.
+  // Robust modes: edges judged outliers at the solution (chi2 above the threshold), and the
+  // chi2 of the other edges.
   std::vector<uint64_t> rejected_edge_ids;
   double inlier_chi2 = 0.0;
   int gnc_steps = 0;
