@@ -5,23 +5,30 @@
 # simulated 2D office run (ATE against its ground truth) and on the ACES log (mean relation
 # error against aces.relations, when ../shared/data is there). One JSON line per setting.
 # Usage: bench/loop_parameters.sh [BUILD_DIR] [DATA_DIR] ["S values"] ["E values"] ["O values"]
+#                                 ["datasets": sim and/or aces]
 set -euo pipefail
 build_dir=${1:-build}
 data_dir=${2:-../shared/data}
 s_values=${3:-"1 2 3 4"}
 e_values=${4:-"1 2 3 4 5"}
 o_values=${5:-"0 0.45 0.5 0.55"}
+wanted=${6:-"sim aces"}
 tether="$build_dir/client/tether"
 work=$(mktemp -d)
 source "$(dirname "$0")/../scripts/lib/services.sh"
 trap 'stop_services; rm -rf "$work"' EXIT
 
-"$tether" simulate --preset office --seed 3 --lidar 2d -o "$work/sim" >/dev/null
-datasets=("sim:$work/sim/robot_0")
-if [[ -f "$data_dir/laser2d/aces.clf.bz2" ]]; then
-  datasets+=("aces:$data_dir/laser2d/aces.clf.bz2")
-else
-  echo "loop_parameters: $data_dir/laser2d/aces.clf.bz2 is absent: the ACES rows are skipped" >&2
+datasets=()
+if [[ " $wanted " == *" sim "* ]]; then
+  "$tether" simulate --preset office --seed 3 --lidar 2d -o "$work/sim" >/dev/null
+  datasets+=("sim:$work/sim/robot_0")
+fi
+if [[ " $wanted " == *" aces "* ]]; then
+  if [[ -f "$data_dir/laser2d/aces.clf.bz2" ]]; then
+    datasets+=("aces:$data_dir/laser2d/aces.clf.bz2")
+  else
+    echo "loop_parameters: $data_dir/laser2d/aces.clf.bz2 is absent: the ACES rows are skipped" >&2
+  fi
 fi
 
 run=0

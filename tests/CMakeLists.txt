@@ -52,3 +52,6 @@ target_compile_definitions(frontend_api_test PRIVATE
   TETHER_SERVER_BINARY="$<TARGET_FILE:tether_server>"
   TETHER_FRONTEND_BINARY="$<TARGET_FILE:tether_frontend>"
   TETHER_CLI_BINARY="$<TARGET_FILE:tether_cli>")
+tether_test(loop_closer_test
+  SOURCES unit/loop_closer_test.cc
+  LIBS tether_loops)

@@ -112,8 +112,8 @@ std::vector<LoopCandidate> LoopCloser::Search(
     const double distance = (estimates[c].translation - T_map_query.translation).norm();
     if (distance > config_.max_distance_m) continue;  // E
     const Pose3 T_candidate_query = estimates[c].Inverse() * T_map_query;
-    const double overlap =
-        config_.min_view_overlap > 0 ? ViewOverlap(query, c, T_candidate_query.Inverse()) : 1.0;
+    // Computed also without an O filter: it ranks the candidates for verification.
+    const double overlap = ViewOverlap(query, c, T_candidate_query.Inverse());
     if (overlap < config_.min_view_overlap) continue;  // O
     proximate.push_back({c, distance, overlap, T_candidate_query});
   }

@@ -1,0 +1,139 @@
+#include "frontend/loops/loop_closer.h"
+
+#include <gtest/gtest.h>
+
+#include "tests/test_util.h"
+
+namespace tether::loops {
+namespace {
+
+// A planar room, 12 x 8 m, with two pillars so that no direction is degenerate, as seen from
+// `T_world_base` (points in the base frame, every 5 cm along each wall).
+std::vector<Eigen::Vector3d> RoomFrom(const Pose3& T_world_base) {
+  std::vector<Eigen::Vector3d> world;
+  for (double a = -6; a <= 6; a += 0.05) {
+    world.emplace_back(a, -4, 0);
+    world.emplace_back(a, 4, 0);
+  }
+  for (double b = -4; b <= 4; b += 0.05) {
+    world.emplace_back(-6, b, 0);
+    world.emplace_back(6, b, 0);
+  }
+  for (double t = 0; t < 2 * M_PI; t += 0.05) {
+    world.emplace_back(-2 + 0.5 * std::cos(t), 1 + 0.5 * std::sin(t), 0);
+    world.emplace_back(3 + 0.3 * std::cos(t), -1.5 + 0.3 * std::sin(t), 0);
+  }
+  const Pose3 T_base_world = T_world_base.Inverse();
+  std::vector<Eigen::Vector3d> base;
+  for (const auto& p : world) base.push_back(T_base_world * p);
+  return base;
+}
+
+registration::RegistrationConfig Planar() {
+  registration::RegistrationConfig c;
+  c.planar = true;
+  c.max_correspondence_m = 0.5;
+  c.robust_kernel_m = 0.1;
+  return c;
+}
+
+// Keyframes around a 14 m loop in the room; the odometry estimate of the last one has drifted.
+struct Loop {
+  std::vector<LoopKeyframe> keyframes;
+  Pose3 true_last;
+};
+
+Loop MakeLoop(const Pose3& drift) {
+  Loop loop;
+  const std::vector<Eigen::Vector3d> path = {{0, 0, 0}, {3, 0, 0}, {4, 2, 0}, {1, 3, 0},
+                                             {-3, 2, 0}, {-4, -2, 0}, {-1, -3, 0}, {0.3, 0.1, 0}};
+  double travelled = 0;
+  for (size_t k = 0; k < path.size(); ++k) {
+    const Pose3 truth = PoseFromPlanar(path[k].x(), path[k].y(), 0.1 * static_cast<double>(k));
+    if (k > 0) travelled += (path[k] - path[k - 1]).norm();
+    LoopKeyframe kf;
+    kf.id = 100 + k;
+    kf.stamp_ns = static_cast<int64_t>(k) * 1'000'000'000;
+    // Drift grows along the path: the last keyframe is off by all of it.
+    kf.T_map_odometry = k + 1 == path.size() ? drift * truth : truth;
+    kf.path_length_m = travelled;
+    kf.points_base = RoomFrom(truth);
+    loop.keyframes.push_back(std::move(kf));
+    loop.true_last = truth;
+  }
+  return loop;
+}
+
+TEST(LoopCloser, FindsAndVerifiesTheRevisitDespiteDrift) {
+  const Pose3 drift = PoseFromPlanar(0.4, -0.3, 0.05);
+  Loop loop = MakeLoop(drift);
+  LoopClosureConfig config;
+  config.max_distance_m = 3.0;
+  LoopCloser closer(config, Planar());
+  for (auto& k : loop.keyframes) closer.AddKeyframe(k);
+  const auto candidates = closer.Search({});
+  ASSERT_FALSE(candidates.empty());
+  // The first keyframe (10 m of path back, 0.3 m away in truth) is the best view overlap.
+  const LoopCandidate* first = nullptr;
+  for (const auto& c : candidates) {
+    if (c.from_id == 100) first = &c;
+  }
+  ASSERT_NE(first, nullptr);
+  ASSERT_TRUE(first->verified) << first->reason;
+  EXPECT_EQ(first->to_id, 107u);
+  EXPECT_EQ(first->edge.kind, graph::EdgeKind::kLoop);
+  EXPECT_EQ(first->edge.id, LoopEdgeId(100, 107));
+  EXPECT_TRUE(graph::ValidateEdgeContent(first->edge).ok());
+  // The measurement is the true relative pose, not the drifted estimate's.
+  const Pose3 truth = loop.keyframes[0].T_map_odometry.Inverse() * loop.true_last;
+  EXPECT_POSE_NEAR(first->edge.T_from_to, truth, 0.02, 0.2);
+}
+
+TEST(LoopCloser, TheProximityFiltersDecideWhatIsVerified) {
+  Loop loop = MakeLoop(PoseFromPlanar(2.5, 0.0, 0.0));
+  // E below the drift: the revisit is out of reach.
+  {
+    LoopClosureConfig config;
+    config.max_distance_m = 1.0;
+    LoopCloser closer(config, Planar());
+    for (auto& k : loop.keyframes) closer.AddKeyframe(k);
+    for (const auto& c : closer.Search({})) EXPECT_NE(c.from_id, 100u);
+  }
+  // The backend's optimised poses remove the drift: then E = 1 m finds it.
+  {
+    LoopClosureConfig config;
+    config.max_distance_m = 1.0;
+    LoopCloser closer(config, Planar());
+    for (auto& k : loop.keyframes) closer.AddKeyframe(k);
+    std::unordered_map<uint64_t, Pose3> optimized;
+    optimized[107] = loop.true_last;
+    bool found = false;
+    for (const auto& c : closer.Search(optimized)) found |= c.from_id == 100 && c.verified;
+    EXPECT_TRUE(found);
+  }
+  // S = 2: odd keyframes are never candidates; separation: nothing within 10 m of path.
+  {
+    LoopClosureConfig config;
+    config.max_distance_m = 20.0;
+    config.min_view_overlap = 0.0;
+    config.sample_every = 2;
+    config.max_verified = 100;
+    LoopCloser closer(config, Planar());
+    for (auto& k : loop.keyframes) closer.AddKeyframe(k);
+    for (const auto& c : closer.Search({})) {
+      EXPECT_EQ((c.from_id - 100) % 2, 0u);
+      EXPECT_GE(loop.keyframes.back().path_length_m -
+                    loop.keyframes[c.from_id - 100].path_length_m,
+                config.min_separation_m);
+    }
+  }
+  // Disabled: nothing.
+  LoopClosureConfig off;
+  off.enabled = false;
+  LoopCloser closer(off, Planar());
+  for (auto& k : loop.keyframes) closer.AddKeyframe(k);
+  EXPECT_TRUE(closer.Search({}).empty());
+}
+
+}  // namespace
+}  // namespace tether::loops
