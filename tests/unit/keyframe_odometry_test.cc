@@ -8,6 +8,7 @@
 
 #include <Eigen/Eigenvalues>
 
+#include "common/eval/trajectory_metrics.h"
 #include "common/io/point_cloud_io.h"
 #include "common/io/trajectory_io.h"
 #include "common/sim/simulator.h"
@@ -68,6 +69,83 @@ TEST(KeyframeOdometry, TracksASimulatedOfficeRunAndBuildsAConsistentGraph) {
     EXPECT_EQ(e.to_id, e.from_id + 1);
     EXPECT_TRUE(graph::ValidateEdgeContent(e).ok()) << graph::ValidateEdgeContent(e);
   }
+}
+
+// Runs the planar odometry over a simulated run; every scan's pose, and the degenerate flags
+// with their direction in the world frame (through the true orientation).
+struct PlanarRun {
+  io::Trajectory estimate, truth, wheel;
+  size_t degenerate = 0;
+  size_t along_axis = 0;  // degenerate directions within 25 degrees of the corridor's axis
+  size_t scans = 0;
+};
+
+PlanarRun RunCorridor(const std::string& dir, bool use_wheel) {
+  sim::SimulationConfig config;
+  config.preset = "corridor";
+  config.lidar = sim::Default2dLidar();
+  config.max_scans = 300;
+  auto run = sim::Simulate(config, dir);
+  EXPECT_TRUE(run.ok()) << run.status();
+  const fs::path robot = run->robots[0].folder;
+  PlanarRun out;
+  out.truth = *io::LoadTrajectory((robot / "groundtruth.tum").string());
+  out.wheel = *io::LoadTrajectory((robot / "odometry.tum").string());
+  // The corridor's axis: the principal direction of the true path.
+  Eigen::Vector2d mean = Eigen::Vector2d::Zero();
+  for (const auto& p : out.truth) mean += p.T_world_body.translation.head<2>();
+  mean /= static_cast<double>(out.truth.size());
+  Eigen::Matrix2d scatter = Eigen::Matrix2d::Zero();
+  for (const auto& p : out.truth) {
+    const Eigen::Vector2d d = p.T_world_body.translation.head<2>() - mean;
+    scatter += d * d.transpose();
+  }
+  Eigen::SelfAdjointEigenSolver<Eigen::Matrix2d> eig(scatter);
+  const Eigen::Vector2d axis = eig.eigenvectors().col(1);
+
+  KeyframeOdometry pipeline(DefaultConfigPlanar(), config.lidar.T_base_sensor);
+  auto scans = io::ListScans((robot / "scans").string());
+  for (size_t k = 0; k < scans->size(); ++k) {
+    auto cloud = io::ReadPointCloud((*scans)[k]);
+    ScanInput input;
+    input.stamp_ns = cloud->stamp_ns;
+    for (const auto& p : cloud->points) input.points_sensor.push_back(p.cast<double>());
+    if (use_wheel) input.T_odom_base = out.wheel[k].T_world_body;
+    const ScanOutput result = pipeline.Process(input);
+    out.estimate.push_back({cloud->stamp_ns * 1e-9, result.T_map_base});
+    if (k == 0) continue;
+    ++out.scans;
+    if (!result.registration.degenerate) continue;
+    ++out.degenerate;
+    const Eigen::Vector3d d = out.truth[k].T_world_body.rotation *
+                              result.registration.degenerate_direction;
+    out.along_axis += std::abs(d.head<2>().normalized().dot(axis)) > std::cos(25 * M_PI / 180);
+  }
+  return out;
+}
+
+double PlanarAte(const io::Trajectory& estimate, const io::Trajectory& truth) {
+  auto ate = eval::ComputeAte(estimate, truth, eval::AssociateByStamp(estimate, truth, 0.01),
+                              {/*planar=*/true, /*with_scale=*/false});
+  EXPECT_TRUE(ate.ok()) << ate.status();
+  return ate.ok() ? ate->translation_m.rmse : 1e9;
+}
+
+TEST(KeyframeOdometry, ACorridorIsFlaggedDegenerateAndTheWheelsCarryItsAxis) {
+  testing::TempDir dir, other;
+  const PlanarRun with_wheels = RunCorridor(dir.path(), true);
+  // Most registrations in the corridor see no motion along it, and say so, with its direction.
+  EXPECT_GT(with_wheels.degenerate, with_wheels.scans / 2);
+  EXPECT_GT(with_wheels.along_axis, with_wheels.degenerate * 9 / 10);
+  // The wheels fill in the axis: better than either alone (measured 0.016 m against the wheel
+  // odometry's 0.038 m on this seed).
+  const double ate = PlanarAte(with_wheels.estimate, with_wheels.truth);
+  EXPECT_LT(ate, 0.5 * PlanarAte(with_wheels.wheel, with_wheels.truth));
+  // Without wheel odometry the LiDAR alone cannot hold the axis (metres of drift), and every
+  // such scan is flagged: the drift is not silent.
+  const PlanarRun lidar_only = RunCorridor(other.path(), false);
+  EXPECT_GT(PlanarAte(lidar_only.estimate, lidar_only.truth), 10 * ate);
+  EXPECT_GT(lidar_only.degenerate, lidar_only.scans / 2);
 }
 
 TEST(KeyframeOdometry, G2oInformationScalesTheRotationByTwo) {
