@@ -27,6 +27,7 @@ struct OdometryArgs {
   std::string graph;
   std::string report;
   bool use_wheel_odometry = true;
+  bool deskew = true;
   int max_scans = 0;
   double voxel_m = odometry::DefaultConfig3d().voxel_m;
   double voxel_m_2d = odometry::DefaultConfigPlanar().voxel_m;
@@ -141,6 +142,7 @@ int RunOdometry(const OdometryArgs& args) {
     input.stamp_ns = scan->stamp_ns;
     input.points_sensor.reserve(scan->points.size());
     for (const auto& p : scan->points) input.points_sensor.push_back(p.cast<double>());
+    if (args.deskew) input.time_offsets_s = std::move(scan->time_offsets_s);
     input.T_odom_base = scan->T_odom_base;
     run.Add(scan->stamp_ns * 1e-9, pipeline.Process(input));
   }
@@ -168,6 +170,8 @@ void AddOdometryCommand(CLI::App* app, Action* action) {
   cmd->add_flag("!--no-wheel-odometry", args->use_wheel_odometry,
                 "predict with constant velocity instead of the wheel odometry");
   cmd->add_option("--max-scans", args->max_scans)->check(CLI::Range(0, 10000000));
+  cmd->add_flag("!--no-deskew", args->deskew,
+                "register scans measured at capture time (--raw-scans runs) as they are");
   cmd->add_option("--voxel", args->voxel_m, "3D voxel, m")->check(CLI::Range(0.01, 10.0));
   cmd->add_option("--voxel-2d", args->voxel_m_2d, "2D voxel, m")->check(CLI::Range(0.005, 10.0));
   cmd->add_option("--max-range", args->max_range_m, "CARMEN: no-return threshold, m")

@@ -73,10 +73,14 @@ absl::Status BuildScan(const ReplayArgs& args, const ScanSource& source, const s
   } else {
     v1::PointCloud* cloud = out->mutable_points();
     cloud->set_point_count(static_cast<uint32_t>(in.points.size()));
-    const size_t bytes = in.points.size() * 3 * sizeof(float);
+    const bool timed = !in.time_offsets_s.empty();
+    cloud->set_has_time(timed);
+    const size_t stride = (timed ? 4 : 3) * sizeof(float);
+    const size_t bytes = in.points.size() * stride;
     std::string raw(bytes, '\0');
     for (size_t i = 0; i < in.points.size(); ++i) {
-      std::memcpy(&raw[i * 3 * sizeof(float)], in.points[i].data(), 3 * sizeof(float));
+      std::memcpy(&raw[i * stride], in.points[i].data(), 3 * sizeof(float));
+      if (timed) std::memcpy(&raw[i * stride + 3 * sizeof(float)], &in.time_offsets_s[i], sizeof(float));
     }
     if (args.compress) {
       std::string packed(ZSTD_compressBound(bytes), '\0');

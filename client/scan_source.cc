@@ -57,8 +57,9 @@ absl::StatusOr<std::unique_ptr<ScanSource>> ScanSource::Open(const std::string& 
   nlohmann::json meta;
   try {
     meta = nlohmann::json::parse(meta_file);
-    source->planar_ =
-        meta.value("sensor", nlohmann::json::object()).value("type", "") == "lidar_2d";
+    const nlohmann::json sensor = meta.value("sensor", nlohmann::json::object());
+    source->planar_ = sensor.value("type", "") == "lidar_2d";
+    source->capture_time_points_ = sensor.value("points", "") == "capture_time";
     const auto& e = meta.at("T_base_sensor");
     source->T_base_sensor_ =
         Pose3{Eigen::Quaterniond(e.at("qw").get<double>(), e.at("qx").get<double>(),
@@ -112,6 +113,9 @@ absl::StatusOr<SourceScan> ScanSource::Read(size_t k) const {
   if (!cloud.ok()) return cloud.status();
   out.stamp_ns = cloud->stamp_ns;
   out.points = std::move(cloud->points);
+  if (capture_time_points_ && cloud->time_offsets_s.size() == out.points.size()) {
+    out.time_offsets_s = std::move(cloud->time_offsets_s);
+  }
   if (k < wheel_.size()) out.T_odom_base = wheel_[k].T_world_body;
   return out;
 }

@@ -27,6 +27,8 @@ struct SourceScan {
   int64_t stamp_ns = 0;
   std::optional<LaserReading> laser;       // CARMEN logs
   std::vector<Eigen::Vector3f> points;     // sensor frame; for laser readings, the returns
+  // When the points are in the sensor frame at their own capture time: seconds after stamp.
+  std::vector<float> time_offsets_s;
   std::optional<Pose3> T_odom_base;
 };
 
@@ -51,6 +53,7 @@ class ScanSource {
   ScanSource() = default;
   std::string name_;
   bool planar_ = false;
+  bool capture_time_points_ = false;  // meta.json: "points": "capture_time"
   Pose3 T_base_sensor_;
   ScanSourceOptions options_;
   std::optional<io::CarmenLog> log_;

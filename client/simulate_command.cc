@@ -19,6 +19,7 @@ struct SimulateArgs {
   double speed = 1.0;
   int moving = 0;
   int beams = 0;  // 3D rings; 0: the default sensor's 16
+  bool raw_scans = false;
   std::string output;
 };
 
@@ -29,6 +30,7 @@ int RunSimulate(const SimulateArgs& args) {
   config.robots = args.robots;
   config.lidar = args.lidar == "2d" ? sim::Default2dLidar() : sim::Default3dLidar();
   if (args.beams > 0 && args.lidar == "3d") config.lidar.beams = args.beams;
+  config.lidar.motion_compensated = !args.raw_scans;
   config.max_scans = args.max_scans;
   config.threads = args.threads;
   config.speed_m_per_s = args.speed;
@@ -62,6 +64,9 @@ void AddSimulateCommand(CLI::App* app, Action* action) {
       ->check(CLI::Range(0, 1000000));
   cmd->add_option("--beams", args->beams, "3D LiDAR rings (default 16; 64 gives ~60k points)")
       ->check(CLI::Range(2, 256));
+  cmd->add_flag("--raw-scans", args->raw_scans,
+                "3D points in the sensor frame at their capture time (distorted by the motion; "
+                "each point's time is in the PLY) instead of deskewed to the scan's start");
   cmd->add_option("--threads", args->threads)->check(CLI::Range(1, 64));
   cmd->add_option("--speed", args->speed, "m/s")->check(CLI::Range(0.1, 5.0));
   cmd->add_option("--moving", args->moving, "people walking through the scene")

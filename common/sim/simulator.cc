@@ -122,7 +122,8 @@ io::PointCloud Scan(const Scenario& scenario, const LidarModel& m,
         if (range > m.max_range_m) continue;  // no return
         range += n;
         if (range < m.min_range_m) continue;
-        const Eigen::Vector3d p = T_s0_s * (range * dir_sensor);
+        const Eigen::Vector3d p =
+            m.motion_compensated ? T_s0_s * (range * dir_sensor) : range * dir_sensor;
         out.points.push_back(p.cast<float>());
         out.time_offsets_s.push_back(static_cast<float>(t - t0));
         if (!m.planar) out.rings.push_back(static_cast<uint16_t>(r));
@@ -252,7 +253,9 @@ absl::StatusOr<SimulationSummary> Simulate(const SimulationConfig& config,
          << ", \"range_sigma_m\": " << m.range_sigma_m
          << ", \"dropout_probability\": " << m.dropout_probability
          << ", \"spurious_probability\": " << m.spurious_probability
-         << ", \"rate_hz\": " << m.rate_hz << "},\n  \"T_base_sensor\": " << PoseJson(m.T_base_sensor)
+         << ", \"rate_hz\": " << m.rate_hz << ", \"points\": \""
+         << (m.motion_compensated ? "scan_start" : "capture_time")
+         << "\"},\n  \"T_base_sensor\": " << PoseJson(m.T_base_sensor)
          << ",\n  \"odometry_noise\": {\"translation_sigma_fraction\": " << n.translation_sigma_fraction
          << ", \"lateral_sigma_per_m\": " << n.lateral_sigma_per_m
          << ", \"yaw_sigma_per_rad\": " << n.yaw_sigma_per_rad

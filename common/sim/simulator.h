@@ -34,6 +34,10 @@ struct LidarModel {
   double dropout_probability = 0.02;   // a return is lost
   double spurious_probability = 0.001; // a return at a random range (dust, reflections)
   double rate_hz = 10.0;
+  // True: every point in the sensor frame at the scan's start (deskewed with the true motion,
+  // as a driver with good odometry delivers it). False: in the sensor frame at the point's own
+  // capture time, as the LiDAR measures it; the per-point time lets a consumer deskew.
+  bool motion_compensated = true;
   Pose3 T_base_sensor;
 };
 

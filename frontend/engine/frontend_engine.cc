@@ -248,6 +248,7 @@ absl::StatusOr<ScanReply> FrontendEngine::Process(Worker* w, const ScanRequest& 
   odometry::ScanInput input;
   input.stamp_ns = scan.stamp_ns;
   input.points_sensor = scan.points_sensor;
+  input.time_offsets_s = scan.time_offsets_s;
   input.T_odom_base = scan.T_odom_base;
   input.node_id = NodeIdFor(scan.trajectory, scan.scan_id);
   const bool first = record.last_scan_id < 0;

@@ -41,6 +41,7 @@ struct ScanRequest {
   int64_t stamp_ns = 0;
   bool planar = false;
   std::vector<Eigen::Vector3d> points_sensor;
+  std::vector<float> time_offsets_s;  // empty, or per point: the scan is deskewed
   std::optional<Pose3> T_odom_base;
   Pose3 T_base_sensor;
   // Loop-closure parameters for a new trajectory (the engine's defaults when unset).

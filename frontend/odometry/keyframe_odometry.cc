@@ -45,6 +45,7 @@ OdometryState KeyframeOdometry::State() const {
   state.T_map_before_last = T_map_before_last_;
   state.T_odom_last = T_odom_last_;
   state.next_is_keyframe = next_is_keyframe_;
+  state.last_stamp_ns = last_stamp_ns_;
   return state;
 }
 
@@ -63,6 +64,7 @@ void KeyframeOdometry::Restore(const OdometryState& state) {
   T_map_before_last_ = state.T_map_before_last;
   T_odom_last_ = state.T_odom_last;
   next_is_keyframe_ = state.next_is_keyframe;
+  last_stamp_ns_ = state.last_stamp_ns;
 }
 
 void KeyframeOdometry::AddKeyframe(uint64_t id, int64_t stamp_ns, const Pose3& T_map_base,
@@ -80,12 +82,37 @@ void KeyframeOdometry::AddKeyframe(uint64_t id, int64_t stamp_ns, const Pose3& T
 }
 
 ScanOutput KeyframeOdometry::Process(const ScanInput& scan) {
+  const bool planar = config_.registration.planar;
+  // Prediction: wheel odometry's increment, else the last increment again.
+  Pose3 predicted;
+  if (scan.T_odom_base && T_odom_last_) {
+    predicted = T_map_last_ * (T_odom_last_->Inverse() * *scan.T_odom_base);
+  } else {
+    predicted = T_map_last_ * (T_map_before_last_.Inverse() * T_map_last_);
+  }
+  if (planar) {
+    const Eigen::Vector3d xyt = PlanarFromPose(predicted);
+    predicted = PoseFromPlanar(xyt[0], xyt[1], xyt[2]);
+  }
+  // Deskew: the base moves by `increment` from the last scan's start to this one's; a point
+  // measured t seconds into the scan is moved back by the fraction t / dt of it (rotation by
+  // slerp, translation linearly: first order over one scan period).
+  const bool deskew = reference_ && !scan.time_offsets_s.empty() &&
+                      scan.time_offsets_s.size() == scan.points_sensor.size() &&
+                      scan.stamp_ns > last_stamp_ns_;
+  const Pose3 increment = T_map_last_.Inverse() * predicted;
+  const double dt = deskew ? (scan.stamp_ns - last_stamp_ns_) * 1e-9 : 1.0;
+
   // Points in the base frame, downsampled.
   std::vector<Eigen::Vector3d> base_points;
   base_points.reserve(scan.points_sensor.size());
-  const bool planar = config_.registration.planar;
-  for (const auto& p : scan.points_sensor) {
-    Eigen::Vector3d q = T_base_sensor_ * p;
+  for (size_t i = 0; i < scan.points_sensor.size(); ++i) {
+    Eigen::Vector3d q = T_base_sensor_ * scan.points_sensor[i];
+    if (deskew) {
+      const double f = scan.time_offsets_s[i] / dt;
+      q = Eigen::Quaterniond::Identity().slerp(f, increment.rotation) * q +
+          f * increment.translation;
+    }
     if (planar) q.z() = 0.0;  // a 2D scan lives in the base's plane
     base_points.push_back(q);
   }
@@ -101,19 +128,9 @@ ScanOutput KeyframeOdometry::Process(const ScanInput& scan) {
     out.keyframe_id = reference_id_;
     T_map_last_ = T_map_before_last_ = Pose3::Identity();
     T_odom_last_ = scan.T_odom_base;
+    last_stamp_ns_ = scan.stamp_ns;
     have_last_ = true;
     return out;
-  }
-  // Prediction: wheel odometry's increment, else the last increment again.
-  Pose3 predicted;
-  if (scan.T_odom_base && T_odom_last_) {
-    predicted = T_map_last_ * (T_odom_last_->Inverse() * *scan.T_odom_base);
-  } else {
-    predicted = T_map_last_ * (T_map_before_last_.Inverse() * T_map_last_);
-  }
-  if (planar) {
-    const Eigen::Vector3d xyt = PlanarFromPose(predicted);
-    predicted = PoseFromPlanar(xyt[0], xyt[1], xyt[2]);
   }
   const Pose3 guess = T_map_reference_.Inverse() * predicted;
   out.registration = registration::Align(*cloud, *reference_, guess, config_.registration);
@@ -186,6 +203,7 @@ ScanOutput KeyframeOdometry::Process(const ScanInput& scan) {
   T_map_before_last_ = T_map_last_;
   T_map_last_ = out.T_map_base;
   T_odom_last_ = scan.T_odom_base;
+  last_stamp_ns_ = scan.stamp_ns;
   return out;
 }
 

@@ -55,6 +55,9 @@ struct ScanInput {
   std::optional<Pose3> T_odom_base;  // wheel odometry at the scan, when the robot has it
   // The node id this scan gets if it becomes a keyframe (default: the next index).
   std::optional<uint64_t> node_id;
+  // Empty, or per point the seconds after stamp_ns at which it was measured, in the sensor
+  // frame of that moment: the scan is then deskewed to its start with the predicted motion.
+  std::vector<float> time_offsets_s;
 };
 
 struct ScanOutput {
@@ -77,6 +80,7 @@ struct OdometryState {
   Pose3 T_map_last, T_map_before_last;
   std::optional<Pose3> T_odom_last;
   bool next_is_keyframe = false;
+  int64_t last_stamp_ns = 0;
 };
 
 // The information of a registration result (right perturbation, [t; theta]) in the units of
@@ -113,6 +117,7 @@ class KeyframeOdometry {
   Pose3 T_map_last_, T_map_before_last_;
   std::optional<Pose3> T_odom_last_;
   bool next_is_keyframe_ = false;
+  int64_t last_stamp_ns_ = 0;
 };
 
 }  // namespace tether::odometry

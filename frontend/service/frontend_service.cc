@@ -20,9 +20,10 @@ absl::Status ScanError(const v1::Scan& scan, const std::string& what) {
 }
 
 absl::Status DecodePoints(const v1::Scan& scan, size_t max_points,
-                          std::vector<Eigen::Vector3d>* points) {
+                          std::vector<Eigen::Vector3d>* points, std::vector<float>* times) {
   const v1::PointCloud& cloud = scan.points();
-  const size_t stride = cloud.has_intensity() ? 4 : 3;
+  const size_t time_index = cloud.has_intensity() ? 4 : 3;
+  const size_t stride = time_index + (cloud.has_time() ? 1 : 0);
   const size_t count = cloud.point_count();
   if (count > max_points) {
     return ScanError(scan, absl::StrCat(count, " points exceed the limit of ", max_points));
@@ -56,11 +57,20 @@ absl::Status DecodePoints(const v1::Scan& scan, size_t max_points,
   }
   points->reserve(count);
   for (size_t i = 0; i < count; ++i) {
-    float xyz[3];  // little-endian on every platform this builds for
-    std::memcpy(xyz, data->data() + i * stride * sizeof(float), sizeof xyz);
-    if (std::isfinite(xyz[0]) && std::isfinite(xyz[1]) && std::isfinite(xyz[2])) {
-      points->emplace_back(xyz[0], xyz[1], xyz[2]);
+    float record[5];  // little-endian on every platform this builds for
+    std::memcpy(record, data->data() + i * stride * sizeof(float), stride * sizeof(float));
+    if (!std::isfinite(record[0]) || !std::isfinite(record[1]) || !std::isfinite(record[2])) {
+      continue;
     }
+    if (cloud.has_time()) {
+      const float t = record[time_index];
+      if (!std::isfinite(t) || t < 0.0f || t > 1.0f) {
+        return ScanError(scan, absl::StrCat("point ", i, " has time ", t,
+                                            " s; times lie in [0, 1] s after the stamp"));
+      }
+      times->push_back(t);
+    }
+    points->emplace_back(record[0], record[1], record[2]);
   }
   return absl::OkStatus();
 }
@@ -98,7 +108,9 @@ absl::StatusOr<ScanRequest> DecodeScan(const v1::Scan& scan, size_t max_points,
   switch (scan.data_case()) {
     case v1::Scan::kPoints:
       r.planar = scan.planar();
-      if (auto s = DecodePoints(scan, max_points, &r.points_sensor); !s.ok()) return s;
+      if (auto s = DecodePoints(scan, max_points, &r.points_sensor, &r.time_offsets_s); !s.ok()) {
+        return s;
+      }
       break;
     case v1::Scan::kLaser:
       r.planar = true;

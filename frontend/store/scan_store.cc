@@ -204,6 +204,7 @@ absl::StatusOr<std::optional<TrajectoryRecord>> ScanStore::LoadTrajectory(
   r.last_stamp_ns = q.Int(3);
   r.state = UnpackState(state);
   r.state.reference_id = FromSql(q.Int(4));
+  r.state.last_stamp_ns = r.last_stamp_ns;
   const std::vector<double> loop_closure = ReadDoubles(q, 6);
   if (loop_closure.size() != 9) return Corrupt("trajectory " + name + " loop-closure options");
   r.loop_closure = UnpackLoops(loop_closure);

@@ -278,6 +278,23 @@ TEST_F(FrontendService, MalformedScansGetInvalidArgumentWithTheReason) {
   EXPECT_EQ(s.error_code(), grpc::StatusCode::INVALID_ARGUMENT);
   EXPECT_THAT(s.error_message(), HasSubstr("neither points nor a laser scan"));
 
+  // Per-point times must lie within a second after the stamp.
+  v1::Scan timed = Scan(0, 0.0f);
+  {
+    const std::string xyz = timed.points().data();
+    std::string records;
+    for (size_t i = 0; i * 12 < xyz.size(); ++i) {
+      records.append(xyz, i * 12, 12);
+      const float t = i == 7 ? 5.0f : 0.05f;
+      records.append(reinterpret_cast<const char*>(&t), sizeof t);
+    }
+    timed.mutable_points()->set_data(records);
+    timed.mutable_points()->set_has_time(true);
+  }
+  s = Submit(timed, &result);
+  EXPECT_EQ(s.error_code(), grpc::StatusCode::INVALID_ARGUMENT);
+  EXPECT_THAT(s.error_message(), HasSubstr("point 7 has time 5"));
+
   v1::Scan bad_loops = Scan(0, 0.0f);
   bad_loops.mutable_loop_closure()->set_max_distance_m(-2.0);
   s = Submit(bad_loops, &result);

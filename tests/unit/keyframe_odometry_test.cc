@@ -148,6 +148,42 @@ TEST(KeyframeOdometry, ACorridorIsFlaggedDegenerateAndTheWheelsCarryItsAxis) {
   EXPECT_GT(lidar_only.degenerate, lidar_only.scans / 2);
 }
 
+// ATE of the odometry over a 3D run whose points are at their capture time.
+double RawRunAte(const fs::path& robot, const sim::SimulationConfig& config, bool deskew) {
+  auto truth = io::LoadTrajectory((robot / "groundtruth.tum").string());
+  auto wheel = io::LoadTrajectory((robot / "odometry.tum").string());
+  auto scans = io::ListScans((robot / "scans").string());
+  KeyframeOdometry pipeline(DefaultConfig3d(), config.lidar.T_base_sensor);
+  io::Trajectory estimate;
+  for (size_t k = 0; k < scans->size(); ++k) {
+    auto cloud = io::ReadPointCloud((*scans)[k]);
+    ScanInput input;
+    input.stamp_ns = cloud->stamp_ns;
+    for (const auto& p : cloud->points) input.points_sensor.push_back(p.cast<double>());
+    if (deskew) input.time_offsets_s = cloud->time_offsets_s;
+    input.T_odom_base = (*wheel)[k].T_world_body;
+    estimate.push_back({cloud->stamp_ns * 1e-9, pipeline.Process(input).T_map_base});
+  }
+  auto ate = eval::ComputeAte(estimate, *truth, eval::AssociateByStamp(estimate, *truth, 0.01), {});
+  EXPECT_TRUE(ate.ok());
+  return ate.ok() ? ate->translation_m.rmse : 1e9;
+}
+
+TEST(KeyframeOdometry, ScansMeasuredWhileMovingAreDeskewedWithThePredictedMotion) {
+  testing::TempDir dir;
+  sim::SimulationConfig config;
+  config.lidar.motion_compensated = false;  // each point in the sensor frame of its own time
+  config.max_scans = 200;
+  auto run = sim::Simulate(config, dir.path());
+  ASSERT_TRUE(run.ok()) << run.status();
+  const fs::path robot = run->robots[0].folder;
+  const double raw = RawRunAte(robot, config, false);
+  const double deskewed = RawRunAte(robot, config, true);
+  // Measured on this run: 0.126 m as measured, 0.062 m deskewed (over 400 scans of the same
+  // route 0.145 / 0.054 m, and 0.015 m when the simulator deskews with the true motion).
+  EXPECT_LT(deskewed, 0.75 * raw) << "raw " << raw << " m, deskewed " << deskewed << " m";
+}
+
 TEST(KeyframeOdometry, G2oInformationScalesTheRotationByTwo) {
   Matrix6d info = Matrix6d::Identity();
   info(0, 3) = info(3, 0) = 0.5;
