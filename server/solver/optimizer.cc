@@ -63,6 +63,14 @@ double Chi2Threshold(const Edge& e, double configured) {
   return e.planar ? 7.8147 : 12.5916;  // chi-squared 95 % quantiles, 3 and 6 degrees of freedom
 }
 
+// The final verdict at the inliers' optimum: beyond the 99.9 % quantile. The 95 % bound that
+// shapes GNC's kernel would call one true edge in twenty an outlier, while a false loop closure
+// is far beyond either.
+double OutlierChi2(const Edge& e, double configured) {
+  if (configured > 0.0) return configured;
+  return e.planar ? 16.2662 : 22.4577;  // chi-squared 99.9 % quantiles, 3 and 6 dof
+}
+
 }  // namespace
 
 absl::Status ValidateForSolve(const PoseGraph& graph) {
@@ -285,7 +293,7 @@ absl::StatusOr<OptimizeSummary> Optimize(PoseGraph* graph, const OptimizerOption
       size_t changed = 0;
       for (const Edge& e : graph->edges) {
         if (!IsRobustKind(e)) continue;
-        const bool fits = EdgeChi2(*graph, e) <= Chi2Threshold(e, options.robust_chi2_threshold);
+        const bool fits = EdgeChi2(*graph, e) <= OutlierChi2(e, options.outlier_chi2_threshold);
         if (fits == (outliers.count(e.id) > 0)) {
           if (fits) {
             outliers.erase(e.id);

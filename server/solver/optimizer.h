@@ -46,6 +46,9 @@ struct OptimizerOptions {
   // An edge whose chi2 e^T Omega e exceeds this is an outlier; 0: the 95 % quantile of the
   // chi-squared distribution with the edge's dimension (7.81 for 3, 12.59 for 6).
   double robust_chi2_threshold = 0.0;
+  // GNC's last word, at the inliers' optimum: an edge beyond this is an outlier; 0: the 99.9 %
+  // quantile (16.27 for 3 dof, 22.46 for 6).
+  double outlier_chi2_threshold = 0.0;
 };
 
 struct OptimizeSummary {
