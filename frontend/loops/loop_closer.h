@@ -18,12 +18,17 @@
 
 namespace tether::loops {
 
+// S, E and O come from bench/loop_parameters.sh over the seed's grid (S = 1..4, E = 1..5 m,
+// O = none/45/50/55 %) on a simulated 2D office run (seed 3, 158 m): ATE fell with E, from
+// 0.05-0.06 m at E = 1 m to 0.014 m at E = 5 m for S = 1 or 2; O = 45 % matched no filter
+// and did best at (1, 5 m): 0.0137 m, with 302 of 581 candidates verified. O = 50 % or more
+// cut true revisits and cost accuracy (0.047 m at E = 5 m).
 struct LoopClosureConfig {
   bool enabled = true;
   int sample_every = 1;             // S: candidate keyframes are every S-th one
-  double max_distance_m = 3.0;      // E: between the current estimates of the two keyframes
+  double max_distance_m = 5.0;      // E: between the current estimates of the two keyframes
   double min_separation_m = 10.0;   // path length between them
-  double min_view_overlap = 0.3;    // O: fraction of voxels the two clouds share (0: no filter)
+  double min_view_overlap = 0.45;   // O: fraction of voxels the two clouds share (0: no filter)
   double overlap_voxel_m = 0.5;
   int max_verified = 3;             // candidates verified per new keyframe, best O first
   // Verification: the fine registration must converge, see this much of the query keyframe

@@ -150,7 +150,7 @@ TEST(FrontendApi, AStreamedRunSurvivesABackendKilledMidRunAndEndsAccurate) {
   EXPECT_EQ(wrong_kept, 0u) << "loop closures off by more than 0.2 m or 2 deg survived";
 
   // Accuracy against the ground truth. The wheel odometry of this run has an ATE of 0.37 m, the
-  // LiDAR odometry alone 0.12 m; with loop closure the pipeline measured 0.034 m.
+  // LiDAR odometry alone 0.12 m; with loop closure the pipeline measured 0.014 m.
   const std::string eval_json = dir.path() + "/eval.json";
   ASSERT_EQ(testing::RunCommand(Cli("eval " + est + " --truth " + run +
                                     "/robot_0/groundtruth.tum --planar --json " + eval_json),
@@ -159,7 +159,7 @@ TEST(FrontendApi, AStreamedRunSurvivesABackendKilledMidRunAndEndsAccurate) {
       << output;
   const nlohmann::json ate = ReadJson(eval_json)["ate"];
   EXPECT_EQ(ate["matched"].get<int>(), 1585);
-  EXPECT_LT(ate["translation_m"]["rmse"].get<double>(), 0.08);
+  EXPECT_LT(ate["translation_m"]["rmse"].get<double>(), 0.05);
 }
 
 // Packs xyz records as the wire format wants them.
