@@ -216,10 +216,11 @@ class ScanStreamReactor final : public grpc::ServerBidiReactor<v1::Scan, v1::Sca
       return;
     }
     ++in_flight_;
-    lock.unlock();
+    // Submitted under the lock: a completion may start the next read meanwhile, and that scan
+    // must not reach the engine before this one. (Submit only queues; the completion runs
+    // later, on a worker, and takes this lock then.)
     engine_->Submit(std::move(*request),
                     [this](absl::StatusOr<ScanReply> reply) { OnProcessed(std::move(reply)); });
-    lock.lock();
     ReadMoreLocked();
   }
 
