@@ -13,7 +13,8 @@ tether_target_warnings(tether_odometry)
 
 # Durable scan, keyframe and outbox store.
 add_library(tether_scan_store STATIC store/scan_store.cc)
-target_link_libraries(tether_scan_store PUBLIC tether_odometry tether_sqlite)
+target_link_libraries(tether_scan_store PUBLIC tether_odometry tether_sqlite tether_loops
+                                        PRIVATE tether_edge_row)
 tether_target_warnings(tether_scan_store)
 
 # Frontend engine: workers per trajectory, delivery to the backend with retries. No gRPC.

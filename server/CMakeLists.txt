@@ -19,9 +19,14 @@ add_library(tether_solver STATIC
 target_link_libraries(tether_solver PUBLIC tether_graph PRIVATE Ceres::ceres)
 tether_target_warnings(tether_solver)
 
+# Edges as SQLite rows, for the backend's and the frontend's stores.
+add_library(tether_edge_row STATIC store/edge_row.cc)
+target_link_libraries(tether_edge_row PUBLIC tether_graph tether_sqlite PRIVATE absl::strings)
+tether_target_warnings(tether_edge_row)
+
 # Durable store: SQLite, WAL journal.
 add_library(tether_store STATIC store/sqlite_store.cc)
-target_link_libraries(tether_store PUBLIC tether_graph tether_sqlite)
+target_link_libraries(tether_store PUBLIC tether_graph tether_sqlite PRIVATE tether_edge_row)
 tether_target_warnings(tether_store)
 
 # Domain layer: maps in memory, written through to the store, one solver thread per map.

@@ -4,6 +4,7 @@
 #include <map>
 
 #include "absl/strings/str_cat.h"
+#include "server/store/edge_row.h"
 
 namespace tether::frontend {
 namespace {
@@ -296,10 +297,8 @@ absl::Status ScanStore::Commit(const ScanCommit& c) {
                   "VALUES(?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, 0)");
       if (!q.ok()) return db_->PrepareError();
       for (const graph::Edge* e : edges) {
-        q.Bind(1, s.map).Bind(2, ToSql(e->id)).Bind(3, ToSql(e->from_id));
-        q.Bind(4, ToSql(e->to_id)).Bind(5, int64_t{static_cast<int>(e->kind)});
-        q.Bind(6, int64_t{e->planar}).BindPose(7, e->T_from_to);
-        q.BindBlob(14, e->information.data(), e->information.size() * sizeof(double));
+        q.Bind(1, s.map);
+        store::BindEdgeRow(q, 2, *e);
         if (auto st = q.Run(); !st.ok()) return st;
       }
     }
@@ -353,20 +352,9 @@ absl::StatusOr<std::vector<Pending>> ScanStore::PendingDeliveries(size_t limit) 
     if (!q.ok()) return db_->PrepareError();
     q.Bind(1, static_cast<int64_t>(limit));
     while (q.Step()) {
-      graph::Edge e;
-      e.id = FromSql(q.Int(1));
-      e.from_id = FromSql(q.Int(2));
-      e.to_id = FromSql(q.Int(3));
-      e.kind = static_cast<graph::EdgeKind>(q.Int(4));
-      e.planar = q.Int(5) != 0;
-      e.T_from_to = q.PoseAt(6);
-      const int dim = e.planar ? 3 : 6;
-      if (q.BlobBytes(13) != static_cast<size_t>(dim * dim) * sizeof(double)) {
-        return Corrupt("edge information");
-      }
-      e.information.resize(dim, dim);
-      std::memcpy(e.information.data(), q.Blob(13), dim * dim * sizeof(double));
-      by_map[q.Text(0)].edges.push_back(std::move(e));
+      auto e = store::ReadEdgeRow(q, 1);
+      if (!e.ok()) return absl::DataLossError(absl::StrCat("frontend store: ", e.status().message()));
+      by_map[q.Text(0)].edges.push_back(std::move(*e));
     }
   }
   std::vector<Pending> out;

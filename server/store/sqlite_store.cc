@@ -3,6 +3,7 @@
 #include <cstring>
 
 #include "absl/strings/str_cat.h"
+#include "server/store/edge_row.h"
 
 namespace tether::store {
 namespace {
@@ -116,21 +117,11 @@ absl::StatusOr<std::vector<MapRecord>> SqliteStore::LoadAll() {
     if (!q.ok()) return db_->PrepareError();
     while (q.Step()) {
       MapRecord& m = maps[index.at(q.Text(0))];
-      graph::Edge e;
-      e.id = FromSql(q.Int(1));
-      e.from_id = FromSql(q.Int(2));
-      e.to_id = FromSql(q.Int(3));
-      e.kind = static_cast<graph::EdgeKind>(q.Int(4));
-      e.planar = q.Int(5) != 0;
-      e.T_from_to = q.PoseAt(6);
-      const int dim = e.planar ? 3 : 6;
-      if (q.BlobBytes(13) != static_cast<size_t>(dim * dim) * sizeof(double)) {
-        return absl::DataLossError(absl::StrCat("map ", m.name, " edge ", e.id,
-                                                ": stored information has the wrong size"));
+      auto e = ReadEdgeRow(q, 1);
+      if (!e.ok()) {
+        return absl::DataLossError(absl::StrCat("map ", m.name, ": ", e.status().message()));
       }
-      e.information.resize(dim, dim);
-      std::memcpy(e.information.data(), q.Blob(13), dim * dim * sizeof(double));
-      m.graph.edges.push_back(std::move(e));
+      m.graph.edges.push_back(std::move(*e));
     }
   }
   {
@@ -205,11 +196,8 @@ absl::Status SqliteStore::Apply(const std::string& map, const MapWrite& write) {
                   "qz, qw, information) VALUES(?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?)");
       if (!q.ok()) return db_->PrepareError();
       for (const graph::Edge& e : write.new_edges) {
-        q.Bind(1, map).Bind(2, ToSql(e.id)).Bind(3, ToSql(e.from_id)).Bind(4, ToSql(e.to_id));
-        q.Bind(5, int64_t{static_cast<int>(e.kind)}).Bind(6, int64_t{e.planar});
-        q.BindPose(7, e.T_from_to);
-        q.BindBlob(14, e.information.data(),
-                   static_cast<int>(e.information.size() * sizeof(double)));
+        q.Bind(1, map);
+        BindEdgeRow(q, 2, e);
         if (auto s = q.Run(); !s.ok()) return s;
       }
     }
