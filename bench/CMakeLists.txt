@@ -32,3 +32,9 @@ add_executable(loops_bench loops.cc)
 set_target_properties(loops_bench PROPERTIES OUTPUT_NAME loops)
 target_link_libraries(loops_bench PRIVATE tether_solver nlohmann_json::nlohmann_json)
 tether_target_warnings(loops_bench)
+
+add_executable(loop_recall_bench loop_recall.cc)
+set_target_properties(loop_recall_bench PROPERTIES OUTPUT_NAME loop_recall)
+target_link_libraries(loop_recall_bench PRIVATE tether_graph tether_io tether_loops
+                                        nlohmann_json::nlohmann_json)
+tether_target_warnings(loop_recall_bench)

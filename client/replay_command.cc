@@ -320,6 +320,8 @@ int RunReplay(const ReplayArgs& args) {
         {"loops_verified", loops_verified},
         {"loops_rejected_by_backend", flushed.rejected_edge_ids_size()},
         {"loop_refusals", loop_refusals},
+        {"rejected_edge_ids", std::vector<uint64_t>(flushed.rejected_edge_ids().begin(),
+                                                    flushed.rejected_edge_ids().end())},
         {"stream_seconds", stream_s},
         {"scans_per_second", results / std::max(stream_s, 1e-9)},
         {"registration_ms_mean", 1e3 * registration_s / std::max<size_t>(1, results - 1)},
