@@ -55,3 +55,6 @@ target_compile_definitions(frontend_api_test PRIVATE
 tether_test(loop_closer_test
   SOURCES unit/loop_closer_test.cc
   LIBS tether_loops)
+tether_test(frontend_decode_test
+  SOURCES service/frontend_decode_test.cc
+  LIBS tether_frontend_service PkgConfig::ZSTD)
