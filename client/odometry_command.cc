@@ -147,7 +147,7 @@ int RunOdometry(const OdometryArgs& args) {
     run.Add(scan->stamp_ns * 1e-9, pipeline.Process(input));
   }
   io::Trajectory truth;
-  if (!IsCarmenLog(args.run) && std::filesystem::exists(args.run + "/groundtruth.tum")) {
+  if (!io::IsCarmenLogPath(args.run) && std::filesystem::exists(args.run + "/groundtruth.tum")) {
     auto loaded = io::LoadTrajectory(args.run + "/groundtruth.tum");
     if (!loaded.ok()) return Fail(std::string(loaded.status().message()));
     truth = std::move(*loaded);

@@ -21,7 +21,6 @@
 #include <nlohmann/json.hpp>
 
 #include "absl/strings/str_format.h"
-#include "absl/strings/str_cat.h"
 #include "client/commands.h"
 #include "client/pose_graph_client.h"
 #include "client/scan_source.h"
@@ -140,6 +139,24 @@ class Progress {
   size_t last_tenth_ = static_cast<size_t>(-1);
 };
 
+// A stub for the frontend at `target`, or null when it does not answer within 5 s.
+std::unique_ptr<v1::Frontend::Stub> ConnectFrontend(const std::string& target) {
+  auto channel = client::PoseGraphClient::MakeChannel(target);
+  if (!channel->WaitForConnected(std::chrono::system_clock::now() + std::chrono::seconds(5))) {
+    return nullptr;
+  }
+  return v1::Frontend::NewStub(channel);
+}
+
+// A pose from the frontend as a node for graph::WriteTum (exact nanosecond stamps).
+graph::Node TumNode(int64_t stamp_ns, const v1::Pose& pose) {
+  graph::Node n;
+  n.stamp_ns = stamp_ns;
+  auto T = wire::FromProto(pose, "pose");
+  if (T.ok()) n.T_map_node = *T;
+  return n;
+}
+
 int RunReplay(const ReplayArgs& args) {
   ScanSourceOptions source_options;
   source_options.use_wheel_odometry = args.use_wheel_odometry;
@@ -151,11 +168,8 @@ int RunReplay(const ReplayArgs& args) {
   size_t total = source.size();
   if (args.max_scans > 0) total = std::min<size_t>(total, static_cast<size_t>(args.max_scans));
 
-  auto channel = client::PoseGraphClient::MakeChannel(args.frontend);
-  if (!channel->WaitForConnected(std::chrono::system_clock::now() + std::chrono::seconds(5))) {
-    return Fail("cannot connect to the frontend at " + args.frontend);
-  }
-  auto stub = v1::Frontend::NewStub(channel);
+  auto stub = ConnectFrontend(args.frontend);
+  if (!stub) return Fail("cannot connect to the frontend at " + args.frontend);
 
   const auto start = std::chrono::steady_clock::now();
   auto elapsed = [&] {
@@ -206,16 +220,11 @@ int RunReplay(const ReplayArgs& args) {
   size_t loop_candidates = 0, loops_verified = 0;
   std::map<std::string, size_t> loop_refusals;  // by reason, numbers stripped
   double registration_s = 0.0;
-  std::string odometry_tum = "# stamp x y z qx qy qz qw (T_map_base, the frontend's odometry)\n";
-  auto append_tum = [](std::string* text, int64_t ns, const v1::Pose& T) {
-    // The source's own stamps: integer nanoseconds printed as seconds, exact to the ns.
-    absl::StrAppendFormat(text, "%d.%09d %.9g %.9g %.9g %.9g %.9g %.9g %.9g\n", ns / 1000000000,
-                          ns % 1000000000, T.x(), T.y(), T.z(), T.qx(), T.qy(), T.qz(), T.qw());
-  };
+  std::vector<graph::Node> odometry_poses;  // the frontend's odometry estimate of each scan
   while (stream->Read(&result)) {
     ++results;
     if (result.scan_id() < total) {
-      append_tum(&odometry_tum, stamps[result.scan_id()].load(), result.t_map_base());
+      odometry_poses.push_back(TumNode(stamps[result.scan_id()].load(), result.t_map_base()));
     }
     keyframes += result.new_keyframe() ? 1 : 0;
     for (const v1::LoopClosure& l : result.loop_closures()) {
@@ -268,12 +277,18 @@ int RunReplay(const ReplayArgs& args) {
     const grpc::Status s = stub->GetScanPoses(&poses_context, poses_request, &poses);
     if (!s.ok()) return Fail("frontend poses: " + s.error_message());
   }
-  std::string tum = "# stamp x y z qx qy qz qw (T_map_base, optimised keyframes)\n";
+  // The source's own stamps, exact to the nanosecond.
+  std::vector<graph::Node> scan_poses;
   size_t optimized = 0;
   for (const v1::ScanPose& p : poses.poses()) {
-    append_tum(&tum, p.stamp_ns(), p.t_map_base());
+    scan_poses.push_back(TumNode(p.stamp_ns(), p.t_map_base()));
     optimized += p.optimized() ? 1 : 0;
   }
+  const std::string tum = "# stamp x y z qx qy qz qw (T_map_base, optimised keyframes)\n" +
+                          graph::WriteTum(scan_poses);
+  const std::string odometry_tum =
+      "# stamp x y z qx qy qz qw (T_map_base, the frontend's odometry)\n" +
+      graph::WriteTum(odometry_poses);
   if (!args.out.empty()) {
     if (auto s = graph::WriteTextFile(args.out, tum); !s.ok()) return Fail(std::string(s.message()));
   }
@@ -349,11 +364,8 @@ struct LoopsArgs {
 };
 
 int RunLoops(const LoopsArgs& args) {
-  auto channel = client::PoseGraphClient::MakeChannel(args.frontend);
-  if (!channel->WaitForConnected(std::chrono::system_clock::now() + std::chrono::seconds(5))) {
-    return Fail("cannot connect to the frontend at " + args.frontend);
-  }
-  auto stub = v1::Frontend::NewStub(channel);
+  auto stub = ConnectFrontend(args.frontend);
+  if (!stub) return Fail("cannot connect to the frontend at " + args.frontend);
   grpc::ClientContext context;
   context.set_deadline(std::chrono::system_clock::now() + std::chrono::seconds(60));
   v1::GetLoopClosuresRequest request;

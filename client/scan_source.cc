@@ -14,24 +14,13 @@ namespace {
 
 namespace fs = std::filesystem;
 
-bool EndsWith(const std::string& s, const std::string& suffix) {
-  return s.size() >= suffix.size() && s.compare(s.size() - suffix.size(), suffix.size(), suffix) == 0;
-}
-
 }  // namespace
-
-bool IsCarmenLog(const std::string& path) {
-  for (const char* suffix : {".clf", ".clf.bz2", ".log", ".log.bz2"}) {
-    if (EndsWith(path, suffix)) return true;
-  }
-  return false;
-}
 
 absl::StatusOr<std::unique_ptr<ScanSource>> ScanSource::Open(const std::string& path,
                                                              const ScanSourceOptions& options) {
   std::unique_ptr<ScanSource> source(new ScanSource());
   source->options_ = options;
-  if (IsCarmenLog(path)) {
+  if (io::IsCarmenLogPath(path)) {
     auto text = io::ReadFileMaybeCompressed(path);
     if (!text.ok()) return text.status();
     auto log = io::ReadCarmen(*text, path);

@@ -61,6 +61,4 @@ class ScanSource {
   io::Trajectory wheel_;
 };
 
-bool IsCarmenLog(const std::string& path);
-
 }  // namespace tether::cli

@@ -298,17 +298,22 @@ absl::StatusOr<Pose3> ReadTransformFile(const std::string& path) {
   return Pose3{Eigen::Quaterniond(R).normalized(), Eigen::Vector3d(values[3], values[7], values[11])};
 }
 
+bool IsCarmenLogPath(const std::string& path) {
+  for (const std::string suffix : {".clf", ".clf.bz2", ".log", ".log.bz2"}) {
+    if (path.size() >= suffix.size() &&
+        path.compare(path.size() - suffix.size(), suffix.size(), suffix) == 0) {
+      return true;
+    }
+  }
+  return false;
+}
+
 absl::StatusOr<Trajectory> LoadTrajectory(const std::string& path, TrajectoryFormat format,
                                           const std::string& kitti_times_path) {
   auto text = ReadFileMaybeCompressed(path);
   if (!text.ok()) return text.status();
-  const auto ends_with = [&](const char* suffix) {
-    const std::string s(suffix);
-    return path.size() >= s.size() && path.compare(path.size() - s.size(), s.size(), s) == 0;
-  };
   if (format == TrajectoryFormat::kAuto) {
-    if (ends_with(".clf") || ends_with(".clf.bz2") || ends_with(".log") ||
-        ends_with(".log.bz2")) {
+    if (IsCarmenLogPath(path)) {
       format = TrajectoryFormat::kCarmen;
     } else {
       // Count the fields of the first data line.

@@ -60,6 +60,9 @@ absl::StatusOr<std::string> ReadFileMaybeCompressed(const std::string& path);
 
 enum class TrajectoryFormat { kAuto, kTum, kKitti, kCarmen };
 
+// True for the names CARMEN logs go by: .clf, .log, each optionally .bz2-compressed.
+bool IsCarmenLogPath(const std::string& path);
+
 // Loads a trajectory file: TUM, KITTI (with an optional times file), or the robot odometry
 // at each laser scan of a CARMEN log. kAuto picks CARMEN for .clf/.clf.bz2, else TUM for
 // 8 columns and KITTI for 12.

@@ -265,7 +265,8 @@ absl::StatusOr<ScanReply> FrontendEngine::Process(Worker* w, const ScanRequest& 
   s.T_map_base = out.T_map_base;
   s.new_keyframe = out.new_keyframe;
   s.quality = QualityOf(out, !first);
-  commit.state_after = t->odometry->State();
+  // The keyframe cloud is needed only when this scan started a keyframe.
+  commit.state_after = t->odometry->State(/*with_points=*/out.new_keyframe);
   if (out.new_keyframe) {
     KeyframeRecord k;
     k.node.id = out.keyframe_id;
@@ -286,7 +287,7 @@ absl::StatusOr<ScanReply> FrontendEngine::Process(Worker* w, const ScanRequest& 
   std::vector<loops::LoopCandidate> candidates;
   if (commit.keyframe) {
     AddLoopKeyframe(t, commit.keyframe->node, commit.keyframe->points_base);
-    candidates = t->loops->Search(OptimizedPoses(scan.map));
+    candidates = t->loops->Search(*OptimizedPoses(scan.map));
     for (const loops::LoopCandidate& c : candidates) {
       if (c.verified) commit.loop_edges.push_back(c.edge);
       LoopRecord l;
@@ -418,8 +419,10 @@ absl::Status FrontendEngine::RefreshOptimizedPoses(const std::string& map) {
   if (!optimized.ok()) return optimized.status();
   auto poses = sink_->Poses(map, "");
   if (!poses.ok()) return poses.status();
+  auto shared = std::make_shared<const std::unordered_map<uint64_t, Pose3>>(
+      std::move(poses->optimized));
   std::lock_guard<std::mutex> lock(optimized_mutex_);
-  optimized_[map] = std::move(poses->optimized);
+  optimized_[map] = std::move(shared);
   rejected_[map] = std::set<uint64_t>(optimized->rejected_edge_ids.begin(),
                                       optimized->rejected_edge_ids.end());
   return absl::OkStatus();
@@ -436,10 +439,12 @@ absl::StatusOr<FrontendEngine::LoopClosures> FrontendEngine::GetLoopClosures(
   return out;
 }
 
-std::unordered_map<uint64_t, Pose3> FrontendEngine::OptimizedPoses(const std::string& map) {
+std::shared_ptr<const std::unordered_map<uint64_t, Pose3>> FrontendEngine::OptimizedPoses(
+    const std::string& map) {
+  static const auto kNone = std::make_shared<const std::unordered_map<uint64_t, Pose3>>();
   std::lock_guard<std::mutex> lock(optimized_mutex_);
   auto it = optimized_.find(map);
-  return it == optimized_.end() ? std::unordered_map<uint64_t, Pose3>() : it->second;
+  return it != optimized_.end() ? it->second : kNone;
 }
 
 absl::StatusOr<FlushResult> FrontendEngine::Flush(const std::string& map, double timeout_s,

@@ -127,7 +127,8 @@ class FrontendEngine {
   // After loop edges reach the backend: relax the map there (robustly) and keep its poses for
   // the next proximity searches.
   absl::Status RefreshOptimizedPoses(const std::string& map);
-  std::unordered_map<uint64_t, Pose3> OptimizedPoses(const std::string& map);
+  // Shared, not copied: a keyframe's search reads the map's latest poses without a copy.
+  std::shared_ptr<const std::unordered_map<uint64_t, Pose3>> OptimizedPoses(const std::string& map);
 
   EngineOptions options_;
   std::unique_ptr<ScanStore> store_;
@@ -143,7 +144,8 @@ class FrontendEngine {
   absl::Status last_delivery_error_;
   std::map<std::string, absl::Status> permanent_errors_;  // by map
   std::mutex optimized_mutex_;
-  std::map<std::string, std::unordered_map<uint64_t, Pose3>> optimized_;  // by map
+  std::map<std::string, std::shared_ptr<const std::unordered_map<uint64_t, Pose3>>>
+      optimized_;  // by map
   std::map<std::string, std::set<uint64_t>> rejected_;  // by map: from the last relaxation
   std::thread delivery_thread_;
 };

@@ -36,11 +36,11 @@ KeyframeOdometry::KeyframeOdometry(const KeyframeConfig& config, const Pose3& T_
 
 KeyframeOdometry::~KeyframeOdometry() = default;
 
-OdometryState KeyframeOdometry::State() const {
+OdometryState KeyframeOdometry::State(bool with_points) const {
   OdometryState state;
   state.reference_id = reference_id_;
   state.T_map_reference = T_map_reference_;
-  if (reference_) state.reference_points = reference_->points();
+  if (reference_ && with_points) state.reference_points = reference_->points();
   state.T_map_last = T_map_last_;
   state.T_map_before_last = T_map_before_last_;
   state.T_odom_last = T_odom_last_;

@@ -95,8 +95,9 @@ class KeyframeOdometry {
 
   ScanOutput Process(const ScanInput& scan);
 
-  // The state after the last scan (empty reference_points before the first).
-  OdometryState State() const;
+  // The state after the last scan (empty reference_points before the first; also empty
+  // without `with_points`, which spares copying the keyframe cloud after every scan).
+  OdometryState State(bool with_points = true) const;
   // Continues from a saved state; the keyframe graph starts empty.
   void Restore(const OdometryState& state);
 
