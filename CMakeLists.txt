@@ -34,6 +34,13 @@ find_package(BZip2 REQUIRED)
 find_package(PNG REQUIRED)
 find_package(PkgConfig REQUIRED)
 pkg_check_modules(ZSTD REQUIRED IMPORTED_TARGET GLOBAL libzstd)
+# Debian's libopenvdb-dev installs its find module (and TBB's, Blosc's) under the library dir.
+find_path(OPENVDB_FIND_MODULE_DIR FindOpenVDB.cmake
+          PATHS /usr/lib/${CMAKE_LIBRARY_ARCHITECTURE}/cmake/OpenVDB /usr/lib/cmake/OpenVDB
+          REQUIRED NO_DEFAULT_PATH)
+list(APPEND CMAKE_MODULE_PATH ${OPENVDB_FIND_MODULE_DIR})
+find_package(OpenVDB REQUIRED)
+find_package(octomap REQUIRED)
 
 add_subdirectory(proto)
 add_subdirectory(common)

@@ -5,13 +5,13 @@ tether_target_warnings(tether_common)
 
 
 # Dataset readers: TUM, KITTI, CARMEN (.clf/.clf.bz2), Freiburg relations.
-add_library(tether_io STATIC io/trajectory_io.cc io/ply_io.cc io/point_cloud_io.cc)
+add_library(tether_io STATIC io/trajectory_io.cc io/ply_io.cc io/mesh_io.cc io/point_cloud_io.cc)
 target_link_libraries(tether_io PUBLIC tether_common absl::status absl::statusor absl::strings
                                 PRIVATE BZip2::BZip2)
 tether_target_warnings(tether_io)
 
 # SLAM metrics (ATE, KITTI RPE, Freiburg relations) and top-view plots.
-add_library(tether_eval STATIC eval/trajectory_metrics.cc eval/plot_png.cc)
+add_library(tether_eval STATIC eval/trajectory_metrics.cc eval/mesh_metrics.cc eval/plot_png.cc)
 target_link_libraries(tether_eval PUBLIC tether_io PRIVATE PNG::PNG)
 tether_target_warnings(tether_eval)
 
@@ -25,3 +25,9 @@ add_library(tether_sqlite STATIC store/sqlite_db.cc)
 target_link_libraries(tether_sqlite PUBLIC tether_common absl::status absl::statusor
                                     PRIVATE absl::strings SQLite::SQLite3)
 tether_target_warnings(tether_sqlite)
+
+# Maps from optimised poses and scans: TSDF meshes on OpenVDB (marching cubes), occupancy.
+# OpenVDB's headers stay in tsdf_volume.cc.
+add_library(tether_mapping STATIC mapping/marching_cubes.cc mapping/tsdf_volume.cc)
+target_link_libraries(tether_mapping PUBLIC tether_io PRIVATE OpenVDB::openvdb)
+tether_target_warnings(tether_mapping)

@@ -58,3 +58,6 @@ tether_test(loop_closer_test
 tether_test(frontend_decode_test
   SOURCES service/frontend_decode_test.cc
   LIBS tether_frontend_service PkgConfig::ZSTD)
+tether_test(mapping_test
+  SOURCES unit/mapping_test.cc
+  LIBS tether_mapping tether_eval tether_sim)

@@ -76,6 +76,7 @@ Statistics Summarize(std::vector<double> values) {
   std::sort(values.begin(), values.end());
   const size_t mid = values.size() / 2;
   s.median = values.size() % 2 ? values[mid] : 0.5 * (values[mid - 1] + values[mid]);
+  s.p90 = values[std::min(values.size() - 1, (values.size() * 9 + 9) / 10 - 1)];
   return s;
 }
 

@@ -17,6 +17,7 @@ namespace tether::eval {
 
 struct Statistics {
   double rmse = 0.0, mean = 0.0, median = 0.0, std_dev = 0.0, max = 0.0;
+  double p90 = 0.0;  // 90th percentile (nearest rank)
   size_t count = 0;
 };
 Statistics Summarize(std::vector<double> values);

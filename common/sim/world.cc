@@ -171,15 +171,14 @@ bool World::IsFree(const Eigen::Vector2d& xy, double radius) const {
   return true;
 }
 
-absl::Status World::WriteMeshPly(const std::string& path) const {
-  std::vector<Eigen::Vector3f> vertices;
-  std::vector<std::array<int, 3>> faces;
+io::TriangleMesh World::Mesh() const {
+  io::TriangleMesh mesh;
   const auto quad = [&](const Eigen::Vector3d& a, const Eigen::Vector3d& b, const Eigen::Vector3d& c,
                         const Eigen::Vector3d& d) {
-    const int base = static_cast<int>(vertices.size());
-    for (const auto* p : {&a, &b, &c, &d}) vertices.push_back(p->cast<float>());
-    faces.push_back({base, base + 1, base + 2});
-    faces.push_back({base, base + 2, base + 3});
+    const int base = static_cast<int>(mesh.vertices.size());
+    for (const auto* p : {&a, &b, &c, &d}) mesh.vertices.push_back(p->cast<float>());
+    mesh.faces.push_back({base, base + 1, base + 2});
+    mesh.faces.push_back({base, base + 2, base + 3});
   };
   for (const Box& b : boxes_) {
     const Eigen::Vector3d& l = b.min;
@@ -206,22 +205,33 @@ absl::Status World::WriteMeshPly(const std::string& path) const {
        {lo.x(), hi.y(), floor_z_});
   quad({lo.x(), lo.y(), ceiling_z_}, {lo.x(), hi.y(), ceiling_z_}, {hi.x(), hi.y(), ceiling_z_},
        {hi.x(), lo.y(), ceiling_z_});
+  return mesh;
+}
 
-  FILE* f = std::fopen(path.c_str(), "wb");
-  if (!f) return absl::PermissionDeniedError(absl::StrCat(path, ": cannot open for writing"));
-  std::fprintf(f,
-               "ply\nformat binary_little_endian 1.0\ncomment tether simulated world, metres\n"
-               "element vertex %zu\nproperty float x\nproperty float y\nproperty float z\n"
-               "element face %zu\nproperty list uchar int vertex_indices\nend_header\n",
-               vertices.size(), faces.size());
-  for (const auto& v : vertices) std::fwrite(v.data(), sizeof(float), 3, f);
-  for (const auto& face : faces) {
-    const unsigned char n = 3;
-    std::fwrite(&n, 1, 1, f);
-    std::fwrite(face.data(), sizeof(int), 3, f);
+absl::Status World::WriteMeshPly(const std::string& path) const {
+  return io::WriteMeshPly(path, Mesh(), "tether simulated world, metres");
+}
+
+double World::SurfaceDistance(const Eigen::Vector3d& p) const {
+  // Floor and ceiling are planes over the floor plan; outside it, the distance to its edge.
+  const Eigen::Vector2d xy = p.head<2>();
+  const double outside_xy =
+      (xy - xy.cwiseMax(min_xy_).cwiseMin(max_xy_)).norm();
+  double best = std::hypot(outside_xy, p.z() - floor_z_);
+  best = std::min(best, std::hypot(outside_xy, p.z() - ceiling_z_));
+  for (const Box& b : boxes_) {
+    const Eigen::Vector3d centre = 0.5 * (b.min + b.max), half = 0.5 * (b.max - b.min);
+    const Eigen::Vector3d q = (p - centre).cwiseAbs() - half;
+    // Outside: Euclidean distance to the box; inside: distance to the nearest face.
+    const double d = q.maxCoeff() > 0 ? q.cwiseMax(0.0).norm() : -q.maxCoeff();
+    best = std::min(best, d);
   }
-  if (std::fclose(f) != 0) return absl::DataLossError(absl::StrCat(path, ": write failed"));
-  return absl::OkStatus();
+  for (const Cylinder& c : cylinders_) {
+    const double radial = std::abs((xy - c.center).norm() - c.radius);
+    const double vertical = std::max({c.z_min - p.z(), p.z() - c.z_max, 0.0});
+    best = std::min(best, std::hypot(radial, vertical));  // the side surface (no caps)
+  }
+  return best;
 }
 
 }  // namespace tether::sim

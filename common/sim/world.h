@@ -10,6 +10,7 @@
 #include <Eigen/Core>
 
 #include "absl/status/status.h"
+#include "common/io/mesh_io.h"
 
 namespace tether::sim {
 
@@ -47,8 +48,14 @@ class World {
   Eigen::Vector2d min_xy() const { return min_xy_; }
   Eigen::Vector2d max_xy() const { return max_xy_; }
 
-  // Triangle mesh of every surface (boxes, 24-sided cylinders, floor and ceiling) as binary PLY.
+  // Triangle mesh of every surface (boxes, 24-sided cylinders, floor and ceiling), and the same
+  // written as binary PLY.
+  io::TriangleMesh Mesh() const;
   absl::Status WriteMeshPly(const std::string& path) const;
+
+  // Exact distance from p to the nearest surface (box faces, cylinder sides, floor and ceiling
+  // over the floor plan); the reference for reconstruction accuracy.
+  double SurfaceDistance(const Eigen::Vector3d& p) const;
 
  private:
   void BuildGrid();

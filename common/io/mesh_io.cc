@@ -1,0 +1,128 @@
+#include "common/io/mesh_io.h"
+
+#include <cstdio>
+#include <cstring>
+#include <fstream>
+#include <sstream>
+
+#include "absl/strings/str_cat.h"
+
+namespace tether::io {
+
+absl::Status WriteMeshPly(const std::string& path, const TriangleMesh& mesh,
+                          const std::string& comment) {
+  std::string out = absl::StrCat("ply\nformat binary_little_endian 1.0\n",
+                                 comment.empty() ? "" : absl::StrCat("comment ", comment, "\n"),
+                                 "element vertex ", mesh.vertices.size(),
+                                 "\nproperty float x\nproperty float y\nproperty float z\n"
+                                 "element face ",
+                                 mesh.faces.size(),
+                                 "\nproperty list uchar int vertex_indices\nend_header\n");
+  const size_t header = out.size();
+  out.resize(header + 12 * mesh.vertices.size() + 13 * mesh.faces.size());
+  char* p = out.data() + header;
+  for (const Eigen::Vector3f& v : mesh.vertices) {
+    std::memcpy(p, v.data(), 12);
+    p += 12;
+  }
+  for (const auto& face : mesh.faces) {
+    *p++ = 3;
+    std::memcpy(p, face.data(), 12);
+    p += 12;
+  }
+  std::ofstream f(path, std::ios::binary | std::ios::trunc);
+  if (!f) return absl::PermissionDeniedError(absl::StrCat(path, ": cannot open for writing"));
+  f.write(out.data(), static_cast<std::streamsize>(out.size()));
+  f.close();
+  if (!f) return absl::DataLossError(absl::StrCat(path, ": write failed"));
+  return absl::OkStatus();
+}
+
+absl::StatusOr<TriangleMesh> ReadMeshPly(const std::string& path) {
+  std::ifstream f(path, std::ios::binary);
+  if (!f) return absl::NotFoundError(absl::StrCat(path, ": cannot open"));
+  std::stringstream buffer;
+  buffer << f.rdbuf();
+  const std::string data = buffer.str();
+  const auto fail = [&](const std::string& why) {
+    return absl::InvalidArgumentError(absl::StrCat(path, ": ", why));
+  };
+  const size_t end = data.find("end_header\n");
+  if (data.compare(0, 4, "ply\n") != 0 || end == std::string::npos) return fail("not a PLY file");
+  std::istringstream header(data.substr(0, end));
+  std::string line, element;
+  bool binary = false;
+  size_t vertex_count = 0, face_count = 0, vertex_properties = 0;
+  while (std::getline(header, line)) {
+    std::istringstream words(line);
+    std::string w;
+    words >> w;
+    if (w == "format") {
+      std::string kind;
+      words >> kind;
+      if (kind == "binary_little_endian") binary = true;
+      else if (kind != "ascii") return fail(absl::StrCat("format ", kind, " is not supported"));
+    } else if (w == "element") {
+      size_t n = 0;
+      words >> element >> n;
+      if (element == "vertex") vertex_count = n;
+      else if (element == "face") face_count = n;
+      else if (n > 0) return fail(absl::StrCat("element ", element, " is not supported"));
+    } else if (w == "property" && element == "vertex") {
+      std::string type, name;
+      words >> type >> name;
+      if (type != "float" || vertex_properties >= 3 || name != std::string(1, "xyz"[vertex_properties])) {
+        return fail("vertices must be exactly float x, y, z");
+      }
+      ++vertex_properties;
+    } else if (w == "property" && element == "face") {
+      std::string list, count_type, index_type;
+      words >> list >> count_type >> index_type;
+      if (list != "list" || count_type != "uchar" || (index_type != "int" && index_type != "uint")) {
+        return fail("faces must be 'list uchar int vertex_indices'");
+      }
+    }
+  }
+  if (vertex_properties != 3) return fail("vertices must have float x, y, z");
+  TriangleMesh mesh;
+  mesh.vertices.resize(vertex_count);
+  mesh.faces.resize(face_count);
+  const auto check_face = [&](const std::array<int, 3>& face) {
+    for (int i : face) {
+      if (i < 0 || static_cast<size_t>(i) >= vertex_count) return false;
+    }
+    return true;
+  };
+  if (binary) {
+    const char* p = data.data() + end + 11;
+    const char* const stop = data.data() + data.size();
+    if (static_cast<size_t>(stop - p) < 12 * vertex_count + 13 * face_count) {
+      return fail("truncated");
+    }
+    for (auto& v : mesh.vertices) {
+      std::memcpy(v.data(), p, 12);
+      p += 12;
+    }
+    for (auto& face : mesh.faces) {
+      if (*p != 3) return fail("only triangle faces are supported");
+      std::memcpy(face.data(), p + 1, 12);
+      p += 13;
+      if (!check_face(face)) return fail("face index out of range");
+    }
+  } else {
+    std::istringstream body(data.substr(end + 11));
+    for (auto& v : mesh.vertices) {
+      if (!(body >> v.x() >> v.y() >> v.z())) return fail("truncated vertex list");
+    }
+    for (auto& face : mesh.faces) {
+      int n = 0;
+      if (!(body >> n >> face[0] >> face[1] >> face[2]) || n != 3) {
+        return fail("only triangle faces are supported");
+      }
+      if (!check_face(face)) return fail("face index out of range");
+    }
+  }
+  return mesh;
+}
+
+}  // namespace tether::io
