@@ -28,6 +28,8 @@ void AddReplayCommand(CLI::App* app, Action* action);
 void AddLoopsCommand(CLI::App* app, Action* action);
 // `eval`: trajectory accuracy metrics and plots.
 void AddEvalCommand(CLI::App* app, Action* action);
+// `bundle`, `reconstruct`: reconstruction bundles and TSDF meshes, embedded.
+void AddMappingCommands(CLI::App* app, Action* action);
 // Commands that talk to a tether-server at *server: map ..., graph ...
 void AddRemoteCommands(CLI::App* app, const std::string* server, Action* action);
 

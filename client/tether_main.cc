@@ -31,6 +31,7 @@ int main(int argc, char** argv) {
   tether::cli::AddOdometryCommand(&app, &action);
   tether::cli::AddReplayCommand(&app, &action);
   tether::cli::AddLoopsCommand(&app, &action);
+  tether::cli::AddMappingCommands(&app, &action);
   tether::cli::AddRemoteCommands(&app, &server, &action);
   try {
     app.parse(argc, argv);

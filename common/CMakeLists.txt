@@ -5,9 +5,10 @@ tether_target_warnings(tether_common)
 
 
 # Dataset readers: TUM, KITTI, CARMEN (.clf/.clf.bz2), Freiburg relations.
-add_library(tether_io STATIC io/trajectory_io.cc io/ply_io.cc io/mesh_io.cc io/point_cloud_io.cc)
+add_library(tether_io STATIC io/trajectory_io.cc io/ply_io.cc io/mesh_io.cc io/point_cloud_io.cc
+                             io/bundle.cc)
 target_link_libraries(tether_io PUBLIC tether_common absl::status absl::statusor absl::strings
-                                PRIVATE BZip2::BZip2)
+                                PRIVATE BZip2::BZip2 absl::str_format nlohmann_json::nlohmann_json)
 tether_target_warnings(tether_io)
 
 # SLAM metrics (ATE, KITTI RPE, Freiburg relations) and top-view plots.

@@ -6,7 +6,7 @@ add_library(tether_graph STATIC
   graph/synthetic_graph.cc
   graph/trajectory_error.cc)
 target_link_libraries(tether_graph PUBLIC tether_common absl::status absl::statusor absl::strings
-                                          absl::str_format)
+                                          absl::str_format PRIVATE tether_io)
 tether_target_warnings(tether_graph)
 
 # Solver: Ceres factors, gauge, chordal and odometry initialisation, relaxation.

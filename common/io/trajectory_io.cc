@@ -109,6 +109,21 @@ absl::StatusOr<Trajectory> ReadTum(std::string_view text, std::string_view sourc
   return out;
 }
 
+std::string FormatKittiPose(const Pose3& T) {
+  const Eigen::Matrix3d R = T.rotation.toRotationMatrix();
+  std::string line;
+  char buffer[32];
+  for (int r = 0; r < 3; ++r) {
+    for (int c = 0; c < 4; ++c) {
+      const double v = c < 3 ? R(r, c) : T.translation[r];
+      const auto result = std::to_chars(buffer, buffer + sizeof buffer, v);
+      if (!line.empty()) line += ' ';
+      line.append(buffer, result.ptr);
+    }
+  }
+  return line;
+}
+
 absl::StatusOr<Trajectory> ReadKitti(std::string_view text, std::string_view source,
                                      std::string_view times) {
   std::vector<double> stamps;

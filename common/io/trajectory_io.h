@@ -27,6 +27,10 @@ absl::StatusOr<Trajectory> ReadTum(std::string_view text, std::string_view sourc
 absl::StatusOr<Trajectory> ReadKitti(std::string_view text, std::string_view source,
                                      std::string_view times = {});
 
+// One KITTI line (no newline) for a pose, every number in its shortest exact form, so that
+// ReadKitti gives the same pose back.
+std::string FormatKittiPose(const Pose3& T);
+
 // One laser reading of a CARMEN log (FLASER or ROBOTLASER1).
 struct LaserScan {
   double stamp_s = 0.0;           // ipc timestamp

@@ -31,7 +31,7 @@ const std::vector<std::array<int, 3>>& CubeTriangles(uint8_t inside_corners);
 // The zero level set of a field sampled on a lattice (lattice point ijk at origin + voxel * ijk),
 // over the cubes whose corner 0 is listed. `value(ijk, &v)` returns false where the field is
 // unknown; such cubes are skipped. A cube is also skipped when an edge the surface crosses
-// changes by more than `max_edge_step` (a signed distance is 1-Lipschitz, so a larger jump is
+// changes by more than `max_edge_step` (a signed distance changes smoothly, so a large jump is
 // the seam between two truncated regions, not a surface). Vertices are shared between cubes.
 template <typename ValueFn>
 io::TriangleMesh ExtractZeroSurface(const std::vector<Eigen::Vector3i>& cubes, ValueFn&& value,

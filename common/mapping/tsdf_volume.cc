@@ -186,10 +186,12 @@ io::TriangleMesh TsdfVolume::ExtractMesh(float min_weight) const {
     *v = sdf.getValue(ijk);
     return true;
   };
-  // The projective distance changes by at most one voxel per voxel along an edge; twice that
-  // allows for noise and the projective overestimate at grazing angles.
+  // A Euclidean distance changes by at most one voxel along an edge, but the projective one
+  // grows as 1 / cos(incidence) on surfaces seen at grazing angles (the floor far from the
+  // sensor), so only a jump of half the band or more marks the seam between free space
+  // (+trunc) and a surface observed from elsewhere.
   return ExtractZeroSurface(cubes, value, config_.voxel_m, Eigen::Vector3d::Zero(),
-                            2.0 * config_.voxel_m);
+                            config_.truncation_m);
 }
 
 std::pair<float, float> TsdfVolume::Sample(const Eigen::Vector3d& p_map) const {

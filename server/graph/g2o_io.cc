@@ -11,6 +11,7 @@
 #include "absl/strings/str_cat.h"
 #include "absl/strings/str_format.h"
 #include "absl/strings/string_view.h"
+#include "common/io/trajectory_io.h"
 #include "server/graph/information.h"
 
 namespace tether::graph {
@@ -357,17 +358,7 @@ std::string WriteTum(const std::vector<Node>& nodes) {
 
 std::string WriteKitti(const std::vector<Node>& nodes) {
   std::string out;
-  for (const Node& n : nodes) {
-    const Eigen::Matrix3d R = n.T_map_node.rotation.toRotationMatrix();
-    const auto& t = n.T_map_node.translation;
-    std::string line;
-    for (int r = 0; r < 3; ++r) {
-      for (int c = 0; c < 3; ++c) AppendNumber(&line, R(r, c));
-      AppendNumber(&line, t[r]);
-    }
-    out.append(line, 1, std::string::npos);  // drop the leading space
-    out += '\n';
-  }
+  for (const Node& n : nodes) absl::StrAppend(&out, io::FormatKittiPose(n.T_map_node), "\n");
   return out;
 }
 

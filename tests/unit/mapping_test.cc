@@ -3,13 +3,17 @@
 #include <gtest/gtest.h>
 
 #include <cmath>
+#include <filesystem>
+#include <fstream>
 #include <map>
 #include <random>
 
 #include "common/eval/mesh_metrics.h"
+#include "common/io/bundle.h"
 #include "common/mapping/marching_cubes.h"
 #include "common/mapping/tsdf_volume.h"
 #include "common/sim/world.h"
+#include "tests/test_util.h"
 
 namespace tether::mapping {
 namespace {
@@ -238,6 +242,74 @@ TEST(MeshMetricsTest, SamplesCoverTheWorldUniformly) {
   // Cylinders are 24-gons: the chord of a 0.3 m pillar lies 2.6 mm inside it at worst.
   EXPECT_LT(worst, 0.3 * (1 - std::cos(M_PI / 24)) + 1e-6);
   EXPECT_GT(samples.size(), 10000u);
+}
+
+TEST(BundleTest, RoundTripGivesTheSamePosesAndScans) {
+  testing::TempDir dir;
+  const std::string path = (std::filesystem::path(dir.path()) / "bundle").string();
+  io::BundleInfo info;
+  info.map = "site";
+  info.revision = 42;
+  Pose3 T_base_sensor;
+  T_base_sensor.translation = {0.1, 0.0, 1.0};
+  T_base_sensor.rotation = Eigen::AngleAxisd(0.3, Eigen::Vector3d::UnitY());
+  info.trajectories["robot_a"] = {T_base_sensor, false};
+  info.trajectories["robot_b"] = {Pose3::Identity(), true};
+  std::mt19937 rng(1);
+  std::uniform_real_distribution<double> u(-10.0, 10.0);
+  std::vector<io::BundleEntry> entries;
+  std::vector<io::PointCloud> clouds;
+  {
+    auto writer = io::BundleWriter::Create(path, info);
+    ASSERT_TRUE(writer.ok()) << writer.status();
+    for (int k = 0; k < 5; ++k) {
+      io::BundleEntry e;
+      e.trajectory = k % 2 ? "robot_b" : "robot_a";
+      e.scan_id = 100 + k;
+      e.stamp_ns = 1'700'000'000'123'456'789 + k * 100'000'000LL;
+      e.keyframe = k % 3 == 0;
+      e.T_map_sensor.translation = {u(rng), u(rng), u(rng)};
+      e.T_map_sensor.rotation = Eigen::Quaterniond(u(rng), u(rng), u(rng), u(rng)).normalized();
+      io::PointCloud cloud;
+      for (int i = 0; i < 100 + k; ++i) cloud.points.emplace_back(u(rng), u(rng), u(rng));
+      ASSERT_TRUE(writer->Add(e, cloud).ok());
+      entries.push_back(e);
+      clouds.push_back(cloud);
+    }
+    io::BundleEntry unknown = entries[0];
+    unknown.trajectory = "nobody";
+    EXPECT_EQ(writer->Add(unknown, clouds[0]).code(), absl::StatusCode::kInvalidArgument);
+    ASSERT_TRUE(writer->Finish().ok());
+  }
+  EXPECT_EQ(io::BundleWriter::Create(path, info).status().code(), absl::StatusCode::kAlreadyExists);
+  auto bundle = io::ReadBundle(path);
+  ASSERT_TRUE(bundle.ok()) << bundle.status();
+  EXPECT_EQ(bundle->info.map, "site");
+  EXPECT_EQ(bundle->info.revision, 42u);
+  ASSERT_EQ(bundle->info.trajectories.size(), 2u);
+  EXPECT_TRUE(bundle->info.trajectories.at("robot_b").planar);
+  EXPECT_LT((bundle->info.trajectories.at("robot_a").T_base_sensor.translation - T_base_sensor.translation).norm(), 1e-15);
+  ASSERT_EQ(bundle->entries.size(), entries.size());
+  for (size_t k = 0; k < entries.size(); ++k) {
+    const io::BundleEntry& e = bundle->entries[k];
+    EXPECT_EQ(e.trajectory, entries[k].trajectory);
+    EXPECT_EQ(e.scan_id, entries[k].scan_id);
+    EXPECT_EQ(e.stamp_ns, entries[k].stamp_ns);
+    EXPECT_EQ(e.keyframe, entries[k].keyframe);
+    EXPECT_LT((e.T_map_sensor.translation - entries[k].T_map_sensor.translation).norm(), 1e-12);
+    EXPECT_LT(e.T_map_sensor.rotation.angularDistance(entries[k].T_map_sensor.rotation), 1e-12);
+    auto cloud = io::ReadBundleScan(*bundle, k);
+    ASSERT_TRUE(cloud.ok()) << cloud.status();
+    EXPECT_EQ(cloud->stamp_ns, entries[k].stamp_ns);
+    EXPECT_EQ(cloud->points, clouds[k].points);  // float32 written and read bit for bit
+  }
+}
+
+TEST(BundleTest, RefusesWhatIsNotABundle) {
+  testing::TempDir dir;
+  EXPECT_EQ(io::ReadBundle(dir.path()).status().code(), absl::StatusCode::kNotFound);
+  std::ofstream(std::filesystem::path(dir.path()) / "meta.json") << "{\"format\": \"something\"}";
+  EXPECT_EQ(io::ReadBundle(dir.path()).status().code(), absl::StatusCode::kInvalidArgument);
 }
 
 }  // namespace
