@@ -7,12 +7,16 @@
 
 #include <CLI/CLI.hpp>
 
+#include "absl/status/status.h"
+
 namespace tether::cli {
 
 using Action = std::function<int()>;
 
 // Prints "tether: MESSAGE" on stderr and returns exit code 1.
 int Fail(const std::string& message);
+// The same with the status code's name first.
+int FailStatus(const absl::Status& status);
 
 // Commands that link the cores and need no server: optimize.
 void AddEmbeddedCommands(CLI::App* app, Action* action);
@@ -30,6 +34,12 @@ void AddLoopsCommand(CLI::App* app, Action* action);
 void AddEvalCommand(CLI::App* app, Action* action);
 // `bundle`, `reconstruct`: reconstruction bundles and TSDF meshes, embedded.
 void AddMappingCommands(CLI::App* app, Action* action);
+// `export`: graphs and trajectories from a tether-server, scan poses and reconstruction
+// bundles from a tether-frontend.
+void AddExportCommand(CLI::App* app, Action* action);
+// Writes a map's graph (g2o, open3d) or a trajectory (tum, kitti) from the server to `output`.
+int RunBackendExport(const std::string& server, const std::string& map, const std::string& format,
+                     const std::string& trajectory, const std::string& output);
 // Commands that talk to a tether-server at *server: map ..., graph ...
 void AddRemoteCommands(CLI::App* app, const std::string* server, Action* action);
 

@@ -94,4 +94,12 @@ absl::StatusOr<std::vector<v1::PoseEntry>> PoseGraphClient::AllPoses(const std::
   return poses;
 }
 
+std::unique_ptr<v1::Frontend::Stub> ConnectFrontend(const std::string& target) {
+  auto channel = PoseGraphClient::MakeChannel(target);
+  if (!channel->WaitForConnected(std::chrono::system_clock::now() + std::chrono::seconds(5))) {
+    return nullptr;
+  }
+  return v1::Frontend::NewStub(channel);
+}
+
 }  // namespace tether::client

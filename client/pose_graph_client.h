@@ -9,6 +9,7 @@
 #include <grpcpp/grpcpp.h>
 
 #include "absl/status/statusor.h"
+#include "tether/v1/frontend.grpc.pb.h"
 #include "tether/v1/pose_graph.grpc.pb.h"
 
 namespace tether::client {
@@ -45,5 +46,8 @@ class PoseGraphClient {
   std::shared_ptr<grpc::Channel> channel_;
   std::unique_ptr<v1::PoseGraph::Stub> stub_;
 };
+
+// A stub for the tether-frontend at `target`, or null when it does not answer within 5 s.
+std::unique_ptr<v1::Frontend::Stub> ConnectFrontend(const std::string& target);
 
 }  // namespace tether::client

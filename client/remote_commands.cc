@@ -9,10 +9,6 @@
 namespace tether::cli {
 namespace {
 
-int FailStatus(const absl::Status& s) {
-  return Fail(absl::StrCat(absl::StatusCodeToString(s.code()), ": ", s.message()));
-}
-
 // Connects, then runs `body` with the client; connection failures are one line and exit 1.
 template <typename Body>
 int WithClient(const std::string& server, Body body) {
@@ -225,27 +221,11 @@ void AddRemoteCommands(CLI::App* app, const std::string* server, Action* action)
   CLI::App* export_cmd = graph_cmd->add_subcommand("export", "write the graph or a trajectory");
   export_cmd->add_option("map", args->map)->required();
   export_cmd->add_option("--format", args->format)
-      ->check(CLI::IsMember({"g2o", "tum", "kitti"}));
+      ->check(CLI::IsMember({"g2o", "tum", "kitti", "open3d"}));
   export_cmd->add_option("-o,--output", args->output)->required();
   export_cmd->add_option("--trajectory", args->trajectory);
   export_cmd->callback([=] {
-    *action = [=] {
-      return WithClient(*server, [&](client::PoseGraphClient& c) {
-        v1::ExportGraphRequest req;
-        req.set_map(args->map);
-        req.set_trajectory(args->trajectory);
-        req.set_format(args->format == "tum"     ? v1::EXPORT_FORMAT_TUM
-                       : args->format == "kitti" ? v1::EXPORT_FORMAT_KITTI
-                                                 : v1::EXPORT_FORMAT_G2O);
-        uint64_t revision = 0;
-        auto text = c.Export(req, &revision);
-        if (!text.ok()) return FailStatus(text.status());
-        if (auto s = graph::WriteTextFile(args->output, *text); !s.ok()) return FailStatus(s);
-        std::printf("wrote %s (%s, optimised revision %llu)\n", args->output.c_str(),
-                    args->format.c_str(), (unsigned long long)revision);
-        return 0;
-      });
-    };
+    *action = [=] { return RunBackendExport(*server, args->map, args->format, args->trajectory, args->output); };
   });
 }
 

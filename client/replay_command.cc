@@ -3,7 +3,6 @@
 // and writes the optimised pose of every scan as TUM with the source's timestamps.
 
 #include <unistd.h>
-#include <zstd.h>
 
 #include <algorithm>
 #include <atomic>
@@ -24,6 +23,7 @@
 #include "client/commands.h"
 #include "client/pose_graph_client.h"
 #include "client/scan_source.h"
+#include "common/io/zstd_codec.h"
 #include "proto/wire.h"
 #include "server/graph/g2o_io.h"
 #include "tether/v1/frontend.grpc.pb.h"
@@ -82,11 +82,9 @@ absl::Status BuildScan(const ReplayArgs& args, const ScanSource& source, const s
       if (timed) std::memcpy(&raw[i * stride + 3 * sizeof(float)], &in.time_offsets_s[i], sizeof(float));
     }
     if (args.compress) {
-      std::string packed(ZSTD_compressBound(bytes), '\0');
-      const size_t n = ZSTD_compress(packed.data(), packed.size(), raw.data(), bytes, 1);
-      if (ZSTD_isError(n)) return absl::InternalError(ZSTD_getErrorName(n));
-      packed.resize(n);
-      cloud->set_data(std::move(packed));
+      auto packed = io::ZstdCompress(raw);
+      if (!packed.ok()) return packed.status();
+      cloud->set_data(std::move(*packed));
       cloud->set_compression(v1::COMPRESSION_ZSTD);
     } else {
       cloud->set_data(std::move(raw));
@@ -139,15 +137,6 @@ class Progress {
   size_t last_tenth_ = static_cast<size_t>(-1);
 };
 
-// A stub for the frontend at `target`, or null when it does not answer within 5 s.
-std::unique_ptr<v1::Frontend::Stub> ConnectFrontend(const std::string& target) {
-  auto channel = client::PoseGraphClient::MakeChannel(target);
-  if (!channel->WaitForConnected(std::chrono::system_clock::now() + std::chrono::seconds(5))) {
-    return nullptr;
-  }
-  return v1::Frontend::NewStub(channel);
-}
-
 // A pose from the frontend as a node for graph::WriteTum (exact nanosecond stamps).
 graph::Node TumNode(int64_t stamp_ns, const v1::Pose& pose) {
   graph::Node n;
@@ -168,7 +157,7 @@ int RunReplay(const ReplayArgs& args) {
   size_t total = source.size();
   if (args.max_scans > 0) total = std::min<size_t>(total, static_cast<size_t>(args.max_scans));
 
-  auto stub = ConnectFrontend(args.frontend);
+  auto stub = client::ConnectFrontend(args.frontend);
   if (!stub) return Fail("cannot connect to the frontend at " + args.frontend);
 
   const auto start = std::chrono::steady_clock::now();
@@ -364,7 +353,7 @@ struct LoopsArgs {
 };
 
 int RunLoops(const LoopsArgs& args) {
-  auto stub = ConnectFrontend(args.frontend);
+  auto stub = client::ConnectFrontend(args.frontend);
   if (!stub) return Fail("cannot connect to the frontend at " + args.frontend);
   grpc::ClientContext context;
   context.set_deadline(std::chrono::system_clock::now() + std::chrono::seconds(60));

@@ -8,12 +8,16 @@
 #include <CLI/CLI.hpp>
 #include <glog/logging.h>
 
+#include "absl/strings/str_cat.h"
 #include "client/commands.h"
 
 namespace tether::cli {
 int Fail(const std::string& message) {
   std::fprintf(stderr, "tether: %s\n", message.c_str());
   return 1;
+}
+int FailStatus(const absl::Status& status) {
+  return Fail(absl::StrCat(absl::StatusCodeToString(status.code()), ": ", status.message()));
 }
 }  // namespace tether::cli
 
@@ -32,6 +36,7 @@ int main(int argc, char** argv) {
   tether::cli::AddReplayCommand(&app, &action);
   tether::cli::AddLoopsCommand(&app, &action);
   tether::cli::AddMappingCommands(&app, &action);
+  tether::cli::AddExportCommand(&app, &action);
   tether::cli::AddRemoteCommands(&app, &server, &action);
   try {
     app.parse(argc, argv);

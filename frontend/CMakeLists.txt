@@ -14,7 +14,7 @@ tether_target_warnings(tether_odometry)
 # Durable scan, keyframe and outbox store.
 add_library(tether_scan_store STATIC store/scan_store.cc)
 target_link_libraries(tether_scan_store PUBLIC tether_odometry tether_sqlite tether_loops
-                                        PRIVATE tether_edge_row)
+                                        PRIVATE tether_edge_row tether_io)
 tether_target_warnings(tether_scan_store)
 
 # Frontend engine: workers per trajectory, delivery to the backend with retries. No gRPC.
@@ -26,7 +26,7 @@ tether_target_warnings(tether_frontend_engine)
 # gRPC layer: tether.v1.Frontend handlers and the backend client.
 add_library(tether_frontend_service STATIC service/frontend_service.cc service/backend_client.cc)
 target_link_libraries(tether_frontend_service PUBLIC tether_frontend_engine tether_client
-                                              tether_wire PRIVATE PkgConfig::ZSTD)
+                                              tether_wire)
 tether_target_warnings(tether_frontend_service)
 
 add_executable(tether_frontend main.cc)

@@ -33,6 +33,8 @@ int main(int argc, char** argv) {
   app.add_option("--registration-threads", options.registration_threads,
                  "threads per registration")
       ->check(CLI::Range(1, 64));
+  app.add_flag("--keep-scans", options.keep_scans,
+               "keep every scan's whole cloud (zstd) for ExportScans; else only keyframe clouds");
   auto& loops = options.loops;
   app.add_flag("!--no-loop-closure", loops.enabled, "register keyframes to odometry only");
   app.add_option("--loop-sample", loops.sample_every, "S: candidates are every S-th keyframe")

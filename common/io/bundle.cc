@@ -62,6 +62,14 @@ absl::StatusOr<BundleWriter> BundleWriter::Create(const std::string& dir, Bundle
   return BundleWriter(dir, std::move(info));
 }
 
+absl::Status BundleWriter::AddTrajectory(const std::string& name, const BundleTrajectory& t) {
+  auto [it, inserted] = info_.trajectories.emplace(name, t);
+  if (!inserted && (it->second.planar != t.planar || it->second.T_base_sensor != t.T_base_sensor)) {
+    return absl::InvalidArgumentError(absl::StrCat("trajectory '", name, "' declared twice differently"));
+  }
+  return absl::OkStatus();
+}
+
 absl::Status BundleWriter::Add(const BundleEntry& entry, const PointCloud& cloud_sensor) {
   if (!info_.trajectories.count(entry.trajectory)) {
     return absl::InvalidArgumentError(absl::StrCat("scan of unknown trajectory '", entry.trajectory, "'"));

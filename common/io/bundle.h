@@ -50,7 +50,11 @@ class BundleWriter {
  public:
   // Creates DIR (and DIR/scans); refuses a DIR that already holds a bundle.
   static absl::StatusOr<BundleWriter> Create(const std::string& dir, BundleInfo info);
+  // Trajectories may also be declared as they appear (a second declaration must agree).
+  absl::Status AddTrajectory(const std::string& name, const BundleTrajectory& trajectory);
   absl::Status Add(const BundleEntry& entry, const PointCloud& cloud_sensor);
+  // The backend revision of the poses, when it is known only after the scans.
+  void set_revision(uint64_t revision) { info_.revision = revision; }
   absl::Status Finish();
   size_t size() const { return entries_.size(); }
 

@@ -251,6 +251,7 @@ absl::StatusOr<ScanReply> FrontendEngine::Process(Worker* w, const ScanRequest& 
   input.time_offsets_s = scan.time_offsets_s;
   input.T_odom_base = scan.T_odom_base;
   input.node_id = NodeIdFor(scan.trajectory, scan.scan_id);
+  input.keep_points_base = options_.keep_scans;
   const bool first = record.last_scan_id < 0;
   odometry::ScanOutput out = t->odometry->Process(input);
 
@@ -280,6 +281,12 @@ absl::StatusOr<ScanReply> FrontendEngine::Process(Worker* w, const ScanRequest& 
     commit.keyframe = std::move(k);
   }
   commit.state_after.reference_points.clear();
+  if (options_.keep_scans) {
+    std::vector<Eigen::Vector3f> kept;
+    kept.reserve(out.points_base.size());
+    for (const auto& p : out.points_base) kept.push_back(p.cast<float>());
+    commit.scan_points_base = std::move(kept);
+  }
   if (out.new_edge) {
     commit.edge = *out.new_edge;
     commit.edge->id = out.new_edge->to_id;
@@ -484,6 +491,25 @@ absl::StatusOr<FlushResult> FrontendEngine::Flush(const std::string& map, double
   return result;
 }
 
+namespace {
+
+// A scan's pose: its keyframe's optimised pose composed with the scan's registration to it, or
+// the odometry estimate while the keyframe has not been optimised.
+ScanPoseEntry ComposeScanPose(const ScanRecord& s, const BackendPoses& backend) {
+  ScanPoseEntry e;
+  e.scan_id = s.scan_id;
+  e.stamp_ns = s.stamp_ns;
+  if (auto it = backend.optimized.find(s.keyframe_id); it != backend.optimized.end()) {
+    e.T_map_base = it->second * s.T_keyframe_base;
+    e.optimized = true;
+  } else {
+    e.T_map_base = s.T_map_base;
+  }
+  return e;
+}
+
+}  // namespace
+
 absl::StatusOr<ScanPoses> FrontendEngine::GetScanPoses(const std::string& map,
                                                        const std::string& trajectory) {
   auto record = store_->LoadTrajectory(map, trajectory);
@@ -499,19 +525,69 @@ absl::StatusOr<ScanPoses> FrontendEngine::GetScanPoses(const std::string& map,
   ScanPoses out;
   out.revision = backend->revision;
   out.poses.reserve(scans->size());
-  for (const ScanRecord& s : *scans) {
-    ScanPoseEntry e;
-    e.scan_id = s.scan_id;
-    e.stamp_ns = s.stamp_ns;
-    if (auto it = backend->optimized.find(s.keyframe_id); it != backend->optimized.end()) {
-      e.T_map_base = it->second * s.T_keyframe_base;
-      e.optimized = true;
-    } else {
-      e.T_map_base = s.T_map_base;
-    }
-    out.poses.push_back(e);
-  }
+  for (const ScanRecord& s : *scans) out.poses.push_back(ComposeScanPose(s, *backend));
   return out;
+}
+
+absl::Status FrontendEngine::ExportScans(const std::string& map, const std::string& trajectory,
+                                         bool all_scans,
+                                         const std::function<absl::Status(const ExportedScan&)>& emit) {
+  auto trajectories = store_->Trajectories(map);
+  if (!trajectories.ok()) return trajectories.status();
+  std::vector<TrajectoryRecord> chosen;
+  for (TrajectoryRecord& t : *trajectories) {
+    if (trajectory.empty() || t.name == trajectory) chosen.push_back(std::move(t));
+  }
+  if (chosen.empty()) {
+    return absl::NotFoundError(trajectory.empty()
+                                   ? absl::StrCat("map '", map, "' has no trajectory in this frontend")
+                                   : absl::StrCat("no trajectory '", trajectory, "' of map '", map,
+                                                  "' in this frontend"));
+  }
+  auto backend = sink_->Poses(map, trajectory);
+  if (!backend.ok()) return backend.status();
+  for (const TrajectoryRecord& t : chosen) {
+    auto scans = store_->Scans(map, t.name);
+    if (!scans.ok()) return scans.status();
+    const Pose3 T_sensor_base = t.T_base_sensor.Inverse();
+    for (const ScanRecord& s : *scans) {
+      if (!all_scans && !s.new_keyframe) continue;
+      std::vector<Eigen::Vector3f> points_base;
+      if (all_scans) {
+        auto cloud = store_->ScanCloud(map, t.name, s.scan_id);
+        if (!cloud.ok()) return cloud.status();
+        if (!cloud->has_value()) {
+          return absl::FailedPreconditionError(absl::StrCat(
+              "scan ", s.scan_id, " of '", t.name,
+              "' was not kept: start tether-frontend with --keep-scans to export every scan, or "
+              "export the keyframes"));
+        }
+        points_base = std::move(**cloud);
+      } else {
+        auto cloud = store_->KeyframeCloud(map, s.keyframe_id);
+        if (!cloud.ok()) return cloud.status();
+        points_base = std::move(*cloud);
+      }
+      const ScanPoseEntry pose = ComposeScanPose(s, *backend);
+      ExportedScan e;
+      e.trajectory = t.name;
+      e.scan_id = s.scan_id;
+      e.stamp_ns = s.stamp_ns;
+      e.keyframe = s.new_keyframe;
+      e.T_map_base = pose.T_map_base;
+      e.optimized = pose.optimized;
+      e.T_base_sensor = t.T_base_sensor;
+      e.planar = t.planar;
+      e.downsampled = !all_scans;
+      e.revision = backend->revision;
+      const Eigen::Matrix3f R = T_sensor_base.rotation.toRotationMatrix().cast<float>();
+      const Eigen::Vector3f translation = T_sensor_base.translation.cast<float>();
+      e.points_sensor.reserve(points_base.size());
+      for (const Eigen::Vector3f& p : points_base) e.points_sensor.push_back(R * p + translation);
+      if (auto st = emit(e); !st.ok()) return st;
+    }
+  }
+  return absl::OkStatus();
 }
 
 }  // namespace tether::frontend

@@ -66,6 +66,21 @@ struct ScanPoses {
   std::vector<ScanPoseEntry> poses;
 };
 
+// A scan with its latest pose and its cloud (sensor frame), for reconstruction and maps.
+struct ExportedScan {
+  std::string trajectory;
+  uint64_t scan_id = 0;
+  int64_t stamp_ns = 0;
+  bool keyframe = false;
+  Pose3 T_map_base;
+  bool optimized = false;
+  Pose3 T_base_sensor;
+  bool planar = false;
+  bool downsampled = false;  // a keyframe cloud rather than the scan as received
+  std::vector<Eigen::Vector3f> points_sensor;
+  uint64_t revision = 0;
+};
+
 struct FlushResult {
   uint64_t nodes_delivered = 0;
   uint64_t edges_delivered = 0;
@@ -83,6 +98,8 @@ struct EngineOptions {
   size_t delivery_batch = 512;
   double retry_initial_s = 0.05;
   double retry_max_s = 2.0;
+  // Keep every scan's whole cloud (deskewed, zstd) in the store, for ExportScans(all_scans).
+  bool keep_scans = false;
 };
 
 class FrontendEngine {
@@ -104,6 +121,13 @@ class FrontendEngine {
   // then optionally relaxes the map there.
   absl::StatusOr<FlushResult> Flush(const std::string& map, double timeout_s, bool optimize);
   absl::StatusOr<ScanPoses> GetScanPoses(const std::string& map, const std::string& trajectory);
+
+  // Each scan of the trajectory (of every trajectory of the map when empty), in trajectory then
+  // scan order: the keyframes with their downsampled clouds, or with `all_scans` every scan
+  // with its whole cloud (FailedPrecondition when the scans were not kept). Stops at the
+  // first error `emit` returns and returns it.
+  absl::Status ExportScans(const std::string& map, const std::string& trajectory, bool all_scans,
+                           const std::function<absl::Status(const ExportedScan&)>& emit);
 
   struct LoopClosures {
     std::vector<LoopRecord> candidates;

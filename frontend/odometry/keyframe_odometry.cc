@@ -121,6 +121,7 @@ ScanOutput KeyframeOdometry::Process(const ScanInput& scan) {
       config_.registration.covariance_neighbors, config_.registration.num_threads, planar);
 
   ScanOutput out;
+  if (scan.keep_points_base) out.points_base = std::move(base_points);
   if (!reference_) {
     AddKeyframe(scan.node_id.value_or(graph_.nodes.size()), scan.stamp_ns, Pose3::Identity(),
                 std::move(cloud));

@@ -58,6 +58,8 @@ struct ScanInput {
   // Empty, or per point the seconds after stamp_ns at which it was measured, in the sensor
   // frame of that moment: the scan is then deskewed to its start with the predicted motion.
   std::vector<float> time_offsets_s;
+  // Hand back the whole scan, deskewed, in the base frame (ScanOutput::points_base).
+  bool keep_points_base = false;
 };
 
 struct ScanOutput {
@@ -69,6 +71,8 @@ struct ScanOutput {
   // When the scan started a keyframe after the first: the odometry edge to it.
   std::optional<graph::Edge> new_edge;
   registration::RegistrationResult registration;
+  // With ScanInput::keep_points_base: every point, deskewed, base frame (before downsampling).
+  std::vector<Eigen::Vector3d> points_base;
 };
 
 // Everything the odometry carries from one scan to the next, so that a restarted service

@@ -1,14 +1,15 @@
 #include "frontend/service/frontend_service.h"
 
-#include <zstd.h>
 
 #include <algorithm>
 #include <cmath>
 #include <cstring>
+#include <condition_variable>
 #include <deque>
 #include <thread>
 
 #include "absl/strings/str_cat.h"
+#include "common/io/zstd_codec.h"
 #include "proto/wire.h"
 
 namespace tether::frontend {
@@ -32,21 +33,11 @@ absl::Status DecodePoints(const v1::Scan& scan, size_t max_points,
   std::string decompressed;
   const std::string* data = &cloud.data();
   if (cloud.compression() == v1::COMPRESSION_ZSTD) {
-    const unsigned long long size = ZSTD_getFrameContentSize(cloud.data().data(), cloud.data().size());
-    if (size == ZSTD_CONTENTSIZE_ERROR || size == ZSTD_CONTENTSIZE_UNKNOWN) {
-      return ScanError(scan, "points are not a zstd frame with its content size");
+    auto raw = io::ZstdDecompress(cloud.data(), bytes);
+    if (!raw.ok()) {
+      return ScanError(scan, absl::StrCat(raw.status().message(), " (point_count ", count, ")"));
     }
-    if (size != bytes) {
-      return ScanError(scan, absl::StrCat("zstd content is ", size, " bytes; point_count ", count,
-                                          " needs ", bytes));
-    }
-    decompressed.resize(bytes);
-    const size_t got =
-        ZSTD_decompress(decompressed.data(), bytes, cloud.data().data(), cloud.data().size());
-    if (ZSTD_isError(got) || got != bytes) {
-      return ScanError(scan, absl::StrCat("zstd: ", ZSTD_isError(got) ? ZSTD_getErrorName(got)
-                                                                      : "short frame"));
-    }
+    decompressed = std::move(*raw);
     data = &decompressed;
   } else if (cloud.compression() != v1::COMPRESSION_NONE) {
     return ScanError(scan, absl::StrCat("unknown compression ", cloud.compression()));
@@ -329,16 +320,103 @@ grpc::ServerBidiReactor<v1::Scan, v1::ScanResult>* FrontendService::StreamScans(
 
 void FrontendService::RunBlocking(grpc::ServerUnaryReactor* reactor,
                                   std::function<absl::Status()> body) {
+  RunDetached([reactor, body = std::move(body)] { reactor->Finish(wire::ToGrpcStatus(body())); });
+}
+
+void FrontendService::RunDetached(std::function<void()> body) {
   {
     std::lock_guard<std::mutex> lock(blocking_mutex_);
     ++blocking_calls_;
   }
-  std::thread([this, reactor, body = std::move(body)] {
-    reactor->Finish(wire::ToGrpcStatus(body()));
+  std::thread([this, body = std::move(body)] {
+    body();
     std::lock_guard<std::mutex> lock(blocking_mutex_);
     --blocking_calls_;
     blocking_done_.notify_all();
   }).detach();
+}
+
+namespace {
+
+// Server-streaming export: a thread walks the engine's scans and writes them one at a time,
+// each write awaited before the next scan is read, so a call buffers one scan at most and a
+// slow reader slows only its own call. The thread calls Finish last and touches nothing of the
+// reactor after it (OnDone deletes it).
+class ExportScansReactor final : public grpc::ServerWriteReactor<v1::ExportedScan> {
+ public:
+  absl::Status Write(const ExportedScan& e, bool compress) {
+    message_.Clear();
+    message_.set_trajectory(e.trajectory);
+    message_.set_scan_id(e.scan_id);
+    message_.set_stamp_ns(e.stamp_ns);
+    message_.set_keyframe(e.keyframe);
+    wire::ToProto(e.T_map_base, message_.mutable_t_map_base());
+    message_.set_optimized(e.optimized);
+    wire::ToProto(e.T_base_sensor, message_.mutable_t_base_sensor());
+    message_.set_planar(e.planar);
+    message_.set_revision(e.revision);
+    message_.set_downsampled(e.downsampled);
+    v1::PointCloud* cloud = message_.mutable_points();
+    cloud->set_point_count(static_cast<uint32_t>(e.points_sensor.size()));
+    std::string raw(e.points_sensor.size() * 3 * sizeof(float), '\0');
+    for (size_t i = 0; i < e.points_sensor.size(); ++i) {
+      std::memcpy(&raw[i * 3 * sizeof(float)], e.points_sensor[i].data(), 3 * sizeof(float));
+    }
+    if (compress) {
+      auto packed = io::ZstdCompress(raw);
+      if (!packed.ok()) return packed.status();
+      cloud->set_data(std::move(*packed));
+      cloud->set_compression(v1::COMPRESSION_ZSTD);
+    } else {
+      cloud->set_data(std::move(raw));
+    }
+    std::unique_lock<std::mutex> lock(mutex_);
+    writing_ = true;
+    lock.unlock();
+    StartWrite(&message_);
+    lock.lock();
+    written_.wait(lock, [this] { return !writing_; });
+    return write_ok_ ? absl::OkStatus() : absl::CancelledError("the client went away");
+  }
+
+  void OnWriteDone(bool ok) override {
+    std::lock_guard<std::mutex> lock(mutex_);
+    write_ok_ = ok;
+    writing_ = false;
+    written_.notify_all();
+  }
+  void OnDone() override { delete this; }
+
+ private:
+  v1::ExportedScan message_;
+  std::mutex mutex_;
+  std::condition_variable written_;
+  bool writing_ = false, write_ok_ = true;
+};
+
+}  // namespace
+
+grpc::ServerWriteReactor<v1::ExportedScan>* FrontendService::ExportScans(
+    grpc::CallbackServerContext* /*context*/, const v1::ExportScansRequest* request) {
+  auto* reactor = new ExportScansReactor();
+  if (auto s = graph::ValidateMapName(request->map()); !s.ok()) {
+    reactor->Finish(wire::ToGrpcStatus(s));
+    return reactor;
+  }
+  if (request->selection() != v1::SCAN_SELECTION_UNSPECIFIED &&
+      request->selection() != v1::SCAN_SELECTION_KEYFRAMES && request->selection() != v1::SCAN_SELECTION_ALL) {
+    reactor->Finish(grpc::Status(grpc::StatusCode::INVALID_ARGUMENT,
+                                 absl::StrCat("unknown scan selection ", request->selection())));
+    return reactor;
+  }
+  RunDetached([this, reactor, request] {
+    const bool compress = request->compress();
+    const absl::Status status = engine_->ExportScans(
+        request->map(), request->trajectory(), request->selection() == v1::SCAN_SELECTION_ALL,
+        [reactor, compress](const ExportedScan& e) { return reactor->Write(e, compress); });
+    reactor->Finish(wire::ToGrpcStatus(status));
+  });
+  return reactor;
 }
 
 grpc::ServerUnaryReactor* FrontendService::Flush(grpc::CallbackServerContext* context,

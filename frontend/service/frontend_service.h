@@ -39,10 +39,14 @@ class FrontendService final : public v1::Frontend::CallbackService {
   grpc::ServerUnaryReactor* GetScanPoses(grpc::CallbackServerContext* context,
                                          const v1::GetScanPosesRequest* request,
                                          v1::GetScanPosesResponse* response) override;
+  grpc::ServerWriteReactor<v1::ExportedScan>* ExportScans(
+      grpc::CallbackServerContext* context, const v1::ExportScansRequest* request) override;
 
  private:
   // Runs `body` on its own thread (it may wait on the backend), then finishes the call.
   void RunBlocking(grpc::ServerUnaryReactor* reactor, std::function<absl::Status()> body);
+  // Runs `body` on its own thread, counted like RunBlocking's so that destruction waits.
+  void RunDetached(std::function<void()> body);
 
   FrontendEngine* engine_;
   size_t max_points_;

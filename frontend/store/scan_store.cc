@@ -4,6 +4,7 @@
 #include <map>
 
 #include "absl/strings/str_cat.h"
+#include "common/io/zstd_codec.h"
 #include "server/store/edge_row.h"
 
 namespace tether::frontend {
@@ -44,6 +45,11 @@ CREATE TABLE IF NOT EXISTS loop_candidates(
   verified INTEGER NOT NULL, reason TEXT NOT NULL, distance_m REAL, view_overlap REAL,
   registered_overlap REAL, rmse_m REAL, edge_id INTEGER NOT NULL,
   PRIMARY KEY(map, from_id, to_id)) WITHOUT ROWID;
+-- Whole scans, kept for export: packed float32 x y z (base frame), zstd.
+CREATE TABLE IF NOT EXISTS scan_clouds(
+  map TEXT NOT NULL, trajectory TEXT NOT NULL, scan_id INTEGER NOT NULL,
+  point_count INTEGER NOT NULL, points BLOB NOT NULL,
+  PRIMARY KEY(map, trajectory, scan_id)) WITHOUT ROWID;
 )sql";
 
 // Poses and small records travel as packed doubles.
@@ -150,6 +156,16 @@ loops::LoopClosureConfig UnpackLoops(const std::vector<double>& v) {
   c.min_verified_overlap = v[7];
   c.coarse_correspondence_m = v[8];
   return c;
+}
+
+// Packed float32 x y z records as points.
+std::vector<Eigen::Vector3f> UnpackPoints(const void* data, size_t bytes) {
+  const size_t n = bytes / (3 * sizeof(float));
+  const auto* f = static_cast<const float*>(data);
+  std::vector<Eigen::Vector3f> points;
+  points.reserve(n);
+  for (size_t i = 0; i < n; ++i) points.emplace_back(f[3 * i], f[3 * i + 1], f[3 * i + 2]);
+  return points;
 }
 
 absl::Status Corrupt(const std::string& what) {
@@ -285,6 +301,20 @@ absl::Status ScanStore::Commit(const ScanCommit& c) {
       q.Bind(4, ToSql(k.scan_id)).Bind(5, k.node.stamp_ns).Bind(6, int64_t{k.node.planar});
       q.BindPose(7, k.node.T_map_node);
       q.BindBlob(14, k.points_base.data(), k.points_base.size() * 3 * sizeof(float));
+      if (auto st = q.Run(); !st.ok()) return st;
+    }
+    if (c.scan_points_base) {
+      const auto& points = *c.scan_points_base;
+      auto packed = io::ZstdCompress(std::string_view(reinterpret_cast<const char*>(points.data()),
+                                                      points.size() * 3 * sizeof(float)));
+      if (!packed.ok()) return packed.status();
+      Statement q(*db_,
+                  "INSERT OR REPLACE INTO scan_clouds(map, trajectory, scan_id, point_count, points) "
+                  "VALUES(?, ?, ?, ?, ?)");
+      if (!q.ok()) return db_->PrepareError();
+      q.Bind(1, s.map).Bind(2, s.trajectory).Bind(3, ToSql(s.scan_id));
+      q.Bind(4, static_cast<int64_t>(points.size()));
+      q.BindBlob(5, packed->data(), packed->size());
       if (auto st = q.Run(); !st.ok()) return st;
     }
     std::vector<const graph::Edge*> edges;
@@ -465,14 +495,60 @@ absl::StatusOr<std::vector<KeyframeRecord>> ScanStore::Keyframes(const std::stri
     k.node.stamp_ns = q.Int(3);
     k.node.planar = q.Int(4) != 0;
     k.node.T_map_node = q.PoseAt(5);
-    if (with_points) {
-      const size_t n = q.BlobBytes(12) / (3 * sizeof(float));
-      k.points_base.resize(n);
-      if (n > 0) std::memcpy(k.points_base.data(), q.Blob(12), n * 3 * sizeof(float));
-    }
+    if (with_points) k.points_base = UnpackPoints(q.Blob(12), q.BlobBytes(12));
     out.push_back(std::move(k));
   }
   return out;
+}
+
+absl::StatusOr<std::vector<TrajectoryRecord>> ScanStore::Trajectories(const std::string& map) {
+  std::lock_guard<std::mutex> lock(mutex_);
+  Statement q(*db_, "SELECT name, planar, base_sensor, last_scan_id, last_stamp_ns FROM trajectories "
+                    "WHERE map = ? ORDER BY name");
+  if (!q.ok()) return db_->PrepareError();
+  q.Bind(1, map);
+  std::vector<TrajectoryRecord> out;
+  while (q.Step()) {
+    TrajectoryRecord r;
+    r.map = map;
+    r.name = q.Text(0);
+    r.planar = q.Int(1) != 0;
+    const std::vector<double> base_sensor = ReadDoubles(q, 2);
+    if (base_sensor.size() != 7) return Corrupt("trajectory " + r.name + " extrinsic");
+    r.T_base_sensor = PoseAt(base_sensor.data());
+    r.last_scan_id = q.Int(3);
+    r.last_stamp_ns = q.Int(4);
+    out.push_back(std::move(r));
+  }
+  return out;
+}
+
+absl::StatusOr<std::vector<Eigen::Vector3f>> ScanStore::KeyframeCloud(const std::string& map,
+                                                                      uint64_t node_id) {
+  std::lock_guard<std::mutex> lock(mutex_);
+  Statement q(*db_, "SELECT points FROM keyframes WHERE map = ? AND id = ?");
+  if (!q.ok()) return db_->PrepareError();
+  q.Bind(1, map).Bind(2, ToSql(node_id));
+  if (!q.Step()) return absl::NotFoundError(absl::StrCat("no keyframe ", node_id, " in map '", map, "'"));
+  return UnpackPoints(q.Blob(0), q.BlobBytes(0));
+}
+
+absl::StatusOr<std::optional<std::vector<Eigen::Vector3f>>> ScanStore::ScanCloud(
+    const std::string& map, const std::string& trajectory, uint64_t scan_id) {
+  std::lock_guard<std::mutex> lock(mutex_);
+  Statement q(*db_, "SELECT point_count, points FROM scan_clouds WHERE map = ? AND trajectory = ? "
+                    "AND scan_id = ?");
+  if (!q.ok()) return db_->PrepareError();
+  q.Bind(1, map).Bind(2, trajectory).Bind(3, ToSql(scan_id));
+  if (!q.Step()) return std::optional<std::vector<Eigen::Vector3f>>();
+  const size_t count = static_cast<size_t>(q.Int(0));
+  auto raw = io::ZstdDecompress(
+      std::string_view(static_cast<const char*>(q.Blob(1)), q.BlobBytes(1)), count * 3 * sizeof(float));
+  if (!raw.ok()) {
+    return absl::DataLossError(absl::StrCat("frontend store: scan ", scan_id, " of ", trajectory,
+                                            ": cloud unreadable: ", raw.status().message()));
+  }
+  return std::optional<std::vector<Eigen::Vector3f>>(UnpackPoints(raw->data(), raw->size()));
 }
 
 }  // namespace tether::frontend

@@ -85,6 +85,8 @@ struct ScanCommit {
   std::optional<graph::Edge> edge;
   std::vector<graph::Edge> loop_edges;  // verified loop closures from the new keyframe
   std::vector<LoopRecord> loop_records;  // every candidate checked, verified or not
+  // The whole scan (deskewed, base frame) when the frontend keeps scans for export.
+  std::optional<std::vector<Eigen::Vector3f>> scan_points_base;
 };
 
 struct Pending {
@@ -121,6 +123,14 @@ class ScanStore {
 
   absl::StatusOr<std::vector<ScanRecord>> Scans(const std::string& map,
                                                 const std::string& trajectory);
+  // The trajectories of a map (sorted by name), without their odometry state.
+  absl::StatusOr<std::vector<TrajectoryRecord>> Trajectories(const std::string& map);
+  // A keyframe's downsampled cloud, and a kept scan's whole cloud (nullopt when not kept);
+  // base frame.
+  absl::StatusOr<std::vector<Eigen::Vector3f>> KeyframeCloud(const std::string& map, uint64_t node_id);
+  absl::StatusOr<std::optional<std::vector<Eigen::Vector3f>>> ScanCloud(const std::string& map,
+                                                                         const std::string& trajectory,
+                                                                         uint64_t scan_id);
   // Keyframe nodes of a trajectory (or of every trajectory when empty), with their clouds
   // when `with_points`.
   absl::StatusOr<std::vector<KeyframeRecord>> Keyframes(const std::string& map,

@@ -356,6 +356,70 @@ std::string WriteTum(const std::vector<Node>& nodes) {
   return out;
 }
 
+namespace {
+
+void AppendJsonMatrix(std::string* out, const Eigen::MatrixXd& m) {
+  // Column-major, as Open3D reads Eigen matrices.
+  *out += '[';
+  for (Eigen::Index i = 0; i < m.size(); ++i) {
+    if (i) *out += ',';
+    std::string number;
+    AppendNumber(&number, m.data()[i]);
+    out->append(number, 1, std::string::npos);
+  }
+  *out += ']';
+}
+
+Eigen::Matrix4d Homogeneous(const Pose3& T) {
+  Eigen::Matrix4d m = Eigen::Matrix4d::Identity();
+  m.topLeftCorner<3, 3>() = T.rotation.toRotationMatrix();
+  m.topRightCorner<3, 1>() = T.translation;
+  return m;
+}
+
+}  // namespace
+
+std::string WriteOpen3dPoseGraph(const PoseGraph& graph) {
+  std::string out = "{\n\"class_name\": \"PoseGraph\", \"version_major\": 1, \"version_minor\": 0,\n\"tether_node_ids\": [";
+  for (size_t i = 0; i < graph.nodes.size(); ++i) absl::StrAppend(&out, i ? "," : "", graph.nodes[i].id);
+  out += "],\n\"nodes\": [\n";
+  for (size_t i = 0; i < graph.nodes.size(); ++i) {
+    out += R"({"class_name": "PoseGraphNode", "version_major": 1, "version_minor": 0, "pose": )";
+    AppendJsonMatrix(&out, Homogeneous(graph.nodes[i].T_map_node));
+    out += i + 1 < graph.nodes.size() ? "},\n" : "}\n";
+  }
+  out += "],\n\"edges\": [\n";
+  bool first = true;
+  for (const Edge& e : graph.edges) {
+    if (e.kind == EdgeKind::kPrior) continue;  // Open3D's graphs have no unary edges
+    const auto from = graph.node_index.find(e.from_id), to = graph.node_index.find(e.to_id);
+    if (from == graph.node_index.end() || to == graph.node_index.end()) continue;
+    // Ours: [t; r] (planar: x, y, yaw); Open3D's: [r; t].
+    Matrix6d info = Matrix6d::Zero();
+    if (e.planar) {
+      const int map_index[3] = {3, 4, 2};
+      for (int r = 0; r < 3; ++r)
+        for (int c = 0; c < 3; ++c) info(map_index[r], map_index[c]) = e.information(r, c);
+      info(0, 0) = info(1, 1) = info(5, 5) = 1e6;
+    } else {
+      for (int r = 0; r < 6; ++r)
+        for (int c = 0; c < 6; ++c) info((r + 3) % 6, (c + 3) % 6) = e.information(r, c);
+    }
+    const bool uncertain = e.kind == EdgeKind::kLoop || e.kind == EdgeKind::kInterRobot;
+    absl::StrAppend(&out, first ? "" : ",\n",
+                    R"({"class_name": "PoseGraphEdge", "version_major": 1, "version_minor": 0, )",
+                    R"("source_node_id": )", to->second, R"(, "target_node_id": )", from->second,
+                    R"(, "uncertain": )", uncertain ? "true" : "false", R"(, "confidence": 1.0, "transformation": )");
+    AppendJsonMatrix(&out, Homogeneous(e.T_from_to));
+    out += R"(, "information": )";
+    AppendJsonMatrix(&out, info);
+    out += '}';
+    first = false;
+  }
+  out += "\n]\n}\n";
+  return out;
+}
+
 std::string WriteKitti(const std::vector<Node>& nodes) {
   std::string out;
   for (const Node& n : nodes) absl::StrAppend(&out, io::FormatKittiPose(n.T_map_node), "\n");

@@ -54,6 +54,14 @@ std::string WriteG2o(const PoseGraph& graph);
 std::string WriteTum(const std::vector<Node>& nodes);
 std::string WriteKitti(const std::vector<Node>& nodes);
 
+// Open3D's PoseGraph JSON (open3d.io.read_pose_graph): nodes in node order (their index is the
+// Open3D node id; "tether_node_ids" lists our ids), pose = T_map_node as a column-major 4x4;
+// each edge (from, to, T_from_to) becomes source = to, target = from, transformation =
+// T_from_to (Open3D's edge maps source coordinates into the target frame), information
+// reordered to Open3D's [rotation; translation], loop and inter-robot edges "uncertain".
+// Planar edges pin z, roll and pitch with information 1e6; priors (unary) are left out.
+std::string WriteOpen3dPoseGraph(const PoseGraph& graph);
+
 absl::StatusOr<std::string> ReadTextFile(const std::string& path);
 absl::Status WriteTextFile(const std::string& path, std::string_view text);
 

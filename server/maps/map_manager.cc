@@ -613,7 +613,8 @@ absl::StatusOr<ExportResult> MapManager::Export(const std::string& map, ExportFo
     if (r.graph.nodes.empty()) {
       return absl::FailedPreconditionError(absl::StrCat("map '", map, "' has no nodes"));
     }
-    if (format != ExportFormat::kG2o && chosen.empty()) {
+    const bool whole_graph = format == ExportFormat::kG2o || format == ExportFormat::kOpen3d;
+    if (!whole_graph && chosen.empty()) {
       if (r.trajectories.size() != 1) {
         return absl::InvalidArgumentError(
             "the map has several trajectories: name the one to export");
@@ -630,7 +631,7 @@ absl::StatusOr<ExportResult> MapManager::Export(const std::string& map, ExportFo
     }
     result.revision = r.last_optimization.revision;
   }
-  if (format == ExportFormat::kG2o) {
+  if (format == ExportFormat::kG2o || format == ExportFormat::kOpen3d) {
     if (!chosen.empty()) {  // only that trajectory's nodes and the edges among them
       graph::PoseGraph sub;
       for (const Node& n : g.nodes)
@@ -639,7 +640,7 @@ absl::StatusOr<ExportResult> MapManager::Export(const std::string& map, ExportFo
         if (sub.FindNode(e.from_id) && sub.FindNode(e.to_id)) sub.edges.push_back(e);
       g = std::move(sub);
     }
-    result.text = graph::WriteG2o(g);
+    result.text = format == ExportFormat::kG2o ? graph::WriteG2o(g) : graph::WriteOpen3dPoseGraph(g);
     return result;
   }
   std::vector<Node> nodes;

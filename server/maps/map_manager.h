@@ -94,7 +94,7 @@ struct ImportResult {
   uint64_t nodes_without_vertex = 0;
 };
 
-enum class ExportFormat { kG2o, kTum, kKitti };
+enum class ExportFormat { kG2o, kTum, kKitti, kOpen3d };
 
 struct ExportResult {
   uint64_t revision = 0;  // optimised revision of the poses (0: initial guesses)

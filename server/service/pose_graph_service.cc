@@ -324,8 +324,11 @@ grpc::ServerWriteReactor<v1::ExportGraphResponse>* PoseGraphService::ExportGraph
     case v1::EXPORT_FORMAT_KITTI:
       format = maps::ExportFormat::kKitti;
       break;
+    case v1::EXPORT_FORMAT_OPEN3D:
+      format = maps::ExportFormat::kOpen3d;
+      break;
     default:
-      return new ExportReactor(absl::InvalidArgumentError("format must be G2O, TUM or KITTI"));
+      return new ExportReactor(absl::InvalidArgumentError("format must be G2O, TUM, KITTI or OPEN3D"));
   }
   auto result = manager_->Export(request->map(), format, request->trajectory());
   if (!result.ok()) return new ExportReactor(result.status());
