@@ -1,9 +1,13 @@
 // Maps from poses and scans, all embedded: `bundle` writes a reconstruction bundle from a run and
-// a trajectory, `reconstruct` integrates a bundle into a TSDF and writes its mesh.
+// a trajectory, `reconstruct` integrates a bundle into a TSDF and writes its mesh, `occupancy`
+// builds log-odds occupancy maps (2D grid, 3D octree) of a bundle.
 
 #include <chrono>
 #include <cstdio>
+#include <algorithm>
 #include <fstream>
+#include <map>
+#include <memory>
 #include <string>
 
 #include <nlohmann/json.hpp>
@@ -12,9 +16,13 @@
 #include "absl/strings/str_split.h"
 #include "client/commands.h"
 #include "client/scan_source.h"
+#include "common/eval/plot_png.h"
 #include "common/eval/trajectory_metrics.h"
 #include "common/io/bundle.h"
+#include "common/mapping/occupancy_grid.h"
+#include "common/mapping/octree_map.h"
 #include "common/mapping/tsdf_volume.h"
+#include "server/graph/g2o_io.h"
 
 namespace tether::cli {
 namespace {
@@ -157,9 +165,143 @@ int RunReconstruct(const ReconstructArgs& args) {
   return 0;
 }
 
+struct OccupancyArgs {
+  std::string bundle, out, octomap;
+  double resolution = 0.05, octomap_resolution = 0.1, z_min = 0.1, z_max = 2.0, max_range = 30.0;
+  mapping::InverseSensorModel model;
+};
+
+int RunOccupancy(const OccupancyArgs& args) {
+  if (auto s = mapping::ValidateSensorModel(args.model); !s.ok()) return Fail(std::string(s.message()));
+  if (!(args.resolution > 0) || !(args.z_max > args.z_min)) return Fail("--resolution must be > 0 and --z-max > --z-min");
+  auto bundle = io::ReadBundle(args.bundle);
+  if (!bundle.ok()) return Fail(std::string(bundle.status().message()));
+  std::unique_ptr<mapping::OctreeMap> octree;
+  if (!args.octomap.empty()) {
+    auto created = mapping::OctreeMap::Create(args.octomap_resolution, args.model, args.max_range);
+    if (!created.ok()) return Fail(std::string(created.status().message()));
+    octree = std::move(*created);
+  }
+  // One grid per trajectory (sensor), fused by adding their evidence.
+  std::map<std::string, mapping::OccupancyGrid2d> grids;
+  const auto t0 = std::chrono::steady_clock::now();
+  size_t points = 0;
+  for (size_t k = 0; k < bundle->entries.size(); ++k) {
+    const io::BundleEntry& e = bundle->entries[k];
+    auto cloud = io::ReadBundleScan(*bundle, k);
+    if (!cloud.ok()) return Fail(std::string(cloud.status().message()));
+    const Eigen::Vector3d origin = e.T_map_sensor.translation;
+    std::vector<Eigen::Vector3d> points_map;
+    points_map.reserve(cloud->points.size());
+    for (const auto& q : cloud->points) {
+      if (args.max_range > 0 && q.cast<double>().norm() > args.max_range) continue;
+      points_map.push_back(e.T_map_sensor * q.cast<double>());
+    }
+    points += points_map.size();
+    auto it = grids.try_emplace(e.trajectory, args.resolution, args.model).first;
+    it->second.InsertScan3d(origin, points_map, args.z_min, args.z_max);
+    if (octree) octree->InsertScan(origin, points_map);
+  }
+  mapping::OccupancyGrid2d fused(args.resolution, args.model);
+  for (const auto& [name, grid] : grids) {
+    if (auto s = fused.Fuse(grid); !s.ok()) return Fail(std::string(s.message()));
+  }
+  const double seconds = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
+  if (auto s = fused.WriteMapServer(args.out); !s.ok()) return Fail(std::string(s.message()));
+  std::printf("occupancy %s.pgm/.yaml: %zu cells observed at %.3g m from %zu scans of %zu trajectories (%zu points, %.2f s)\n",
+              args.out.c_str(), fused.ObservedCells(), args.resolution, bundle->entries.size(), grids.size(),
+              points, seconds);
+  if (octree) {
+    if (auto s = octree->WriteBinary(args.octomap); !s.ok()) return Fail(std::string(s.message()));
+    const mapping::OctreeStats stats = octree->Stats();
+    std::printf("octree %s: %zu leaves (%zu occupied) at %.3g m, %.1f MB\n", args.octomap.c_str(), stats.leaves,
+                stats.occupied_leaves, args.octomap_resolution, stats.memory_bytes / 1e6);
+  }
+  return 0;
+}
+
+struct RenderArgs {
+  std::string grid, bundle, graph, out;
+  int width = 1600, height = 1200;
+};
+
+int RunRender(const RenderArgs& args) {
+  auto map = mapping::ReadMapServer(args.grid);
+  if (!map.ok()) return Fail(std::string(map.status().message()));
+  eval::PlotRaster raster;
+  raster.origin = map->origin;
+  raster.resolution = map->resolution;
+  raster.width = map->width;
+  raster.height = map->height;
+  raster.gray = map->pixels;
+  std::vector<eval::PlotLayer> layers;
+  size_t trajectories = 0, loops = 0;
+  if (!args.bundle.empty()) {
+    auto bundle = io::ReadBundle(args.bundle);
+    if (!bundle.ok()) return Fail(std::string(bundle.status().message()));
+    std::map<std::string, std::vector<Eigen::Vector2d>> paths;
+    for (const auto& e : bundle->entries) paths[e.trajectory].push_back(e.T_map_sensor.translation.head<2>());
+    const uint8_t colours[4][3] = {{30, 90, 220}, {0, 150, 70}, {200, 120, 0}, {150, 40, 180}};
+    for (const auto& [name, path] : paths) {
+      const auto& c = colours[trajectories++ % 4];
+      layers.push_back({{path}, c[0], c[1], c[2], 2});
+    }
+  }
+  if (!args.graph.empty()) {
+    auto graph = graph::ReadG2oFile(args.graph);
+    if (!graph.ok()) return Fail(std::string(graph.status().message()));
+    eval::PlotLayer loop_layer{{}, 220, 30, 30, 1};
+    for (const graph::Edge& e : graph->graph.edges) {
+      if (e.kind == graph::EdgeKind::kOdometry) continue;
+      const graph::Node* a = graph->graph.FindNode(e.from_id);
+      const graph::Node* b = graph->graph.FindNode(e.to_id);
+      if (!a || !b) continue;
+      loop_layer.polylines.push_back({a->T_map_node.translation.head<2>(), b->T_map_node.translation.head<2>()});
+      ++loops;
+    }
+    layers.push_back(std::move(loop_layer));
+  }
+  auto spacing = eval::WriteTopViewPng(args.out, layers, args.width, args.height, &raster);
+  if (!spacing.ok()) return Fail(std::string(spacing.status().message()));
+  std::printf("rendered %s: %dx%d cells at %.3g m, %zu trajectories, %zu loop closures\n", args.out.c_str(),
+              map->width, map->height, map->resolution, trajectories, loops);
+  return 0;
+}
+
 }  // namespace
 
 void AddMappingCommands(CLI::App* app, Action* action) {
+  {
+    auto args = std::make_shared<RenderArgs>();
+    CLI::App* cmd = app->add_subcommand(
+        "render", "PNG top view of an occupancy grid with the trajectories and loop closures");
+    cmd->add_option("grid", args->grid, "map_server YAML (tether occupancy -o STEM writes STEM.yaml)")->required();
+    cmd->add_option("--bundle", args->bundle, "draw the bundle's trajectories");
+    cmd->add_option("--graph", args->graph, "draw the loop closures of a g2o graph (tether export --format g2o)");
+    cmd->add_option("--width", args->width, "pixels")->check(CLI::Range(100, 10000));
+    cmd->add_option("--height", args->height, "pixels")->check(CLI::Range(100, 10000));
+    cmd->add_option("-o,--out", args->out, "PNG to write")->required();
+    cmd->callback([args, action] { *action = [args] { return RunRender(*args); }; });
+  }
+  {
+    auto args = std::make_shared<OccupancyArgs>();
+    CLI::App* cmd = app->add_subcommand(
+        "occupancy", "log-odds occupancy maps of a bundle: a 2D grid (map_server PGM + YAML) and optionally an OctoMap .bt");
+    cmd->add_option("bundle", args->bundle, "bundle folder")->required();
+    cmd->add_option("-o,--out", args->out, "2D grid path stem: writes STEM.pgm and STEM.yaml")->required();
+    cmd->add_option("--resolution", args->resolution, "2D cell size, metres");
+    cmd->add_option("--z-min", args->z_min, "2D grid: lowest map height that counts as an obstacle");
+    cmd->add_option("--z-max", args->z_max, "2D grid: highest map height that counts as an obstacle");
+    cmd->add_option("--max-range", args->max_range, "ignore returns beyond this, metres (0: all)");
+    cmd->add_option("--octomap", args->octomap, "also write a 3D OctoMap binary tree (.bt)");
+    cmd->add_option("--octomap-resolution", args->octomap_resolution, "octree leaf size, metres");
+    cmd->add_option("--p-free", args->model.p_free, "inverse sensor model: cells a ray crosses");
+    cmd->add_option("--p-occ", args->model.p_occupied, "inverse sensor model: the cell a ray ends in");
+    cmd->add_option("--prior", args->model.p_prior, "occupancy before any observation");
+    cmd->add_option("--clamp-min", args->model.p_clamp_min, "lowest probability a cell keeps");
+    cmd->add_option("--clamp-max", args->model.p_clamp_max, "highest probability a cell keeps");
+    cmd->callback([args, action] { *action = [args] { return RunOccupancy(*args); }; });
+  }
   {
     auto args = std::make_shared<BundleArgs>();
     CLI::App* cmd = app->add_subcommand(

@@ -30,6 +30,13 @@ tether_target_warnings(tether_sqlite)
 
 # Maps from optimised poses and scans: TSDF meshes on OpenVDB (marching cubes), occupancy.
 # OpenVDB's headers stay in tsdf_volume.cc.
-add_library(tether_mapping STATIC mapping/marching_cubes.cc mapping/tsdf_volume.cc)
-target_link_libraries(tether_mapping PUBLIC tether_io PRIVATE OpenVDB::openvdb)
+add_library(tether_mapping STATIC mapping/marching_cubes.cc mapping/tsdf_volume.cc
+                                  mapping/occupancy_grid.cc)
+target_link_libraries(tether_mapping PUBLIC tether_io PRIVATE OpenVDB::openvdb absl::str_format)
 tether_target_warnings(tether_mapping)
+
+# 3D occupancy octrees with the OctoMap library (its headers stay in octree_map.cc).
+add_library(tether_octree STATIC mapping/octree_map.cc)
+target_link_libraries(tether_octree PUBLIC tether_mapping PRIVATE ${OCTOMAP_LIBRARIES})
+target_include_directories(tether_octree SYSTEM PRIVATE ${OCTOMAP_INCLUDE_DIRS})
+tether_target_warnings(tether_octree)

@@ -60,4 +60,4 @@ tether_test(frontend_decode_test
   LIBS tether_frontend_service PkgConfig::ZSTD)
 tether_test(mapping_test
   SOURCES unit/mapping_test.cc
-  LIBS tether_mapping tether_eval tether_sim)
+  LIBS tether_mapping tether_octree tether_eval tether_sim)

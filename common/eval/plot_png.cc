@@ -91,9 +91,17 @@ double RoundSpacing(double span, double target) {
 
 absl::StatusOr<double> WriteTopViewPng(const std::string& path,
                                        const std::vector<PlotLayer>& layers, int width_px,
-                                       int height_px) {
+                                       int height_px, const PlotRaster* raster) {
   Eigen::Vector2d lo = Eigen::Vector2d::Constant(std::numeric_limits<double>::infinity());
   Eigen::Vector2d hi = -lo;
+  if (raster) {
+    if (raster->width <= 0 || raster->height <= 0 ||
+        raster->gray.size() != size_t(raster->width) * raster->height) {
+      return absl::InvalidArgumentError("the raster's size does not match its pixels");
+    }
+    lo = raster->origin;
+    hi = raster->origin + raster->resolution * Eigen::Vector2d(raster->width, raster->height);
+  }
   for (const auto& layer : layers)
     for (const auto& line : layer.polylines)
       for (const auto& p : line) {
@@ -115,11 +123,25 @@ absl::StatusOr<double> WriteTopViewPng(const std::string& path,
   const double spacing = RoundSpacing(std::max(span.x(), span.y()), 10.0);
   const Eigen::Vector2d view_lo = center - Eigen::Vector2d(width_px, height_px) / (2 * scale);
   const Eigen::Vector2d view_hi = center + Eigen::Vector2d(width_px, height_px) / (2 * scale);
-  for (double x = std::ceil(view_lo.x() / spacing) * spacing; x <= view_hi.x(); x += spacing) {
+  if (raster) {
+    for (int py = 0; py < height_px; ++py) {
+      for (int px = 0; px < width_px; ++px) {
+        // The map point under the pixel's centre, then the raster cell holding it.
+        const Eigen::Vector2d p(center.x() + (px - width_px / 2.0) / scale,
+                                center.y() - (py - height_px / 2.0) / scale);
+        const int column = static_cast<int>(std::floor((p.x() - raster->origin.x()) / raster->resolution));
+        const int from_bottom = static_cast<int>(std::floor((p.y() - raster->origin.y()) / raster->resolution));
+        if (column < 0 || from_bottom < 0 || column >= raster->width || from_bottom >= raster->height) continue;
+        const uint8_t g = raster->gray[size_t(raster->height - 1 - from_bottom) * raster->width + column];
+        canvas.Dot(px, py, g, g, g, 1);
+      }
+    }
+  }
+  for (double x = std::ceil(view_lo.x() / spacing) * spacing; !raster && x <= view_hi.x(); x += spacing) {
     const int px = to_pixel({x, 0}).x();
     canvas.Line(px, 0, px, height_px - 1, 225, 225, 225, 1);
   }
-  for (double y = std::ceil(view_lo.y() / spacing) * spacing; y <= view_hi.y(); y += spacing) {
+  for (double y = std::ceil(view_lo.y() / spacing) * spacing; !raster && y <= view_hi.y(); y += spacing) {
     const int py = to_pixel({0, y}).y();
     canvas.Line(0, py, width_px - 1, py, 225, 225, 225, 1);
   }

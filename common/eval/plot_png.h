@@ -19,9 +19,19 @@ struct PlotLayer {
   int thickness_px = 1;
 };
 
-// Writes the plot; returns the grid spacing in metres.
+// A grey-level raster under the layers (an occupancy grid): pixel (column, row) covers
+// origin + resolution * (column, height - 1 - row) and the resolution-sized square above it.
+struct PlotRaster {
+  Eigen::Vector2d origin = Eigen::Vector2d::Zero();
+  double resolution = 0.05;
+  int width = 0, height = 0;
+  std::vector<uint8_t> gray;  // row 0 is the top (largest y)
+};
+
+// Writes the plot; returns the grid spacing in metres. With a raster, the plot covers it too
+// and the grid lines are left out.
 absl::StatusOr<double> WriteTopViewPng(const std::string& path,
                                        const std::vector<PlotLayer>& layers, int width_px = 1200,
-                                       int height_px = 900);
+                                       int height_px = 900, const PlotRaster* raster = nullptr);
 
 }  // namespace tether::eval

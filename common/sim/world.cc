@@ -212,6 +212,22 @@ absl::Status World::WriteMeshPly(const std::string& path) const {
   return io::WriteMeshPly(path, Mesh(), "tether simulated world, metres");
 }
 
+bool World::Occupied(const Eigen::Vector2d& lo, const Eigen::Vector2d& hi, double z_lo,
+                     double z_hi) const {
+  for (const Box& b : boxes_) {
+    if (b.min.x() < hi.x() && b.max.x() > lo.x() && b.min.y() < hi.y() && b.max.y() > lo.y() &&
+        b.min.z() < z_hi && b.max.z() > z_lo) {
+      return true;
+    }
+  }
+  for (const Cylinder& c : cylinders_) {
+    if (c.z_min >= z_hi || c.z_max <= z_lo) continue;
+    const Eigen::Vector2d nearest = c.center.cwiseMax(lo).cwiseMin(hi);
+    if ((nearest - c.center).norm() < c.radius) return true;
+  }
+  return false;
+}
+
 double World::SurfaceDistance(const Eigen::Vector3d& p) const {
   // Floor and ceiling are planes over the floor plan; outside it, the distance to its edge.
   const Eigen::Vector2d xy = p.head<2>();

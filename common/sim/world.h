@@ -40,6 +40,10 @@ class World {
   double RaycastBruteForce(const Eigen::Vector3d& origin, const Eigen::Vector3d& dir,
                            double max_range) const;
 
+  // True when some primitive meets the box [lo, hi] x [z_lo, z_hi] (floor and ceiling aside):
+  // the ground truth of an occupancy cell.
+  bool Occupied(const Eigen::Vector2d& lo, const Eigen::Vector2d& hi, double z_lo, double z_hi) const;
+
   // True when a disc of `radius` at height range [z0, z1] around (x, y) touches no primitive.
   bool IsFree(const Eigen::Vector2d& xy, double radius) const;
 

@@ -11,6 +11,8 @@
 #include "common/eval/mesh_metrics.h"
 #include "common/io/bundle.h"
 #include "common/mapping/marching_cubes.h"
+#include "common/mapping/occupancy_grid.h"
+#include "common/mapping/octree_map.h"
 #include "common/mapping/tsdf_volume.h"
 #include "common/sim/world.h"
 #include "tests/test_util.h"
@@ -242,6 +244,109 @@ TEST(MeshMetricsTest, SamplesCoverTheWorldUniformly) {
   // Cylinders are 24-gons: the chord of a 0.3 m pillar lies 2.6 mm inside it at worst.
   EXPECT_LT(worst, 0.3 * (1 - std::cos(M_PI / 24)) + 1e-6);
   EXPECT_GT(samples.size(), 10000u);
+}
+
+// Rays of an ideal planar scan of Room() at the sensor's height.
+std::vector<Eigen::Vector3d> PlanarScan(const sim::World& world, const Eigen::Vector3d& origin) {
+  std::vector<Eigen::Vector3d> points;
+  for (int k = 0; k < 1440; ++k) {
+    const double a = 2 * M_PI * k / 1440;
+    const Eigen::Vector3d dir(std::cos(a), std::sin(a), 0.0);
+    const double range = world.Raycast(origin, dir, 30.0);
+    if (range <= 30.0) points.push_back(origin + range * dir);
+  }
+  return points;
+}
+
+TEST(OccupancyGridTest, WallsOccupiedInsideFreeOutsideUnknown) {
+  const sim::World world = Room();
+  // 7 cm cells put no wall face on a cell boundary, so the cell of a face point is the end cell.
+  mapping::OccupancyGrid2d grid(0.07, mapping::InverseSensorModel{});
+  for (const Pose3& T : ScanPoses()) {
+    for (int repeat = 0; repeat < 3; ++repeat) {
+      const Eigen::Vector3d origin(T.translation.x(), T.translation.y(), 0.5);
+      grid.InsertScan3d(origin, PlanarScan(world, origin), 0.0, 1.0);
+    }
+  }
+  EXPECT_EQ(grid.StateAt(grid.CellOf({0.0, -4.0})), CellState::kOccupied);
+  EXPECT_EQ(grid.StateAt(grid.CellOf({5.0, 0.0})), CellState::kOccupied);
+  EXPECT_EQ(grid.StateAt(grid.CellOf({-2.0, -1.2})), CellState::kOccupied);  // the pillar's side
+  EXPECT_EQ(grid.StateAt(grid.CellOf({0.0, 0.0})), CellState::kFree);
+  EXPECT_EQ(grid.StateAt(grid.CellOf({-4.0, 3.0})), CellState::kFree);
+  EXPECT_EQ(grid.StateAt(grid.CellOf({0.0, -6.0})), CellState::kUnknown);  // behind the wall
+  EXPECT_FALSE(grid.Observed(grid.CellOf({0.0, -6.0})));
+  // Clamping: repeated evidence stops at the bound, so a cell can still change its mind.
+  EXPECT_NEAR(mapping::Probability(grid.LogOddsAt(grid.CellOf({0.0, 0.0}))), 0.12, 1e-6);
+}
+
+TEST(OccupancyGridTest, ObstaclesBelowOrAboveTheSlabDoNotCount) {
+  mapping::OccupancyGrid2d grid(0.1, mapping::InverseSensorModel{});
+  const Eigen::Vector3d origin(0, 0, 1.0);
+  // A floor point 4 m ahead (z = 0) and a wall point at 3 m (z = 1).
+  grid.InsertScan3d(origin, {{4.0, 0.0, 0.0}, {0.0, 3.0, 1.0}}, 0.1, 2.0);
+  EXPECT_FALSE(grid.Observed(grid.CellOf({4.0, 0.0})));  // the ray left the slab at x = 3.6
+  EXPECT_LT(grid.LogOddsAt(grid.CellOf({3.5, 0.0})), 0.0);
+  EXPECT_GT(grid.LogOddsAt(grid.CellOf({0.0, 3.0})), 0.0);
+}
+
+TEST(OccupancyGridTest, FusionAddsEvidenceAndMapServerFilesRoundTrip) {
+  mapping::InverseSensorModel model;
+  mapping::OccupancyGrid2d a(0.1, model), b(0.1, model);
+  a.InsertScan({0.05, 0.05}, {{1.05, 0.05}});
+  b.InsertScan({0.05, 0.05}, {{1.05, 0.05}});
+  ASSERT_TRUE(a.Fuse(b).ok());
+  EXPECT_NEAR(a.LogOddsAt(a.CellOf({1.05, 0.05})), 2 * mapping::LogOdds(0.7), 1e-6);
+  EXPECT_NEAR(a.LogOddsAt(a.CellOf({0.55, 0.05})), 2 * mapping::LogOdds(0.4), 1e-6);
+  EXPECT_EQ(a.Fuse(mapping::OccupancyGrid2d(0.2, model)).code(), absl::StatusCode::kInvalidArgument);
+
+  testing::TempDir dir;
+  const std::string stem = (std::filesystem::path(dir.path()) / "grid").string();
+  ASSERT_TRUE(a.WriteMapServer(stem).ok());
+  auto map = mapping::ReadMapServer(stem + ".yaml");
+  ASSERT_TRUE(map.ok()) << map.status();
+  EXPECT_EQ(map->width, 11);
+  EXPECT_EQ(map->height, 1);
+  EXPECT_NEAR(map->origin.x(), 0.0, 1e-12);
+  EXPECT_EQ(map->pixels[10], 0);   // occupied
+  // Two free observations give 0.31: not yet below map_server's 0.196, so still unknown.
+  EXPECT_EQ(map->pixels[5], 205);
+  for (int k = 0; k < 2; ++k) a.InsertScan({0.05, 0.05}, {{1.05, 0.05}});
+  ASSERT_TRUE(a.WriteMapServer(stem).ok());
+  map = mapping::ReadMapServer(stem + ".yaml");
+  ASSERT_TRUE(map.ok()) << map.status();
+  EXPECT_EQ(map->pixels[5], 254);  // four: 0.17
+}
+
+TEST(OccupancyGridTest, SensorModelIsValidated) {
+  mapping::InverseSensorModel model;
+  EXPECT_TRUE(mapping::ValidateSensorModel(model).ok());
+  model.p_free = 0.6;
+  EXPECT_EQ(mapping::ValidateSensorModel(model).code(), absl::StatusCode::kInvalidArgument);
+  mapping::InverseSensorModel biased;
+  biased.p_prior = 0.45;
+  EXPECT_EQ(mapping::OctreeMap::Create(0.1, biased).status().code(), absl::StatusCode::kInvalidArgument);
+}
+
+TEST(OctreeMapTest, WallsOccupiedAndBinaryTreeWritten) {
+  const sim::World world = Room();
+  auto octree = mapping::OctreeMap::Create(0.07, mapping::InverseSensorModel{});
+  ASSERT_TRUE(octree.ok()) << octree.status();
+  for (const Pose3& T : ScanPoses()) {
+    std::vector<Eigen::Vector3d> points;
+    for (const auto& p : Scan(world, T, 0.0, nullptr)) points.push_back(T * p.cast<double>());
+    (*octree)->InsertScan(T.translation, points);
+  }
+  EXPECT_GT((*octree)->Probability({0.0, -4.0, 1.5}), 0.5);  // wall face
+  EXPECT_LT((*octree)->Probability({0.0, 0.0, 1.5}), 0.5);    // room
+  EXPECT_EQ((*octree)->Probability({0.0, -8.0, 1.5}), 0.5);   // never seen
+  testing::TempDir dir;
+  const std::string path = (std::filesystem::path(dir.path()) / "map.bt").string();
+  ASSERT_TRUE((*octree)->WriteBinary(path).ok());
+  std::ifstream f(path, std::ios::binary);
+  std::string first_line;
+  std::getline(f, first_line);
+  EXPECT_EQ(first_line, "# Octomap OcTree binary file");
+  EXPECT_GT((*octree)->Stats().occupied_leaves, 1000u);
 }
 
 TEST(BundleTest, RoundTripGivesTheSamePosesAndScans) {
