@@ -3,6 +3,7 @@
 // builds log-odds occupancy maps (2D grid, 3D octree) of a bundle.
 
 #include <chrono>
+#include <cmath>
 #include <cstdio>
 #include <algorithm>
 #include <fstream>
@@ -16,6 +17,7 @@
 #include "absl/strings/str_split.h"
 #include "client/commands.h"
 #include "client/scan_source.h"
+#include "common/eval/mesh_metrics.h"
 #include "common/eval/plot_png.h"
 #include "common/eval/trajectory_metrics.h"
 #include "common/io/bundle.h"
@@ -220,6 +222,66 @@ int RunOccupancy(const OccupancyArgs& args) {
   return 0;
 }
 
+struct MeshEvalArgs {
+  std::string mesh, reference, json, trajectory, truth;
+  double voxel = 0.1, max_distance = 1.0;
+};
+
+// Accuracy of a mesh against a reference surface (the simulator's world.ply) and completeness
+// of the reference within two voxels of it.
+int RunMeshEval(const MeshEvalArgs& args) {
+  auto mesh = io::ReadMeshPly(args.mesh);
+  if (!mesh.ok()) return Fail(std::string(mesh.status().message()));
+  auto reference = io::ReadMeshPly(args.reference);
+  if (!reference.ok()) return Fail(std::string(reference.status().message()));
+  if (mesh->faces.empty()) return Fail(args.mesh + ": the mesh has no triangles");
+  if (args.trajectory.empty() != args.truth.empty()) return Fail("give both --trajectory and --truth, or neither");
+  if (!args.trajectory.empty()) {
+    // The map frame is the pipeline's own: move the mesh into the truth's frame by the rigid
+    // alignment of its trajectory to the ground truth (the ATE alignment).
+    auto estimate = io::LoadTrajectory(args.trajectory);
+    if (!estimate.ok()) return Fail(std::string(estimate.status().message()));
+    auto truth = io::LoadTrajectory(args.truth);
+    if (!truth.ok()) return Fail(std::string(truth.status().message()));
+    auto ate = eval::ComputeAte(*estimate, *truth, eval::AssociateByStamp(*estimate, *truth, 1e-3), {});
+    if (!ate.ok()) return Fail(std::string(ate.status().message()));
+    for (auto& v : mesh->vertices) v = (ate->T_truth_estimate * v.cast<double>()).cast<float>();
+  }
+  const eval::MeshProximity near_reference(*reference, args.max_distance);
+  std::vector<double> errors;
+  size_t beyond = 0;
+  for (const auto& v : mesh->vertices) {
+    const double d = near_reference.Distance(v.cast<double>());
+    if (std::isfinite(d)) errors.push_back(d);
+    else ++beyond;
+  }
+  const eval::Statistics accuracy = eval::Summarize(errors);
+  const eval::MeshProximity near_mesh(*mesh, 2 * args.voxel);
+  const auto samples = eval::SampleSurface(*reference, 0.0025, 11);
+  size_t covered = 0;
+  for (const auto& s : samples) covered += std::isfinite(near_mesh.Distance(s)) ? 1 : 0;
+  const nlohmann::json line = {{"mesh", args.mesh},
+                               {"reference", args.reference},
+                               {"vertices", mesh->vertices.size()},
+                               {"accuracy_mean_m", accuracy.mean},
+                               {"accuracy_median_m", accuracy.median},
+                               {"accuracy_p90_m", accuracy.p90},
+                               {"vertices_beyond_max_distance", beyond},
+                               {"max_distance_m", args.max_distance},
+                               {"completeness", samples.empty() ? 0.0 : double(covered) / samples.size()},
+                               {"completeness_tolerance_m", 2 * args.voxel}};
+  if (!args.json.empty()) {
+    std::ofstream f(args.json);
+    f << line.dump(2) << "\n";
+    if (!f) return Fail(absl::StrCat(args.json, ": write failed"));
+  }
+  std::printf("mesh %s against %s: vertices %.1f mm from the surface on average (median %.1f, 90%% within %.1f mm, %zu beyond %.2f m); completeness %.1f%% within %.2f m\n",
+              args.mesh.c_str(), args.reference.c_str(), accuracy.mean * 1e3, accuracy.median * 1e3,
+              accuracy.p90 * 1e3, beyond, args.max_distance,
+              samples.empty() ? 0.0 : 100.0 * covered / samples.size(), 2 * args.voxel);
+  return 0;
+}
+
 struct RenderArgs {
   std::string grid, bundle, graph, out;
   int width = 1600, height = 1200;
@@ -271,6 +333,19 @@ int RunRender(const RenderArgs& args) {
 }  // namespace
 
 void AddMappingCommands(CLI::App* app, Action* action) {
+  {
+    auto args = std::make_shared<MeshEvalArgs>();
+    CLI::App* cmd = app->add_subcommand(
+        "mesh-eval", "accuracy and completeness of a mesh against a reference mesh");
+    cmd->add_option("mesh", args->mesh, "reconstructed mesh PLY")->required();
+    cmd->add_option("--reference", args->reference, "true surface, e.g. the simulator's world.ply")->required();
+    cmd->add_option("--voxel", args->voxel, "reconstruction voxel: completeness counts reference points within two");
+    cmd->add_option("--max-distance", args->max_distance, "accuracy search radius, metres (vertices farther are counted apart)");
+    cmd->add_option("--json", args->json, "write the figures as JSON");
+    cmd->add_option("--trajectory", args->trajectory, "the mesh's trajectory (TUM), to align it to --truth");
+    cmd->add_option("--truth", args->truth, "ground-truth trajectory (TUM) in the reference's frame");
+    cmd->callback([args, action] { *action = [args] { return RunMeshEval(*args); }; });
+  }
   {
     auto args = std::make_shared<RenderArgs>();
     CLI::App* cmd = app->add_subcommand(

@@ -61,3 +61,11 @@ tether_test(frontend_decode_test
 tether_test(mapping_test
   SOURCES unit/mapping_test.cc
   LIBS tether_mapping tether_octree tether_eval tether_sim)
+tether_test(export_api_test
+  SOURCES api/export_api_test.cc
+  LIBS tether_io nlohmann_json::nlohmann_json)
+add_dependencies(export_api_test tether_server tether_frontend tether_cli)
+target_compile_definitions(export_api_test PRIVATE
+  TETHER_SERVER_BINARY="$<TARGET_FILE:tether_server>"
+  TETHER_FRONTEND_BINARY="$<TARGET_FILE:tether_frontend>"
+  TETHER_CLI_BINARY="$<TARGET_FILE:tether_cli>")
