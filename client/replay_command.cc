@@ -70,24 +70,9 @@ absl::Status BuildScan(const ReplayArgs& args, const ScanSource& source, const s
     laser->set_range_max(static_cast<float>(in.laser->range_max_m));
     laser->mutable_ranges()->Add(in.laser->ranges_m.begin(), in.laser->ranges_m.end());
   } else {
-    v1::PointCloud* cloud = out->mutable_points();
-    cloud->set_point_count(static_cast<uint32_t>(in.points.size()));
-    const bool timed = !in.time_offsets_s.empty();
-    cloud->set_has_time(timed);
-    const size_t stride = (timed ? 4 : 3) * sizeof(float);
-    const size_t bytes = in.points.size() * stride;
-    std::string raw(bytes, '\0');
-    for (size_t i = 0; i < in.points.size(); ++i) {
-      std::memcpy(&raw[i * stride], in.points[i].data(), 3 * sizeof(float));
-      if (timed) std::memcpy(&raw[i * stride + 3 * sizeof(float)], &in.time_offsets_s[i], sizeof(float));
-    }
-    if (args.compress) {
-      auto packed = io::ZstdCompress(raw);
-      if (!packed.ok()) return packed.status();
-      cloud->set_data(std::move(*packed));
-      cloud->set_compression(v1::COMPRESSION_ZSTD);
-    } else {
-      cloud->set_data(std::move(raw));
+    if (auto s = wire::PackPointCloud(in.points, in.time_offsets_s, args.compress, out->mutable_points());
+        !s.ok()) {
+      return s;
     }
   }
   if (in.T_odom_base) {

@@ -6,7 +6,7 @@ tether_target_warnings(tether_common)
 
 # Dataset readers: TUM, KITTI, CARMEN (.clf/.clf.bz2), Freiburg relations.
 add_library(tether_io STATIC io/trajectory_io.cc io/ply_io.cc io/mesh_io.cc io/point_cloud_io.cc
-                             io/bundle.cc io/zstd_codec.cc)
+                             io/bundle.cc io/zstd_codec.cc io/file_io.cc)
 target_link_libraries(tether_io PUBLIC tether_common absl::status absl::statusor absl::strings
                                 PRIVATE BZip2::BZip2 absl::str_format nlohmann_json::nlohmann_json
                                         PkgConfig::ZSTD)

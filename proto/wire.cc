@@ -1,8 +1,10 @@
 #include "proto/wire.h"
 
 #include <cmath>
+#include <cstring>
 
 #include "absl/strings/str_cat.h"
+#include "common/io/zstd_codec.h"
 
 namespace tether::wire {
 
@@ -38,6 +40,34 @@ void ToProto(const Pose3& pose, v1::Pose* out) {
   out->set_qy(pose.rotation.y());
   out->set_qz(pose.rotation.z());
   out->set_qw(pose.rotation.w());
+}
+
+absl::Status PackPointCloud(const std::vector<Eigen::Vector3f>& points,
+                            const std::vector<float>& time_offsets_s, bool compress,
+                            v1::PointCloud* out) {
+  const bool timed = !time_offsets_s.empty();
+  if (timed && time_offsets_s.size() != points.size()) {
+    return absl::InvalidArgumentError("one time offset per point is needed");
+  }
+  const size_t stride = (timed ? 4 : 3) * sizeof(float);
+  std::string raw(points.size() * stride, '\0');
+  for (size_t i = 0; i < points.size(); ++i) {
+    std::memcpy(&raw[i * stride], points[i].data(), 3 * sizeof(float));
+    if (timed) std::memcpy(&raw[i * stride + 3 * sizeof(float)], &time_offsets_s[i], sizeof(float));
+  }
+  out->set_point_count(static_cast<uint32_t>(points.size()));
+  out->set_has_time(timed);
+  out->set_has_intensity(false);
+  if (compress) {
+    auto packed = io::ZstdCompress(raw);
+    if (!packed.ok()) return packed.status();
+    out->set_data(std::move(*packed));
+    out->set_compression(v1::COMPRESSION_ZSTD);
+  } else {
+    out->set_data(std::move(raw));
+    out->set_compression(v1::COMPRESSION_NONE);
+  }
+  return absl::OkStatus();
 }
 
 }  // namespace tether::wire

@@ -4,9 +4,14 @@
 
 #include <grpcpp/support/status.h>
 
+#include <vector>
+
+#include <Eigen/Core>
+
 #include "absl/status/statusor.h"
 #include "common/geometry.h"
 #include "tether/v1/common.pb.h"
+#include "tether/v1/frontend.pb.h"
 
 namespace tether::wire {
 
@@ -17,5 +22,11 @@ absl::Status FromGrpcStatus(const grpc::Status& status);
 // Rejects non-finite poses and quaternions whose norm is not within 1e-3 of one.
 absl::StatusOr<Pose3> FromProto(const v1::Pose& pose, const char* what);
 void ToProto(const Pose3& pose, v1::Pose* out);
+
+// Points (with per-point seconds when `time_offsets_s` is not empty) as the wire's packed
+// little-endian float32 records, zstd-compressed when asked.
+absl::Status PackPointCloud(const std::vector<Eigen::Vector3f>& points,
+                            const std::vector<float>& time_offsets_s, bool compress,
+                            v1::PointCloud* out);
 
 }  // namespace tether::wire

@@ -7,6 +7,7 @@
 #include <nlohmann/json.hpp>
 
 #include "absl/strings/str_cat.h"
+#include "common/io/file_io.h"
 #include "absl/strings/str_format.h"
 #include "common/io/trajectory_io.h"
 
@@ -29,23 +30,6 @@ absl::StatusOr<Pose3> PoseFromJson(const nlohmann::json& j) {
   T.rotation = Eigen::Quaterniond(q[3].get<double>(), q[0].get<double>(), q[1].get<double>(), q[2].get<double>());
   if (!IsFinitePose(T)) return absl::InvalidArgumentError("a pose is not finite or not unit");
   return T;
-}
-
-absl::Status WriteText(const std::string& path, const std::string& text) {
-  std::ofstream f(path, std::ios::binary | std::ios::trunc);
-  if (!f) return absl::PermissionDeniedError(absl::StrCat(path, ": cannot open for writing"));
-  f << text;
-  f.close();
-  if (!f) return absl::DataLossError(absl::StrCat(path, ": write failed"));
-  return absl::OkStatus();
-}
-
-absl::StatusOr<std::string> ReadText(const std::string& path) {
-  std::ifstream f(path, std::ios::binary);
-  if (!f) return absl::NotFoundError(absl::StrCat(path, ": cannot open"));
-  std::stringstream buffer;
-  buffer << f.rdbuf();
-  return buffer.str();
 }
 
 std::string ScanFile(size_t index) { return absl::StrFormat("scans/%06d.ply", index); }
@@ -109,10 +93,10 @@ absl::Status BundleWriter::Finish() {
       {"files", {{"poses", "poses.txt"}, {"times", "times.txt"}, {"scans", "scans/%06d.ply"}}},
       {"trajectories", trajectories},
       {"scans", scans}};
-  if (auto s = WriteText((fs::path(dir_) / "poses.txt").string(), poses); !s.ok()) return s;
-  if (auto s = WriteText((fs::path(dir_) / "times.txt").string(), times); !s.ok()) return s;
+  if (auto s = WriteFile((fs::path(dir_) / "poses.txt").string(), poses); !s.ok()) return s;
+  if (auto s = WriteFile((fs::path(dir_) / "times.txt").string(), times); !s.ok()) return s;
   // meta.json last: its presence says the bundle is complete.
-  return WriteText((fs::path(dir_) / "meta.json").string(), meta.dump(1) + "\n");
+  return WriteFile((fs::path(dir_) / "meta.json").string(), meta.dump(1) + "\n");
 }
 
 std::string Bundle::ScanPath(size_t index) const { return (fs::path(dir) / ScanFile(index)).string(); }
@@ -121,7 +105,7 @@ absl::StatusOr<Bundle> ReadBundle(const std::string& dir) {
   Bundle bundle;
   bundle.dir = dir;
   const std::string meta_path = (fs::path(dir) / "meta.json").string();
-  auto meta_text = ReadText(meta_path);
+  auto meta_text = ReadFile(meta_path);
   if (!meta_text.ok()) {
     return absl::NotFoundError(absl::StrCat(dir, ": not a bundle (no readable meta.json)"));
   }
@@ -154,7 +138,7 @@ absl::StatusOr<Bundle> ReadBundle(const std::string& dir) {
     return absl::InvalidArgumentError(absl::StrCat(meta_path, ": ", e.what()));
   }
   const std::string poses_path = (fs::path(dir) / "poses.txt").string();
-  auto poses_text = ReadText(poses_path);
+  auto poses_text = ReadFile(poses_path);
   if (!poses_text.ok()) return poses_text.status();
   auto poses = ReadKitti(*poses_text, poses_path);
   if (!poses.ok()) return poses.status();

@@ -6,6 +6,8 @@
 #include <sstream>
 
 #include "absl/strings/str_cat.h"
+#include "common/io/file_io.h"
+#include "common/io/ply_io.h"
 
 namespace tether::io {
 
@@ -30,26 +32,17 @@ absl::Status WriteMeshPly(const std::string& path, const TriangleMesh& mesh,
     std::memcpy(p, face.data(), 12);
     p += 12;
   }
-  std::ofstream f(path, std::ios::binary | std::ios::trunc);
-  if (!f) return absl::PermissionDeniedError(absl::StrCat(path, ": cannot open for writing"));
-  f.write(out.data(), static_cast<std::streamsize>(out.size()));
-  f.close();
-  if (!f) return absl::DataLossError(absl::StrCat(path, ": write failed"));
-  return absl::OkStatus();
+  return WriteFile(path, out);
 }
 
 absl::StatusOr<TriangleMesh> ReadMeshPly(const std::string& path) {
-  std::ifstream f(path, std::ios::binary);
-  if (!f) return absl::NotFoundError(absl::StrCat(path, ": cannot open"));
-  std::stringstream buffer;
-  buffer << f.rdbuf();
-  const std::string data = buffer.str();
+  auto ply = ReadPlyFile(path);
+  if (!ply.ok()) return ply.status();
+  const std::string& data = ply->data;
   const auto fail = [&](const std::string& why) {
     return absl::InvalidArgumentError(absl::StrCat(path, ": ", why));
   };
-  const size_t end = data.find("end_header\n");
-  if (data.compare(0, 4, "ply\n") != 0 || end == std::string::npos) return fail("not a PLY file");
-  std::istringstream header(data.substr(0, end));
+  std::istringstream header(ply->header);
   std::string line, element;
   bool binary = false;
   size_t vertex_count = 0, face_count = 0, vertex_properties = 0;
@@ -94,7 +87,7 @@ absl::StatusOr<TriangleMesh> ReadMeshPly(const std::string& path) {
     return true;
   };
   if (binary) {
-    const char* p = data.data() + end + 11;
+    const char* p = data.data() + ply->body;
     const char* const stop = data.data() + data.size();
     if (static_cast<size_t>(stop - p) < 12 * vertex_count + 13 * face_count) {
       return fail("truncated");
@@ -110,7 +103,7 @@ absl::StatusOr<TriangleMesh> ReadMeshPly(const std::string& path) {
       if (!check_face(face)) return fail("face index out of range");
     }
   } else {
-    std::istringstream body(data.substr(end + 11));
+    std::istringstream body(data.substr(ply->body));
     for (auto& v : mesh.vertices) {
       if (!(body >> v.x() >> v.y() >> v.z())) return fail("truncated vertex list");
     }

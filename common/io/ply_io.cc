@@ -6,6 +6,7 @@
 #include <sstream>
 
 #include "absl/strings/str_cat.h"
+#include "common/io/file_io.h"
 
 namespace tether::io {
 
@@ -37,26 +38,31 @@ absl::Status WritePly(const std::string& path, const PointCloud& cloud) {
       p += 2;
     }
   }
-  std::ofstream f(path, std::ios::binary | std::ios::trunc);
-  if (!f) return absl::PermissionDeniedError(absl::StrCat(path, ": cannot open for writing"));
-  f.write(out.data(), static_cast<std::streamsize>(out.size()));
-  f.close();
-  if (!f) return absl::DataLossError(absl::StrCat(path, ": write failed"));
-  return absl::OkStatus();
+  return WriteFile(path, out);
+}
+
+absl::StatusOr<PlyFile> ReadPlyFile(const std::string& path) {
+  auto file = ReadFile(path);
+  if (!file.ok()) return file.status();
+  const size_t end = file->find("end_header\n");
+  if (file->compare(0, 4, "ply\n") != 0 || end == std::string::npos) {
+    return absl::InvalidArgumentError(absl::StrCat(path, ": not a PLY file"));
+  }
+  PlyFile ply;
+  ply.header = file->substr(0, end);
+  ply.body = end + 11;
+  ply.data = std::move(*file);
+  return ply;
 }
 
 absl::StatusOr<PointCloud> ReadPly(const std::string& path) {
-  std::ifstream f(path, std::ios::binary);
-  if (!f) return absl::NotFoundError(absl::StrCat(path, ": cannot open"));
-  std::stringstream buffer;
-  buffer << f.rdbuf();
-  const std::string data = buffer.str();
+  auto ply = ReadPlyFile(path);
+  if (!ply.ok()) return ply.status();
+  const std::string& data = ply->data;
   const auto fail = [&](const std::string& why) {
     return absl::InvalidArgumentError(absl::StrCat(path, ": ", why));
   };
-  const size_t end = data.find("end_header\n");
-  if (data.compare(0, 4, "ply\n") != 0 || end == std::string::npos) return fail("not a PLY file");
-  std::istringstream header(data.substr(0, end));
+  std::istringstream header(ply->header);
   std::string line;
   bool binary = false, in_vertex = false;
   size_t count = 0, record = 0;
@@ -115,7 +121,7 @@ absl::StatusOr<PointCloud> ReadPly(const std::string& path) {
   if (ix < 0 || iy < 0 || iz < 0) return fail("vertices lack x, y or z");
   cloud.points.reserve(count);
   if (binary) {
-    const size_t body = end + std::strlen("end_header\n");
+    const size_t body = ply->body;
     if (data.size() < body + count * record) {
       return fail(absl::StrCat("truncated: ", count, " vertices need ", count * record,
                                " bytes, found ", data.size() - body));
@@ -142,7 +148,7 @@ absl::StatusOr<PointCloud> ReadPly(const std::string& path) {
       }
     }
   } else {
-    std::istringstream body(data.substr(end + std::strlen("end_header\n")));
+    std::istringstream body(data.substr(ply->body));
     for (size_t i = 0; i < count; ++i) {
       std::vector<double> v(props.size());
       for (double& x : v)

@@ -22,6 +22,15 @@ struct PointCloud {
 };
 
 absl::Status WritePly(const std::string& path, const PointCloud& cloud);
+
+// A PLY file read whole and split at "end_header\n": InvalidArgument naming the file unless it
+// starts with "ply" and has that line.
+struct PlyFile {
+  std::string data;
+  std::string header;  // up to end_header
+  size_t body = 0;     // offset of the first byte after end_header
+};
+absl::StatusOr<PlyFile> ReadPlyFile(const std::string& path);
 absl::StatusOr<PointCloud> ReadPly(const std::string& path);
 
 }  // namespace tether::io

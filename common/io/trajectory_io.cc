@@ -9,6 +9,7 @@
 #include <sstream>
 
 #include "absl/strings/str_cat.h"
+#include "common/io/file_io.h"
 #include "absl/strings/string_view.h"
 #include <Eigen/SVD>
 
@@ -258,11 +259,9 @@ absl::StatusOr<std::vector<Relation>> ReadRelations(std::string_view text,
 }
 
 absl::StatusOr<std::string> ReadFileMaybeCompressed(const std::string& path) {
-  std::ifstream in(path, std::ios::binary);
-  if (!in) return absl::NotFoundError(absl::StrCat(path, ": cannot open"));
-  std::ostringstream buffer;
-  buffer << in.rdbuf();
-  std::string raw = buffer.str();
+  auto file = ReadFile(path);
+  if (!file.ok()) return file.status();
+  std::string raw = std::move(*file);
   if (path.size() < 4 || path.compare(path.size() - 4, 4, ".bz2") != 0) return raw;
   bz_stream stream{};
   if (BZ2_bzDecompressInit(&stream, 0, 0) != BZ_OK) {

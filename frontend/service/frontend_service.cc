@@ -356,19 +356,8 @@ class ExportScansReactor final : public grpc::ServerWriteReactor<v1::ExportedSca
     message_.set_planar(e.planar);
     message_.set_revision(e.revision);
     message_.set_downsampled(e.downsampled);
-    v1::PointCloud* cloud = message_.mutable_points();
-    cloud->set_point_count(static_cast<uint32_t>(e.points_sensor.size()));
-    std::string raw(e.points_sensor.size() * 3 * sizeof(float), '\0');
-    for (size_t i = 0; i < e.points_sensor.size(); ++i) {
-      std::memcpy(&raw[i * 3 * sizeof(float)], e.points_sensor[i].data(), 3 * sizeof(float));
-    }
-    if (compress) {
-      auto packed = io::ZstdCompress(raw);
-      if (!packed.ok()) return packed.status();
-      cloud->set_data(std::move(*packed));
-      cloud->set_compression(v1::COMPRESSION_ZSTD);
-    } else {
-      cloud->set_data(std::move(raw));
+    if (auto s = wire::PackPointCloud(e.points_sensor, {}, compress, message_.mutable_points()); !s.ok()) {
+      return s;
     }
     std::unique_lock<std::mutex> lock(mutex_);
     writing_ = true;

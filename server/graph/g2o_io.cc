@@ -11,6 +11,7 @@
 #include "absl/strings/str_cat.h"
 #include "absl/strings/str_format.h"
 #include "absl/strings/string_view.h"
+#include "common/io/file_io.h"
 #include "common/io/trajectory_io.h"
 #include "server/graph/information.h"
 
@@ -298,22 +299,10 @@ absl::StatusOr<G2oGraph> ReadG2o(std::string_view text, std::string_view source,
   return parser.Finish();
 }
 
-absl::StatusOr<std::string> ReadTextFile(const std::string& path) {
-  std::ifstream in(path, std::ios::binary);
-  if (!in) return absl::NotFoundError(absl::StrCat(path, ": cannot open"));
-  std::ostringstream buffer;
-  buffer << in.rdbuf();
-  if (in.bad()) return absl::DataLossError(absl::StrCat(path, ": read failed"));
-  return buffer.str();
-}
+absl::StatusOr<std::string> ReadTextFile(const std::string& path) { return io::ReadFile(path); }
 
 absl::Status WriteTextFile(const std::string& path, std::string_view text) {
-  std::ofstream out(path, std::ios::binary | std::ios::trunc);
-  if (!out) return absl::PermissionDeniedError(absl::StrCat(path, ": cannot open for writing"));
-  out.write(text.data(), static_cast<std::streamsize>(text.size()));
-  out.close();
-  if (!out) return absl::DataLossError(absl::StrCat(path, ": write failed"));
-  return absl::OkStatus();
+  return io::WriteFile(path, text);
 }
 
 absl::StatusOr<G2oGraph> ReadG2oFile(const std::string& path, const G2oReadOptions& options) {
