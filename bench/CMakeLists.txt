@@ -44,3 +44,8 @@ set_target_properties(reconstruct_bench PROPERTIES OUTPUT_NAME reconstruct)
 target_link_libraries(reconstruct_bench PRIVATE tether_mapping tether_eval tether_sim
                                         nlohmann_json::nlohmann_json)
 tether_target_warnings(reconstruct_bench)
+
+add_executable(merge_bench merge.cc)
+set_target_properties(merge_bench PROPERTIES OUTPUT_NAME merge)
+target_link_libraries(merge_bench PRIVATE tether_solver nlohmann_json::nlohmann_json)
+tether_target_warnings(merge_bench)

@@ -15,7 +15,8 @@ add_library(tether_solver STATIC
   solver/gauge.cc
   solver/initialization.cc
   solver/optimizer.cc
-  solver/pairwise_consistency.cc)
+  solver/pairwise_consistency.cc
+  solver/merge_gate.cc)
 target_link_libraries(tether_solver PUBLIC tether_graph PRIVATE Ceres::ceres)
 tether_target_warnings(tether_solver)
 

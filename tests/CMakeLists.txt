@@ -15,6 +15,7 @@ tether_test(graph_test
   LIBS tether_graph)
 tether_test(solver_test
   SOURCES unit/factors_test.cc unit/initialization_test.cc unit/optimizer_test.cc
+          unit/merge_gate_test.cc
   LIBS tether_solver Ceres::ceres)
 tether_test(maps_test
   SOURCES unit/sqlite_store_test.cc unit/map_manager_test.cc

@@ -1,5 +1,6 @@
 #include "server/graph/synthetic_graph.h"
 
+#include <algorithm>
 #include <cmath>
 #include <map>
 #include <random>
@@ -203,6 +204,33 @@ std::vector<uint64_t> AddFalseLoopClosures(PoseGraph* graph, size_t count, uint6
     graph->edges.push_back(std::move(e));
   }
   return ids;
+}
+
+std::vector<uint64_t> SplitIntoTwoRobots(PoseGraph* graph, const Pose3& T_offset,
+                                         const std::string& first, const std::string& second) {
+  std::vector<uint64_t> ids;
+  for (const Node& n : graph->nodes) ids.push_back(n.id);
+  std::sort(ids.begin(), ids.end());
+  if (ids.empty()) return {};
+  const uint64_t split = ids[ids.size() / 2];  // the second robot's first node
+  for (Node& n : graph->nodes) {
+    const bool later = n.id >= split;
+    n.trajectory = later ? second : first;
+    if (later) n.T_map_node = T_offset * n.T_map_node;
+  }
+  std::vector<uint64_t> inter;
+  std::vector<Edge> kept;
+  for (Edge& e : graph->edges) {
+    const bool crosses = (e.from_id >= split) != (e.to_id >= split);
+    if (crosses && e.kind == EdgeKind::kOdometry) continue;
+    if (crosses && e.kind == EdgeKind::kLoop) {
+      e.kind = EdgeKind::kInterRobot;
+      inter.push_back(e.id);
+    }
+    kept.push_back(std::move(e));
+  }
+  graph->edges = std::move(kept);
+  return inter;
 }
 
 }  // namespace tether::graph

@@ -2,6 +2,7 @@
 // Seeded synthetic pose graphs with known ground truth, for tests, demos and benchmarks.
 
 #include <cstdint>
+#include <string>
 #include <vector>
 
 #include "server/graph/pose_graph.h"
@@ -36,5 +37,13 @@ SyntheticGraph MakeSyntheticGraph(const SyntheticGraphOptions& options);
 // the real ones: gross outliers. Their ids are first_id, first_id + 1, ...; returned in order.
 std::vector<uint64_t> AddFalseLoopClosures(PoseGraph* graph, size_t count, uint64_t seed,
                                            uint64_t first_id);
+
+// Two robots from one graph, as a multi-robot test or benchmark needs them: the nodes are split
+// at the median id, the odometry edges across the split are dropped, the second half becomes
+// trajectory `second` (the first `first`) with its initial poses moved by T_offset (a frame
+// unknown to the solver), and every loop edge across the split becomes an inter-robot edge.
+// Returns those inter-robot edges' ids.
+std::vector<uint64_t> SplitIntoTwoRobots(PoseGraph* graph, const Pose3& T_offset,
+                                         const std::string& first, const std::string& second);
 
 }  // namespace tether::graph

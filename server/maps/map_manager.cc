@@ -4,7 +4,9 @@
 #include <chrono>
 #include <condition_variable>
 #include <deque>
+#include <functional>
 #include <future>
+#include <set>
 #include <thread>
 #include <unordered_map>
 #include <unordered_set>
@@ -38,7 +40,7 @@ namespace {
 
 bool SameOptions(const OptimizeOptions& a, const OptimizeOptions& b) {
   return a.initialization == b.initialization && a.max_iterations == b.max_iterations &&
-         a.robust == b.robust;
+         a.robust == b.robust && a.min_inter_robot_links == b.min_inter_robot_links;
 }
 
 MapSummary Summarize(const store::MapRecord& record) {
@@ -161,6 +163,43 @@ std::vector<PoseRecord> LatestPoses(const store::MapRecord& record) {
     return a.trajectory != b.trajectory ? a.trajectory < b.trajectory : a.id < b.id;
   });
   return poses;
+}
+
+std::vector<TrajectoryAnchor> Anchors(const store::MapRecord& record) {
+  // Groups of trajectories joined by the edges of the last solve (held edges left out).
+  const std::set<uint64_t> held(record.last_optimization.held_edge_ids.begin(),
+                                record.last_optimization.held_edge_ids.end());
+  std::map<std::string, std::string> parent;
+  for (const auto& [name, planar] : record.trajectories) parent[name] = name;
+  const std::function<std::string(const std::string&)> find = [&](const std::string& x) {
+    return parent[x] == x ? x : parent[x] = find(parent[x]);
+  };
+  std::map<std::string, const Node*> first;
+  for (const Node& n : record.graph.nodes) {
+    auto [it, inserted] = first.emplace(n.trajectory, &n);
+    if (!inserted && n.id < it->second->id) it->second = &n;
+  }
+  for (const graph::Edge& e : record.graph.edges) {
+    if (held.count(e.id)) continue;
+    const Node* a = record.graph.FindNode(e.from_id);
+    const Node* b = record.graph.FindNode(e.to_id);
+    if (a && b && a->trajectory != b->trajectory) parent[find(a->trajectory)] = find(b->trajectory);
+  }
+  std::map<std::string, std::vector<std::string>> groups;
+  for (const auto& [name, planar] : record.trajectories) groups[find(name)].push_back(name);
+  std::vector<TrajectoryAnchor> anchors;
+  for (const auto& [name, planar] : record.trajectories) {
+    TrajectoryAnchor a;
+    a.trajectory = name;
+    a.linked = groups[find(name)];
+    if (auto it = first.find(name); it != first.end()) {
+      if (auto opt = record.optimized.find(it->second->id); opt != record.optimized.end()) {
+        a.T_map_odom = opt->second * it->second->T_map_node.Inverse();
+      }
+    }
+    anchors.push_back(std::move(a));
+  }
+  return anchors;
 }
 
 }  // namespace
@@ -503,7 +542,8 @@ void MapManager::SolverLoop(std::shared_ptr<MapState> st) {
       last = st->record.last_optimization;
       const bool warm = options.initialization == InitChoice::kWarmStart ||
                         (options.initialization == InitChoice::kDefault && last.revision != 0);
-      if (warm && last.revision == revision && last.robust == static_cast<int>(options.robust)) {
+      if (warm && last.revision == revision && last.robust == static_cast<int>(options.robust) &&
+          last.min_inter_robot_links == options.min_inter_robot_links) {
         // Nothing changed since the last solve: its result stands.
         lock.unlock();
         for (auto& p : batch) p.done(last);
@@ -530,6 +570,7 @@ void MapManager::SolverLoop(std::shared_ptr<MapState> st) {
                                     : used == InitChoice::kOdometry ? solver::Initialization::kOdometry
                                                                     : solver::Initialization::kNone;
     solver_options.robust = options.robust;
+    solver_options.merge_gate.min_links = options.min_inter_robot_links;
     auto summary = solver::Optimize(&working, solver_options);
     absl::StatusOr<store::OptimizationRecord> result =
         absl::InternalError("solve produced no result");
@@ -551,6 +592,12 @@ void MapManager::SolverLoop(std::shared_ptr<MapState> st) {
       record.robust = static_cast<int>(options.robust);
       record.inlier_chi2 = summary->inlier_chi2;
       record.rejected_edge_ids = summary->rejected_edge_ids;
+      record.held_edge_ids = summary->held_edge_ids;
+      record.min_inter_robot_links = options.min_inter_robot_links;
+      for (const solver::ComponentLink& link : summary->merges) {
+        record.merges.push_back({link.trajectories_a, link.trajectories_b, link.edges, link.consistent,
+                                 link.merged, link.reason});
+      }
       std::vector<std::pair<uint64_t, Pose3>> poses;
       poses.reserve(working.nodes.size());
       for (const Node& n : working.nodes) poses.emplace_back(n.id, n.T_map_node);
@@ -587,6 +634,9 @@ absl::StatusOr<PosesPage> MapManager::GetPoses(
     poses = LatestPoses(r);
     page.optimized_revision = r.last_optimization.revision;
     page.map_revision = r.revision;
+    for (TrajectoryAnchor& a : Anchors(r)) {
+      if (trajectory.empty() || a.trajectory == trajectory) page.anchors.push_back(std::move(a));
+    }
   }
   for (PoseRecord& p : poses) {
     if (!trajectory.empty() && p.trajectory != trajectory) continue;

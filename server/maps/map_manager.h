@@ -59,6 +59,19 @@ struct OptimizeOptions {
   InitChoice initialization = InitChoice::kDefault;
   int max_iterations = 0;  // 0: the manager's default
   solver::RobustMode robust = solver::RobustMode::kNone;
+  // Mutually consistent inter-robot edges needed before two groups of trajectories merge;
+  // 1: every inter-robot edge counts at once (merge_gate.h).
+  int min_inter_robot_links = 3;
+};
+
+// Where a trajectory's own odometry frame lies in the map: T_map_odom = (latest pose of its
+// first node) * (that node's pose as submitted)^-1; identity before any solve.
+struct TrajectoryAnchor {
+  std::string trajectory;
+  Pose3 T_map_odom;
+  // The trajectories sharing its frame through the graph (connected without held edges),
+  // itself included, sorted.
+  std::vector<std::string> linked;
 };
 
 struct PoseRecord {
@@ -74,6 +87,7 @@ struct PosesPage {
   uint64_t map_revision = 0;
   std::vector<PoseRecord> poses;  // ordered by (trajectory, id)
   bool more = false;
+  std::vector<TrajectoryAnchor> anchors;  // every trajectory of the map (or the one asked for)
 };
 
 struct ImportOptions {

@@ -264,6 +264,9 @@ grpc::ServerUnaryReactor* PoseGraphService::Optimize(grpc::CallbackServerContext
     return reactor;
   }
   options.robust = static_cast<solver::RobustMode>(request->robust());
+  if (request->min_inter_robot_links() > 0) {
+    options.min_inter_robot_links = static_cast<int>(std::min<uint32_t>(request->min_inter_robot_links(), 1000));
+  }
   // The reply is sent from the map's solver thread when its solve ends.
   manager_->Optimize(request->map(), options,
                      [reactor, response](absl::StatusOr<store::OptimizationRecord> result) {
@@ -298,6 +301,12 @@ grpc::ServerUnaryReactor* PoseGraphService::GetPoses(grpc::CallbackServerContext
     entry->set_stamp_ns(p.stamp_ns);
     entry->set_optimized(p.optimized);
     ToProto(p.T_map_node, entry->mutable_t_map_node());
+  }
+  for (const maps::TrajectoryAnchor& a : page->anchors) {
+    v1::TrajectoryAnchor* anchor = response->add_anchors();
+    anchor->set_trajectory(a.trajectory);
+    ToProto(a.T_map_odom, anchor->mutable_t_map_odom());
+    for (const std::string& name : a.linked) anchor->add_linked(name);
   }
   if (page->more && !page->poses.empty()) {
     response->set_next_page_token(

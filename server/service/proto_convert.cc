@@ -78,6 +78,16 @@ void ToProto(const store::OptimizationRecord& record, v1::OptimizeSummary* out) 
   out->mutable_rejected_edge_ids()->Add(record.rejected_edge_ids.begin(),
                                         record.rejected_edge_ids.end());
   out->set_inlier_chi2(record.inlier_chi2);
+  out->mutable_held_edge_ids()->Add(record.held_edge_ids.begin(), record.held_edge_ids.end());
+  for (const auto& m : record.merges) {
+    v1::Merge* merge = out->add_merges();
+    for (const std::string& t : m.trajectories_a) merge->add_trajectories_a(t);
+    for (const std::string& t : m.trajectories_b) merge->add_trajectories_b(t);
+    merge->set_edges(m.edges);
+    merge->set_consistent(m.consistent);
+    merge->set_merged(m.merged);
+    merge->set_reason(m.reason);
+  }
 }
 
 void ToProto(const maps::MapSummary& summary, v1::MapInfo* out) {

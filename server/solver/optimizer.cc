@@ -1,6 +1,8 @@
 #include "server/solver/optimizer.h"
 
 #include <algorithm>
+#include <functional>
+#include <numeric>
 #include <chrono>
 #include <cmath>
 #include <memory>
@@ -96,9 +98,77 @@ double Chi2(const PoseGraph& graph) {
   return chi2;
 }
 
+namespace {
+
+// Inter-robot edges that join separate components go through the merge gate: each component
+// is first solved alone (the robots' own maps), the gate judges the links on those solutions,
+// the components it merges are placed rigidly by their first consistent link, and everything
+// but the held edges is then solved from there. `handled` is false when no inter-robot edge
+// joins two components (the ordinary solve applies).
+absl::StatusOr<OptimizeSummary> OptimizeThroughMergeGate(PoseGraph* graph, const OptimizerOptions& options,
+                                                         bool* handled) {
+  *handled = false;
+  const MergeGateResult before = GateInterRobotEdges(*graph, options.merge_gate);
+  if (before.links.empty()) return OptimizeSummary{};
+  *handled = true;
+  OptimizerOptions inner = options;
+  inner.merge_gate.min_links = 0;
+  std::unordered_set<uint64_t> crossing(before.merging_edge_ids.begin(), before.merging_edge_ids.end());
+  crossing.insert(before.held_edge_ids.begin(), before.held_edge_ids.end());
+  PoseGraph separate = *graph;
+  separate.edges.erase(std::remove_if(separate.edges.begin(), separate.edges.end(),
+                                      [&](const Edge& e) { return crossing.count(e.id) > 0; }),
+                       separate.edges.end());
+  auto alone = Optimize(&separate, inner);
+  if (!alone.ok()) return alone.status();
+
+  PoseGraph working = *graph;
+  for (size_t i = 0; i < working.nodes.size(); ++i) working.nodes[i].T_map_node = separate.nodes[i].T_map_node;
+  const MergeGateResult gate = GateInterRobotEdges(working, options.merge_gate);
+  // Place merged components: move the side of each merging edge that is not yet placed so
+  // that the edge holds exactly (components as in `separate`, grouped as they merge).
+  const graph::ComponentInfo components = graph::ConnectedComponents(separate);
+  std::vector<int> group(components.count);
+  std::iota(group.begin(), group.end(), 0);
+  const std::function<int(int)> find = [&](int c) { return group[c] == c ? c : group[c] = find(group[c]); };
+  std::unordered_map<uint64_t, const Edge*> edge_by_id;
+  for (const Edge& e : working.edges) edge_by_id[e.id] = &e;
+  for (uint64_t id : gate.merging_edge_ids) {
+    const Edge& e = *edge_by_id.at(id);
+    const size_t a = working.node_index.at(e.from_id), b = working.node_index.at(e.to_id);
+    const int ga = find(components.component_of_node[a]), gb = find(components.component_of_node[b]);
+    if (ga == gb) continue;
+    const Pose3 move = working.nodes[a].T_map_node * e.T_from_to * working.nodes[b].T_map_node.Inverse();
+    for (size_t i = 0; i < working.nodes.size(); ++i) {
+      if (find(components.component_of_node[i]) == gb) working.nodes[i].T_map_node = move * working.nodes[i].T_map_node;
+    }
+    group[gb] = ga;
+  }
+  const std::unordered_set<uint64_t> held(gate.held_edge_ids.begin(), gate.held_edge_ids.end());
+  working.edges.erase(std::remove_if(working.edges.begin(), working.edges.end(),
+                                     [&](const Edge& e) { return held.count(e.id) > 0; }),
+                      working.edges.end());
+  inner.initialization = Initialization::kNone;  // from the placed solutions of the components
+  auto summary = Optimize(&working, inner);
+  if (!summary.ok()) return summary.status();
+  for (size_t i = 0; i < graph->nodes.size(); ++i) graph->nodes[i].T_map_node = working.nodes[i].T_map_node;
+  summary->edges = graph->edges.size();
+  summary->init_seconds += alone->init_seconds + alone->solve_seconds;
+  summary->held_edge_ids = gate.held_edge_ids;
+  summary->merges = gate.links;
+  return summary;
+}
+
+}  // namespace
+
 absl::StatusOr<OptimizeSummary> Optimize(PoseGraph* graph, const OptimizerOptions& options) {
   if (graph->nodes.empty()) return absl::FailedPreconditionError("the graph has no nodes");
   if (auto s = ValidateForSolve(*graph); !s.ok()) return s;
+  if (options.merge_gate.min_links > 1) {
+    bool handled = false;
+    auto merged = OptimizeThroughMergeGate(graph, options, &handled);
+    if (handled) return merged;
+  }
   OptimizeSummary summary;
   summary.nodes = graph->nodes.size();
   summary.edges = graph->edges.size();

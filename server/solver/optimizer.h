@@ -8,6 +8,7 @@
 
 #include "absl/status/statusor.h"
 #include "server/graph/pose_graph.h"
+#include "server/solver/merge_gate.h"
 
 namespace tether::solver {
 
@@ -49,6 +50,11 @@ struct OptimizerOptions {
   // GNC's last word, at the inliers' optimum: an edge beyond this is an outlier; 0: the 99.9 %
   // quantile (16.27 for 3 dof, 22.46 for 6).
   double outlier_chi2_threshold = 0.0;
+  // Inter-robot edges join separate components (robots, merged maps) only through this gate
+  // (merge_gate.h): each component is solved alone, the gate judges the links on those
+  // solutions, merged components are placed by their links and solved together; held edges
+  // stay out. min_links <= 1 turns it off.
+  MergeGateOptions merge_gate;
 };
 
 struct OptimizeSummary {
@@ -69,6 +75,9 @@ struct OptimizeSummary {
   double inlier_chi2 = 0.0;
   int gnc_steps = 0;
   size_t pairwise_rejected = 0;  // kPcmGnc: of rejected_edge_ids, those the filter removed
+  // The merge gate: inter-robot edges left out, and each pair of components they join.
+  std::vector<uint64_t> held_edge_ids;
+  std::vector<ComponentLink> merges;
 };
 
 // Every edge names existing nodes of its own dimension (planar edges join planar nodes).

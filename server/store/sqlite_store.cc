@@ -1,8 +1,11 @@
 #include "server/store/sqlite_store.h"
 
+#include <cstdlib>
 #include <cstring>
 
 #include "absl/strings/str_cat.h"
+#include "absl/strings/str_join.h"
+#include "absl/strings/str_split.h"
 #include "server/store/edge_row.h"
 
 namespace tether::store {
@@ -39,6 +42,10 @@ CREATE TABLE IF NOT EXISTS edges(
 CREATE TABLE IF NOT EXISTS robust_results(
   map TEXT PRIMARY KEY, robust INTEGER NOT NULL, inlier_chi2 REAL NOT NULL,
   rejected BLOB NOT NULL) WITHOUT ROWID;
+-- The merge gate's last word: held edge ids (packed uint64) and one line per merge,
+-- fields separated by tabs and trajectory names by 0x1f (names are printable).
+CREATE TABLE IF NOT EXISTS merge_results(
+  map TEXT PRIMARY KEY, held BLOB NOT NULL, merges TEXT NOT NULL) WITHOUT ROWID;
 CREATE TABLE IF NOT EXISTS optimized(
   map TEXT NOT NULL, id INTEGER NOT NULL,
   x REAL, y REAL, z REAL, qx REAL, qy REAL, qz REAL, qw REAL,
@@ -48,6 +55,32 @@ CREATE TABLE IF NOT EXISTS optimized(
 using sqlite::FromSql;
 using sqlite::Statement;
 using sqlite::ToSql;
+
+std::string PackMerges(const std::vector<OptimizationRecord::Merge>& merges) {
+  std::string out;
+  for (const auto& m : merges) {
+    absl::StrAppend(&out, absl::StrJoin(m.trajectories_a, "\x1f"), "\t", absl::StrJoin(m.trajectories_b, "\x1f"),
+                    "\t", m.edges, "\t", m.consistent, "\t", m.merged ? 1 : 0, "\t", m.reason, "\n");
+  }
+  return out;
+}
+
+std::vector<OptimizationRecord::Merge> UnpackMerges(const std::string& text) {
+  std::vector<OptimizationRecord::Merge> merges;
+  for (absl::string_view line : absl::StrSplit(text, '\n', absl::SkipEmpty())) {
+    const std::vector<std::string> f = absl::StrSplit(line, '\t');
+    if (f.size() != 6) continue;
+    OptimizationRecord::Merge m;
+    m.trajectories_a = absl::StrSplit(f[0], '\x1f', absl::SkipEmpty());
+    m.trajectories_b = absl::StrSplit(f[1], '\x1f', absl::SkipEmpty());
+    m.edges = std::strtoull(f[2].c_str(), nullptr, 10);
+    m.consistent = std::strtoull(f[3].c_str(), nullptr, 10);
+    m.merged = f[4] == "1";
+    m.reason = f[5];
+    merges.push_back(std::move(m));
+  }
+  return merges;
+}
 
 }  // namespace
 
@@ -125,6 +158,18 @@ absl::StatusOr<std::vector<MapRecord>> SqliteStore::LoadAll() {
     }
   }
   {
+    Statement q(*db_, "SELECT map, held, merges FROM merge_results");
+    if (!q.ok()) return db_->PrepareError();
+    while (q.Step()) {
+      OptimizationRecord& o = maps[index.at(q.Text(0))].last_optimization;
+      o.held_edge_ids.resize(q.BlobBytes(1) / sizeof(uint64_t));
+      if (!o.held_edge_ids.empty()) {
+        std::memcpy(o.held_edge_ids.data(), q.Blob(1), o.held_edge_ids.size() * sizeof(uint64_t));
+      }
+      o.merges = UnpackMerges(q.Text(2));
+    }
+  }
+  {
     Statement q(*db_, "SELECT map, robust, inlier_chi2, rejected FROM robust_results");
     if (!q.ok()) return db_->PrepareError();
     while (q.Step()) {
@@ -159,7 +204,8 @@ absl::Status SqliteStore::DeleteMap(const std::string& name) {
     for (const char* sql :
          {"DELETE FROM maps WHERE name = ?", "DELETE FROM trajectories WHERE map = ?",
           "DELETE FROM nodes WHERE map = ?", "DELETE FROM edges WHERE map = ?",
-          "DELETE FROM optimized WHERE map = ?", "DELETE FROM robust_results WHERE map = ?"}) {
+          "DELETE FROM optimized WHERE map = ?", "DELETE FROM robust_results WHERE map = ?",
+          "DELETE FROM merge_results WHERE map = ?"}) {
       Statement q(*db_, sql);
       if (!q.ok()) return db_->PrepareError();
       if (auto s = q.Bind(1, name).Run(); !s.ok()) return s;
@@ -241,6 +287,13 @@ absl::Status SqliteStore::SaveOptimization(const std::string& map,
       if (!q.ok()) return db_->PrepareError();
       q.Bind(1, map).Bind(2, int64_t{o.robust}).Bind(3, o.inlier_chi2);
       q.BindBlob(4, o.rejected_edge_ids.data(), o.rejected_edge_ids.size() * sizeof(uint64_t));
+      if (auto s = q.Run(); !s.ok()) return s;
+    }
+    {
+      Statement q(*db_, "INSERT OR REPLACE INTO merge_results(map, held, merges) VALUES(?, ?, ?)");
+      if (!q.ok()) return db_->PrepareError();
+      q.Bind(1, map).BindBlob(2, o.held_edge_ids.data(), o.held_edge_ids.size() * sizeof(uint64_t));
+      q.Bind(3, PackMerges(o.merges));
       if (auto s = q.Run(); !s.ok()) return s;
     }
     Statement q(*db_,

@@ -34,6 +34,19 @@ struct OptimizationRecord {
   int robust = 0;          // tether.v1.RobustMode value
   double inlier_chi2 = 0.0;
   std::vector<uint64_t> rejected_edge_ids;  // robust modes: edges judged outliers
+  // The merge gate: inter-robot edges held out of the solve, and each pair of groups of
+  // trajectories that inter-robot edges join, merged or not and why.
+  std::vector<uint64_t> held_edge_ids;
+  // The gate's setting for that solve (not stored: after a restart a repeated request solves
+  // again rather than trusting a setting it cannot check).
+  int min_inter_robot_links = -1;
+  struct Merge {
+    std::vector<std::string> trajectories_a, trajectories_b;
+    uint64_t edges = 0, consistent = 0;
+    bool merged = false;
+    std::string reason;
+  };
+  std::vector<Merge> merges;
 };
 
 struct MapRecord {

@@ -8,15 +8,44 @@
 
 #include <grpcpp/grpcpp.h>
 
+#include <set>
+
 #include "client/pose_graph_client.h"
 #include "server/graph/g2o_io.h"
 #include "server/graph/synthetic_graph.h"
+#include "proto/wire.h"
 #include "tests/test_util.h"
 
 namespace tether::service {
 namespace {
 
 using ::testing::HasSubstr;
+
+// Two robots from one synthetic graph: the second's poses in an unknown frame, linked only by
+// inter-robot edges (graph::SplitIntoTwoRobots), written through the API.
+struct TwoRobotWrite {
+  graph::SyntheticGraph s;
+  std::vector<uint64_t> inter;
+  Pose3 offset;
+};
+
+TwoRobotWrite MakeTwoRobotMap(size_t keep_links) {
+  graph::SyntheticGraphOptions o;
+  o.shape = graph::SyntheticGraphOptions::Shape::kSphere;
+  o.nodes = 300;
+  o.seed = 8;
+  TwoRobotWrite w{graph::MakeSyntheticGraph(o), {}, {}};
+  w.offset.translation = Eigen::Vector3d(-20.0, 15.0, 3.0);
+  w.offset.rotation = Eigen::AngleAxisd(1.3, Eigen::Vector3d::UnitZ());
+  w.inter = graph::SplitIntoTwoRobots(&w.s.graph, w.offset, "a", "b");
+  w.inter.resize(std::min(w.inter.size(), keep_links));
+  const std::set<uint64_t> keep(w.inter.begin(), w.inter.end());
+  auto& edges = w.s.graph.edges;
+  edges.erase(std::remove_if(edges.begin(), edges.end(),
+                             [&](const graph::Edge& e) { return e.kind == graph::EdgeKind::kInterRobot && !keep.count(e.id); }),
+              edges.end());
+  return w;
+}
 
 class ServiceTest : public ::testing::Test {
  protected:
@@ -94,6 +123,35 @@ class ServiceTest : public ::testing::Test {
     for (int r = 0; r < 6; ++r)
       for (int c = 0; c < 6; ++c) e.mutable_information()->add_values(r == c ? 100.0 : 0.0);
     return e;
+  }
+
+  void WriteTwoRobots(const TwoRobotWrite& w, const std::string& map) {
+    ASSERT_TRUE(AddTrajectory(map, "a", false).ok());
+    ASSERT_TRUE(AddTrajectory(map, "b", false).ok());
+    v1::AddNodesRequest nodes;
+    nodes.set_map(map);
+    for (const graph::Node& n : w.s.graph.nodes) {
+      v1::Node* p = nodes.add_nodes();
+      p->set_id(n.id);
+      p->set_trajectory(n.trajectory);
+      wire::ToProto(n.T_map_node, p->mutable_t_map_node());
+    }
+    ASSERT_TRUE(AddNodes(nodes).ok());
+    v1::AddEdgesRequest edges;
+    edges.set_map(map);
+    for (const graph::Edge& e : w.s.graph.edges) {
+      v1::Edge* p = edges.add_edges();
+      p->set_id(e.id);
+      p->set_from_id(e.from_id);
+      p->set_to_id(e.to_id);
+      p->set_kind(e.kind == graph::EdgeKind::kInterRobot ? v1::EDGE_KIND_INTER_ROBOT
+                  : e.kind == graph::EdgeKind::kLoop    ? v1::EDGE_KIND_LOOP
+                                                        : v1::EDGE_KIND_ODOMETRY);
+      wire::ToProto(e.T_from_to, p->mutable_t_from_to());
+      for (int r = 0; r < 6; ++r)
+        for (int c = 0; c < 6; ++c) p->mutable_information()->add_values(e.information(r, c));
+    }
+    ASSERT_TRUE(AddEdges(edges).ok());
   }
 
   testing::TempDir dir_;
@@ -284,6 +342,89 @@ TEST_F(ServiceTest, RobustOptimizeRejectsFalseLoopClosuresAndKeepsTheVerdict) {
   const grpc::Status bad = client_->stub().Optimize(&bad_ctx, req, &resp);
   EXPECT_EQ(bad.error_code(), grpc::StatusCode::INVALID_ARGUMENT);
   EXPECT_THAT(bad.error_message(), HasSubstr("robust mode"));
+}
+
+TEST_F(ServiceTest, RobotsInUnknownFramesMergeOnConsistentLinksAndReportTheirAnchors) {
+  const TwoRobotWrite w = MakeTwoRobotMap(1000);
+  ASSERT_GE(w.inter.size(), 5u);
+  ASSERT_TRUE(CreateMap("fleet").ok());
+  ASSERT_NO_FATAL_FAILURE(WriteTwoRobots(w, "fleet"));
+  v1::OptimizeResponse resp;
+  ASSERT_TRUE(Optimize("fleet", &resp).ok());
+  ASSERT_EQ(resp.summary().merges_size(), 1);
+  const v1::Merge& merge = resp.summary().merges(0);
+  EXPECT_TRUE(merge.merged()) << merge.reason();
+  EXPECT_EQ(merge.consistent(), w.inter.size());
+  EXPECT_THAT(std::vector<std::string>(merge.trajectories_a().begin(), merge.trajectories_a().end()),
+              ::testing::ElementsAre("a"));
+  EXPECT_EQ(resp.summary().held_edge_ids_size(), 0);
+  EXPECT_EQ(resp.summary().components(), 1u);
+
+  uint64_t revision = 0;
+  auto poses = client_->AllPoses("fleet", "", &revision);
+  ASSERT_TRUE(poses.ok()) << poses.status();
+  double worst = 0;
+  for (const v1::PoseEntry& p : *poses) {
+    const graph::Node* truth = w.s.truth.FindNode(p.id());
+    worst = std::max(worst, (Eigen::Vector3d(p.t_map_node().x(), p.t_map_node().y(), p.t_map_node().z()) -
+                             truth->T_map_node.translation).norm());
+  }
+  EXPECT_LT(worst, 1.0);  // robot b in robot a's frame
+  grpc::ClientContext ctx;
+  v1::GetPosesRequest req;
+  req.set_map("fleet");
+  req.set_trajectory("b");
+  req.set_page_size(1);
+  v1::GetPosesResponse page;
+  ASSERT_TRUE(client_->stub().GetPoses(&ctx, req, &page).ok());
+  ASSERT_EQ(page.anchors_size(), 1);
+  EXPECT_EQ(page.anchors(0).trajectory(), "b");
+  EXPECT_THAT(std::vector<std::string>(page.anchors(0).linked().begin(), page.anchors(0).linked().end()),
+              ::testing::ElementsAre("a", "b"));
+  // b's odometry frame in the map: the frame its poses were written in, undone.
+  auto anchor = wire::FromProto(page.anchors(0).t_map_odom(), "anchor");
+  ASSERT_TRUE(anchor.ok());
+  const graph::Node* first_b = nullptr;
+  for (const graph::Node& n : w.s.graph.nodes) {
+    if (n.trajectory == "b" && (!first_b || n.id < first_b->id)) first_b = &n;
+  }
+  const Pose3 expected = w.s.truth.FindNode(first_b->id)->T_map_node * first_b->T_map_node.Inverse();
+  EXPECT_POSE_NEAR(*anchor, expected, 0.5, 2.0);
+}
+
+TEST_F(ServiceTest, TooFewInterRobotLinksDoNotMergeUntilTheClientAllowsIt) {
+  const TwoRobotWrite w = MakeTwoRobotMap(2);
+  ASSERT_TRUE(CreateMap("pair").ok());
+  ASSERT_NO_FATAL_FAILURE(WriteTwoRobots(w, "pair"));
+  v1::OptimizeResponse resp;
+  ASSERT_TRUE(Optimize("pair", &resp).ok());
+  ASSERT_EQ(resp.summary().merges_size(), 1);
+  EXPECT_FALSE(resp.summary().merges(0).merged());
+  EXPECT_THAT(resp.summary().merges(0).reason(), HasSubstr("2 mutually consistent inter-robot edges of 3 needed"));
+  EXPECT_THAT(std::vector<uint64_t>(resp.summary().held_edge_ids().begin(), resp.summary().held_edge_ids().end()),
+              ::testing::ElementsAreArray(w.inter));
+  EXPECT_EQ(resp.summary().components(), 2u);
+  grpc::ClientContext get_ctx;
+  v1::GetMapRequest get;
+  get.set_name("pair");
+  v1::MapInfo info;
+  ASSERT_TRUE(client_->stub().GetMap(&get_ctx, get, &info).ok());
+  EXPECT_EQ(info.last_optimization().merges_size(), 1);
+  grpc::ClientContext ctx;
+  v1::GetPosesRequest poses_req;
+  poses_req.set_map("pair");
+  v1::GetPosesResponse page;
+  ASSERT_TRUE(client_->stub().GetPoses(&ctx, poses_req, &page).ok());
+  ASSERT_EQ(page.anchors_size(), 2);
+  EXPECT_EQ(page.anchors(1).linked_size(), 1);  // b alone
+
+  grpc::ClientContext allow_ctx;
+  v1::OptimizeRequest allow;
+  allow.set_map("pair");
+  allow.set_min_inter_robot_links(2);
+  ASSERT_TRUE(client_->stub().Optimize(&allow_ctx, allow, &resp).ok());
+  EXPECT_TRUE(resp.summary().merges(0).merged()) << resp.summary().merges(0).reason();
+  EXPECT_EQ(resp.summary().components(), 1u);
 }
 
 TEST_F(ServiceTest, RetriedDeleteSucceedsWithAllowMissing) {
