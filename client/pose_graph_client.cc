@@ -71,7 +71,8 @@ absl::StatusOr<std::vector<v1::PoseEntry>> PoseGraphClient::AllPoses(const std::
                                                                      const std::string& trajectory,
                                                                      uint64_t* revision,
                                                                      uint32_t page_size,
-                                                                     double timeout_s) {
+                                                                     double timeout_s,
+                                                                     std::vector<v1::TrajectoryAnchor>* anchors) {
   std::vector<v1::PoseEntry> poses;
   v1::GetPosesRequest request;
   request.set_map(map);
@@ -88,7 +89,10 @@ absl::StatusOr<std::vector<v1::PoseEntry>> PoseGraphClient::AllPoses(const std::
     if (!status.ok()) return FromGrpc(status);
     if (revision) *revision = response.revision();
     for (auto& p : *response.mutable_poses()) poses.push_back(std::move(p));
-    if (response.next_page_token().empty()) break;
+    if (response.next_page_token().empty()) {
+      if (anchors) anchors->assign(response.anchors().begin(), response.anchors().end());
+      break;
+    }
     request.set_page_token(response.next_page_token());
   }
   return poses;

@@ -36,11 +36,11 @@ class PoseGraphClient {
   absl::StatusOr<std::string> Export(const v1::ExportGraphRequest& request,
                                      uint64_t* revision = nullptr);
   // Follows page tokens until the last page; each page call gets `timeout_s` (0: no deadline).
-  absl::StatusOr<std::vector<v1::PoseEntry>> AllPoses(const std::string& map,
-                                                      const std::string& trajectory = "",
-                                                      uint64_t* revision = nullptr,
-                                                      uint32_t page_size = 0,
-                                                      double timeout_s = 0.0);
+  // `anchors` receives every trajectory's T_map_odom (from the last page).
+  absl::StatusOr<std::vector<v1::PoseEntry>> AllPoses(
+      const std::string& map, const std::string& trajectory = "", uint64_t* revision = nullptr,
+      uint32_t page_size = 0, double timeout_s = 0.0,
+      std::vector<v1::TrajectoryAnchor>* anchors = nullptr);
 
  private:
   std::shared_ptr<grpc::Channel> channel_;

@@ -38,7 +38,14 @@ struct Args {
   bool repair_information = false;
   uint64_t edge_id_offset = 0;
   uint32_t max_iterations = 0;
+  uint32_t min_links = 0;
 };
+
+std::string JoinNames(const google::protobuf::RepeatedPtrField<std::string>& names) {
+  std::string out;
+  for (const std::string& n : names) absl::StrAppend(&out, out.empty() ? "" : ",", n);
+  return out;
+}
 
 }  // namespace
 
@@ -157,6 +164,9 @@ void AddRemoteCommands(CLI::App* app, const std::string* server, Action* action)
   optimize->add_option("--max-iterations", args->max_iterations)->check(CLI::Range(0, 10000));
   optimize->add_option("--robust", args->robust, "treatment of loop-closure edges")
       ->check(CLI::IsMember({"none", "huber", "cauchy", "gnc", "pcm+gnc"}));
+  optimize->add_option("--min-links", args->min_links,
+                       "mutually consistent inter-robot edges needed to merge two robots (default 3)")
+      ->check(CLI::Range(1, 1000));
   optimize->callback([=] {
     *action = [=] {
       return WithClient(*server, [&](client::PoseGraphClient& c) {
@@ -165,6 +175,7 @@ void AddRemoteCommands(CLI::App* app, const std::string* server, Action* action)
         v1::OptimizeResponse resp;
         req.set_map(args->map);
         req.set_max_iterations(args->max_iterations);
+        req.set_min_inter_robot_links(args->min_links);
         const std::string& i = args->init;
         req.set_initialization(i == "warm"       ? v1::INITIALIZATION_WARM_START
                                : i == "odometry" ? v1::INITIALIZATION_ODOMETRY
@@ -190,6 +201,11 @@ void AddRemoteCommands(CLI::App* app, const std::string* server, Action* action)
           std::printf("  %d edges rejected as outliers; inlier chi2 %.6g\n",
                       m.rejected_edge_ids_size(), m.inlier_chi2());
         }
+        for (const v1::Merge& merge : m.merges()) {
+          std::printf("  %s + %s: %s%s\n", JoinNames(merge.trajectories_a()).c_str(),
+                      JoinNames(merge.trajectories_b()).c_str(), merge.merged() ? "merged, " : "",
+                      merge.reason().c_str());
+        }
         return 0;
       });
     };
@@ -202,8 +218,15 @@ void AddRemoteCommands(CLI::App* app, const std::string* server, Action* action)
     *action = [=] {
       return WithClient(*server, [&](client::PoseGraphClient& c) {
         uint64_t revision = 0;
-        auto all = c.AllPoses(args->map, args->trajectory, &revision);
+        std::vector<v1::TrajectoryAnchor> anchors;
+        auto all = c.AllPoses(args->map, args->trajectory, &revision, 0, 0.0, &anchors);
         if (!all.ok()) return FailStatus(all.status());
+        for (const v1::TrajectoryAnchor& a : anchors) {
+          const auto& T = a.t_map_odom();
+          std::printf("# anchor %s T_map_odom %.9g %.9g %.9g %.9g %.9g %.9g %.9g, in one frame with %s\n",
+                      a.trajectory().c_str(), T.x(), T.y(), T.z(), T.qx(), T.qy(), T.qz(), T.qw(),
+                      JoinNames(a.linked()).c_str());
+        }
         std::printf("# revision %llu: id trajectory stamp_ns x y z qx qy qz qw optimized\n",
                     (unsigned long long)revision);
         for (const auto& p : *all) {

@@ -2,6 +2,7 @@
 
 #include <gtest/gtest.h>
 
+#include <algorithm>
 #include <set>
 #include <thread>
 
@@ -177,6 +178,52 @@ TEST_F(MapManagerTest, OptimisedPosesSurviveRestartExactly) {
                              s.truth.FindNode(p.id)->T_map_node.translation).norm());
   }
   EXPECT_LT(worst, 0.5);
+}
+
+TEST_F(MapManagerTest, MergeVerdictsAndAnchorsSurviveRestart) {
+  graph::SyntheticGraphOptions o;
+  o.nodes = 200;
+  graph::SyntheticGraph s = graph::MakeSyntheticGraph(o);
+  Pose3 offset;
+  offset.translation = Eigen::Vector3d(10.0, -4.0, 1.0);
+  std::vector<uint64_t> links = graph::SplitIntoTwoRobots(&s.graph, offset, "a", "b");
+  ASSERT_GE(links.size(), 3u);
+  // Two links only: not enough to merge.
+  std::vector<graph::Edge> edges;
+  for (const graph::Edge& e : s.graph.edges) {
+    if (e.kind != graph::EdgeKind::kInterRobot || e.id == links[0] || e.id == links[1]) edges.push_back(e);
+  }
+  bool created = false;
+  ASSERT_TRUE(manager_->CreateMap("fleet", &created).ok());
+  ASSERT_TRUE(manager_->AddTrajectory("fleet", "a", false).ok());
+  ASSERT_TRUE(manager_->AddTrajectory("fleet", "b", false).ok());
+  ASSERT_TRUE(manager_->AddNodes("fleet", s.graph.nodes).ok());
+  ASSERT_TRUE(manager_->AddEdges("fleet", edges).ok());
+  auto record = manager_->OptimizeAndWait("fleet", {});
+  ASSERT_TRUE(record.ok()) << record.status();
+  ASSERT_EQ(record->merges.size(), 1u);
+  EXPECT_FALSE(record->merges[0].merged);
+  EXPECT_EQ(record->held_edge_ids, (std::vector<uint64_t>{links[0], links[1]}));
+  Reopen();
+  const store::OptimizationRecord stored = manager_->GetMap("fleet")->last_optimization;
+  ASSERT_EQ(stored.merges.size(), 1u);
+  EXPECT_EQ(stored.merges[0].reason, record->merges[0].reason);
+  EXPECT_EQ(stored.merges[0].trajectories_b, std::vector<std::string>{"b"});
+  EXPECT_EQ(stored.held_edge_ids, record->held_edge_ids);
+  auto page = manager_->GetPoses("fleet", "", std::nullopt, 10);
+  ASSERT_TRUE(page.ok());
+  ASSERT_EQ(page->anchors.size(), 2u);
+  EXPECT_EQ(page->anchors[1].linked, std::vector<std::string>{"b"});  // still its own frame
+  // A third consistent link: the robots merge and share one frame.
+  ASSERT_TRUE(manager_->AddEdges("fleet", {*std::find_if(s.graph.edges.begin(), s.graph.edges.end(),
+                                                          [&](const graph::Edge& e) { return e.id == links[2]; })})
+                  .ok());
+  record = manager_->OptimizeAndWait("fleet", {});
+  ASSERT_TRUE(record.ok()) << record.status();
+  EXPECT_TRUE(record->merges[0].merged) << record->merges[0].reason;
+  page = manager_->GetPoses("fleet", "", std::nullopt, 10);
+  ASSERT_TRUE(page.ok());
+  EXPECT_EQ(page->anchors[1].linked, (std::vector<std::string>{"a", "b"}));
 }
 
 TEST_F(MapManagerTest, ConcurrentOptimiseRequestsShareOneResult) {
