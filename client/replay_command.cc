@@ -351,10 +351,14 @@ int RunLoops(const LoopsArgs& args) {
   for (const v1::LoopClosure& c : response.closures()) {
     const bool accepted = c.verified() && !c.rejected_by_backend();
     if (!args.all && !accepted) continue;
-    std::printf("%s %llu -> %llu  %s  distance %.2f m, view overlap %.2f, registered overlap %.2f, "
-                "rmse %.3f m%s%s\n",
+    // Node ids carry the keyframe's scan id in their low 40 bits.
+    constexpr uint64_t kScanBits = (uint64_t{1} << 40) - 1;
+    std::printf("%s %llu (scan %llu) -> %llu (scan %llu)  %s  distance %.2f m, view overlap %.2f, "
+                "registered overlap %.2f, rmse %.3f m%s%s\n",
                 c.trajectory().c_str(), static_cast<unsigned long long>(c.from_node_id()),
+                static_cast<unsigned long long>(c.from_node_id() & kScanBits),
                 static_cast<unsigned long long>(c.to_node_id()),
+                static_cast<unsigned long long>(c.to_node_id() & kScanBits),
                 accepted ? "accepted" : c.verified() ? "rejected by the backend" : "refused",
                 c.distance_m(), c.view_overlap(), c.registered_overlap(), c.rmse_m(),
                 c.reason().empty() ? "" : ": ", c.reason().c_str());

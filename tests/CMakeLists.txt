@@ -54,8 +54,8 @@ target_compile_definitions(frontend_api_test PRIVATE
   TETHER_FRONTEND_BINARY="$<TARGET_FILE:tether_frontend>"
   TETHER_CLI_BINARY="$<TARGET_FILE:tether_cli>")
 tether_test(loop_closer_test
-  SOURCES unit/loop_closer_test.cc
-  LIBS tether_loops)
+  SOURCES unit/loop_closer_test.cc unit/place_recognition_test.cc
+  LIBS tether_loops tether_sim)
 tether_test(frontend_decode_test
   SOURCES service/frontend_decode_test.cc
   LIBS tether_frontend_service PkgConfig::ZSTD)

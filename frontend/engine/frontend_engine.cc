@@ -8,6 +8,7 @@
 #include <spdlog/spdlog.h>
 
 #include "absl/strings/str_cat.h"
+#include "absl/strings/str_format.h"
 
 namespace tether::frontend {
 
@@ -41,6 +42,7 @@ struct FrontendEngine::Trajectory {
   TrajectoryRecord record;
   std::unique_ptr<odometry::KeyframeOdometry> odometry;
   std::unique_ptr<loops::LoopCloser> loops;
+  registration::RegistrationConfig registration;  // for verifying recognised places
   double path_length_m = 0.0;  // along the keyframes' odometry estimates
   std::optional<Pose3> T_map_last_keyframe;
 };
@@ -143,6 +145,7 @@ absl::StatusOr<FrontendEngine::Trajectory*> FrontendEngine::FindOrCreateTrajecto
   config.registration.num_threads = options_.registration_threads;
   t->odometry = std::make_unique<odometry::KeyframeOdometry>(config, t->record.T_base_sensor);
   t->loops = std::make_unique<loops::LoopCloser>(t->record.loop_closure, config.registration);
+  t->registration = config.registration;
   if (t->record.last_scan_id >= 0) {
     t->odometry->Restore(t->record.state);
     // The loop closer's keyframes, from the store.
@@ -158,6 +161,83 @@ absl::StatusOr<FrontendEngine::Trajectory*> FrontendEngine::FindOrCreateTrajecto
   return raw;
 }
 
+struct FrontendEngine::MapPlaces {
+  explicit MapPlaces(const loops::PlaceRecognitionConfig& config) : index(config) {}
+  loops::PlaceIndex index;
+  std::unordered_map<uint64_t, std::shared_ptr<const std::vector<Eigen::Vector3d>>> clouds;
+};
+
+namespace {
+
+std::vector<Eigen::Vector3d> ToDouble(const std::vector<Eigen::Vector3f>& points) {
+  std::vector<Eigen::Vector3d> out;
+  out.reserve(points.size());
+  for (const auto& p : points) out.push_back(p.cast<double>());
+  return out;
+}
+
+}  // namespace
+
+absl::StatusOr<FrontendEngine::MapPlaces*> FrontendEngine::PlacesOf(const std::string& map) {
+  auto it = places_.find(map);
+  if (it != places_.end()) return it->second.get();
+  auto places = std::make_unique<MapPlaces>(options_.places);
+  auto keyframes = store_->Keyframes(map, "", /*with_points=*/true);
+  if (!keyframes.ok()) return keyframes.status();
+  for (const KeyframeRecord& k : *keyframes) {
+    auto points = std::make_shared<const std::vector<Eigen::Vector3d>>(ToDouble(k.points_base));
+    places->index.Add(k.node.id, k.node.trajectory,
+                      loops::MakeScanContext(*points, k.node.planar, options_.places));
+    places->clouds[k.node.id] = std::move(points);
+  }
+  return (places_[map] = std::move(places)).get();
+}
+
+std::vector<graph::Edge> FrontendEngine::RecognisePlace(const Trajectory& t, const KeyframeRecord& keyframe,
+                                                        const loops::ScanContext& descriptor,
+                                                        std::vector<LoopRecord>* records) {
+  std::vector<loops::PlaceMatch> matches;
+  std::vector<std::shared_ptr<const std::vector<Eigen::Vector3d>>> clouds;
+  {
+    std::lock_guard<std::mutex> lock(places_mutex_);
+    auto places = PlacesOf(t.record.map);
+    if (!places.ok()) {
+      spdlog::warn("map {}: place index: {}", t.record.map, std::string(places.status().message()));
+      return {};
+    }
+    matches = (*places)->index.Query(descriptor, t.record.name);
+    if (matches.size() > static_cast<size_t>(options_.places.max_verified)) {
+      matches.resize(static_cast<size_t>(options_.places.max_verified));
+    }
+    for (const loops::PlaceMatch& m : matches) clouds.push_back((*places)->clouds.at(m.node_id));
+  }
+  std::vector<graph::Edge> edges;
+  if (matches.empty()) return edges;
+  const registration::PreparedCloud query(ToDouble(keyframe.points_base), t.registration.covariance_neighbors,
+                                          t.registration.num_threads, t.registration.planar);
+  for (size_t k = 0; k < matches.size(); ++k) {
+    const loops::PlaceMatch& m = matches[k];
+    // Same place, turned by the descriptor's yaw: the registration finds the offset.
+    const loops::Verification v =
+        loops::VerifyClosure(query, keyframe.node.id, *clouds[k], m.node_id, PoseFromPlanar(0, 0, m.yaw_rad),
+                             options_.places.max_correction_m, graph::EdgeKind::kInterRobot,
+                             t.record.loop_closure, t.registration);
+    LoopRecord l;
+    l.trajectory = t.record.name;
+    l.from_id = m.node_id;
+    l.to_id = keyframe.node.id;
+    l.verified = v.verified;
+    l.reason = absl::StrCat("place recognition (", m.trajectory, ", scan context ",
+                            absl::StrFormat("%.2f", m.distance), ")", v.verified ? "" : ": ", v.reason);
+    l.registered_overlap = v.registration.overlap;
+    l.rmse_m = v.registration.rmse_m;
+    l.edge_id = v.verified ? v.edge.id : 0;
+    records->push_back(std::move(l));
+    if (v.verified) edges.push_back(v.edge);
+  }
+  return edges;
+}
+
 void FrontendEngine::AddLoopKeyframe(Trajectory* t, const graph::Node& node,
                                      const std::vector<Eigen::Vector3f>& points) {
   if (t->T_map_last_keyframe) {
@@ -169,8 +249,7 @@ void FrontendEngine::AddLoopKeyframe(Trajectory* t, const graph::Node& node,
   k.stamp_ns = node.stamp_ns;
   k.T_map_odometry = node.T_map_node;
   k.path_length_m = t->path_length_m;
-  k.points_base.reserve(points.size());
-  for (const auto& p : points) k.points_base.push_back(p.cast<double>());
+  k.points_base = ToDouble(points);
   t->loops->AddKeyframe(std::move(k));
 }
 
@@ -311,6 +390,13 @@ absl::StatusOr<ScanReply> FrontendEngine::Process(Worker* w, const ScanRequest& 
       commit.loop_records.push_back(std::move(l));
     }
   }
+  std::optional<loops::ScanContext> descriptor;
+  if (commit.keyframe && options_.places.enabled) {
+    descriptor = loops::MakeScanContext(ToDouble(commit.keyframe->points_base), record.planar, options_.places);
+    for (graph::Edge& e : RecognisePlace(*t, *commit.keyframe, *descriptor, &commit.loop_records)) {
+      commit.loop_edges.push_back(std::move(e));
+    }
+  }
   if (auto st = store_->Commit(commit); !st.ok()) {
     // The odometry moved on but the store did not: reload the trajectory from the store.
     w->trajectories.erase(std::make_pair(scan.map, scan.trajectory));
@@ -318,6 +404,15 @@ absl::StatusOr<ScanReply> FrontendEngine::Process(Worker* w, const ScanRequest& 
   }
   record.last_scan_id = static_cast<int64_t>(scan.scan_id);
   record.last_stamp_ns = scan.stamp_ns;
+  if (descriptor) {
+    // Indexed once durable: a match must name a node the backend will receive.
+    std::lock_guard<std::mutex> lock(places_mutex_);
+    if (auto places = PlacesOf(scan.map); places.ok() && !(*places)->index.Contains(commit.keyframe->node.id)) {
+      (*places)->index.Add(commit.keyframe->node.id, scan.trajectory, std::move(*descriptor));
+      (*places)->clouds[commit.keyframe->node.id] =
+          std::make_shared<const std::vector<Eigen::Vector3d>>(ToDouble(commit.keyframe->points_base));
+    }
+  }
   if (out.new_keyframe) {
     {
       std::lock_guard<std::mutex> lock(delivery_mutex_);
@@ -409,7 +504,7 @@ absl::Status FrontendEngine::DeliverOnce(bool* delivered_any) {
     if (auto s = store_->MarkDelivered(p.map, node_ids, edge_ids); !s.ok()) return s;
     *delivered_any = true;
     const bool loops = std::any_of(p.edges.begin(), p.edges.end(), [](const graph::Edge& e) {
-      return e.kind == graph::EdgeKind::kLoop;
+      return e.kind == graph::EdgeKind::kLoop || e.kind == graph::EdgeKind::kInterRobot;
     });
     if (loops && !edge_ids.empty()) {
       // A failed relaxation only leaves the searches on older estimates: no reason to stop.

@@ -26,6 +26,7 @@
 #include "absl/status/statusor.h"
 #include "frontend/engine/backend_sink.h"
 #include "frontend/loops/loop_closer.h"
+#include "frontend/loops/place_recognition.h"
 #include "frontend/odometry/keyframe_odometry.h"
 #include "frontend/store/scan_store.h"
 
@@ -95,6 +96,9 @@ struct EngineOptions {
   odometry::KeyframeConfig config_3d = odometry::DefaultConfig3d();
   odometry::KeyframeConfig config_planar = odometry::DefaultConfigPlanar();
   loops::LoopClosureConfig loops;
+  // Inter-robot (and cross-session) closures: Scan Context over every keyframe of the map,
+  // verified by registration from the descriptor's yaw.
+  loops::PlaceRecognitionConfig places;
   size_t delivery_batch = 512;
   double retry_initial_s = 0.05;
   double retry_max_s = 2.0;
@@ -146,6 +150,14 @@ class FrontendEngine {
   absl::StatusOr<Trajectory*> FindOrCreateTrajectory(Worker* worker, const ScanRequest& scan);
   void AddLoopKeyframe(Trajectory* t, const graph::Node& node,
                        const std::vector<Eigen::Vector3f>& points);
+  // Keyframes of other trajectories that look like this one, verified into inter-robot edges
+  // (every match checked is appended to `records`).
+  std::vector<graph::Edge> RecognisePlace(const Trajectory& t, const KeyframeRecord& keyframe,
+                                          const loops::ScanContext& descriptor,
+                                          std::vector<LoopRecord>* records);
+  struct MapPlaces;
+  // The map's place index, loaded from the store on first use (places_mutex_ held).
+  absl::StatusOr<MapPlaces*> PlacesOf(const std::string& map);
   void DeliveryLoop();
   absl::Status DeliverOnce(bool* delivered_any);
   // After loop edges reach the backend: relax the map there (robustly) and keep its poses for
@@ -155,6 +167,8 @@ class FrontendEngine {
   std::shared_ptr<const std::unordered_map<uint64_t, Pose3>> OptimizedPoses(const std::string& map);
 
   EngineOptions options_;
+  std::mutex places_mutex_;
+  std::map<std::string, std::unique_ptr<MapPlaces>> places_;
   std::unique_ptr<ScanStore> store_;
   std::unique_ptr<BackendSink> sink_;
   std::vector<std::unique_ptr<Worker>> workers_;

@@ -127,51 +127,64 @@ std::vector<LoopCandidate> LoopCloser::Search(
 
   const registration::PreparedCloud query_cloud(q.points_base, registration_.covariance_neighbors,
                                                 registration_.num_threads, registration_.planar);
-  registration::RegistrationConfig coarse = registration_;
-  coarse.max_correspondence_m = config_.coarse_correspondence_m;
-  coarse.robust_kernel_m = std::max(registration_.robust_kernel_m, config_.coarse_correspondence_m / 4);
   for (const Proximate& p : proximate) {
     const LoopKeyframe& c = keyframes_[p.index];
+    const Verification v = VerifyClosure(query_cloud, q.id, c.points_base, c.id, p.T_candidate_query,
+                                         config_.max_distance_m, graph::EdgeKind::kLoop, config_,
+                                         registration_);
     LoopCandidate candidate;
     candidate.from_id = c.id;
     candidate.to_id = q.id;
     candidate.distance_m = p.distance_m;
     candidate.view_overlap = p.view_overlap;
-    const registration::PreparedCloud target(c.points_base, registration_.covariance_neighbors,
-                                             registration_.num_threads, registration_.planar);
-    const registration::RegistrationResult first =
-        registration::Align(query_cloud, target, p.T_candidate_query, coarse);
-    candidate.registration =
-        registration::Align(query_cloud, target, first.T_target_source, registration_);
-    const registration::RegistrationResult& r = candidate.registration;
-    const double correction = (r.T_target_source.translation - p.T_candidate_query.translation).norm();
-    if (!r.converged) {
-      candidate.reason = "registration did not converge";
-    } else if (r.overlap < config_.min_verified_overlap) {
-      candidate.reason = absl::StrFormat("registered overlap %.2f below %.2f", r.overlap,
-                                         config_.min_verified_overlap);
-    } else if (r.degenerate) {
-      candidate.reason = "registration is degenerate";
-    } else if (correction > config_.max_distance_m) {
-      // The estimates were off by more than the search radius: the match is more likely a
-      // look-alike place than the candidate.
-      candidate.reason = absl::StrFormat("correction %.2f m exceeds the search radius", correction);
-    } else {
-      candidate.verified = true;
-      graph::Edge& e = candidate.edge;
-      e.id = LoopEdgeId(c.id, q.id);
-      e.from_id = c.id;
-      e.to_id = q.id;
-      e.kind = graph::EdgeKind::kLoop;
-      e.T_from_to = r.T_target_source;
-      e.planar = registration_.planar;
-      e.information = registration_.planar
-                          ? Eigen::MatrixXd(registration::PlanarInformation(r))
-                          : Eigen::MatrixXd(odometry::ToG2oInformation(r.information));
-    }
+    candidate.verified = v.verified;
+    candidate.reason = v.reason;
+    candidate.registration = v.registration;
+    candidate.edge = v.edge;
     out.push_back(std::move(candidate));
   }
   return out;
+}
+
+Verification VerifyClosure(const registration::PreparedCloud& query, uint64_t query_id,
+                           const std::vector<Eigen::Vector3d>& candidate_points_base,
+                           uint64_t candidate_id, const Pose3& T_candidate_query,
+                           double max_correction_m, graph::EdgeKind kind,
+                           const LoopClosureConfig& config,
+                           const registration::RegistrationConfig& registration) {
+  registration::RegistrationConfig coarse = registration;
+  coarse.max_correspondence_m = config.coarse_correspondence_m;
+  coarse.robust_kernel_m = std::max(registration.robust_kernel_m, config.coarse_correspondence_m / 4);
+  const registration::PreparedCloud target(candidate_points_base, registration.covariance_neighbors,
+                                           registration.num_threads, registration.planar);
+  const registration::RegistrationResult first = registration::Align(query, target, T_candidate_query, coarse);
+  Verification v;
+  v.registration = registration::Align(query, target, first.T_target_source, registration);
+  const registration::RegistrationResult& r = v.registration;
+  const double correction = (r.T_target_source.translation - T_candidate_query.translation).norm();
+  if (!r.converged) {
+    v.reason = "registration did not converge";
+  } else if (r.overlap < config.min_verified_overlap) {
+    v.reason = absl::StrFormat("registered overlap %.2f below %.2f", r.overlap, config.min_verified_overlap);
+  } else if (r.degenerate) {
+    v.reason = "registration is degenerate";
+  } else if (correction > max_correction_m) {
+    // The guess was off by more than the search allows: the match is more likely a look-alike
+    // place than the candidate.
+    v.reason = absl::StrFormat("correction %.2f m exceeds the search radius", correction);
+  } else {
+    v.verified = true;
+    graph::Edge& e = v.edge;
+    e.id = LoopEdgeId(candidate_id, query_id);
+    e.from_id = candidate_id;
+    e.to_id = query_id;
+    e.kind = kind;
+    e.T_from_to = r.T_target_source;
+    e.planar = registration.planar;
+    e.information = registration.planar ? Eigen::MatrixXd(registration::PlanarInformation(r))
+                                        : Eigen::MatrixXd(odometry::ToG2oInformation(r.information));
+  }
+  return v;
 }
 
 }  // namespace tether::loops

@@ -60,6 +60,24 @@ struct LoopCandidate {
 // node-derived odometry edge ids, and a retried search writes the same id.
 uint64_t LoopEdgeId(uint64_t from_id, uint64_t to_id);
 
+// The check every closure passes, proximity-found or recognised: the query keyframe registered
+// to the candidate's cloud from a guess, coarse then fine; verified when it converges, sees
+// config.min_verified_overlap of the query, is well conditioned and moves the guess by at
+// most `max_correction_m`. When verified, `edge` (from = candidate, to = query, of `kind`) carries
+// the registration with its information.
+struct Verification {
+  bool verified = false;
+  std::string reason;
+  registration::RegistrationResult registration;
+  graph::Edge edge;
+};
+Verification VerifyClosure(const registration::PreparedCloud& query, uint64_t query_id,
+                           const std::vector<Eigen::Vector3d>& candidate_points_base,
+                           uint64_t candidate_id, const Pose3& T_candidate_query,
+                           double max_correction_m, graph::EdgeKind kind,
+                           const LoopClosureConfig& config,
+                           const registration::RegistrationConfig& registration);
+
 class LoopCloser {
  public:
   // `registration`: the trajectory's keyframe registration settings (planar or 3D).

@@ -153,7 +153,26 @@ MergeGateResult GateInterRobotEdges(const graph::PoseGraph& graph, const MergeGa
       }
     }
     const std::vector<size_t> clique = MaximumClique(consistent);
+    // The runner-up: the largest consistent set among the links that contradict it. Look-alike places (a
+    // corridor's repeated doors, identical rooms) give several mutually consistent but
+    // incompatible groups; a merge needs its group to dominate.
+    std::vector<bool> in_best(n, false);
+    for (size_t v : clique) in_best[v] = true;
+    // Links that agree with most of the best set support its hypothesis, even when noise breaks a
+    // few pairwise checks; the competition is among the links that contradict it.
+    std::vector<size_t> rest;
+    for (size_t i = 0; i < n; ++i) {
+      if (in_best[i]) continue;
+      size_t agree = 0;
+      for (size_t v : clique) agree += consistent[i][v] ? 1 : 0;
+      if (2 * agree < clique.size()) rest.push_back(i);
+    }
+    std::vector<std::vector<bool>> rest_consistent(rest.size(), std::vector<bool>(rest.size(), false));
+    for (size_t x = 0; x < rest.size(); ++x)
+      for (size_t y = 0; y < rest.size(); ++y) rest_consistent[x][y] = consistent[rest[x]][rest[y]];
+    const size_t runner_up = rest.empty() ? 0 : MaximumClique(rest_consistent).size();
     ComponentLink report;
+    report.runner_up = runner_up;
     report.component_a = pair.first;
     report.component_b = pair.second;
     report.trajectories_a.assign(trajectories_of[pair.first].begin(), trajectories_of[pair.first].end());
@@ -161,11 +180,18 @@ MergeGateResult GateInterRobotEdges(const graph::PoseGraph& graph, const MergeGa
     report.edges = n;
     report.consistent = clique.size();
     const size_t needed = static_cast<size_t>(std::max(1, options.min_links));
-    report.merged = clique.size() >= needed;
-    report.reason = report.merged
-                        ? absl::StrCat(clique.size(), " of ", n, " inter-robot edges mutually consistent")
-                        : absl::StrCat("not merged: ", clique.size(), " mutually consistent inter-robot edge",
-                                       clique.size() == 1 ? "" : "s", " of ", needed, " needed (", n, " in all)");
+    const bool dominant = static_cast<double>(clique.size()) >= options.min_dominance * static_cast<double>(runner_up);
+    report.merged = clique.size() >= needed && dominant;
+    if (report.merged) {
+      report.reason = absl::StrCat(clique.size(), " of ", n, " inter-robot edges mutually consistent (runner-up ",
+                                   runner_up, ")");
+    } else if (clique.size() < needed) {
+      report.reason = absl::StrCat("not merged: ", clique.size(), " mutually consistent inter-robot edge",
+                                   clique.size() == 1 ? "" : "s", " of ", needed, " needed (", n, " in all)");
+    } else {
+      report.reason = absl::StrCat("not merged: ambiguous, ", clique.size(), " mutually consistent inter-robot edges against a competing set of ",
+                                   runner_up, " (", n, " in all)");
+    }
     std::vector<bool> in_clique(n, false);
     for (size_t v : clique) in_clique[v] = true;
     for (size_t i = 0; i < n; ++i) {

@@ -12,8 +12,9 @@
 // edges' covariances plus a drift that grows with the distance travelled between the ends in
 // each component (Mangelson et al., "Pairwise Consistent Measurement Set Maximization", 2018).
 // The largest set of mutually consistent edges (a maximum clique of the consistency graph) is
-// accepted when it has at least `min_links` edges; the other edges of the pair are held out of
-// the solve, as are all of them while too few agree.
+// accepted when it has at least `min_links` edges and dominates the largest consistent set
+// among the rest (look-alike places give competing, mutually consistent groups); the other
+// edges of the pair are held out of the solve, as are all of them while too few agree.
 
 #include <cstdint>
 #include <string>
@@ -26,8 +27,14 @@ namespace tether::solver {
 struct MergeGateOptions {
   int min_links = 3;             // 0 or 1: no gate
   double sigma_bound = 3.0;
-  double drift_translation = 0.05;  // metres of relative error per metre between the ends
-  double drift_rotation = 0.01;     // radians per metre
+  // Relative error of a robot's own (optimised) map per metre between the two ends: 1 % and
+  // 0.1 degree per metre. Looser bounds let links that a look-alike place turned by 180
+  // degrees or shifted by a room pass as consistent.
+  double drift_translation = 0.01;
+  double drift_rotation = 0.002;
+  // The consistent set must be this many times larger than the largest consistent set among
+  // the links that contradict it (a ratio test against look-alike places).
+  double min_dominance = 2.0;
 };
 
 struct ComponentLink {
@@ -36,6 +43,7 @@ struct ComponentLink {
   std::vector<std::string> trajectories_a, trajectories_b;  // sorted
   size_t edges = 0;
   size_t consistent = 0;  // the largest mutually consistent set
+  size_t runner_up = 0;   // the largest consistent set among the edges that contradict it
   bool merged = false;
   std::string reason;
 };
