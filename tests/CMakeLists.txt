@@ -70,3 +70,11 @@ target_compile_definitions(export_api_test PRIVATE
   TETHER_SERVER_BINARY="$<TARGET_FILE:tether_server>"
   TETHER_FRONTEND_BINARY="$<TARGET_FILE:tether_frontend>"
   TETHER_CLI_BINARY="$<TARGET_FILE:tether_cli>")
+tether_test(merge_api_test
+  SOURCES api/merge_api_test.cc
+  LIBS tether_client tether_eval)
+add_dependencies(merge_api_test tether_server tether_frontend tether_cli)
+target_compile_definitions(merge_api_test PRIVATE
+  TETHER_SERVER_BINARY="$<TARGET_FILE:tether_server>"
+  TETHER_FRONTEND_BINARY="$<TARGET_FILE:tether_frontend>"
+  TETHER_CLI_BINARY="$<TARGET_FILE:tether_cli>")

@@ -215,13 +215,15 @@ std::vector<graph::Edge> FrontendEngine::RecognisePlace(const Trajectory& t, con
   if (matches.empty()) return edges;
   const registration::PreparedCloud query(ToDouble(keyframe.points_base), t.registration.covariance_neighbors,
                                           t.registration.num_threads, t.registration.planar);
+  loops::LoopClosureConfig check = t.record.loop_closure;
+  check.min_verified_overlap = std::max(check.min_verified_overlap, options_.places.min_verified_overlap);
   for (size_t k = 0; k < matches.size(); ++k) {
     const loops::PlaceMatch& m = matches[k];
     // Same place, turned by the descriptor's yaw: the registration finds the offset.
     const loops::Verification v =
         loops::VerifyClosure(query, keyframe.node.id, *clouds[k], m.node_id, PoseFromPlanar(0, 0, m.yaw_rad),
-                             options_.places.max_correction_m, graph::EdgeKind::kInterRobot,
-                             t.record.loop_closure, t.registration);
+                             options_.places.max_correction_m, graph::EdgeKind::kInterRobot, check,
+                             t.registration);
     LoopRecord l;
     l.trajectory = t.record.name;
     l.from_id = m.node_id;

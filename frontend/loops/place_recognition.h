@@ -31,6 +31,9 @@ struct PlaceRecognitionConfig {
   double max_distance = 0.3;     // Scan Context distance (0: identical, 1: unrelated)
   int max_verified = 2;          // matches verified per new keyframe, best first
   double max_correction_m = 3.0; // the registration may move the yaw-only guess this far
+  // A recognised place has no proximity prior to back it: its registration must see more of
+  // the query keyframe than a proximity closure's (LoopClosureConfig::min_verified_overlap).
+  double min_verified_overlap = 0.85;
 };
 
 struct ScanContext {

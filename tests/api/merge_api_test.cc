@@ -1,0 +1,86 @@
+// API test of multi-robot mapping: two robots of a simulated office, each starting in its own
+// odometry frame, streamed concurrently by two `tether replay` clients through the real
+// tether-frontend into one map of the real tether-server. Place recognition proposes
+// inter-robot closures, the backend merges once enough of them agree, and both robots end in
+// one frame that matches the world. (Seed 1's robots share much of their routes; seeds whose
+// robots barely meet stay unmerged rather than merge wrongly, see bench/merge_sim.sh.)
+
+#include <gmock/gmock.h>
+#include <gtest/gtest.h>
+
+#include <nlohmann/json.hpp>
+
+#include "client/pose_graph_client.h"
+#include "common/eval/trajectory_metrics.h"
+#include "common/io/trajectory_io.h"
+#include "tests/api/process.h"
+#include "tests/test_util.h"
+
+namespace tether {
+namespace {
+
+using ::testing::HasSubstr;
+
+std::string Cli(const std::string& args) { return std::string(TETHER_CLI_BINARY) + " " + args; }
+
+TEST(MergeApi, TwoRobotsStreamingConcurrentlyEndInOneFrame) {
+  testing::TempDir dir;
+  const std::string run = dir.path() + "/run";
+  std::string output;
+  ASSERT_EQ(testing::RunCommand(Cli("simulate --preset office --seed 1 --robots 2 --lidar 3d --max-scans 600 -o " + run),
+                                &output),
+            0)
+      << output;
+  testing::ChildProcess backend({TETHER_SERVER_BINARY, "--listen", "127.0.0.1:0", "--data-dir", dir.path() + "/backend"});
+  const std::string backend_address = backend.WaitForLine("listening on ");
+  ASSERT_FALSE(backend_address.empty());
+  testing::ChildProcess frontend({TETHER_FRONTEND_BINARY, "--listen", "127.0.0.1:0", "--backend", backend_address,
+                                  "--data-dir", dir.path() + "/frontend"});
+  const std::string frontend_address = frontend.WaitForLine("listening on ");
+  ASSERT_FALSE(frontend_address.empty());
+
+  // Two streaming clients at once, one per robot.
+  std::vector<std::unique_ptr<testing::ChildProcess>> clients;
+  for (int r = 0; r < 2; ++r) {
+    clients.push_back(std::make_unique<testing::ChildProcess>(std::vector<std::string>{
+        TETHER_CLI_BINARY, "replay", run + "/robot_" + std::to_string(r), "--frontend", frontend_address, "--map",
+        "fleet", "--compress"}));
+  }
+  for (auto& c : clients) ASSERT_EQ(c->Wait(180), 0);
+
+  ASSERT_EQ(testing::RunCommand(Cli("--server " + backend_address + " graph optimize fleet --robust gnc"), &output), 0)
+      << output;
+  EXPECT_THAT(output, HasSubstr("robot_1 + robot_0: merged")) << output;
+
+  auto client = client::PoseGraphClient::Connect(backend_address);
+  ASSERT_TRUE(client.ok()) << client.status();
+  std::vector<v1::TrajectoryAnchor> anchors;
+  ASSERT_TRUE((*client)->AllPoses("fleet", "", nullptr, 0, 0.0, &anchors).ok());
+  ASSERT_EQ(anchors.size(), 2u);
+  for (const auto& a : anchors) EXPECT_EQ(a.linked_size(), 2) << a.trajectory() << " is not in the shared frame";
+
+  // Every scan of both robots against the world, under one rigid alignment.
+  io::Trajectory estimate, truth;
+  for (int r = 0; r < 2; ++r) {
+    const std::string name = "robot_" + std::to_string(r), poses = dir.path() + "/" + name + ".tum";
+    ASSERT_EQ(testing::RunCommand(Cli("export fleet --frontend " + frontend_address + " --scan-poses --format tum --trajectory " +
+                                      name + " -o " + poses),
+                                  &output),
+              0)
+        << output;
+    auto est = io::LoadTrajectory(poses);
+    auto gt = io::LoadTrajectory(run + "/" + name + "/groundtruth.tum");
+    ASSERT_TRUE(est.ok() && gt.ok());
+    // The robots record at the same times: offset the second robot's stamps to keep pairs apart.
+    for (auto& p : *est) estimate.push_back({p.stamp_s + 1e5 * r, p.T_world_body});
+    for (auto& p : *gt) truth.push_back({p.stamp_s + 1e5 * r, p.T_world_body});
+  }
+  const eval::Association association = eval::AssociateByStamp(estimate, truth, 1e-3);
+  EXPECT_EQ(association.pairs.size(), 1200u);
+  auto ate = eval::ComputeAte(estimate, truth, association, {});
+  ASSERT_TRUE(ate.ok()) << ate.status();
+  EXPECT_LT(ate->translation_m.rmse, 0.1) << "the merged map does not match the world";
+}
+
+}  // namespace
+}  // namespace tether
