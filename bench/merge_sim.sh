@@ -4,7 +4,7 @@
 # tether-frontend into one map; place recognition proposes inter-robot closures, the backend's
 # merge gate merges robots once 3 of them agree. One JSON line per seed:
 #  - merged: every robot in one frame; "links": verified inter-robot closures and how many the
-#    gate found consistent; "third_link_scan": per-robot scan index of the keyframe that
+#    gate found consistent; "verdict": the gate's word on each pair of robots; "third_link_scan": per-robot scan index of the keyframe that
 #    verified the third inter-robot closure (about when the first merge became possible);
 #  - merged_ate_m: ATE RMSE of all robots' scan poses together, with ONE rigid alignment to the
 #    world (what a shared map is worth); separate_ate_m: the same poses with one alignment per
@@ -47,8 +47,11 @@ for seed in "${seeds[@]}"; do
   done
   for pid in "${replays[@]}"; do wait "$pid"; done
   summary=$("$tether" --server "$backend" graph optimize fleet --robust gnc)
-  merged=true
-  grep -q "not merged" <<<"$summary" && merged=false
+  # Merged: every robot in one frame (a pair may stay unmerged when others link its robots).
+  linked=$("$tether" --server "$backend" graph poses fleet | sed -n 's/^# anchor .* in one frame with //p' |
+    head -n 1 | tr ',' '\n' | grep -c . || true)
+  merged=false
+  [[ $linked -eq $robots ]] && merged=true
   verdict=$(grep ' + ' <<<"$summary" | sed 's/^ *//; s/"//g' | paste -sd';' -)
   consistent=$(sed -n 's/.*merged, \([0-9]*\) of \([0-9]*\) inter-robot.*/\1/p' <<<"$summary" |
     awk '{ s += $1 } END { print s + 0 }')
