@@ -24,6 +24,7 @@
 
 #include <nlohmann/json.hpp>
 
+#include "bench/g2o_files.h"
 #include "server/graph/g2o_io.h"
 #include "server/graph/synthetic_graph.h"
 #include "server/solver/optimizer.h"
@@ -60,21 +61,14 @@ int main(int argc, char** argv) {
       return 2;
     }
   }
-  std::vector<fs::path> files;
-  std::error_code ec;
-  for (const auto& entry : fs::directory_iterator(data, ec)) {
-    if (entry.path().extension() == ".g2o" && (only.empty() || entry.path().stem() == only)) files.push_back(entry.path());
-  }
-  if (ec || files.empty()) {
+  const std::vector<fs::path> files = bench::G2oFiles(data, only);
+  if (files.empty()) {
     std::fprintf(stderr, "merge: no .g2o files in %s\n", data.c_str());
     return 1;
   }
-  std::sort(files.begin(), files.end());
   int failures = 0;
   for (const fs::path& file : files) {
-    graph::G2oReadOptions read_options;
-    read_options.information_policy = graph::InformationPolicy::kRepair;
-    auto g2o = graph::ReadG2oFile(file.string(), read_options);
+    auto g2o = bench::ReadBenchmark(file);
     if (!g2o.ok()) {
       std::fprintf(stderr, "merge: %s\n", g2o.status().ToString().c_str());
       ++failures;

@@ -25,6 +25,7 @@
 
 #include <nlohmann/json.hpp>
 
+#include "bench/g2o_files.h"
 #include "server/graph/g2o_io.h"
 #include "server/graph/information.h"
 #include "server/solver/optimizer.h"
@@ -105,13 +106,7 @@ int main(int argc, char** argv) {
     return 2;
   }
   const auto optima = ReadReferenceOptima(fs::path(data_dir) / "REFERENCE.md");
-  std::vector<fs::path> files;
-  for (const auto& entry : fs::directory_iterator(data_dir)) {
-    if (entry.path().extension() == ".g2o" && (only.empty() || entry.path().stem() == only)) {
-      files.push_back(entry.path());
-    }
-  }
-  std::sort(files.begin(), files.end());
+  const std::vector<fs::path> files = bench::G2oFiles(data_dir, only);
   solver::OptimizerOptions options;
   options.num_threads = threads;
   options.function_tolerance = function_tolerance;
