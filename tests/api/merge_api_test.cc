@@ -2,11 +2,14 @@
 // odometry frame, streamed concurrently by two `tether replay` clients through the real
 // tether-frontend into one map of the real tether-server. Place recognition proposes
 // inter-robot closures, the backend merges once enough of them agree, and both robots end in
-// one frame that matches the world. (Seed 1's robots share much of their routes; seeds whose
-// robots barely meet stay unmerged rather than merge wrongly, see bench/merge_sim.sh.)
+// one frame that matches the world, though one robot's client stops midway and a new client
+// resumes it. (Seed 1's robots share much of their routes; seeds whose robots barely meet stay
+// unmerged rather than merge wrongly, see bench/merge_sim.sh.)
 
 #include <gmock/gmock.h>
 #include <gtest/gtest.h>
+
+#include <fstream>
 
 #include <nlohmann/json.hpp>
 
@@ -23,7 +26,7 @@ using ::testing::HasSubstr;
 
 std::string Cli(const std::string& args) { return std::string(TETHER_CLI_BINARY) + " " + args; }
 
-TEST(MergeApi, TwoRobotsStreamingConcurrentlyEndInOneFrame) {
+TEST(MergeApi, TwoRobotsStreamingConcurrentlyEndInOneFrameEvenWhenOnePausesAndResumes) {
   testing::TempDir dir;
   const std::string run = dir.path() + "/run";
   std::string output;
@@ -39,14 +42,23 @@ TEST(MergeApi, TwoRobotsStreamingConcurrentlyEndInOneFrame) {
   const std::string frontend_address = frontend.WaitForLine("listening on ");
   ASSERT_FALSE(frontend_address.empty());
 
-  // Two streaming clients at once, one per robot.
-  std::vector<std::unique_ptr<testing::ChildProcess>> clients;
-  for (int r = 0; r < 2; ++r) {
-    clients.push_back(std::make_unique<testing::ChildProcess>(std::vector<std::string>{
-        TETHER_CLI_BINARY, "replay", run + "/robot_" + std::to_string(r), "--frontend", frontend_address, "--map",
-        "fleet", "--compress"}));
-  }
-  for (auto& c : clients) ASSERT_EQ(c->Wait(180), 0);
+  // Two streaming clients at once, one per robot; robot_1's client stops after 250 scans
+  // (disconnects) and a new one resumes it from the start: the frontend answers the scans it
+  // already has from its store and goes on with the rest.
+  const auto replay = [&](int robot, const std::vector<std::string>& extra) {
+    std::vector<std::string> argv = {TETHER_CLI_BINARY, "replay", run + "/robot_" + std::to_string(robot),
+                                     "--frontend", frontend_address, "--map", "fleet", "--compress"};
+    argv.insert(argv.end(), extra.begin(), extra.end());
+    return std::make_unique<testing::ChildProcess>(argv);
+  };
+  auto robot_0 = replay(0, {});
+  ASSERT_EQ(replay(1, {"--max-scans", "250", "--no-optimize"})->Wait(180), 0);
+  auto robot_1 = replay(1, {"--report", dir.path() + "/robot_1.json"});
+  ASSERT_EQ(robot_0->Wait(180), 0);
+  ASSERT_EQ(robot_1->Wait(180), 0);
+  std::ifstream report_file(dir.path() + "/robot_1.json");
+  const nlohmann::json report = nlohmann::json::parse(report_file);
+  EXPECT_EQ(report["scans"].get<int>(), 600);
 
   ASSERT_EQ(testing::RunCommand(Cli("--server " + backend_address + " graph optimize fleet --robust gnc"), &output), 0)
       << output;
