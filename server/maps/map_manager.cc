@@ -372,6 +372,99 @@ absl::StatusOr<WriteResult> MapManager::AddEdges(const std::string& map,
   return ApplyWrite(**state, std::move(write), unchanged);
 }
 
+absl::StatusOr<MergeMapsResult> MapManager::MergeMaps(const std::string& target,
+                                                      const std::string& source,
+                                                      std::vector<graph::Edge> links, int min_links) {
+  if (target == source) return absl::InvalidArgumentError("a map cannot merge with itself");
+  if (links.empty()) return absl::InvalidArgumentError("no links between the maps in the request");
+  auto to = Find(target);
+  if (!to.ok()) return to.status();
+  auto from = Find(source);
+  if (!from.ok()) return from.status();
+  MergeMapsResult result;
+  {
+    std::scoped_lock lock((*to)->mutex, (*from)->mutex);
+    store::MapRecord& t = (*to)->record;
+    const store::MapRecord& src = (*from)->record;
+    // The source's trajectories must be new to the target, or already moved there whole.
+    std::map<std::string, bool> trajectories = t.trajectories;
+    store::MapWrite write;
+    for (const auto& [name, planar] : src.trajectories) {
+      auto it = t.trajectories.find(name);
+      if (it == t.trajectories.end()) {
+        trajectories[name] = planar;
+        write.new_trajectories.emplace_back(name, planar);
+      } else if (it->second != planar) {
+        return absl::FailedPreconditionError(absl::StrCat("trajectory '", name, "' is in both maps"));
+      }
+    }
+    std::vector<Node> nodes = src.graph.nodes;
+    uint32_t unchanged = 0;
+    for (const Node& n : nodes) {
+      if (t.trajectories.count(n.trajectory) && !t.graph.FindNode(n.id)) {
+        return absl::FailedPreconditionError(
+            absl::StrCat("trajectory '", n.trajectory, "' is in both maps with different nodes"));
+      }
+    }
+    if (auto s = ClassifyNodes(t, trajectories, nodes, &write.new_nodes, &unchanged); !s.ok()) {
+      return absl::FailedPreconditionError(absl::StrCat("the maps clash: ", s.message()));
+    }
+    std::unordered_map<uint64_t, const Node*> batch;
+    for (const Node& n : write.new_nodes) batch[n.id] = &n;
+    for (graph::Edge& e : links) {
+      const bool from_target = t.graph.FindNode(e.from_id) != nullptr, to_target = t.graph.FindNode(e.to_id) != nullptr;
+      const bool from_source = src.graph.FindNode(e.from_id) != nullptr, to_source = src.graph.FindNode(e.to_id) != nullptr;
+      if (!((from_target && to_source) || (from_source && to_target))) {
+        return absl::InvalidArgumentError(
+            absl::StrCat("link ", e.id, " must join a node of '", target, "' and one of '", source, "'"));
+      }
+      e.kind = graph::EdgeKind::kInterRobot;
+    }
+    std::vector<Edge> edges = src.graph.edges;
+    edges.insert(edges.end(), links.begin(), links.end());
+    if (auto s = ClassifyEdges(t, batch, edges, &write.new_edges, &unchanged); !s.ok()) {
+      return absl::FailedPreconditionError(absl::StrCat("the maps clash: ", s.message()));
+    }
+    // Judge the links on both maps' latest poses, as one graph.
+    graph::PoseGraph combined;
+    for (const store::MapRecord* record : {static_cast<const store::MapRecord*>(&t), &src}) {
+      for (const PoseRecord& p : LatestPoses(*record)) {
+        Node n = *record->graph.FindNode(p.id);
+        n.T_map_node = p.T_map_node;
+        if (!combined.FindNode(n.id)) combined.AddNode(std::move(n));
+      }
+      for (const Edge& e : record->graph.edges) combined.edges.push_back(e);
+    }
+    for (const Edge& e : links) combined.edges.push_back(e);
+    solver::OptimizerOptions solver_options;
+    solver_options.num_threads = options_.solver_threads;
+    solver_options.robust = solver::RobustMode::kGnc;
+    solver_options.merge_gate.min_links = std::max(2, min_links);
+    auto summary = solver::Optimize(&combined, solver_options);
+    if (!summary.ok()) return summary.status();
+    std::set<std::string> source_names;
+    for (const auto& [name, planar] : src.trajectories) source_names.insert(name);
+    for (const solver::ComponentLink& link : summary->merges) {
+      const bool a_source = source_names.count(link.trajectories_a.front()) > 0;
+      const bool b_source = source_names.count(link.trajectories_b.front()) > 0;
+      if (a_source == b_source) continue;  // within one of the maps
+      result.reason = link.reason;
+      result.merged = result.merged || link.merged;
+    }
+    if (!result.merged) {
+      return absl::FailedPreconditionError(
+          absl::StrCat("maps '", target, "' and '", source, "' not merged: ",
+                       result.reason.empty() ? "no link joins them" : result.reason));
+    }
+    auto written = ApplyWrite(**to, std::move(write), unchanged);
+    if (!written.ok()) return written.status();
+    result.revision = written->revision;
+  }
+  // The source is in the target now; a crash before this delete leaves it to a retry.
+  if (auto s = DeleteMap(source); !s.ok()) return s;
+  return result;
+}
+
 absl::StatusOr<WriteResult> MapManager::RemoveEdges(const std::string& map,
                                                     const std::vector<uint64_t>& edge_ids) {
   if (edge_ids.empty()) return absl::InvalidArgumentError("no edge ids in the request");

@@ -115,6 +115,12 @@ struct ExportResult {
   std::string text;
 };
 
+struct MergeMapsResult {
+  bool merged = false;
+  std::string reason;  // the merge gate's verdict on the links between the two maps
+  uint64_t revision = 0;  // of the target after the merge
+};
+
 using graph::ValidateMapName;
 using graph::ValidateTrajectoryName;
 
@@ -155,6 +161,15 @@ class MapManager {
                                      size_t limit);
   absl::StatusOr<ExportResult> Export(const std::string& map, ExportFormat format,
                                       const std::string& trajectory);
+
+  // Moves `source` into `target` when `links` (inter-robot edges between the two maps) pass
+  // the merge gate: each map solved alone, at least `min_links` mutually consistent links
+  // dominating any competing set, neither map bent. Then the source's trajectories, nodes and
+  // edges and the links join the target in one write, and the source is deleted. Otherwise
+  // FailedPrecondition with the gate's reason, and nothing changes. Node, edge and trajectory
+  // names must not clash (a retry of a merge that was written but not finished completes it).
+  absl::StatusOr<MergeMapsResult> MergeMaps(const std::string& target, const std::string& source,
+                                            std::vector<graph::Edge> links, int min_links);
 
   // Stops the solver threads; queued solves are answered with Unavailable.
   void Shutdown();

@@ -2,6 +2,7 @@
 
 #include <algorithm>
 #include <string>
+#include <thread>
 #include <vector>
 
 #include "absl/strings/escaping.h"
@@ -232,6 +233,43 @@ grpc::ServerUnaryReactor* PoseGraphService::AddEdges(grpc::CallbackServerContext
     response->set_already_present(result->unchanged);
   }
   return Finish(context, result.status());
+}
+
+PoseGraphService::~PoseGraphService() {
+  std::unique_lock<std::mutex> lock(merges_mutex_);
+  merges_done_.wait(lock, [this] { return merges_running_ == 0; });
+}
+
+grpc::ServerUnaryReactor* PoseGraphService::MergeMaps(grpc::CallbackServerContext* context,
+                                                      const v1::MergeMapsRequest* request,
+                                                      v1::MergeMapsResponse* response) {
+  std::vector<graph::Edge> links;
+  for (const v1::Edge& e : request->links()) {
+    auto edge = FromProto(e);
+    if (!edge.ok()) return Finish(context, edge.status());
+    links.push_back(std::move(*edge));
+  }
+  const int min_links = request->min_inter_robot_links() > 0
+                            ? static_cast<int>(std::min<uint32_t>(request->min_inter_robot_links(), 1000))
+                            : 3;
+  grpc::ServerUnaryReactor* reactor = context->DefaultReactor();
+  {
+    std::lock_guard<std::mutex> lock(merges_mutex_);
+    ++merges_running_;
+  }
+  // The gate solves both maps: off the gRPC threads.
+  std::thread([this, reactor, request, response, links = std::move(links), min_links]() mutable {
+    auto result = manager_->MergeMaps(request->target(), request->source(), std::move(links), min_links);
+    if (result.ok()) {
+      response->set_revision(result->revision);
+      response->set_reason(result->reason);
+    }
+    reactor->Finish(ToGrpcStatus(result.status()));
+    std::lock_guard<std::mutex> lock(merges_mutex_);
+    --merges_running_;
+    merges_done_.notify_all();
+  }).detach();
+  return reactor;
 }
 
 grpc::ServerUnaryReactor* PoseGraphService::RemoveEdges(grpc::CallbackServerContext* context,

@@ -2,7 +2,9 @@
 // tether.v1.PoseGraph on gRPC's callback API. Each handler validates, converts and delegates
 // to the MapManager; solves run on the manager's per-map threads, never on gRPC threads.
 
+#include <condition_variable>
 #include <cstddef>
+#include <mutex>
 
 #include "server/maps/map_manager.h"
 #include "tether/v1/pose_graph.grpc.pb.h"
@@ -20,6 +22,10 @@ class PoseGraphService final : public v1::PoseGraph::CallbackService {
  public:
   PoseGraphService(maps::MapManager* manager, const ServiceOptions& options = {})
       : manager_(manager), options_(options) {}
+  ~PoseGraphService() override;  // waits for the merges it started
+  grpc::ServerUnaryReactor* MergeMaps(grpc::CallbackServerContext* context,
+                                      const v1::MergeMapsRequest* request,
+                                      v1::MergeMapsResponse* response) override;
 
   grpc::ServerUnaryReactor* CreateMap(grpc::CallbackServerContext* context,
                                       const v1::CreateMapRequest* request,
@@ -59,6 +65,10 @@ class PoseGraphService final : public v1::PoseGraph::CallbackService {
  private:
   maps::MapManager* manager_;
   ServiceOptions options_;
+  // Merges solve; they run on their own threads, counted so that destruction waits for them.
+  std::mutex merges_mutex_;
+  std::condition_variable merges_done_;
+  int merges_running_ = 0;
 };
 
 }  // namespace tether::service

@@ -125,6 +125,20 @@ class ServiceTest : public ::testing::Test {
     return e;
   }
 
+  static v1::Edge ToProtoEdge(const graph::Edge& e) {
+    v1::Edge p;
+    p.set_id(e.id);
+    p.set_from_id(e.from_id);
+    p.set_to_id(e.to_id);
+    p.set_kind(e.kind == graph::EdgeKind::kInterRobot ? v1::EDGE_KIND_INTER_ROBOT
+               : e.kind == graph::EdgeKind::kLoop    ? v1::EDGE_KIND_LOOP
+                                                     : v1::EDGE_KIND_ODOMETRY);
+    wire::ToProto(e.T_from_to, p.mutable_t_from_to());
+    for (int r = 0; r < 6; ++r)
+      for (int c = 0; c < 6; ++c) p.mutable_information()->add_values(e.information(r, c));
+    return p;
+  }
+
   void WriteTwoRobots(const TwoRobotWrite& w, const std::string& map) {
     ASSERT_TRUE(AddTrajectory(map, "a", false).ok());
     ASSERT_TRUE(AddTrajectory(map, "b", false).ok());
@@ -139,18 +153,7 @@ class ServiceTest : public ::testing::Test {
     ASSERT_TRUE(AddNodes(nodes).ok());
     v1::AddEdgesRequest edges;
     edges.set_map(map);
-    for (const graph::Edge& e : w.s.graph.edges) {
-      v1::Edge* p = edges.add_edges();
-      p->set_id(e.id);
-      p->set_from_id(e.from_id);
-      p->set_to_id(e.to_id);
-      p->set_kind(e.kind == graph::EdgeKind::kInterRobot ? v1::EDGE_KIND_INTER_ROBOT
-                  : e.kind == graph::EdgeKind::kLoop    ? v1::EDGE_KIND_LOOP
-                                                        : v1::EDGE_KIND_ODOMETRY);
-      wire::ToProto(e.T_from_to, p->mutable_t_from_to());
-      for (int r = 0; r < 6; ++r)
-        for (int c = 0; c < 6; ++c) p->mutable_information()->add_values(e.information(r, c));
-    }
+    for (const graph::Edge& e : w.s.graph.edges) *edges.add_edges() = ToProtoEdge(e);
     ASSERT_TRUE(AddEdges(edges).ok());
   }
 
@@ -425,6 +428,92 @@ TEST_F(ServiceTest, TooFewInterRobotLinksDoNotMergeUntilTheClientAllowsIt) {
   ASSERT_TRUE(client_->stub().Optimize(&allow_ctx, allow, &resp).ok());
   EXPECT_TRUE(resp.summary().merges(0).merged()) << resp.summary().merges(0).reason();
   EXPECT_EQ(resp.summary().components(), 1u);
+}
+
+TEST_F(ServiceTest, MergeMapsMovesASessionIntoAnotherOnlyOnConsistentLinks) {
+  const TwoRobotWrite w = MakeTwoRobotMap(1000);
+  // Robot a's session in map "north", robot b's in map "south"; the links are the inter-robot
+  // edges, sent with the merge.
+  TwoRobotWrite a = w, b = w;
+  const auto keep = [](TwoRobotWrite* x, const std::string& robot) {
+    auto& g = x->s.graph;
+    std::vector<graph::Node> nodes;
+    for (const graph::Node& n : g.nodes)
+      if (n.trajectory == robot) nodes.push_back(n);
+    graph::PoseGraph kept;
+    for (graph::Node& n : nodes) kept.AddNode(n);
+    for (const graph::Edge& e : g.edges)
+      if (e.kind != graph::EdgeKind::kInterRobot && kept.FindNode(e.from_id) && kept.FindNode(e.to_id)) kept.edges.push_back(e);
+    g = std::move(kept);
+  };
+  keep(&a, "a");
+  keep(&b, "b");
+  const auto write = [&](const TwoRobotWrite& x, const std::string& map, const std::string& robot) {
+    ASSERT_TRUE(CreateMap(map).ok());
+    ASSERT_TRUE(AddTrajectory(map, robot, false).ok());
+    v1::AddNodesRequest nodes;
+    nodes.set_map(map);
+    for (const graph::Node& n : x.s.graph.nodes) {
+      v1::Node* p = nodes.add_nodes();
+      p->set_id(n.id);
+      p->set_trajectory(n.trajectory);
+      wire::ToProto(n.T_map_node, p->mutable_t_map_node());
+    }
+    ASSERT_TRUE(AddNodes(nodes).ok());
+    v1::AddEdgesRequest edges;
+    edges.set_map(map);
+    for (const graph::Edge& e : x.s.graph.edges) *edges.add_edges() = ToProtoEdge(e);
+    ASSERT_TRUE(AddEdges(edges).ok());
+  };
+  ASSERT_NO_FATAL_FAILURE(write(a, "north", "a"));
+  ASSERT_NO_FATAL_FAILURE(write(b, "south", "b"));
+  v1::MergeMapsRequest request;
+  request.set_target("north");
+  request.set_source("south");
+  for (const graph::Edge& e : w.s.graph.edges) {
+    if (e.kind == graph::EdgeKind::kInterRobot && request.links_size() < 2) *request.add_links() = ToProtoEdge(e);
+  }
+  // Two links are not enough: refused with the reason, both maps as they were.
+  {
+    grpc::ClientContext ctx;
+    v1::MergeMapsResponse response;
+    const grpc::Status status = client_->stub().MergeMaps(&ctx, request, &response);
+    EXPECT_EQ(status.error_code(), grpc::StatusCode::FAILED_PRECONDITION);
+    EXPECT_THAT(status.error_message(), HasSubstr("2 mutually consistent inter-robot edges of 3 needed"));
+    grpc::ClientContext get_ctx;
+    v1::GetMapRequest get;
+    get.set_name("south");
+    v1::MapInfo info;
+    EXPECT_TRUE(client_->stub().GetMap(&get_ctx, get, &info).ok());
+  }
+  request.clear_links();
+  for (const graph::Edge& e : w.s.graph.edges) {
+    if (e.kind == graph::EdgeKind::kInterRobot) *request.add_links() = ToProtoEdge(e);
+  }
+  {
+    grpc::ClientContext ctx;
+    v1::MergeMapsResponse response;
+    const grpc::Status status = client_->stub().MergeMaps(&ctx, request, &response);
+    ASSERT_TRUE(status.ok()) << status.error_message();
+    EXPECT_THAT(response.reason(), HasSubstr("mutually consistent"));
+  }
+  grpc::ClientContext get_ctx;
+  v1::GetMapRequest get;
+  get.set_name("south");
+  v1::MapInfo info;
+  EXPECT_EQ(client_->stub().GetMap(&get_ctx, get, &info).error_code(), grpc::StatusCode::NOT_FOUND);
+  v1::OptimizeResponse resp;
+  ASSERT_TRUE(Optimize("north", &resp).ok());
+  EXPECT_EQ(resp.summary().components(), 1u);
+  auto poses = client_->AllPoses("north");
+  ASSERT_TRUE(poses.ok());
+  EXPECT_EQ(poses->size(), w.s.graph.nodes.size());
+  double worst = 0;
+  for (const v1::PoseEntry& p : *poses) {
+    worst = std::max(worst, (Eigen::Vector3d(p.t_map_node().x(), p.t_map_node().y(), p.t_map_node().z()) -
+                             w.s.truth.FindNode(p.id())->T_map_node.translation).norm());
+  }
+  EXPECT_LT(worst, 1.0);
 }
 
 TEST_F(ServiceTest, RetriedDeleteSucceedsWithAllowMissing) {
