@@ -139,12 +139,14 @@ class ServiceTest : public ::testing::Test {
     return p;
   }
 
-  void WriteTwoRobots(const TwoRobotWrite& w, const std::string& map) {
-    ASSERT_TRUE(AddTrajectory(map, "a", false).ok());
-    ASSERT_TRUE(AddTrajectory(map, "b", false).ok());
+  // A graph's trajectories, nodes and edges, written through the API.
+  void WriteGraph(const graph::PoseGraph& g, const std::string& map) {
+    std::set<std::string> trajectories;
+    for (const graph::Node& n : g.nodes) trajectories.insert(n.trajectory);
+    for (const std::string& t : trajectories) ASSERT_TRUE(AddTrajectory(map, t, false).ok());
     v1::AddNodesRequest nodes;
     nodes.set_map(map);
-    for (const graph::Node& n : w.s.graph.nodes) {
+    for (const graph::Node& n : g.nodes) {
       v1::Node* p = nodes.add_nodes();
       p->set_id(n.id);
       p->set_trajectory(n.trajectory);
@@ -153,7 +155,7 @@ class ServiceTest : public ::testing::Test {
     ASSERT_TRUE(AddNodes(nodes).ok());
     v1::AddEdgesRequest edges;
     edges.set_map(map);
-    for (const graph::Edge& e : w.s.graph.edges) *edges.add_edges() = ToProtoEdge(e);
+    for (const graph::Edge& e : g.edges) *edges.add_edges() = ToProtoEdge(e);
     ASSERT_TRUE(AddEdges(edges).ok());
   }
 
@@ -351,7 +353,7 @@ TEST_F(ServiceTest, RobotsInUnknownFramesMergeOnConsistentLinksAndReportTheirAnc
   const TwoRobotWrite w = MakeTwoRobotMap(1000);
   ASSERT_GE(w.inter.size(), 5u);
   ASSERT_TRUE(CreateMap("fleet").ok());
-  ASSERT_NO_FATAL_FAILURE(WriteTwoRobots(w, "fleet"));
+  ASSERT_NO_FATAL_FAILURE(WriteGraph(w.s.graph, "fleet"));
   v1::OptimizeResponse resp;
   ASSERT_TRUE(Optimize("fleet", &resp).ok());
   ASSERT_EQ(resp.summary().merges_size(), 1);
@@ -398,7 +400,7 @@ TEST_F(ServiceTest, RobotsInUnknownFramesMergeOnConsistentLinksAndReportTheirAnc
 TEST_F(ServiceTest, TooFewInterRobotLinksDoNotMergeUntilTheClientAllowsIt) {
   const TwoRobotWrite w = MakeTwoRobotMap(2);
   ASSERT_TRUE(CreateMap("pair").ok());
-  ASSERT_NO_FATAL_FAILURE(WriteTwoRobots(w, "pair"));
+  ASSERT_NO_FATAL_FAILURE(WriteGraph(w.s.graph, "pair"));
   v1::OptimizeResponse resp;
   ASSERT_TRUE(Optimize("pair", &resp).ok());
   ASSERT_EQ(resp.summary().merges_size(), 1);
@@ -448,25 +450,10 @@ TEST_F(ServiceTest, MergeMapsMovesASessionIntoAnotherOnlyOnConsistentLinks) {
   };
   keep(&a, "a");
   keep(&b, "b");
-  const auto write = [&](const TwoRobotWrite& x, const std::string& map, const std::string& robot) {
-    ASSERT_TRUE(CreateMap(map).ok());
-    ASSERT_TRUE(AddTrajectory(map, robot, false).ok());
-    v1::AddNodesRequest nodes;
-    nodes.set_map(map);
-    for (const graph::Node& n : x.s.graph.nodes) {
-      v1::Node* p = nodes.add_nodes();
-      p->set_id(n.id);
-      p->set_trajectory(n.trajectory);
-      wire::ToProto(n.T_map_node, p->mutable_t_map_node());
-    }
-    ASSERT_TRUE(AddNodes(nodes).ok());
-    v1::AddEdgesRequest edges;
-    edges.set_map(map);
-    for (const graph::Edge& e : x.s.graph.edges) *edges.add_edges() = ToProtoEdge(e);
-    ASSERT_TRUE(AddEdges(edges).ok());
-  };
-  ASSERT_NO_FATAL_FAILURE(write(a, "north", "a"));
-  ASSERT_NO_FATAL_FAILURE(write(b, "south", "b"));
+  ASSERT_TRUE(CreateMap("north").ok());
+  ASSERT_NO_FATAL_FAILURE(WriteGraph(a.s.graph, "north"));
+  ASSERT_TRUE(CreateMap("south").ok());
+  ASSERT_NO_FATAL_FAILURE(WriteGraph(b.s.graph, "south"));
   v1::MergeMapsRequest request;
   request.set_target("north");
   request.set_source("south");
