@@ -4,6 +4,7 @@
 #include "absl/strings/str_cat.h"
 #include "client/commands.h"
 #include "client/pose_graph_client.h"
+#include "proto/wire.h"
 #include "server/graph/g2o_io.h"
 
 namespace tether::cli {
@@ -34,7 +35,7 @@ void PrintMap(const v1::MapInfo& m) {
 }
 
 struct Args {
-  std::string map, file, trajectory, output, format = "g2o", init = "default", robust = "none";
+  std::string map, source, file, trajectory, output, format = "g2o", init = "default", robust = "none";
   bool repair_information = false;
   uint64_t edge_id_offset = 0;
   uint32_t max_iterations = 0;
@@ -114,6 +115,35 @@ void AddRemoteCommands(CLI::App* app, const std::string* server, Action* action)
         auto s = client::FromGrpc(c.stub().DeleteMap(&ctx, req, &resp));
         if (!s.ok()) return FailStatus(s);
         std::printf("deleted map %s\n", args->map.c_str());
+        return 0;
+      });
+    };
+  });
+
+  CLI::App* merge = map_cmd->add_subcommand(
+      "merge", "move map SOURCE into TARGET when the links (g2o EDGE lines between them) pass the merge gate");
+  merge->add_option("target", args->map)->required();
+  merge->add_option("source", args->source)->required();
+  merge->add_option("--links", args->file, "g2o file whose EDGE lines join the two maps")->required()->check(CLI::ExistingFile);
+  merge->add_option("--min-links", args->min_links, "mutually consistent links needed (default 3)")
+      ->check(CLI::Range(1, 1000));
+  merge->callback([=] {
+    *action = [=] {
+      auto links = graph::ReadG2oFile(args->file);
+      if (!links.ok()) return FailStatus(links.status());
+      if (links->graph.edges.empty()) return Fail(args->file + ": no EDGE lines");
+      return WithClient(*server, [&](client::PoseGraphClient& c) {
+        grpc::ClientContext ctx;
+        v1::MergeMapsRequest req;
+        v1::MergeMapsResponse resp;
+        req.set_target(args->map);
+        req.set_source(args->source);
+        req.set_min_inter_robot_links(args->min_links);
+        for (const graph::Edge& e : links->graph.edges) wire::ToProto(e, req.add_links());
+        auto s = client::FromGrpc(c.stub().MergeMaps(&ctx, req, &resp));
+        if (!s.ok()) return FailStatus(s);
+        std::printf("merged %s into %s (revision %llu): %s\n", args->source.c_str(), args->map.c_str(),
+                    static_cast<unsigned long long>(resp.revision()), resp.reason().c_str());
         return 0;
       });
     };

@@ -5,8 +5,8 @@ tether_grpc_library(tether_proto
 # Status and pose conversions shared by the services and the client.
 add_library(tether_wire STATIC wire.cc)
 target_include_directories(tether_wire PUBLIC ${PROJECT_SOURCE_DIR})
-target_link_libraries(tether_wire PUBLIC tether_proto tether_common absl::status absl::statusor
-                                  PRIVATE absl::strings tether_io)
+target_link_libraries(tether_wire PUBLIC tether_proto tether_common tether_graph absl::status
+                                         absl::statusor PRIVATE absl::strings tether_io)
 tether_target_warnings(tether_wire)
 
 # Start-up shared by the services: stop signals, listening, health and reflection.

@@ -42,6 +42,16 @@ void ToProto(const Pose3& pose, v1::Pose* out) {
   out->set_qw(pose.rotation.w());
 }
 
+void ToProto(const graph::Edge& e, v1::Edge* out) {
+  out->set_id(e.id);
+  out->set_from_id(e.from_id);
+  out->set_to_id(e.to_id);
+  out->set_kind(static_cast<v1::EdgeKind>(static_cast<int>(e.kind)));
+  ToProto(e.T_from_to, out->mutable_t_from_to());
+  out->mutable_information()->mutable_values()->Add(e.information.data(),
+                                                    e.information.data() + e.information.size());
+}
+
 absl::Status PackPointCloud(const std::vector<Eigen::Vector3f>& points,
                             const std::vector<float>& time_offsets_s, bool compress,
                             v1::PointCloud* out) {

@@ -10,8 +10,10 @@
 
 #include "absl/status/statusor.h"
 #include "common/geometry.h"
+#include "server/graph/pose_graph.h"
 #include "tether/v1/common.pb.h"
 #include "tether/v1/frontend.pb.h"
+#include "tether/v1/pose_graph.pb.h"
 
 namespace tether::wire {
 
@@ -22,6 +24,10 @@ absl::Status FromGrpcStatus(const grpc::Status& status);
 // Rejects non-finite poses and quaternions whose norm is not within 1e-3 of one.
 absl::StatusOr<Pose3> FromProto(const v1::Pose& pose, const char* what);
 void ToProto(const Pose3& pose, v1::Pose* out);
+
+// A graph edge as the wire's Edge: kind by value, information row-major (symmetric, so Eigen's
+// column-major order is the same).
+void ToProto(const graph::Edge& edge, v1::Edge* out);
 
 // Points (with per-point seconds when `time_offsets_s` is not empty) as the wire's packed
 // little-endian float32 records, zstd-compressed when asked.

@@ -88,17 +88,7 @@ absl::Status GrpcBackendSink::AddEdges(const std::string& map,
   SetDeadline(&context, call_timeout_s_);
   v1::AddEdgesRequest request;
   request.set_map(map);
-  for (const graph::Edge& e : edges) {
-    v1::Edge* out = request.add_edges();
-    out->set_id(e.id);
-    out->set_from_id(e.from_id);
-    out->set_to_id(e.to_id);
-    out->set_kind(static_cast<v1::EdgeKind>(static_cast<int>(e.kind)));
-    wire::ToProto(e.T_from_to, out->mutable_t_from_to());
-    // Row-major; information matrices are symmetric, so Eigen's column-major order is the same.
-    out->mutable_information()->mutable_values()->Add(e.information.data(),
-                                                      e.information.data() + e.information.size());
-  }
+  for (const graph::Edge& e : edges) wire::ToProto(e, request.add_edges());
   v1::AddEdgesResponse response;
   return Annotate(client_.stub().AddEdges(&context, request, &response), target_);
 }

@@ -127,15 +127,7 @@ class ServiceTest : public ::testing::Test {
 
   static v1::Edge ToProtoEdge(const graph::Edge& e) {
     v1::Edge p;
-    p.set_id(e.id);
-    p.set_from_id(e.from_id);
-    p.set_to_id(e.to_id);
-    p.set_kind(e.kind == graph::EdgeKind::kInterRobot ? v1::EDGE_KIND_INTER_ROBOT
-               : e.kind == graph::EdgeKind::kLoop    ? v1::EDGE_KIND_LOOP
-                                                     : v1::EDGE_KIND_ODOMETRY);
-    wire::ToProto(e.T_from_to, p.mutable_t_from_to());
-    for (int r = 0; r < 6; ++r)
-      for (int c = 0; c < 6; ++c) p.mutable_information()->add_values(e.information(r, c));
+    wire::ToProto(e, &p);
     return p;
   }
 
