@@ -3,11 +3,14 @@
 # of a simulated office (64-ring LiDAR, ~64k points per scan) replayed in parallel, unpaced,
 # each through its own `tether replay` stream. Prints one JSON line per robot and a total line.
 # Usage: bench/frontend_throughput.sh [BUILD_DIR] [SCANS_PER_ROBOT] [ROBOTS] [BEAMS]
+#                                    [FRONTEND_FLAG...]   e.g. --no-place-recognition
 set -euo pipefail
 build_dir=${1:-build}
 scans=${2:-200}
 robots=${3:-2}
 beams=${4:-64}
+shift $(($# < 4 ? $# : 4))
+frontend_flags=("$@")
 tether="$build_dir/client/tether"
 work=$(mktemp -d)
 source "$(dirname "$0")/../scripts/lib/services.sh"
@@ -19,7 +22,7 @@ start_service server "$work" "$build_dir/server/tether-server" --listen 127.0.0.
   --data-dir "$work/server"
 backend=$SERVICE_ADDRESS
 start_service frontend "$work" "$build_dir/frontend/tether-frontend" --listen 127.0.0.1:0 \
-  --backend "$backend" --data-dir "$work/frontend"
+  --backend "$backend" --data-dir "$work/frontend" "${frontend_flags[@]}"
 frontend=$SERVICE_ADDRESS
 
 start=$(date +%s.%N)

@@ -35,6 +35,8 @@ int main(int argc, char** argv) {
       ->check(CLI::Range(1, 64));
   app.add_flag("--keep-scans", options.keep_scans,
                "keep every scan's whole cloud (zstd) for ExportScans; else only keyframe clouds");
+  app.add_flag("!--no-place-recognition", options.places.enabled,
+               "no Scan Context search for closures with other trajectories (no inter-robot edges)");
   auto& loops = options.loops;
   app.add_flag("!--no-loop-closure", loops.enabled, "register keyframes to odometry only");
   app.add_option("--loop-sample", loops.sample_every, "S: candidates are every S-th keyframe")
