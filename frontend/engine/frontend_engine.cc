@@ -194,6 +194,7 @@ absl::StatusOr<FrontendEngine::MapPlaces*> FrontendEngine::PlacesOf(const std::s
 }
 
 std::vector<graph::Edge> FrontendEngine::RecognisePlace(const Trajectory& t, const KeyframeRecord& keyframe,
+                                                        const std::vector<Eigen::Vector3d>& points_base,
                                                         const loops::ScanContext& descriptor,
                                                         std::vector<LoopRecord>* records) {
   std::vector<loops::PlaceMatch> matches;
@@ -213,7 +214,7 @@ std::vector<graph::Edge> FrontendEngine::RecognisePlace(const Trajectory& t, con
   }
   std::vector<graph::Edge> edges;
   if (matches.empty()) return edges;
-  const registration::PreparedCloud query(ToDouble(keyframe.points_base), t.registration.covariance_neighbors,
+  const registration::PreparedCloud query(points_base, t.registration.covariance_neighbors,
                                           t.registration.num_threads, t.registration.planar);
   loops::LoopClosureConfig check = t.record.loop_closure;
   check.min_verified_overlap = std::max(check.min_verified_overlap, options_.places.min_verified_overlap);
@@ -392,10 +393,14 @@ absl::StatusOr<ScanReply> FrontendEngine::Process(Worker* w, const ScanRequest& 
       commit.loop_records.push_back(std::move(l));
     }
   }
+  // The keyframe cloud in double precision, once: descriptor, verification and the index.
   std::optional<loops::ScanContext> descriptor;
+  std::shared_ptr<const std::vector<Eigen::Vector3d>> keyframe_points;
   if (commit.keyframe && options_.places.enabled) {
-    descriptor = loops::MakeScanContext(ToDouble(commit.keyframe->points_base), record.planar, options_.places);
-    for (graph::Edge& e : RecognisePlace(*t, *commit.keyframe, *descriptor, &commit.loop_records)) {
+    keyframe_points = std::make_shared<const std::vector<Eigen::Vector3d>>(ToDouble(commit.keyframe->points_base));
+    descriptor = loops::MakeScanContext(*keyframe_points, record.planar, options_.places);
+    for (graph::Edge& e :
+         RecognisePlace(*t, *commit.keyframe, *keyframe_points, *descriptor, &commit.loop_records)) {
       commit.loop_edges.push_back(std::move(e));
     }
   }
@@ -411,8 +416,7 @@ absl::StatusOr<ScanReply> FrontendEngine::Process(Worker* w, const ScanRequest& 
     std::lock_guard<std::mutex> lock(places_mutex_);
     if (auto places = PlacesOf(scan.map); places.ok() && !(*places)->index.Contains(commit.keyframe->node.id)) {
       (*places)->index.Add(commit.keyframe->node.id, scan.trajectory, std::move(*descriptor));
-      (*places)->clouds[commit.keyframe->node.id] =
-          std::make_shared<const std::vector<Eigen::Vector3d>>(ToDouble(commit.keyframe->points_base));
+      (*places)->clouds[commit.keyframe->node.id] = std::move(keyframe_points);
     }
   }
   if (out.new_keyframe) {

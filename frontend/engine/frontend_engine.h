@@ -153,6 +153,7 @@ class FrontendEngine {
   // Keyframes of other trajectories that look like this one, verified into inter-robot edges
   // (every match checked is appended to `records`).
   std::vector<graph::Edge> RecognisePlace(const Trajectory& t, const KeyframeRecord& keyframe,
+                                          const std::vector<Eigen::Vector3d>& points_base,
                                           const loops::ScanContext& descriptor,
                                           std::vector<LoopRecord>* records);
   struct MapPlaces;

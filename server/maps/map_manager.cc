@@ -382,13 +382,21 @@ absl::StatusOr<MergeMapsResult> MapManager::MergeMaps(const std::string& target,
   auto from = Find(source);
   if (!from.ok()) return from.status();
   MergeMapsResult result;
+  // Checked and copied under both maps' locks; solved without them, so that writers of either
+  // map never wait for the gate; written only if neither map changed in between.
+  store::MapWrite write;
+  uint32_t unchanged = 0;
+  graph::PoseGraph combined;
+  std::set<std::string> source_names;
+  uint64_t target_revision = 0, source_revision = 0;
   {
     std::scoped_lock lock((*to)->mutex, (*from)->mutex);
     store::MapRecord& t = (*to)->record;
     const store::MapRecord& src = (*from)->record;
+    target_revision = t.revision;
+    source_revision = src.revision;
     // The source's trajectories must be new to the target, or already moved there whole.
     std::map<std::string, bool> trajectories = t.trajectories;
-    store::MapWrite write;
     for (const auto& [name, planar] : src.trajectories) {
       auto it = t.trajectories.find(name);
       if (it == t.trajectories.end()) {
@@ -399,7 +407,6 @@ absl::StatusOr<MergeMapsResult> MapManager::MergeMaps(const std::string& target,
       }
     }
     std::vector<Node> nodes = src.graph.nodes;
-    uint32_t unchanged = 0;
     for (const Node& n : nodes) {
       if (t.trajectories.count(n.trajectory) && !t.graph.FindNode(n.id)) {
         return absl::FailedPreconditionError(
@@ -426,7 +433,6 @@ absl::StatusOr<MergeMapsResult> MapManager::MergeMaps(const std::string& target,
       return absl::FailedPreconditionError(absl::StrCat("the maps clash: ", s.message()));
     }
     // Judge the links on both maps' latest poses, as one graph.
-    graph::PoseGraph combined;
     for (const store::MapRecord* record : {static_cast<const store::MapRecord*>(&t), &src}) {
       for (const PoseRecord& p : LatestPoses(*record)) {
         Node n = *record->graph.FindNode(p.id);
@@ -436,25 +442,30 @@ absl::StatusOr<MergeMapsResult> MapManager::MergeMaps(const std::string& target,
       for (const Edge& e : record->graph.edges) combined.edges.push_back(e);
     }
     for (const Edge& e : links) combined.edges.push_back(e);
-    solver::OptimizerOptions solver_options;
-    solver_options.num_threads = options_.solver_threads;
-    solver_options.robust = solver::RobustMode::kGnc;
-    solver_options.merge_gate.min_links = std::max(2, min_links);
-    auto summary = solver::Optimize(&combined, solver_options);
-    if (!summary.ok()) return summary.status();
-    std::set<std::string> source_names;
     for (const auto& [name, planar] : src.trajectories) source_names.insert(name);
-    for (const solver::ComponentLink& link : summary->merges) {
-      const bool a_source = source_names.count(link.trajectories_a.front()) > 0;
-      const bool b_source = source_names.count(link.trajectories_b.front()) > 0;
-      if (a_source == b_source) continue;  // within one of the maps
-      result.reason = link.reason;
-      result.merged = result.merged || link.merged;
-    }
-    if (!result.merged) {
-      return absl::FailedPreconditionError(
-          absl::StrCat("maps '", target, "' and '", source, "' not merged: ",
-                       result.reason.empty() ? "no link joins them" : result.reason));
+  }
+  solver::OptimizerOptions solver_options;
+  solver_options.num_threads = options_.solver_threads;
+  solver_options.robust = solver::RobustMode::kGnc;
+  solver_options.merge_gate.min_links = std::max(2, min_links);
+  auto summary = solver::Optimize(&combined, solver_options);
+  if (!summary.ok()) return summary.status();
+  for (const solver::ComponentLink& link : summary->merges) {
+    const bool a_source = source_names.count(link.trajectories_a.front()) > 0;
+    const bool b_source = source_names.count(link.trajectories_b.front()) > 0;
+    if (a_source == b_source) continue;  // within one of the maps
+    result.reason = link.reason;
+    result.merged = result.merged || link.merged;
+  }
+  if (!result.merged) {
+    return absl::FailedPreconditionError(
+        absl::StrCat("maps '", target, "' and '", source, "' not merged: ",
+                     result.reason.empty() ? "no link joins them" : result.reason));
+  }
+  {
+    std::scoped_lock lock((*to)->mutex, (*from)->mutex);
+    if ((*to)->record.revision != target_revision || (*from)->record.revision != source_revision) {
+      return absl::AbortedError("a map changed while the merge was judged: retry the merge");
     }
     auto written = ApplyWrite(**to, std::move(write), unchanged);
     if (!written.ok()) return written.status();

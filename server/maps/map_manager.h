@@ -168,6 +168,7 @@ class MapManager {
   // edges and the links join the target in one write, and the source is deleted. Otherwise
   // FailedPrecondition with the gate's reason, and nothing changes. Node, edge and trajectory
   // names must not clash (a retry of a merge that was written but not finished completes it).
+  // The gate solves without holding either map; Aborted when one changed meanwhile.
   absl::StatusOr<MergeMapsResult> MergeMaps(const std::string& target, const std::string& source,
                                             std::vector<graph::Edge> links, int min_links);
 
