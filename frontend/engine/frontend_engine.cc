@@ -199,6 +199,7 @@ std::vector<graph::Edge> FrontendEngine::RecognisePlace(const Trajectory& t, con
                                                         std::vector<LoopRecord>* records) {
   std::vector<loops::PlaceMatch> matches;
   std::vector<std::shared_ptr<const std::vector<Eigen::Vector3d>>> clouds;
+  const std::unordered_set<uint64_t> own_beyond_proximity = t.loops->BeyondProximity(*OptimizedPoses(t.record.map));
   {
     std::lock_guard<std::mutex> lock(places_mutex_);
     auto places = PlacesOf(t.record.map);
@@ -206,7 +207,7 @@ std::vector<graph::Edge> FrontendEngine::RecognisePlace(const Trajectory& t, con
       spdlog::warn("map {}: place index: {}", t.record.map, std::string(places.status().message()));
       return {};
     }
-    matches = (*places)->index.Query(descriptor, t.record.name);
+    matches = (*places)->index.Query(descriptor, t.record.name, own_beyond_proximity);
     if (matches.size() > static_cast<size_t>(options_.places.max_verified)) {
       matches.resize(static_cast<size_t>(options_.places.max_verified));
     }
@@ -220,11 +221,13 @@ std::vector<graph::Edge> FrontendEngine::RecognisePlace(const Trajectory& t, con
   check.min_verified_overlap = std::max(check.min_verified_overlap, options_.places.min_verified_overlap);
   for (size_t k = 0; k < matches.size(); ++k) {
     const loops::PlaceMatch& m = matches[k];
+    // Within one trajectory a recognised place is a loop closure the backend's robust stage
+    // judges like any other; across trajectories it is an inter-robot link for the merge gate.
+    const graph::EdgeKind kind = m.trajectory == t.record.name ? graph::EdgeKind::kLoop : graph::EdgeKind::kInterRobot;
     // Same place, turned by the descriptor's yaw: the registration finds the offset.
     const loops::Verification v =
         loops::VerifyClosure(query, keyframe.node.id, *clouds[k], m.node_id, PoseFromPlanar(0, 0, m.yaw_rad),
-                             options_.places.max_correction_m, graph::EdgeKind::kInterRobot, check,
-                             t.registration);
+                             options_.places.max_correction_m, kind, check, t.registration);
     LoopRecord l;
     l.trajectory = t.record.name;
     l.from_id = m.node_id;
@@ -373,11 +376,9 @@ absl::StatusOr<ScanReply> FrontendEngine::Process(Worker* w, const ScanRequest& 
     commit.edge = *out.new_edge;
     commit.edge->id = out.new_edge->to_id;
   }
-  std::vector<loops::LoopCandidate> candidates;
   if (commit.keyframe) {
     AddLoopKeyframe(t, commit.keyframe->node, commit.keyframe->points_base);
-    candidates = t->loops->Search(*OptimizedPoses(scan.map));
-    for (const loops::LoopCandidate& c : candidates) {
+    for (const loops::LoopCandidate& c : t->loops->Search(*OptimizedPoses(scan.map))) {
       if (c.verified) commit.loop_edges.push_back(c.edge);
       LoopRecord l;
       l.trajectory = scan.trajectory;
@@ -426,7 +427,7 @@ absl::StatusOr<ScanReply> FrontendEngine::Process(Worker* w, const ScanRequest& 
     }
     delivery_wakeup_.notify_all();
   }
-  return ScanReply{std::move(commit.scan), false, std::move(candidates)};
+  return ScanReply{std::move(commit.scan), false, std::move(commit.loop_records)};
 }
 
 void FrontendEngine::DeliveryLoop() {

@@ -52,7 +52,8 @@ struct ScanRequest {
 struct ScanReply {
   ScanRecord record;
   bool already_processed = false;
-  std::vector<loops::LoopCandidate> loop_candidates;  // checked for a new keyframe
+  // Every closure checked for a new keyframe, by proximity or place recognition, as stored.
+  std::vector<LoopRecord> loop_candidates;
 };
 
 struct ScanPoseEntry {

@@ -90,6 +90,23 @@ double LoopCloser::ViewOverlap(size_t query, size_t candidate,
   return static_cast<double>(shared) / static_cast<double>(std::min(placed.size(), own.size()));
 }
 
+std::unordered_set<uint64_t> LoopCloser::BeyondProximity(
+    const std::unordered_map<uint64_t, Pose3>& optimized) const {
+  std::unordered_set<uint64_t> out;
+  if (keyframes_.size() < 2) return out;
+  const size_t query = keyframes_.size() - 1;
+  const std::vector<Pose3> estimates = CurrentEstimates(optimized);
+  for (size_t c = 0; c < query; ++c) {
+    const double separation = keyframes_[query].path_length_m - keyframes_[c].path_length_m;
+    if (separation < config_.min_separation_m) continue;
+    const double distance = (estimates[c].translation - estimates[query].translation).norm();
+    if (distance > config_.max_distance_m + config_.max_drift_per_m * separation) continue;
+    // Without proximity search every separated keyframe is beyond it.
+    if (!config_.enabled || distance > config_.max_distance_m) out.insert(keyframes_[c].id);
+  }
+  return out;
+}
+
 std::vector<LoopCandidate> LoopCloser::Search(
     const std::unordered_map<uint64_t, Pose3>& optimized) const {
   std::vector<LoopCandidate> out;

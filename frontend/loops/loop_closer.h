@@ -10,6 +10,7 @@
 #include <cstdint>
 #include <string>
 #include <unordered_map>
+#include <unordered_set>
 #include <vector>
 
 #include "common/geometry.h"
@@ -35,6 +36,11 @@ struct LoopClosureConfig {
   // within its correspondence distance, and be well conditioned.
   double min_verified_overlap = 0.7;
   double coarse_correspondence_m = 2.0;  // first pass, from the estimates' relative pose
+  // Beyond E, place recognition may still close a loop within the trajectory, but only with
+  // keyframes the drift could have moved that far: within E + max_drift_per_m x the path
+  // length between them (LiDAR odometry drifts ~1 %; a look-alike room farther off is not
+  // a revisit).
+  double max_drift_per_m = 0.05;
 };
 
 struct LoopKeyframe {
@@ -91,6 +97,12 @@ class LoopCloser {
   // `optimized`: the backend's latest poses by node id (keyframes it has not optimised yet are
   // placed by odometry from the latest one it has).
   std::vector<LoopCandidate> Search(const std::unordered_map<uint64_t, Pose3>& optimized) const;
+
+  // The keyframes the newest one may close a loop with that Search cannot reach: far enough
+  // along the path, farther than E by the current estimates (the drift is too large for
+  // proximity) but not farther than drift could explain (max_drift_per_m). Place recognition
+  // may still find them.
+  std::unordered_set<uint64_t> BeyondProximity(const std::unordered_map<uint64_t, Pose3>& optimized) const;
 
  private:
   std::vector<Pose3> CurrentEstimates(const std::unordered_map<uint64_t, Pose3>& optimized) const;

@@ -66,10 +66,12 @@ void PlaceIndex::Add(uint64_t node_id, const std::string& trajectory, ScanContex
   entries_.push_back({node_id, trajectory, std::move(descriptor)});
 }
 
-std::vector<PlaceMatch> PlaceIndex::Query(const ScanContext& descriptor, const std::string& trajectory) const {
+std::vector<PlaceMatch> PlaceIndex::Query(const ScanContext& descriptor, const std::string& trajectory,
+                                          const std::unordered_set<uint64_t>& own_admitted) const {
   std::vector<std::pair<double, size_t>> by_ring_key;
   for (size_t i = 0; i < entries_.size(); ++i) {
-    if (entries_[i].trajectory == trajectory || entries_[i].descriptor.planar != descriptor.planar) continue;
+    if (entries_[i].descriptor.planar != descriptor.planar) continue;
+    if (entries_[i].trajectory == trajectory && own_admitted.count(entries_[i].node_id) == 0) continue;
     by_ring_key.emplace_back((entries_[i].descriptor.ring_key - descriptor.ring_key).norm(), i);
   }
   const size_t keep = std::min(by_ring_key.size(), static_cast<size_t>(std::max(1, config_.ring_key_candidates)));

@@ -12,6 +12,7 @@
 #include <cstdint>
 #include <string>
 #include <unordered_map>
+#include <unordered_set>
 #include <vector>
 
 #include <Eigen/Core>
@@ -68,8 +69,11 @@ class PlaceIndex {
   void Add(uint64_t node_id, const std::string& trajectory, ScanContext descriptor);
   bool Contains(uint64_t node_id) const { return index_of_.count(node_id) > 0; }
   size_t size() const { return entries_.size(); }
-  // Matches among other trajectories' keyframes below config.max_distance, best first.
-  std::vector<PlaceMatch> Query(const ScanContext& descriptor, const std::string& trajectory) const;
+  // Matches below config.max_distance, best first, among other trajectories' keyframes and
+  // those of the query's own trajectory named in `own_admitted` (the ones its loop closer
+  // cannot reach by proximity: see LoopCloser::BeyondProximity).
+  std::vector<PlaceMatch> Query(const ScanContext& descriptor, const std::string& trajectory,
+                                const std::unordered_set<uint64_t>& own_admitted = {}) const;
 
  private:
   struct Entry {

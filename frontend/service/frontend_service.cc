@@ -148,7 +148,7 @@ void EncodeReply(const ScanReply& reply, v1::ScanResult* out) {
   out->set_keyframe_node_id(s.keyframe_id);
   wire::ToProto(s.T_keyframe_base, out->mutable_t_keyframe_base());
   out->set_new_keyframe(s.new_keyframe);
-  for (const loops::LoopCandidate& c : reply.loop_candidates) {
+  for (const LoopRecord& c : reply.loop_candidates) {
     v1::LoopClosure* l = out->add_loop_closures();
     l->set_from_node_id(c.from_id);
     l->set_to_node_id(c.to_id);
@@ -156,8 +156,8 @@ void EncodeReply(const ScanReply& reply, v1::ScanResult* out) {
     l->set_view_overlap(c.view_overlap);
     l->set_verified(c.verified);
     l->set_reason(c.reason);
-    l->set_registered_overlap(c.registration.overlap);
-    if (c.verified) l->set_edge_id(c.edge.id);
+    l->set_registered_overlap(c.registered_overlap);
+    l->set_edge_id(c.edge_id);
   }
   if (!s.quality.has_registration) return;
   const ScanQuality& q = s.quality;

@@ -2,8 +2,8 @@
 // odometry frame, streamed concurrently by two `tether replay` clients through the real
 // tether-frontend into one map of the real tether-server. Place recognition proposes
 // inter-robot closures, the backend merges once enough of them agree, and both robots end in
-// one frame that matches the world, though one robot's client stops midway and a new client
-// resumes it. (Seed 1's robots share much of their routes; seeds whose robots barely meet stay
+// one frame that matches the world, though one robot joins late and its client stops midway
+// and a new client resumes it. (Seed 1's robots share much of their routes; seeds whose robots barely meet stay
 // unmerged rather than merge wrongly, see bench/merge_sim.sh.)
 
 #include <gmock/gmock.h>
@@ -26,7 +26,7 @@ using ::testing::HasSubstr;
 
 std::string Cli(const std::string& args) { return std::string(TETHER_CLI_BINARY) + " " + args; }
 
-TEST(MergeApi, TwoRobotsStreamingConcurrentlyEndInOneFrameEvenWhenOnePausesAndResumes) {
+TEST(MergeApi, TwoRobotsStreamingConcurrentlyEndInOneFrameEvenWhenOneJoinsLateAndPausesAndResumes) {
   testing::TempDir dir;
   const std::string run = dir.path() + "/run";
   std::string output;
@@ -42,15 +42,17 @@ TEST(MergeApi, TwoRobotsStreamingConcurrentlyEndInOneFrameEvenWhenOnePausesAndRe
   const std::string frontend_address = frontend.WaitForLine("listening on ");
   ASSERT_FALSE(frontend_address.empty());
 
-  // Two streaming clients at once, one per robot; robot_1's client stops after 250 scans
-  // (disconnects) and a new one resumes it from the start: the frontend answers the scans it
-  // already has from its store and goes on with the rest.
+  // robot_0 maps alone for 150 scans; then robot_1 joins and two streaming clients run at
+  // once, one per robot. robot_1's client stops after 250 scans (disconnects). Each new client
+  // replays its robot from the start: the frontend answers the scans it already has from its
+  // store and goes on with the rest.
   const auto replay = [&](int robot, const std::vector<std::string>& extra) {
     std::vector<std::string> argv = {TETHER_CLI_BINARY, "replay", run + "/robot_" + std::to_string(robot),
                                      "--frontend", frontend_address, "--map", "fleet", "--compress"};
     argv.insert(argv.end(), extra.begin(), extra.end());
     return std::make_unique<testing::ChildProcess>(argv);
   };
+  ASSERT_EQ(replay(0, {"--max-scans", "150", "--no-optimize"})->Wait(180), 0);
   auto robot_0 = replay(0, {});
   ASSERT_EQ(replay(1, {"--max-scans", "250", "--no-optimize"})->Wait(180), 0);
   auto robot_1 = replay(1, {"--report", dir.path() + "/robot_1.json"});

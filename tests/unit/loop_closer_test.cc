@@ -98,6 +98,27 @@ TEST(LoopCloser, TheProximityFiltersDecideWhatIsVerified) {
     LoopCloser closer(config, Planar());
     for (auto& k : loop.keyframes) closer.AddKeyframe(k);
     for (const auto& c : closer.Search({})) EXPECT_NE(c.from_id, 100u);
+    // 2.7 m off after 23 m of path: more than 5 % drift, so not even place recognition may
+    // close it with the first keyframe.
+    EXPECT_EQ(closer.BeyondProximity({}).count(100), 0u);
+  }
+  {
+    // With 20 % drift allowed it is left to place recognition: of the keyframes far enough
+    // along the path (10 m), those farther than E by the current estimates.
+    LoopClosureConfig config;
+    config.max_distance_m = 1.0;
+    config.max_drift_per_m = 0.2;
+    LoopCloser closer(config, Planar());
+    for (auto& k : loop.keyframes) closer.AddKeyframe(k);
+    const std::unordered_set<uint64_t> beyond = closer.BeyondProximity({});
+    EXPECT_EQ(beyond.count(100), 1u);
+    for (uint64_t id : beyond) {
+      EXPECT_GE(loop.keyframes.back().path_length_m - loop.keyframes[id - 100].path_length_m,
+                config.min_separation_m);
+    }
+    std::unordered_map<uint64_t, Pose3> optimized;
+    optimized[107] = loop.true_last;
+    EXPECT_EQ(closer.BeyondProximity(optimized).count(100), 0u) << "within E once the drift is removed";
   }
   // The backend's optimised poses remove the drift: then E = 1 m finds it.
   {

@@ -63,7 +63,7 @@ TEST_F(PlaceRecognitionTest, SamePlaceFromAnotherHeadingMatchesWithItsYaw) {
   EXPECT_GT(CompareScanContexts(a, c).distance, m.distance);
 }
 
-TEST_F(PlaceRecognitionTest, IndexReturnsOtherTrajectoriesOnlyAndTheYawSeedsVerification) {
+TEST_F(PlaceRecognitionTest, IndexReturnsOtherTrajectoriesAndOwnKeyframesBeyondProximityAndTheYawSeedsVerification) {
   PlaceRecognitionConfig config;
   PlaceIndex index(config);
   std::vector<std::vector<Eigen::Vector3d>> clouds;
@@ -78,6 +78,10 @@ TEST_F(PlaceRecognitionTest, IndexReturnsOtherTrajectoriesOnlyAndTheYawSeedsVeri
   const std::vector<Eigen::Vector3d> query = ScanAt(world_, T_world_b);
   const ScanContext descriptor = MakeScanContext(query, false, config);
   EXPECT_TRUE(index.Query(descriptor, "a").empty()) << "a trajectory does not match itself";
+  // ... unless its loop closer names the keyframe as out of proximity's reach.
+  const std::vector<PlaceMatch> own = index.Query(descriptor, "a", {100 + revisit});
+  ASSERT_EQ(own.size(), 1u);
+  EXPECT_EQ(own[0].node_id, 100 + revisit);
   const std::vector<PlaceMatch> matches = index.Query(descriptor, "b");
   // Corridors look alike: the revisited keyframe is among the matches verification will try.
   const auto found = std::find_if(matches.begin(), matches.end(),
