@@ -13,6 +13,7 @@
 
 #include "absl/strings/str_cat.h"
 #include "server/graph/g2o_io.h"
+#include "server/maps/live_estimate.h"
 #include "server/solver/initialization.h"
 #include "server/solver/optimizer.h"
 
@@ -27,13 +28,51 @@ struct MapManager::MapState {
     OptimizeCallback done;
   };
 
-  std::mutex mutex;  // guards everything below
+  std::mutex mutex;  // guards everything below but the solver's copy
   store::MapRecord record;
   bool deleted = false;
   std::deque<PendingSolve> pending;
   std::condition_variable wake;
   bool stopping = false;
-  std::thread worker;  // started with the first Optimize
+  std::thread worker;  // started with the first solve
+  std::weak_ptr<MapState> self;  // for starting the worker from a write
+  // Indexes kept with every write: edge id -> position in record.graph.edges, and each
+  // trajectory's first node (lowest id) with its submitted pose, for the anchors.
+  std::unordered_map<uint64_t, size_t> edge_index;
+  std::map<std::string, Node> first_node;
+  // Bumped when edges are removed: the solver's copy can no longer follow by appending.
+  uint64_t structure_epoch = 0;
+  LiveEstimate estimate;
+  bool live_solve_wanted = false;
+  bool unpersisted_solve = false;  // a live solve's poses are not in the store yet
+  std::chrono::steady_clock::time_point last_persisted;
+  // Pose updates, queued under `mutex` in the order the changes happened, offered to the
+  // subscribers by whoever holds `publish_mutex` (never `mutex`).
+  uint64_t next_sequence = 1;
+  std::deque<std::shared_ptr<const PoseUpdate>> outbox;
+  std::vector<std::shared_ptr<PoseSubscription>> subscribers;
+  std::mutex publish_mutex;
+  // The solver thread's own copy of the graph: it follows record.graph by appending what was
+  // added since (nodes and edges are only ever appended, unless structure_epoch moves) and
+  // holds the latest solve's poses. Touched by the solver thread only.
+  graph::PoseGraph solver_graph;
+  size_t synced_nodes = 0, synced_edges = 0;
+  uint64_t synced_epoch = UINT64_MAX;  // no copy yet
+};
+
+// Runs Publish for a map when the scope ends, after the map's lock (declared later) is released.
+class MapManager::PublishOnExit {
+ public:
+  PublishOnExit(MapManager* manager, std::shared_ptr<MapState> state) : manager_(manager), state_(std::move(state)) {}
+  ~PublishOnExit() {
+    if (state_) manager_->Publish(*state_);
+  }
+  PublishOnExit(const PublishOnExit&) = delete;
+  PublishOnExit& operator=(const PublishOnExit&) = delete;
+
+ private:
+  MapManager* manager_;
+  std::shared_ptr<MapState> state_;
 };
 
 namespace {
@@ -55,6 +94,7 @@ MapSummary Summarize(const store::MapRecord& record) {
     s.trajectories.push_back({name, planar, counts[name]});
   }
   s.last_optimization = record.last_optimization;
+  s.live = record.live;
   return s;
 }
 
@@ -98,13 +138,11 @@ absl::Status ClassifyNodes(const store::MapRecord& record,
 }
 
 // The same for edges; `batch_nodes` are nodes written in the same transaction.
-absl::Status ClassifyEdges(const store::MapRecord& record,
+// `edge_index`: the record's edge ids with their positions.
+absl::Status ClassifyEdges(const store::MapRecord& record, const std::unordered_map<uint64_t, size_t>& edge_index,
                            const std::unordered_map<uint64_t, const Node*>& batch_nodes,
                            std::vector<Edge>& incoming, std::vector<Edge>* fresh,
                            uint32_t* unchanged) {
-  std::unordered_map<uint64_t, const Edge*> stored_edges;
-  stored_edges.reserve(record.graph.edges.size());
-  for (const Edge& e : record.graph.edges) stored_edges.emplace(e.id, &e);
   std::unordered_map<uint64_t, size_t> in_batch;
   const auto find_node = [&](uint64_t id) -> const Node* {
     if (const Node* n = record.graph.FindNode(id)) return n;
@@ -126,9 +164,9 @@ absl::Status ClassifyEdges(const store::MapRecord& record,
             ", so the information must be ", n->planar ? "3x3" : "6x6"));
       }
     }
-    auto stored = stored_edges.find(e.id);
-    if (stored != stored_edges.end()) {
-      if (!graph::SameContent(*stored->second, e)) {
+    auto stored = edge_index.find(e.id);
+    if (stored != edge_index.end()) {
+      if (!graph::SameContent(record.graph.edges[stored->second], e)) {
         return absl::AlreadyExistsError(
             absl::StrCat("edge ", e.id, " already exists with different content"));
       }
@@ -149,15 +187,17 @@ absl::Status ClassifyEdges(const store::MapRecord& record,
   return absl::OkStatus();
 }
 
-// The latest pose of every node: optimised where a solve covered it, else the initial guess.
-std::vector<PoseRecord> LatestPoses(const store::MapRecord& record) {
+PoseRecord LatestPose(const store::MapRecord& record, const LiveEstimate& estimate, const Node& n) {
+  return {n.id, n.trajectory, n.stamp_ns, *estimate.Estimate(record.graph, record.optimized, n.id),
+          record.optimized.count(n.id) > 0};
+}
+
+// The latest pose of every node: optimised where a solve covered it, else composed since.
+std::vector<PoseRecord> LatestPoses(const store::MapRecord& record, const LiveEstimate& estimate) {
   std::vector<PoseRecord> poses;
   poses.reserve(record.graph.nodes.size());
   for (const Node& n : record.graph.nodes) {
-    auto it = record.optimized.find(n.id);
-    const bool optimized = it != record.optimized.end();
-    poses.push_back({n.id, n.trajectory, n.stamp_ns, optimized ? it->second : n.T_map_node,
-                     optimized});
+    poses.push_back(LatestPose(record, estimate, n));
   }
   std::sort(poses.begin(), poses.end(), [](const PoseRecord& a, const PoseRecord& b) {
     return a.trajectory != b.trajectory ? a.trajectory < b.trajectory : a.id < b.id;
@@ -165,42 +205,61 @@ std::vector<PoseRecord> LatestPoses(const store::MapRecord& record) {
   return poses;
 }
 
-std::vector<TrajectoryAnchor> Anchors(const store::MapRecord& record) {
-  // Groups of trajectories joined by the edges of the last solve (held edges left out).
-  const std::set<uint64_t> held(record.last_optimization.held_edge_ids.begin(),
-                                record.last_optimization.held_edge_ids.end());
+// Every trajectory's anchor. `graph`: for the edges (held ones left out) that join
+// trajectories; `first_node`: each trajectory's first node as submitted; `solved`: its
+// latest solved pose, or null.
+std::vector<TrajectoryAnchor> Anchors(const graph::PoseGraph& graph, const std::map<std::string, bool>& trajectories,
+                                      const std::map<std::string, Node>& first_node,
+                                      const std::vector<uint64_t>& held_edge_ids,
+                                      const std::function<const Pose3*(uint64_t)>& solved) {
+  const std::unordered_set<uint64_t> held(held_edge_ids.begin(), held_edge_ids.end());
   std::map<std::string, std::string> parent;
-  for (const auto& [name, planar] : record.trajectories) parent[name] = name;
+  for (const auto& [name, planar] : trajectories) parent[name] = name;
   const std::function<std::string(const std::string&)> find = [&](const std::string& x) {
     return parent[x] == x ? x : parent[x] = find(parent[x]);
   };
-  std::map<std::string, const Node*> first;
-  for (const Node& n : record.graph.nodes) {
-    auto [it, inserted] = first.emplace(n.trajectory, &n);
-    if (!inserted && n.id < it->second->id) it->second = &n;
-  }
-  for (const graph::Edge& e : record.graph.edges) {
+  for (const graph::Edge& e : graph.edges) {
     if (held.count(e.id)) continue;
-    const Node* a = record.graph.FindNode(e.from_id);
-    const Node* b = record.graph.FindNode(e.to_id);
+    const Node* a = graph.FindNode(e.from_id);
+    const Node* b = graph.FindNode(e.to_id);
     if (a && b && a->trajectory != b->trajectory) parent[find(a->trajectory)] = find(b->trajectory);
   }
   std::map<std::string, std::vector<std::string>> groups;
-  for (const auto& [name, planar] : record.trajectories) groups[find(name)].push_back(name);
+  for (const auto& [name, planar] : trajectories) groups[find(name)].push_back(name);
   std::vector<TrajectoryAnchor> anchors;
-  for (const auto& [name, planar] : record.trajectories) {
+  for (const auto& [name, planar] : trajectories) {
     TrajectoryAnchor a;
     a.trajectory = name;
     a.linked = groups[find(name)];
-    if (auto it = first.find(name); it != first.end()) {
-      if (auto opt = record.optimized.find(it->second->id); opt != record.optimized.end()) {
-        a.T_map_odom = opt->second * it->second->T_map_node.Inverse();
-      }
+    if (auto it = first_node.find(name); it != first_node.end()) {
+      if (const Pose3* pose = solved(it->second.id)) a.T_map_odom = *pose * it->second.T_map_node.Inverse();
     }
     anchors.push_back(std::move(a));
   }
   return anchors;
 }
+
+std::vector<TrajectoryAnchor> Anchors(const store::MapRecord& record, const std::map<std::string, Node>& first_node) {
+  return Anchors(record.graph, record.trajectories, first_node, record.last_optimization.held_edge_ids,
+                 [&](uint64_t id) -> const Pose3* {
+                   auto it = record.optimized.find(id);
+                   return it == record.optimized.end() ? nullptr : &it->second;
+                 });
+}
+
+// Rebuilds the indexes a map keeps with its record (after loading it).
+void IndexRecord(const store::MapRecord& record, std::unordered_map<uint64_t, size_t>* edge_index,
+                 std::map<std::string, Node>* first_node) {
+  edge_index->clear();
+  for (size_t i = 0; i < record.graph.edges.size(); ++i) edge_index->emplace(record.graph.edges[i].id, i);
+  first_node->clear();
+  for (const Node& n : record.graph.nodes) {
+    auto [it, inserted] = first_node->emplace(n.trajectory, n);
+    if (!inserted && n.id < it->second.id) it->second = n;
+  }
+}
+
+solver::RobustMode RobustOf(int value) { return static_cast<solver::RobustMode>(value); }
 
 }  // namespace
 
@@ -220,6 +279,9 @@ absl::StatusOr<std::unique_ptr<MapManager>> MapManager::Open(const std::string& 
     auto state = std::make_shared<MapState>();
     const std::string name = record.name;
     state->record = std::move(record);
+    state->self = state;
+    IndexRecord(state->record, &state->edge_index, &state->first_node);
+    state->estimate.Reset(state->record.graph, state->record.optimized);
     manager->maps_.emplace(name, std::move(state));
   }
   return manager;
@@ -233,23 +295,67 @@ absl::StatusOr<std::shared_ptr<MapManager::MapState>> MapManager::Find(const std
   return it->second;
 }
 
-absl::StatusOr<MapSummary> MapManager::CreateMap(const std::string& name, bool* created) {
+absl::Status ValidateLiveSettings(const LiveSettings& live) {
+  if (live.robust < 0 || live.robust > static_cast<int>(solver::RobustMode::kPcmGnc)) {
+    return absl::InvalidArgumentError(absl::StrCat("live relaxation: unknown robust mode ", live.robust));
+  }
+  if (live.max_iterations < 0) return absl::InvalidArgumentError("live relaxation: max_iterations < 0");
+  if (live.min_inter_robot_links < 1) {
+    return absl::InvalidArgumentError("live relaxation: min_inter_robot_links must be at least 1");
+  }
+  return absl::OkStatus();
+}
+
+absl::StatusOr<MapSummary> MapManager::CreateMap(const std::string& name, bool* created,
+                                                 const std::optional<LiveSettings>& live) {
   if (auto s = ValidateMapName(name); !s.ok()) return s;
+  if (live) {
+    if (auto s = ValidateLiveSettings(*live); !s.ok()) return s;
+  }
   std::lock_guard<std::mutex> lock(maps_mutex_);
   if (shut_down_) return absl::UnavailableError("server is shutting down");
   auto it = maps_.find(name);
   if (it != maps_.end()) {
     *created = false;
     std::lock_guard<std::mutex> state_lock(it->second->mutex);
+    if (live && !(*live == it->second->record.live)) {
+      return absl::AlreadyExistsError(absl::StrCat(
+          "map '", name, "' exists with other live relaxation settings (UpdateMapSettings changes them)"));
+    }
     return Summarize(it->second->record);
   }
-  if (auto s = store_->CreateMap(name); !s.ok()) return s;
+  const LiveSettings settings = live.value_or(LiveSettings{});
+  if (auto s = store_->CreateMap(name, settings); !s.ok()) return s;
   auto state = std::make_shared<MapState>();
   state->record.name = name;
   state->record.revision = 1;
+  state->record.live = settings;
+  state->self = state;
   maps_.emplace(name, state);
   *created = true;
   return Summarize(state->record);
+}
+
+absl::StatusOr<MapSummary> MapManager::UpdateLiveSettings(const std::string& map, const LiveSettings& live) {
+  if (auto s = ValidateLiveSettings(live); !s.ok()) return s;
+  auto state = Find(map);
+  if (!state.ok()) return state.status();
+  MapState& st = **state;
+  {
+    std::lock_guard<std::mutex> lock(st.mutex);
+    if (!(live == st.record.live)) {
+      if (auto s = store_->SaveLiveSettings(map, live); !s.ok()) return s;
+      st.record.live = live;
+      // Switched on with changes not solved yet: catch up now.
+      if (live.enabled && st.record.last_optimization.revision != st.record.revision && !st.record.graph.nodes.empty()) {
+        st.live_solve_wanted = true;
+        if (!st.worker.joinable()) st.worker = std::thread([this, s = *state] { SolverLoop(s); });
+      }
+    }
+    MapSummary summary = Summarize(st.record);
+    st.wake.notify_one();
+    return summary;
+  }
 }
 
 absl::StatusOr<MapSummary> MapManager::GetMap(const std::string& name) {
@@ -283,11 +389,14 @@ absl::Status MapManager::DeleteMap(const std::string& name) {
     std::lock_guard<std::mutex> lock(maps_mutex_);
     maps_.erase(name);
   }
+  std::vector<std::shared_ptr<PoseSubscription>> subscribers;
   {
     std::lock_guard<std::mutex> lock(state->mutex);
     state->deleted = true;
     state->stopping = true;
+    subscribers.swap(state->subscribers);
   }
+  for (auto& sub : subscribers) sub->End(absl::NotFoundError(absl::StrCat("map '", name, "' was deleted")));
   state->wake.notify_all();
   if (state->worker.joinable()) state->worker.join();
   return absl::OkStatus();
@@ -307,20 +416,78 @@ absl::StatusOr<WriteResult> MapManager::ApplyWrite(MapState& state, store::MapWr
   if (auto s = store_->Apply(state.record.name, write); !s.ok()) return s;
   store::MapRecord& r = state.record;
   r.revision = write.new_revision;
+  result.added = static_cast<uint32_t>(write.new_trajectories.size() + write.new_nodes.size() +
+                                       write.new_edges.size() + write.removed_edge_ids.size());
+  result.revision = r.revision;
   for (const auto& [name, planar] : write.new_trajectories) r.trajectories[name] = planar;
-  for (Node& n : write.new_nodes) r.graph.AddNode(std::move(n));
-  for (Edge& e : write.new_edges) r.graph.edges.push_back(std::move(e));
+  const size_t first_new_node = r.graph.nodes.size(), first_new_edge = r.graph.edges.size();
+  for (Node& n : write.new_nodes) {
+    auto [it, inserted] = state.first_node.emplace(n.trajectory, n);
+    if (!inserted && n.id < it->second.id) it->second = n;
+    r.graph.AddNode(std::move(n));
+  }
+  for (Edge& e : write.new_edges) {
+    state.edge_index.emplace(e.id, r.graph.edges.size());
+    r.graph.edges.push_back(std::move(e));
+  }
+  bool needs_solve = false;
   if (!write.removed_edge_ids.empty()) {
     const std::unordered_set<uint64_t> removed(write.removed_edge_ids.begin(),
                                                write.removed_edge_ids.end());
     r.graph.edges.erase(std::remove_if(r.graph.edges.begin(), r.graph.edges.end(),
                                        [&](const Edge& e) { return removed.count(e.id) > 0; }),
                         r.graph.edges.end());
+    state.edge_index.clear();
+    for (size_t i = 0; i < r.graph.edges.size(); ++i) state.edge_index.emplace(r.graph.edges[i].id, i);
+    ++state.structure_epoch;
+    needs_solve = true;
   }
-  result.added = static_cast<uint32_t>(write.new_trajectories.size() + write.new_nodes.size() +
-                                       write.new_edges.size() + write.removed_edge_ids.size());
-  result.revision = r.revision;
+  // The new nodes' estimates, at once; a solve in the background when the new edges need one.
+  const LiveEstimate::Change change = state.estimate.Add(
+      r.graph, r.optimized,
+      std::vector<Node>(r.graph.nodes.begin() + static_cast<std::ptrdiff_t>(first_new_node), r.graph.nodes.end()),
+      std::vector<Edge>(r.graph.edges.begin() + static_cast<std::ptrdiff_t>(std::min(first_new_edge, r.graph.edges.size())),
+                        r.graph.edges.end()));
+  needs_solve = needs_solve || change.needs_solve;
+  if (!change.placed.empty() && !state.subscribers.empty()) {
+    auto update = std::make_shared<PoseUpdate>();
+    update->cause = PoseUpdate::Cause::kComposed;
+    update->sequence = state.next_sequence++;
+    update->map_revision = r.revision;
+    update->solved_revision = r.last_optimization.revision;
+    std::unordered_set<uint64_t> seen;
+    for (uint64_t id : change.placed) {
+      if (!seen.insert(id).second) continue;
+      if (const Node* n = r.graph.FindNode(id)) update->poses.push_back(LatestPose(r, state.estimate, *n));
+    }
+    state.outbox.push_back(std::move(update));
+  }
+  if (r.live.enabled && needs_solve && !state.stopping) {
+    state.live_solve_wanted = true;
+    if (!state.worker.joinable()) {
+      if (std::shared_ptr<MapState> self = state.self.lock()) state.worker = std::thread([this, self] { SolverLoop(self); });
+    }
+    state.wake.notify_one();
+  }
   return result;
+}
+
+void MapManager::Publish(MapState& state) {
+  std::lock_guard<std::mutex> publishing(state.publish_mutex);
+  for (;;) {
+    std::shared_ptr<const PoseUpdate> update;
+    std::vector<std::shared_ptr<PoseSubscription>> subscribers;
+    {
+      std::lock_guard<std::mutex> lock(state.mutex);
+      if (state.outbox.empty()) return;
+      update = std::move(state.outbox.front());
+      state.outbox.pop_front();
+      auto& subs = state.subscribers;
+      subs.erase(std::remove_if(subs.begin(), subs.end(), [](const auto& sub) { return sub->closed(); }), subs.end());
+      subscribers = subs;
+    }
+    for (auto& sub : subscribers) sub->Offer(*update);
+  }
 }
 
 absl::StatusOr<WriteResult> MapManager::AddTrajectory(const std::string& map,
@@ -328,6 +495,7 @@ absl::StatusOr<WriteResult> MapManager::AddTrajectory(const std::string& map,
   if (auto s = ValidateTrajectoryName(name); !s.ok()) return s;
   auto state = Find(map);
   if (!state.ok()) return state.status();
+  PublishOnExit publish(this, *state);
   std::lock_guard<std::mutex> lock((*state)->mutex);
   auto it = (*state)->record.trajectories.find(name);
   if (it != (*state)->record.trajectories.end()) {
@@ -342,11 +510,12 @@ absl::StatusOr<WriteResult> MapManager::AddTrajectory(const std::string& map,
   return ApplyWrite(**state, std::move(write), 0);
 }
 
-absl::StatusOr<WriteResult> MapManager::AddNodes(const std::string& map,
-                                                 std::vector<graph::Node> nodes) {
+absl::StatusOr<WriteResult> MapManager::AddNodes(const std::string& map, std::vector<graph::Node> nodes,
+                                                 std::vector<graph::Edge> edges) {
   if (nodes.empty()) return absl::InvalidArgumentError("no nodes in the request");
   auto state = Find(map);
   if (!state.ok()) return state.status();
+  PublishOnExit publish(this, *state);
   std::lock_guard<std::mutex> lock((*state)->mutex);
   store::MapWrite write;
   uint32_t unchanged = 0;
@@ -354,6 +523,13 @@ absl::StatusOr<WriteResult> MapManager::AddNodes(const std::string& map,
   if (auto s = ClassifyNodes(record, record.trajectories, nodes, &write.new_nodes, &unchanged);
       !s.ok()) {
     return s;
+  }
+  if (!edges.empty()) {
+    std::unordered_map<uint64_t, const Node*> batch;
+    for (const Node& n : write.new_nodes) batch.emplace(n.id, &n);
+    if (auto s = ClassifyEdges(record, (*state)->edge_index, batch, edges, &write.new_edges, &unchanged); !s.ok()) {
+      return s;
+    }
   }
   return ApplyWrite(**state, std::move(write), unchanged);
 }
@@ -363,10 +539,11 @@ absl::StatusOr<WriteResult> MapManager::AddEdges(const std::string& map,
   if (edges.empty()) return absl::InvalidArgumentError("no edges in the request");
   auto state = Find(map);
   if (!state.ok()) return state.status();
+  PublishOnExit publish(this, *state);
   std::lock_guard<std::mutex> lock((*state)->mutex);
   store::MapWrite write;
   uint32_t unchanged = 0;
-  if (auto s = ClassifyEdges((*state)->record, {}, edges, &write.new_edges, &unchanged); !s.ok()) {
+  if (auto s = ClassifyEdges((*state)->record, (*state)->edge_index, {}, edges, &write.new_edges, &unchanged); !s.ok()) {
     return s;
   }
   return ApplyWrite(**state, std::move(write), unchanged);
@@ -429,12 +606,13 @@ absl::StatusOr<MergeMapsResult> MapManager::MergeMaps(const std::string& target,
     }
     std::vector<Edge> edges = src.graph.edges;
     edges.insert(edges.end(), links.begin(), links.end());
-    if (auto s = ClassifyEdges(t, batch, edges, &write.new_edges, &unchanged); !s.ok()) {
+    if (auto s = ClassifyEdges(t, (*to)->edge_index, batch, edges, &write.new_edges, &unchanged); !s.ok()) {
       return absl::FailedPreconditionError(absl::StrCat("the maps clash: ", s.message()));
     }
     // Judge the links on both maps' latest poses, as one graph.
-    for (const store::MapRecord* record : {static_cast<const store::MapRecord*>(&t), &src}) {
-      for (const PoseRecord& p : LatestPoses(*record)) {
+    for (const MapState* state : {to->get(), from->get()}) {
+      const store::MapRecord* record = &state->record;
+      for (const PoseRecord& p : LatestPoses(*record, state->estimate)) {
         Node n = *record->graph.FindNode(p.id);
         n.T_map_node = p.T_map_node;
         if (!combined.FindNode(n.id)) combined.AddNode(std::move(n));
@@ -463,6 +641,7 @@ absl::StatusOr<MergeMapsResult> MapManager::MergeMaps(const std::string& target,
                      result.reason.empty() ? "no link joins them" : result.reason));
   }
   {
+    PublishOnExit publish(this, *to);
     std::scoped_lock lock((*to)->mutex, (*from)->mutex);
     if ((*to)->record.revision != target_revision || (*from)->record.revision != source_revision) {
       return absl::AbortedError("a map changed while the merge was judged: retry the merge");
@@ -481,9 +660,9 @@ absl::StatusOr<WriteResult> MapManager::RemoveEdges(const std::string& map,
   if (edge_ids.empty()) return absl::InvalidArgumentError("no edge ids in the request");
   auto state = Find(map);
   if (!state.ok()) return state.status();
+  PublishOnExit publish(this, *state);
   std::lock_guard<std::mutex> lock((*state)->mutex);
-  std::unordered_set<uint64_t> present;
-  for (const Edge& e : (*state)->record.graph.edges) present.insert(e.id);
+  const std::unordered_map<uint64_t, size_t>& present = (*state)->edge_index;
   store::MapWrite write;
   uint32_t absent = 0;
   std::unordered_set<uint64_t> seen;
@@ -538,6 +717,7 @@ absl::StatusOr<ImportResult> MapManager::ImportG2o(const std::string& map, const
   }
   auto state = Find(map);
   if (!state.ok()) return state.status();
+  PublishOnExit publish(this, *state);
   std::lock_guard<std::mutex> lock((*state)->mutex);
   const store::MapRecord& record = (*state)->record;
   store::MapWrite write;
@@ -558,7 +738,7 @@ absl::StatusOr<ImportResult> MapManager::ImportG2o(const std::string& map, const
   }
   std::unordered_map<uint64_t, const Node*> batch_nodes;
   for (const Node& n : write.new_nodes) batch_nodes.emplace(n.id, &n);
-  if (auto s = ClassifyEdges(record, batch_nodes, g.edges, &write.new_edges, &unchanged_edges);
+  if (auto s = ClassifyEdges(record, (*state)->edge_index, batch_nodes, g.edges, &write.new_edges, &unchanged_edges);
       !s.ok()) {
     return absl::Status(s.code(), absl::StrCat("import: ", s.message()));
   }
@@ -611,17 +791,51 @@ absl::StatusOr<store::OptimizationRecord> MapManager::OptimizeAndWait(
   return future.get();
 }
 
+namespace {
+
+bool PoseMoved(const Pose3& a, const Pose3& b) {
+  return (a.translation - b.translation).norm() > 1e-9 || a.rotation.angularDistance(b.rotation) > 1e-9;
+}
+
+std::vector<std::pair<uint64_t, Pose3>> PoseList(const std::unordered_map<uint64_t, Pose3>& poses) {
+  return {poses.begin(), poses.end()};
+}
+
+}  // namespace
+
 void MapManager::SolverLoop(std::shared_ptr<MapState> st) {
+  const auto persist_interval = std::chrono::duration<double>(options_.live_persist_interval_s);
+  // Writes the latest live solve's poses to the store; with the map's lock held.
+  const auto persist = [&] {
+    if (!st->unpersisted_solve || st->deleted) return;
+    if (auto s = store_->SaveOptimization(st->record.name, st->record.last_optimization, PoseList(st->record.optimized));
+        !s.ok()) {
+      return;  // kept for the next chance; the graph itself is durable
+    }
+    st->unpersisted_solve = false;
+    st->last_persisted = std::chrono::steady_clock::now();
+  };
+  graph::PoseGraph& working = st->solver_graph;
   for (;;) {
     std::vector<MapState::PendingSolve> batch;
-    graph::PoseGraph working;
     uint64_t revision = 0;
     store::OptimizationRecord last;
     OptimizeOptions options;
+    bool live = false, warm = false;
+    std::map<std::string, bool> trajectories;
+    std::map<std::string, Node> first_node;
     {
       std::unique_lock<std::mutex> lock(st->mutex);
-      st->wake.wait(lock, [&] { return st->stopping || !st->pending.empty(); });
+      const auto ready = [&] { return st->stopping || !st->pending.empty() || st->live_solve_wanted; };
+      while (!ready()) {
+        if (!st->unpersisted_solve) {
+          st->wake.wait(lock, ready);
+        } else if (!st->wake.wait_for(lock, persist_interval, ready)) {
+          persist();  // the map went idle
+        }
+      }
       if (st->stopping) {
+        persist();
         const absl::Status why = st->deleted
                                      ? absl::NotFoundError("map was deleted during the solve")
                                      : absl::UnavailableError("server is shutting down");
@@ -631,21 +845,31 @@ void MapManager::SolverLoop(std::shared_ptr<MapState> st) {
         for (auto& p : left) p.done(why);
         return;
       }
-      // Coalesce every queued request with the same options into one solve.
-      options = st->pending.front().options;
-      std::deque<MapState::PendingSolve> rest;
-      for (auto& p : st->pending) {
-        if (SameOptions(p.options, options)) {
-          batch.push_back(std::move(p));
-        } else {
-          rest.push_back(std::move(p));
+      if (!st->pending.empty()) {
+        // Coalesce every queued request with the same options into one solve.
+        options = st->pending.front().options;
+        std::deque<MapState::PendingSolve> rest;
+        for (auto& p : st->pending) {
+          if (SameOptions(p.options, options)) {
+            batch.push_back(std::move(p));
+          } else {
+            rest.push_back(std::move(p));
+          }
         }
+        st->pending.swap(rest);
+      } else {
+        // Every write since the request is in the solve below: one solve answers the burst.
+        live = true;
+        st->live_solve_wanted = false;
+        const LiveSettings& l = st->record.live;
+        options.max_iterations = l.max_iterations;
+        options.robust = RobustOf(l.robust);
+        options.min_inter_robot_links = l.min_inter_robot_links;
       }
-      st->pending.swap(rest);
       revision = st->record.revision;
       last = st->record.last_optimization;
-      const bool warm = options.initialization == InitChoice::kWarmStart ||
-                        (options.initialization == InitChoice::kDefault && last.revision != 0);
+      warm = options.initialization == InitChoice::kWarmStart ||
+             (options.initialization == InitChoice::kDefault && last.revision != 0);
       if (warm && last.revision == revision && last.robust == static_cast<int>(options.robust) &&
           last.min_inter_robot_links == options.min_inter_robot_links) {
         // Nothing changed since the last solve: its result stands.
@@ -653,15 +877,32 @@ void MapManager::SolverLoop(std::shared_ptr<MapState> st) {
         for (auto& p : batch) p.done(last);
         continue;
       }
-      working = st->record.graph;
-      if (warm) {
-        for (Node& n : working.nodes) {
-          auto it = st->record.optimized.find(n.id);
-          if (it != st->record.optimized.end()) n.T_map_node = it->second;
-        }
+      // Bring the solver's copy up to date: append what was added since, starting from the
+      // current estimates; copy it whole after edges were removed or for a cold start.
+      const store::MapRecord& r = st->record;
+      const bool follow = warm && st->synced_epoch == st->structure_epoch &&
+                          st->synced_nodes <= r.graph.nodes.size() && st->synced_edges <= r.graph.edges.size();
+      size_t first_new_node = st->synced_nodes, first_new_edge = st->synced_edges;
+      if (!follow) {
+        working = r.graph;
+        first_new_node = warm ? 0 : working.nodes.size();
+        first_new_edge = working.edges.size();
       }
+      for (size_t i = first_new_node; i < r.graph.nodes.size(); ++i) {
+        if (i >= working.nodes.size()) working.AddNode(r.graph.nodes[i]);
+        if (warm) working.nodes[i].T_map_node = *st->estimate.Estimate(r.graph, r.optimized, r.graph.nodes[i].id);
+      }
+      for (size_t i = first_new_edge; i < r.graph.edges.size(); ++i) working.edges.push_back(r.graph.edges[i]);
+      st->synced_nodes = working.nodes.size();
+      st->synced_edges = working.edges.size();
+      st->synced_epoch = st->structure_epoch;
+      trajectories = r.trajectories;
+      first_node = st->first_node;
     }
 
+    std::vector<Pose3> before;
+    before.reserve(working.nodes.size());
+    for (const Node& n : working.nodes) before.push_back(n.T_map_node);
     InitChoice used = options.initialization;
     if (used == InitChoice::kDefault) {
       used = last.revision == 0 ? InitChoice::kChordal : InitChoice::kWarmStart;
@@ -680,6 +921,8 @@ void MapManager::SolverLoop(std::shared_ptr<MapState> st) {
         absl::InternalError("solve produced no result");
     if (!summary.ok()) {
       result = summary.status();
+      std::lock_guard<std::mutex> lock(st->mutex);
+      st->synced_epoch = UINT64_MAX;  // the copy holds a failed solve's poses
     } else {
       store::OptimizationRecord record;
       record.revision = revision;
@@ -702,22 +945,99 @@ void MapManager::SolverLoop(std::shared_ptr<MapState> st) {
         record.merges.push_back({link.trajectories_a, link.trajectories_b, link.edges, link.consistent,
                                  link.merged, link.reason});
       }
-      std::vector<std::pair<uint64_t, Pose3>> poses;
-      poses.reserve(working.nodes.size());
-      for (const Node& n : working.nodes) poses.emplace_back(n.id, n.T_map_node);
-      std::lock_guard<std::mutex> lock(st->mutex);
-      if (st->deleted) {
-        result = absl::NotFoundError("map was deleted during the solve");
-      } else if (auto s = store_->SaveOptimization(st->record.name, record, poses); !s.ok()) {
-        result = s;
-      } else {
-        st->record.last_optimization = record;
-        st->record.optimized.clear();
-        for (const auto& [id, pose] : poses) st->record.optimized.emplace(id, pose);
-        result = record;
+      // Off the lock: the solved poses, those that moved, every trajectory's anchor.
+      std::unordered_map<uint64_t, Pose3> solved;
+      solved.reserve(working.nodes.size());
+      std::unordered_map<std::string, uint64_t> latest_solved;
+      auto update = std::make_shared<PoseUpdate>();
+      update->cause = PoseUpdate::Cause::kSolved;
+      update->solved_revision = revision;
+      for (size_t i = 0; i < working.nodes.size(); ++i) {
+        const Node& n = working.nodes[i];
+        solved.emplace(n.id, n.T_map_node);
+        latest_solved[n.trajectory] = n.id;
+        if (!warm || PoseMoved(before[i], n.T_map_node)) {
+          update->poses.push_back({n.id, n.trajectory, n.stamp_ns, n.T_map_node, true});
+        }
       }
+      update->anchors = Anchors(working, trajectories, first_node, record.held_edge_ids, [&](uint64_t id) -> const Pose3* {
+        auto it = solved.find(id);
+        return it == solved.end() ? nullptr : &it->second;
+      });
+      {
+        std::lock_guard<std::mutex> lock(st->mutex);
+        const auto now = std::chrono::steady_clock::now();
+        if (st->deleted) {
+          result = absl::NotFoundError("map was deleted during the solve");
+        } else if (live && now - st->last_persisted < persist_interval) {
+          st->unpersisted_solve = true;  // written when the interval is up or the map idles
+          result = record;
+        } else if (auto s = store_->SaveOptimization(st->record.name, record, PoseList(solved)); !s.ok()) {
+          result = s;
+        } else {
+          st->unpersisted_solve = false;
+          st->last_persisted = now;
+          result = record;
+        }
+        if (result.ok()) {
+          st->record.last_optimization = record;
+          st->record.optimized.swap(solved);  // the old poses are freed off the lock
+          // Nodes added while the solve ran move with the poses they were composed from.
+          const store::MapRecord& r = st->record;
+          for (uint64_t id : st->estimate.Recompose(r.graph, r.optimized, latest_solved)) {
+            if (const Node* n = r.graph.FindNode(id)) update->poses.push_back(LatestPose(r, st->estimate, *n));
+          }
+          update->map_revision = r.revision;
+          update->sequence = st->next_sequence++;
+          if (!st->subscribers.empty()) st->outbox.push_back(update);
+        }
+      }
+      Publish(*st);
     }
     for (auto& p : batch) p.done(result);
+  }
+}
+
+absl::StatusOr<std::shared_ptr<PoseSubscription>> MapManager::WatchPoses(const std::string& map,
+                                                                         const std::string& trajectory,
+                                                                         PoseUpdateSink* sink) {
+  auto state = Find(map);
+  if (!state.ok()) return state.status();
+  MapState& st = **state;
+  auto subscription = std::make_shared<PoseSubscription>(trajectory, sink);
+  std::lock_guard<std::mutex> lock(st.mutex);
+  const store::MapRecord& r = st.record;
+  if (!trajectory.empty() && !r.trajectories.count(trajectory)) {
+    return absl::NotFoundError(absl::StrCat("trajectory '", trajectory, "' not found in map '", map, "'"));
+  }
+  if (st.stopping) return absl::UnavailableError("server is shutting down");
+  // The snapshot takes the next sequence number: updates queued before it are older than it
+  // and leave it unchanged.
+  PoseUpdate snapshot;
+  snapshot.cause = PoseUpdate::Cause::kSnapshot;
+  snapshot.sequence = st.next_sequence++;
+  snapshot.map_revision = r.revision;
+  snapshot.solved_revision = r.last_optimization.revision;
+  snapshot.poses = LatestPoses(r, st.estimate);
+  snapshot.anchors = Anchors(r, st.first_node);
+  subscription->Offer(snapshot);
+  st.subscribers.push_back(subscription);
+  return subscription;
+}
+
+void MapManager::EndWatches(const absl::Status& why) {
+  std::vector<std::shared_ptr<MapState>> states;
+  {
+    std::lock_guard<std::mutex> lock(maps_mutex_);
+    for (auto& [name, state] : maps_) states.push_back(state);
+  }
+  for (auto& st : states) {
+    std::vector<std::shared_ptr<PoseSubscription>> subscribers;
+    {
+      std::lock_guard<std::mutex> lock(st->mutex);
+      subscribers.swap(st->subscribers);
+    }
+    for (auto& sub : subscribers) sub->End(why);
   }
 }
 
@@ -735,10 +1055,10 @@ absl::StatusOr<PosesPage> MapManager::GetPoses(
       return absl::NotFoundError(
           absl::StrCat("trajectory '", trajectory, "' not found in map '", map, "'"));
     }
-    poses = LatestPoses(r);
+    poses = LatestPoses(r, (*state)->estimate);
     page.optimized_revision = r.last_optimization.revision;
     page.map_revision = r.revision;
-    for (TrajectoryAnchor& a : Anchors(r)) {
+    for (TrajectoryAnchor& a : Anchors(r, (*state)->first_node)) {
       if (trajectory.empty() || a.trajectory == trajectory) page.anchors.push_back(std::move(a));
     }
   }

@@ -14,7 +14,7 @@
 
 #include "absl/status/statusor.h"
 #include "server/graph/pose_graph.h"
-#include "server/solver/optimizer.h"
+#include "server/maps/pose_watch.h"
 #include "server/solver/optimizer.h"
 #include "server/store/sqlite_store.h"
 
@@ -32,7 +32,12 @@ enum class InitChoice : int {
 struct ManagerOptions {
   int solver_threads = 2;
   int default_max_iterations = 100;
+  // Live relaxation solves often; their poses reach the store at most this often (and when
+  // the map goes idle or the server stops). The graph itself is always durable.
+  double live_persist_interval_s = 2.0;
 };
+
+using store::LiveSettings;
 
 struct TrajectorySummary {
   std::string name;
@@ -47,6 +52,7 @@ struct MapSummary {
   uint64_t edge_count = 0;
   std::vector<TrajectorySummary> trajectories;
   store::OptimizationRecord last_optimization;
+  LiveSettings live;
 };
 
 struct WriteResult {
@@ -62,24 +68,6 @@ struct OptimizeOptions {
   // Mutually consistent inter-robot edges needed before two groups of trajectories merge;
   // 1: every inter-robot edge counts at once (merge_gate.h).
   int min_inter_robot_links = 3;
-};
-
-// Where a trajectory's own odometry frame lies in the map: T_map_odom = (latest pose of its
-// first node) * (that node's pose as submitted)^-1; identity before any solve.
-struct TrajectoryAnchor {
-  std::string trajectory;
-  Pose3 T_map_odom;
-  // The trajectories sharing its frame through the graph (connected without held edges),
-  // itself included, sorted.
-  std::vector<std::string> linked;
-};
-
-struct PoseRecord {
-  uint64_t id = 0;
-  std::string trajectory;
-  int64_t stamp_ns = 0;
-  Pose3 T_map_node;
-  bool optimized = false;
 };
 
 struct PosesPage {
@@ -134,7 +122,14 @@ class MapManager {
   MapManager(const MapManager&) = delete;
   MapManager& operator=(const MapManager&) = delete;
 
-  absl::StatusOr<MapSummary> CreateMap(const std::string& name, bool* created);
+  // `live`: the map's live relaxation; a retry that names other settings than the map has is
+  // ALREADY_EXISTS (UpdateLiveSettings changes them).
+  absl::StatusOr<MapSummary> CreateMap(const std::string& name, bool* created,
+                                       const std::optional<LiveSettings>& live = std::nullopt);
+  // Live relaxation: after each accepted write, nodes tied by a new odometry edge are composed
+  // at once and any edge that needs a solve schedules one in the background (bursts coalesce;
+  // the solve starts from the current estimate). Off: solves happen only when asked.
+  absl::StatusOr<MapSummary> UpdateLiveSettings(const std::string& map, const LiveSettings& live);
   absl::StatusOr<MapSummary> GetMap(const std::string& name);
   std::vector<MapSummary> ListMaps();
   absl::Status DeleteMap(const std::string& name);
@@ -142,7 +137,10 @@ class MapManager {
   absl::StatusOr<WriteResult> AddTrajectory(const std::string& map, const std::string& name,
                                             bool planar);
   // Node planarity comes from its trajectory; the caller's `planar` field is ignored.
-  absl::StatusOr<WriteResult> AddNodes(const std::string& map, std::vector<graph::Node> nodes);
+  // `edges` (optional) are written in the same transaction, after the nodes: a new node and
+  // the odometry edge that ties it in arrive together.
+  absl::StatusOr<WriteResult> AddNodes(const std::string& map, std::vector<graph::Node> nodes,
+                                       std::vector<graph::Edge> edges = {});
   // Edge planarity comes from the size of its information matrix (3x3: planar).
   absl::StatusOr<WriteResult> AddEdges(const std::string& map, std::vector<graph::Edge> edges);
   absl::StatusOr<WriteResult> RemoveEdges(const std::string& map,
@@ -172,6 +170,15 @@ class MapManager {
   absl::StatusOr<MergeMapsResult> MergeMaps(const std::string& target, const std::string& source,
                                             std::vector<graph::Edge> links, int min_links);
 
+  // Subscribes `sink` to the map's pose updates (trajectory: one only; empty: all): a snapshot
+  // of every pose first, then each change. The sink must Close the subscription before it goes
+  // away. Updates are built and offered off the map's lock.
+  absl::StatusOr<std::shared_ptr<PoseSubscription>> WatchPoses(const std::string& map,
+                                                               const std::string& trajectory,
+                                                               PoseUpdateSink* sink);
+  // Ends every subscription with `why` (the server is going down).
+  void EndWatches(const absl::Status& why);
+
   // Stops the solver threads; queued solves are answered with Unavailable.
   void Shutdown();
 
@@ -182,6 +189,9 @@ class MapManager {
   void SolverLoop(std::shared_ptr<MapState> state);
   absl::StatusOr<WriteResult> ApplyWrite(MapState& state, store::MapWrite write,
                                          uint32_t unchanged);
+  // Offers the map's queued pose updates to its subscribers, in order; call without its lock.
+  void Publish(MapState& state);
+  class PublishOnExit;
 
   std::unique_ptr<store::SqliteStore> store_;
   ManagerOptions options_;

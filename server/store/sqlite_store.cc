@@ -46,6 +46,9 @@ CREATE TABLE IF NOT EXISTS robust_results(
 -- fields separated by tabs and trajectory names by 0x1f (names are printable).
 CREATE TABLE IF NOT EXISTS merge_results(
   map TEXT PRIMARY KEY, held BLOB NOT NULL, merges TEXT NOT NULL) WITHOUT ROWID;
+CREATE TABLE IF NOT EXISTS live_settings(
+  map TEXT PRIMARY KEY, enabled INTEGER NOT NULL, robust INTEGER NOT NULL,
+  max_iterations INTEGER NOT NULL, min_links INTEGER NOT NULL) WITHOUT ROWID;
 CREATE TABLE IF NOT EXISTS optimized(
   map TEXT NOT NULL, id INTEGER NOT NULL,
   x REAL, y REAL, z REAL, qx REAL, qy REAL, qz REAL, qw REAL,
@@ -188,14 +191,50 @@ absl::StatusOr<std::vector<MapRecord>> SqliteStore::LoadAll() {
     if (!q.ok()) return db_->PrepareError();
     while (q.Step()) maps[index.at(q.Text(0))].optimized[FromSql(q.Int(1))] = q.PoseAt(2);
   }
+  {
+    Statement q(*db_, "SELECT map, enabled, robust, max_iterations, min_links FROM live_settings");
+    if (!q.ok()) return db_->PrepareError();
+    while (q.Step()) {
+      LiveSettings& l = maps[index.at(q.Text(0))].live;
+      l.enabled = q.Int(1) != 0;
+      l.robust = static_cast<int>(q.Int(2));
+      l.max_iterations = static_cast<int>(q.Int(3));
+      l.min_inter_robot_links = static_cast<int>(q.Int(4));
+    }
+  }
   return maps;
 }
 
-absl::Status SqliteStore::CreateMap(const std::string& name) {
+namespace {
+
+absl::Status WriteLiveSettings(sqlite::Database& db, const std::string& map, const LiveSettings& live) {
+  Statement q(db,
+              "INSERT OR REPLACE INTO live_settings(map, enabled, robust, max_iterations, min_links) "
+              "VALUES(?, ?, ?, ?, ?)");
+  if (!q.ok()) return db.PrepareError();
+  return q.Bind(1, map)
+      .Bind(2, int64_t{live.enabled})
+      .Bind(3, int64_t{live.robust})
+      .Bind(4, int64_t{live.max_iterations})
+      .Bind(5, int64_t{live.min_inter_robot_links})
+      .Run();
+}
+
+}  // namespace
+
+absl::Status SqliteStore::CreateMap(const std::string& name, const LiveSettings& live) {
   std::lock_guard<std::mutex> lock(mutex_);
-  Statement q(*db_, "INSERT INTO maps(name, revision) VALUES(?, 1)");
-  if (!q.ok()) return db_->PrepareError();
-  return q.Bind(1, name).Run();
+  return db_->InTransaction([&]() -> absl::Status {
+    Statement q(*db_, "INSERT INTO maps(name, revision) VALUES(?, 1)");
+    if (!q.ok()) return db_->PrepareError();
+    if (auto s = q.Bind(1, name).Run(); !s.ok()) return s;
+    return WriteLiveSettings(*db_, name, live);
+  });
+}
+
+absl::Status SqliteStore::SaveLiveSettings(const std::string& map, const LiveSettings& live) {
+  std::lock_guard<std::mutex> lock(mutex_);
+  return WriteLiveSettings(*db_, map, live);
 }
 
 absl::Status SqliteStore::DeleteMap(const std::string& name) {
@@ -205,7 +244,7 @@ absl::Status SqliteStore::DeleteMap(const std::string& name) {
          {"DELETE FROM maps WHERE name = ?", "DELETE FROM trajectories WHERE map = ?",
           "DELETE FROM nodes WHERE map = ?", "DELETE FROM edges WHERE map = ?",
           "DELETE FROM optimized WHERE map = ?", "DELETE FROM robust_results WHERE map = ?",
-          "DELETE FROM merge_results WHERE map = ?"}) {
+          "DELETE FROM merge_results WHERE map = ?", "DELETE FROM live_settings WHERE map = ?"}) {
       Statement q(*db_, sql);
       if (!q.ok()) return db_->PrepareError();
       if (auto s = q.Bind(1, name).Run(); !s.ok()) return s;

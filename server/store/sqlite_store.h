@@ -49,6 +49,18 @@ struct OptimizationRecord {
   std::vector<Merge> merges;
 };
 
+// How the server keeps a map relaxed without being asked (tether.v1.LiveRelaxation).
+struct LiveSettings {
+  bool enabled = false;
+  int robust = 0;         // tether.v1.RobustMode value
+  int max_iterations = 0;  // 0: the server's default
+  int min_inter_robot_links = 3;
+  bool operator==(const LiveSettings& o) const {
+    return enabled == o.enabled && robust == o.robust && max_iterations == o.max_iterations &&
+           min_inter_robot_links == o.min_inter_robot_links;
+  }
+};
+
 struct MapRecord {
   std::string name;
   uint64_t revision = 0;
@@ -56,6 +68,7 @@ struct MapRecord {
   graph::PoseGraph graph;                    // nodes carry their initial guesses
   OptimizationRecord last_optimization;      // revision 0: never optimised
   std::unordered_map<uint64_t, Pose3> optimized;  // node id -> T_map_node of that solve
+  LiveSettings live;
 };
 
 // One atomic change of a map: applied in a single transaction that also sets the revision.
@@ -76,7 +89,8 @@ class SqliteStore {
   SqliteStore& operator=(const SqliteStore&) = delete;
 
   absl::StatusOr<std::vector<MapRecord>> LoadAll();
-  absl::Status CreateMap(const std::string& name);
+  absl::Status CreateMap(const std::string& name, const LiveSettings& live = {});
+  absl::Status SaveLiveSettings(const std::string& map, const LiveSettings& live);
   absl::Status DeleteMap(const std::string& name);
   absl::Status Apply(const std::string& map, const MapWrite& write);
   absl::Status SaveOptimization(const std::string& map, const OptimizationRecord& record,
