@@ -53,6 +53,9 @@ int main(int argc, char** argv) {
 
   const int signal_number = tether::wire::WaitForStopSignal(stop_signals);
   spdlog::info("signal {}: draining", signal_number);
+  // Pose streams never end on their own: end them first, so that draining waits only for
+  // calls that do.
+  (*manager)->EndWatches(absl::UnavailableError("the server is shutting down"));
   (*server)->Shutdown(std::chrono::system_clock::now() + std::chrono::seconds(10));
   (*manager)->Shutdown();
   spdlog::info("stopped");

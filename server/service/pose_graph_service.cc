@@ -155,11 +155,27 @@ grpc::ServerUnaryReactor* PoseGraphService::CreateMap(grpc::CallbackServerContex
                                                       const v1::CreateMapRequest* request,
                                                       v1::CreateMapResponse* response) {
   bool created = false;
-  auto summary = manager_->CreateMap(request->name(), &created);
+  std::optional<maps::LiveSettings> live;
+  if (request->has_settings()) {
+    auto settings = FromProto(request->settings().live());
+    if (!settings.ok()) return Finish(context, settings.status());
+    live = *settings;
+  }
+  auto summary = manager_->CreateMap(request->name(), &created, live);
   if (summary.ok()) {
     ToProto(*summary, response->mutable_map());
     response->set_created(created);
   }
+  return Finish(context, summary.status());
+}
+
+grpc::ServerUnaryReactor* PoseGraphService::UpdateMapSettings(grpc::CallbackServerContext* context,
+                                                              const v1::UpdateMapSettingsRequest* request,
+                                                              v1::MapInfo* response) {
+  auto live = FromProto(request->settings().live());
+  if (!live.ok()) return Finish(context, live.status());
+  auto summary = manager_->UpdateLiveSettings(request->map(), *live);
+  if (summary.ok()) ToProto(*summary, response);
   return Finish(context, summary.status());
 }
 
@@ -207,7 +223,14 @@ grpc::ServerUnaryReactor* PoseGraphService::AddNodes(grpc::CallbackServerContext
     if (!node.ok()) return Finish(context, node.status());
     nodes.push_back(std::move(*node));
   }
-  auto result = manager_->AddNodes(request->map(), std::move(nodes));
+  std::vector<graph::Edge> edges;
+  edges.reserve(request->edges_size());
+  for (const v1::Edge& e : request->edges()) {
+    auto edge = FromProto(e);
+    if (!edge.ok()) return Finish(context, edge.status());
+    edges.push_back(std::move(*edge));
+  }
+  auto result = manager_->AddNodes(request->map(), std::move(nodes), std::move(edges));
   if (result.ok()) {
     response->set_revision(result->revision);
     response->set_added(result->added);
@@ -332,25 +355,101 @@ grpc::ServerUnaryReactor* PoseGraphService::GetPoses(grpc::CallbackServerContext
   if (!page.ok()) return Finish(context, page.status());
   response->set_revision(page->optimized_revision);
   response->set_map_revision(page->map_revision);
-  for (const maps::PoseRecord& p : page->poses) {
-    v1::PoseEntry* entry = response->add_poses();
-    entry->set_id(p.id);
-    entry->set_trajectory(p.trajectory);
-    entry->set_stamp_ns(p.stamp_ns);
-    entry->set_optimized(p.optimized);
-    ToProto(p.T_map_node, entry->mutable_t_map_node());
-  }
-  for (const maps::TrajectoryAnchor& a : page->anchors) {
-    v1::TrajectoryAnchor* anchor = response->add_anchors();
-    anchor->set_trajectory(a.trajectory);
-    ToProto(a.T_map_odom, anchor->mutable_t_map_odom());
-    for (const std::string& name : a.linked) anchor->add_linked(name);
-  }
+  for (const maps::PoseRecord& p : page->poses) ToProto(p, response->add_poses());
+  for (const maps::TrajectoryAnchor& a : page->anchors) ToProto(a, response->add_anchors());
   if (page->more && !page->poses.empty()) {
     response->set_next_page_token(
         EncodePageToken(page->poses.back().trajectory, page->poses.back().id));
   }
   return Finish(context, absl::OkStatus());
+}
+
+namespace {
+
+// One WatchPoses stream: the subscription's sink. At most one update is in flight; the
+// subscription merges whatever arrives meanwhile. OnDone closes the subscription before the
+// reactor is deleted, so nothing reaches it afterwards.
+class WatchReactor final : public grpc::ServerWriteReactor<v1::PoseUpdate>, public maps::PoseUpdateSink {
+ public:
+  WatchReactor() = default;
+  void Start(std::shared_ptr<maps::PoseSubscription> subscription) {
+    bool sent = false;
+    {
+      std::lock_guard<std::mutex> lock(mutex_);
+      subscription_ = subscription;
+      sent = snapshot_sent_early_;
+    }
+    // The snapshot, offered while the subscription was made, may be out already.
+    if (sent) subscription->Sent();
+  }
+  void Fail(const absl::Status& s) {
+    std::lock_guard<std::mutex> lock(mutex_);
+    FinishOnce(ToGrpcStatus(s));
+  }
+
+  // maps::PoseUpdateSink, called under the subscription's lock.
+  void Send(const maps::PoseUpdate& update) override {
+    std::lock_guard<std::mutex> lock(mutex_);
+    if (finished_) return;
+    message_.Clear();
+    ToProto(update, &message_);
+    StartWrite(&message_);
+  }
+  void End(const absl::Status& why) override {
+    std::lock_guard<std::mutex> lock(mutex_);
+    FinishOnce(ToGrpcStatus(why));
+  }
+
+  void OnWriteDone(bool ok) override {
+    std::shared_ptr<maps::PoseSubscription> subscription;
+    {
+      std::lock_guard<std::mutex> lock(mutex_);
+      if (!ok) return FinishOnce(grpc::Status(grpc::StatusCode::CANCELLED, "the subscriber went away"));
+      subscription = subscription_;
+      if (!subscription) snapshot_sent_early_ = true;
+    }
+    if (subscription) subscription->Sent();
+  }
+  void OnCancel() override {
+    std::lock_guard<std::mutex> lock(mutex_);
+    FinishOnce(grpc::Status(grpc::StatusCode::CANCELLED, "the subscriber cancelled"));
+  }
+  void OnDone() override {
+    std::shared_ptr<maps::PoseSubscription> subscription;
+    {
+      std::lock_guard<std::mutex> lock(mutex_);
+      subscription = subscription_;
+    }
+    if (subscription) subscription->Close();
+    delete this;
+  }
+
+ private:
+  void FinishOnce(const grpc::Status& status) {
+    if (finished_) return;
+    finished_ = true;
+    Finish(status);
+  }
+
+  std::mutex mutex_;
+  std::shared_ptr<maps::PoseSubscription> subscription_;
+  v1::PoseUpdate message_;
+  bool finished_ = false;
+  bool snapshot_sent_early_ = false;
+};
+
+}  // namespace
+
+grpc::ServerWriteReactor<v1::PoseUpdate>* PoseGraphService::WatchPoses(grpc::CallbackServerContext*,
+                                                                       const v1::WatchPosesRequest* request) {
+  auto* reactor = new WatchReactor();
+  auto subscription = manager_->WatchPoses(request->map(), request->trajectory(), reactor);
+  if (!subscription.ok()) {
+    reactor->Fail(subscription.status());
+  } else {
+    reactor->Start(*subscription);
+  }
+  return reactor;
 }
 
 grpc::ServerReadReactor<v1::ImportGraphRequest>* PoseGraphService::ImportGraph(

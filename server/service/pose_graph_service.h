@@ -30,6 +30,9 @@ class PoseGraphService final : public v1::PoseGraph::CallbackService {
   grpc::ServerUnaryReactor* CreateMap(grpc::CallbackServerContext* context,
                                       const v1::CreateMapRequest* request,
                                       v1::CreateMapResponse* response) override;
+  grpc::ServerUnaryReactor* UpdateMapSettings(grpc::CallbackServerContext* context,
+                                              const v1::UpdateMapSettingsRequest* request,
+                                              v1::MapInfo* response) override;
   grpc::ServerUnaryReactor* GetMap(grpc::CallbackServerContext* context,
                                    const v1::GetMapRequest* request,
                                    v1::MapInfo* response) override;
@@ -57,6 +60,8 @@ class PoseGraphService final : public v1::PoseGraph::CallbackService {
   grpc::ServerUnaryReactor* GetPoses(grpc::CallbackServerContext* context,
                                      const v1::GetPosesRequest* request,
                                      v1::GetPosesResponse* response) override;
+  grpc::ServerWriteReactor<v1::PoseUpdate>* WatchPoses(grpc::CallbackServerContext* context,
+                                                       const v1::WatchPosesRequest* request) override;
   grpc::ServerReadReactor<v1::ImportGraphRequest>* ImportGraph(
       grpc::CallbackServerContext* context, v1::ImportGraphResponse* response) override;
   grpc::ServerWriteReactor<v1::ExportGraphResponse>* ExportGraph(

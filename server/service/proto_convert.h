@@ -20,6 +20,11 @@ absl::StatusOr<graph::Node> FromProto(const v1::Node& node);
 absl::StatusOr<graph::Edge> FromProto(const v1::Edge& edge);
 
 void ToProto(const maps::MapSummary& summary, v1::MapInfo* out);
+void ToProto(const maps::PoseRecord& pose, v1::PoseEntry* out);
+void ToProto(const maps::TrajectoryAnchor& anchor, v1::TrajectoryAnchor* out);
+void ToProto(const maps::PoseUpdate& update, v1::PoseUpdate* out);
+// Checks the enum values and fills in the defaults of unset fields.
+absl::StatusOr<maps::LiveSettings> FromProto(const v1::LiveRelaxation& live);
 void ToProto(const store::OptimizationRecord& record, v1::OptimizeSummary* out);
 
 }  // namespace tether::service

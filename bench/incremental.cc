@@ -1,0 +1,293 @@
+// Incremental relaxation through the API, as iSAM2's papers replay their benchmarks: a g2o
+// pose graph streamed node by node into a tether-server map with live relaxation on; each node
+// arrives with the edges that close on it (AddNodes with edges, one write per node), while a
+// WatchPoses subscriber records when each change reaches it. One JSON line per file:
+//  - total_s: first write to the update that holds the solve of the last write needing one;
+//  - odometry_latency_ms / loop_latency_ms: p50, p99, max from a write's acknowledgement to the
+//    first update that reflects it (composed for odometry-only steps, solved for steps with a
+//    loop closure); an update that arrives before the acknowledgement counts as 0; the same
+//    from the moment the write was sent (*_from_request_ms, the round trip included);
+//  - final_chi2, batch_chi2 (a chordal-initialised batch solve of the whole graph, locally) and
+//    their relative gap; solves: distinct solved revisions the subscriber saw.
+// Usage: incremental --server HOST:PORT [--data DIR] [--only NAME] [--limit N] [--robust gnc]
+
+#include <algorithm>
+#include <chrono>
+#include <cmath>
+#include <condition_variable>
+#include <cstdio>
+#include <map>
+#include <mutex>
+#include <set>
+#include <string>
+#include <thread>
+#include <vector>
+
+#include <CLI/CLI.hpp>
+#include <nlohmann/json.hpp>
+
+#include "bench/g2o_files.h"
+#include "client/pose_graph_client.h"
+#include "proto/wire.h"
+#include "server/solver/optimizer.h"
+
+namespace tether {
+namespace {
+
+using Clock = std::chrono::steady_clock;
+
+struct Seen {
+  Clock::time_point at;
+  uint64_t map_revision = 0, solved_revision = 0;
+};
+
+// Receives a map's pose updates on its own thread and remembers when each arrived.
+class Watcher {
+ public:
+  Watcher(v1::PoseGraph::Stub& stub, const std::string& map) {
+    v1::WatchPosesRequest request;
+    request.set_map(map);
+    reader_ = stub.WatchPoses(&context_, request);
+    thread_ = std::thread([this] {
+      v1::PoseUpdate update;
+      while (reader_->Read(&update)) {
+        std::lock_guard<std::mutex> lock(mutex_);
+        seen_.push_back({Clock::now(), update.map_revision(), update.solved_revision()});
+        changed_.notify_all();
+      }
+    });
+  }
+  ~Watcher() {
+    context_.TryCancel();
+    thread_.join();
+  }
+  // Waits until an update has solved_revision >= `revision`; false after `timeout_s`.
+  bool WaitForSolved(uint64_t revision, double timeout_s) {
+    std::unique_lock<std::mutex> lock(mutex_);
+    return changed_.wait_for(lock, std::chrono::duration<double>(timeout_s), [&] {
+      return !seen_.empty() && seen_.back().solved_revision >= revision;
+    });
+  }
+  std::vector<Seen> seen() {
+    std::lock_guard<std::mutex> lock(mutex_);
+    return seen_;
+  }
+
+ private:
+  grpc::ClientContext context_;
+  std::unique_ptr<grpc::ClientReader<v1::PoseUpdate>> reader_;
+  std::thread thread_;
+  std::mutex mutex_;
+  std::condition_variable changed_;
+  std::vector<Seen> seen_;
+};
+
+nlohmann::json LatencyStats(std::vector<double> ms) {
+  if (ms.empty()) return nullptr;
+  std::sort(ms.begin(), ms.end());
+  // Nearest rank.
+  const auto quantile = [&](double q) {
+    return ms[std::min(ms.size() - 1, static_cast<size_t>(std::ceil(q * static_cast<double>(ms.size()))) - 1)];
+  };
+  double sum = 0;
+  for (double v : ms) sum += v;
+  return {{"count", ms.size()}, {"p50", quantile(0.5)}, {"p99", quantile(0.99)}, {"max", ms.back()},
+          {"mean", sum / static_cast<double>(ms.size())}};
+}
+
+absl::Status Check(const grpc::Status& s, const std::string& what) {
+  if (s.ok()) return absl::OkStatus();
+  return absl::Status(client::FromGrpc(s).code(), what + ": " + s.error_message());
+}
+
+absl::StatusOr<nlohmann::json> Stream(client::PoseGraphClient& client, const std::string& name,
+                                      const graph::PoseGraph& input, size_t limit, v1::RobustMode robust) {
+  graph::PoseGraph g = input;
+  std::sort(g.nodes.begin(), g.nodes.end(), [](const graph::Node& a, const graph::Node& b) { return a.id < b.id; });
+  if (limit > 0 && g.nodes.size() > limit) g.nodes.resize(limit);
+  g.RebuildIndex();
+  // Each edge joins the step of its later node.
+  std::map<uint64_t, size_t> step_of;
+  for (size_t i = 0; i < g.nodes.size(); ++i) step_of[g.nodes[i].id] = i;
+  std::vector<std::vector<const graph::Edge*>> edges_at(g.nodes.size());
+  graph::PoseGraph streamed;
+  for (const graph::Node& n : g.nodes) streamed.AddNode(n);
+  for (const graph::Edge& e : g.edges) {
+    auto a = step_of.find(e.from_id), b = step_of.find(e.to_id);
+    if (a == step_of.end() || b == step_of.end()) continue;
+    edges_at[std::max(a->second, b->second)].push_back(&e);
+    streamed.edges.push_back(e);
+  }
+
+  const std::string map = "incremental-" + name;
+  {
+    grpc::ClientContext ctx;
+    v1::DeleteMapRequest request;
+    request.set_name(map);
+    request.set_allow_missing(true);
+    v1::DeleteMapResponse response;
+    if (auto s = Check(client.stub().DeleteMap(&ctx, request, &response), "DeleteMap"); !s.ok()) return s;
+  }
+  {
+    grpc::ClientContext ctx;
+    v1::CreateMapRequest request;
+    request.set_name(map);
+    v1::LiveRelaxation* live = request.mutable_settings()->mutable_live();
+    live->set_enabled(true);
+    live->set_robust(robust);
+    v1::CreateMapResponse response;
+    if (auto s = Check(client.stub().CreateMap(&ctx, request, &response), "CreateMap"); !s.ok()) return s;
+  }
+  {
+    grpc::ClientContext ctx;
+    v1::AddTrajectoryRequest request;
+    request.set_map(map);
+    request.set_name("robot");
+    request.set_planar(g.planar());
+    v1::AddTrajectoryResponse response;
+    if (auto s = Check(client.stub().AddTrajectory(&ctx, request, &response), "AddTrajectory"); !s.ok()) return s;
+  }
+
+  Watcher watcher(client.stub(), map);
+  struct Step {
+    Clock::time_point sent, acknowledged;
+    uint64_t revision = 0;
+    bool loop = false;  // closes a cycle: waits for a solve
+  };
+  std::vector<Step> steps(g.nodes.size());
+  const Clock::time_point start = Clock::now();
+  uint64_t last_loop_revision = 0;
+  for (size_t i = 0; i < g.nodes.size(); ++i) {
+    v1::AddNodesRequest request;
+    request.set_map(map);
+    const graph::Node& n = g.nodes[i];
+    v1::Node* node = request.add_nodes();
+    node->set_id(n.id);
+    node->set_trajectory("robot");
+    node->set_stamp_ns(static_cast<int64_t>(i) * 100'000'000);
+    wire::ToProto(n.T_map_node, node->mutable_t_map_node());
+    bool loop = false;
+    for (const graph::Edge* e : edges_at[i]) {
+      wire::ToProto(*e, request.add_edges());
+      // Only the first edge to the previous node is odometry that composition places exactly.
+      const bool to_previous = i > 0 && e->kind == graph::EdgeKind::kOdometry &&
+                               ((e->from_id == g.nodes[i - 1].id && e->to_id == n.id) ||
+                                (e->to_id == g.nodes[i - 1].id && e->from_id == n.id));
+      if (!to_previous || edges_at[i].size() > 1) loop = true;
+    }
+    grpc::ClientContext ctx;
+    v1::AddNodesResponse response;
+    const Clock::time_point sent = Clock::now();
+    if (auto s = Check(client.stub().AddNodes(&ctx, request, &response), "AddNodes"); !s.ok()) return s;
+    steps[i] = {sent, Clock::now(), response.revision(), loop};
+    if (loop) last_loop_revision = response.revision();
+  }
+  const Clock::time_point written = Clock::now();
+  if (last_loop_revision > 0 && !watcher.WaitForSolved(last_loop_revision, 600)) {
+    return absl::DeadlineExceededError("no solve of the last loop closure within 600 s");
+  }
+  const Clock::time_point finished = Clock::now();
+
+  // Each step's latency: the first update reflecting it.
+  const std::vector<Seen> seen = watcher.seen();
+  std::vector<double> odometry_ms, loop_ms, odometry_from_request_ms, loop_from_request_ms;
+  std::set<uint64_t> solves;
+  for (const Seen& s : seen) solves.insert(s.solved_revision);
+  solves.erase(0);
+  size_t cursor_any = 0, cursor_solved = 0;
+  for (const Step& step : steps) {
+    // Updates arrive with non-decreasing revisions; walk each cursor forward.
+    while (cursor_any < seen.size() && seen[cursor_any].map_revision < step.revision) ++cursor_any;
+    while (cursor_solved < seen.size() && seen[cursor_solved].solved_revision < step.revision) ++cursor_solved;
+    const size_t k = step.loop ? cursor_solved : cursor_any;
+    if (k >= seen.size()) continue;  // never seen (an odometry step at the very end)
+    const double ms = std::max(0.0, std::chrono::duration<double, std::milli>(seen[k].at - step.acknowledged).count());
+    (step.loop ? loop_ms : odometry_ms).push_back(ms);
+    const double from_request = std::chrono::duration<double, std::milli>(seen[k].at - step.sent).count();
+    (step.loop ? loop_from_request_ms : odometry_from_request_ms).push_back(from_request);
+  }
+
+  v1::MapInfo info;
+  {
+    grpc::ClientContext ctx;
+    v1::GetMapRequest request;
+    request.set_name(map);
+    if (auto s = Check(client.stub().GetMap(&ctx, request, &info), "GetMap"); !s.ok()) return s;
+  }
+  // The batch optimum of the same graph: chordal initialisation, then the same solver.
+  graph::PoseGraph batch = streamed;
+  solver::OptimizerOptions batch_options;
+  batch_options.initialization = solver::Initialization::kChordal;
+  batch_options.num_threads = 2;
+  auto batch_summary = solver::Optimize(&batch, batch_options);
+  if (!batch_summary.ok()) return batch_summary.status();
+  const double final_chi2 = info.last_optimization().final_chi2();
+  const double batch_chi2 = batch_summary->final_chi2;
+  nlohmann::json line = {
+      {"file", name},
+      {"nodes", g.nodes.size()},
+      {"edges", streamed.edges.size()},
+      {"writes", steps.size()},
+      {"total_s", std::chrono::duration<double>(finished - start).count()},
+      {"write_s", std::chrono::duration<double>(written - start).count()},
+      {"odometry_latency_ms", LatencyStats(odometry_ms)},
+      {"loop_latency_ms", LatencyStats(loop_ms)},
+      {"odometry_latency_from_request_ms", LatencyStats(odometry_from_request_ms)},
+      {"loop_latency_from_request_ms", LatencyStats(loop_from_request_ms)},
+      {"updates", seen.size()},
+      {"solves", solves.size()},
+      {"final_revision", info.revision()},
+      {"solved_revision", info.optimized_revision()},
+      {"final_chi2", final_chi2},
+      {"batch_chi2", batch_chi2},
+      {"chi2_gap", batch_chi2 > 0 ? (final_chi2 - batch_chi2) / batch_chi2 : 0.0},
+  };
+  return line;
+}
+
+}  // namespace
+}  // namespace tether
+
+int main(int argc, char** argv) {
+  CLI::App app{"Incremental relaxation: a g2o graph streamed node by node through the API"};
+  std::string server, data = "../shared/data/posegraph", only, robust = "none";
+  size_t limit = 0;
+  app.add_option("--server", server, "tether-server address")->required();
+  app.add_option("--data", data, "folder of .g2o files");
+  app.add_option("--only", only, "one file (stem), e.g. city10000");
+  app.add_option("--limit", limit, "stream only the first N nodes");
+  app.add_option("--robust", robust, "live relaxation's robust mode")->check(CLI::IsMember({"none", "huber", "cauchy", "gnc"}));
+  CLI11_PARSE(app, argc, argv);
+  const std::map<std::string, tether::v1::RobustMode> modes = {{"none", tether::v1::ROBUST_MODE_NONE},
+                                                               {"huber", tether::v1::ROBUST_MODE_HUBER},
+                                                               {"cauchy", tether::v1::ROBUST_MODE_CAUCHY},
+                                                               {"gnc", tether::v1::ROBUST_MODE_GNC}};
+  auto client = tether::client::PoseGraphClient::Connect(server);
+  if (!client.ok()) {
+    std::fprintf(stderr, "incremental: %s\n", std::string(client.status().message()).c_str());
+    return 1;
+  }
+  const auto files = tether::bench::G2oFiles(data, only);
+  if (files.empty()) {
+    std::fprintf(stderr, "incremental: no .g2o files in %s%s\n", data.c_str(), only.empty() ? "" : (" named " + only).c_str());
+    return 1;
+  }
+  int failures = 0;
+  for (const auto& file : files) {
+    auto parsed = tether::bench::ReadBenchmark(file);
+    if (!parsed.ok()) {
+      std::fprintf(stderr, "incremental: %s\n", std::string(parsed.status().message()).c_str());
+      ++failures;
+      continue;
+    }
+    auto line = tether::Stream(**client, file.stem().string(), parsed->graph, limit, modes.at(robust));
+    if (!line.ok()) {
+      std::fprintf(stderr, "incremental: %s: %s\n", file.stem().c_str(), std::string(line.status().message()).c_str());
+      ++failures;
+      continue;
+    }
+    std::printf("%s\n", line->dump().c_str());
+    std::fflush(stdout);
+  }
+  return failures == 0 ? 0 : 1;
+}
