@@ -1,5 +1,8 @@
+#include <chrono>
 #include <cstdio>
 #include <memory>
+#include <string>
+#include <vector>
 
 #include "absl/strings/str_cat.h"
 #include "client/commands.h"
@@ -31,11 +34,37 @@ void PrintMap(const v1::MapInfo& m) {
   if (m.optimized_revision() != 0) {
     std::printf(" final_chi2=%.6g", m.last_optimization().final_chi2());
   }
+  if (m.settings().live().enabled()) {
+    std::printf(" live=%s", v1::RobustMode_Name(m.settings().live().robust()).c_str());
+  }
   std::printf("\n");
+}
+
+const std::vector<std::string> kRobustNames = {"none", "huber", "cauchy", "gnc", "pcm+gnc"};
+
+v1::RobustMode RobustFromName(const std::string& r) {
+  return r == "huber"     ? v1::ROBUST_MODE_HUBER
+         : r == "cauchy"  ? v1::ROBUST_MODE_CAUCHY
+         : r == "gnc"     ? v1::ROBUST_MODE_GNC
+         : r == "pcm+gnc" ? v1::ROBUST_MODE_PCM_GNC
+                          : v1::ROBUST_MODE_NONE;
+}
+
+const char* CauseName(v1::PoseUpdate::Cause cause) {
+  switch (cause) {
+    case v1::PoseUpdate::CAUSE_COMPOSED: return "composed";
+    case v1::PoseUpdate::CAUSE_SOLVED: return "solved";
+    case v1::PoseUpdate::CAUSE_SNAPSHOT: return "snapshot";
+    default: return "unknown";
+  }
 }
 
 struct Args {
   std::string map, source, file, trajectory, output, format = "g2o", init = "default", robust = "none";
+  std::string live_robust, live_switch;
+  bool live = false;
+  uint64_t updates = 0;
+  double timeout_s = 0;
   bool repair_information = false;
   uint64_t edge_id_offset = 0;
   uint32_t max_iterations = 0;
@@ -57,6 +86,9 @@ void AddRemoteCommands(CLI::App* app, const std::string* server, Action* action)
 
   CLI::App* create = map_cmd->add_subcommand("create", "create a map (a retry is harmless)");
   create->add_option("name", args->map)->required();
+  create->add_flag("--live", args->live, "relax the map in the background after each write");
+  create->add_option("--live-robust", args->live_robust, "robust mode of the live solves (implies --live)")
+      ->check(CLI::IsMember(kRobustNames));
   create->callback([=] {
     *action = [=] {
       return WithClient(*server, [&](client::PoseGraphClient& c) {
@@ -64,9 +96,36 @@ void AddRemoteCommands(CLI::App* app, const std::string* server, Action* action)
         v1::CreateMapRequest req;
         v1::CreateMapResponse resp;
         req.set_name(args->map);
+        if (args->live || !args->live_robust.empty()) {
+          v1::LiveRelaxation* live = req.mutable_settings()->mutable_live();
+          live->set_enabled(true);
+          live->set_robust(RobustFromName(args->live_robust));
+        }
         auto s = client::FromGrpc(c.stub().CreateMap(&ctx, req, &resp));
         if (!s.ok()) return FailStatus(s);
         std::printf("%s map %s\n", resp.created() ? "created" : "exists:", args->map.c_str());
+        return 0;
+      });
+    };
+  });
+
+  CLI::App* live = map_cmd->add_subcommand("live", "switch a map's live relaxation on or off");
+  live->add_option("name", args->map)->required();
+  live->add_option("state", args->live_switch)->required()->check(CLI::IsMember({"on", "off"}));
+  live->add_option("--robust", args->live_robust, "robust mode of the live solves")->check(CLI::IsMember(kRobustNames));
+  live->callback([=] {
+    *action = [=] {
+      return WithClient(*server, [&](client::PoseGraphClient& c) {
+        grpc::ClientContext ctx;
+        v1::UpdateMapSettingsRequest req;
+        v1::MapInfo resp;
+        req.set_map(args->map);
+        v1::LiveRelaxation* l = req.mutable_settings()->mutable_live();
+        l->set_enabled(args->live_switch == "on");
+        l->set_robust(RobustFromName(args->live_robust));
+        auto s = client::FromGrpc(c.stub().UpdateMapSettings(&ctx, req, &resp));
+        if (!s.ok()) return FailStatus(s);
+        PrintMap(resp);
         return 0;
       });
     };
@@ -193,7 +252,7 @@ void AddRemoteCommands(CLI::App* app, const std::string* server, Action* action)
       ->check(CLI::IsMember({"default", "warm", "odometry", "chordal", "initial"}));
   optimize->add_option("--max-iterations", args->max_iterations)->check(CLI::Range(0, 10000));
   optimize->add_option("--robust", args->robust, "treatment of loop-closure edges")
-      ->check(CLI::IsMember({"none", "huber", "cauchy", "gnc", "pcm+gnc"}));
+      ->check(CLI::IsMember(kRobustNames));
   optimize->add_option("--min-links", args->min_links,
                        "mutually consistent inter-robot edges needed to merge two robots (default 3)")
       ->check(CLI::Range(1, 1000));
@@ -212,12 +271,7 @@ void AddRemoteCommands(CLI::App* app, const std::string* server, Action* action)
                                : i == "chordal"  ? v1::INITIALIZATION_CHORDAL
                                : i == "initial"  ? v1::INITIALIZATION_INITIAL_GUESS
                                                  : v1::INITIALIZATION_DEFAULT);
-        const std::string& r = args->robust;
-        req.set_robust(r == "huber"    ? v1::ROBUST_MODE_HUBER
-                       : r == "cauchy" ? v1::ROBUST_MODE_CAUCHY
-                       : r == "gnc"    ? v1::ROBUST_MODE_GNC
-                       : r == "pcm+gnc" ? v1::ROBUST_MODE_PCM_GNC
-                                       : v1::ROBUST_MODE_NONE);
+        req.set_robust(RobustFromName(args->robust));
         auto s = client::FromGrpc(c.stub().Optimize(&ctx, req, &resp));
         if (!s.ok()) return FailStatus(s);
         const auto& m = resp.summary();
@@ -266,6 +320,45 @@ void AddRemoteCommands(CLI::App* app, const std::string* server, Action* action)
                       (long long)p.stamp_ns(), T.x(), T.y(), T.z(), T.qx(), T.qy(), T.qz(),
                       T.qw(), p.optimized() ? 1 : 0);
         }
+        return 0;
+      });
+    };
+  });
+
+  CLI::App* watch = graph_cmd->add_subcommand("watch", "print a map's pose updates as they happen");
+  watch->add_option("map", args->map)->required();
+  watch->add_option("--trajectory", args->trajectory, "only this trajectory's poses and anchor");
+  watch->add_option("--updates", args->updates, "stop after this many updates (0: until interrupted)");
+  watch->add_option("--timeout", args->timeout_s, "stop after this many seconds (0: never)")->check(CLI::NonNegativeNumber);
+  watch->callback([=] {
+    *action = [=] {
+      return WithClient(*server, [&](client::PoseGraphClient& c) {
+        grpc::ClientContext ctx;
+        if (args->timeout_s > 0) {
+          ctx.set_deadline(std::chrono::system_clock::now() +
+                           std::chrono::microseconds(static_cast<int64_t>(args->timeout_s * 1e6)));
+        }
+        v1::WatchPosesRequest req;
+        req.set_map(args->map);
+        req.set_trajectory(args->trajectory);
+        auto reader = c.stub().WatchPoses(&ctx, req);
+        v1::PoseUpdate update;
+        uint64_t seen = 0;
+        while (reader->Read(&update)) {
+          std::printf("update %llu %s revision=%llu solved_revision=%llu poses=%d anchors=%d\n",
+                      (unsigned long long)update.sequence(), CauseName(update.cause()),
+                      (unsigned long long)update.map_revision(), (unsigned long long)update.solved_revision(),
+                      update.poses_size(), update.anchors_size());
+          std::fflush(stdout);
+          if (args->updates > 0 && ++seen == args->updates) {
+            ctx.TryCancel();
+            break;
+          }
+        }
+        const grpc::Status status = reader->Finish();
+        const bool expected_end = (args->updates > 0 && seen == args->updates) ||
+                                  (args->timeout_s > 0 && status.error_code() == grpc::StatusCode::DEADLINE_EXCEEDED);
+        if (!status.ok() && !expected_end) return FailStatus(client::FromGrpc(status));
         return 0;
       });
     };

@@ -18,7 +18,8 @@ tether_test(solver_test
           unit/merge_gate_test.cc
   LIBS tether_solver Ceres::ceres)
 tether_test(maps_test
-  SOURCES unit/sqlite_store_test.cc unit/map_manager_test.cc
+  SOURCES unit/sqlite_store_test.cc unit/map_manager_test.cc unit/live_estimate_test.cc
+          unit/pose_watch_test.cc
   LIBS tether_maps)
 tether_test(service_test
   SOURCES service/pose_graph_service_test.cc
@@ -77,4 +78,11 @@ add_dependencies(merge_api_test tether_server tether_frontend tether_cli)
 target_compile_definitions(merge_api_test PRIVATE
   TETHER_SERVER_BINARY="$<TARGET_FILE:tether_server>"
   TETHER_FRONTEND_BINARY="$<TARGET_FILE:tether_frontend>"
+  TETHER_CLI_BINARY="$<TARGET_FILE:tether_cli>")
+tether_test(live_api_test
+  SOURCES api/live_api_test.cc
+  LIBS tether_client tether_solver)
+add_dependencies(live_api_test tether_server tether_cli)
+target_compile_definitions(live_api_test PRIVATE
+  TETHER_SERVER_BINARY="$<TARGET_FILE:tether_server>"
   TETHER_CLI_BINARY="$<TARGET_FILE:tether_cli>")

@@ -171,8 +171,9 @@ class MapManager {
                                             std::vector<graph::Edge> links, int min_links);
 
   // Subscribes `sink` to the map's pose updates (trajectory: one only; empty: all): a snapshot
-  // of every pose first, then each change. The sink must Close the subscription before it goes
-  // away. Updates are built and offered off the map's lock.
+  // of every pose first, then each change; nothing is sent before the subscription's Start.
+  // The sink must Close the subscription before it goes away. Updates are offered off the
+  // map's lock.
   absl::StatusOr<std::shared_ptr<PoseSubscription>> WatchPoses(const std::string& map,
                                                                const std::string& trajectory,
                                                                PoseUpdateSink* sink);

@@ -40,6 +40,12 @@ void PoseSubscription::Offer(const PoseUpdate& update) {
     p.anchors.clear();
     for (const TrajectoryAnchor* a : anchors) p.anchors.push_back(*a);
   }
+  if (started_ && !sending_) SendPendingLocked();
+}
+
+void PoseSubscription::Start() {
+  std::lock_guard<std::recursive_mutex> lock(mutex_);
+  started_ = true;
   if (!sending_) SendPendingLocked();
 }
 

@@ -62,8 +62,10 @@ class PoseSubscription {
   PoseSubscription(std::string trajectory, PoseUpdateSink* sink)
       : trajectory_(std::move(trajectory)), sink_(sink) {}
 
-  // Thread-safe. Merges `update` into the pending one, or sends it at once when idle.
+  // Thread-safe. Merges `update` into the pending one, or sends it at once when started and idle.
   void Offer(const PoseUpdate& update);
+  // The sink is ready: sending begins (with whatever was offered before).
+  void Start();
   // The sink finished sending: the pending update, if any, goes next.
   void Sent();
   // The map went away or the server stops: ends the stream after the update being sent.
@@ -78,6 +80,7 @@ class PoseSubscription {
   std::recursive_mutex mutex_;  // a sink may report Sent from within Send
   const std::string trajectory_;
   PoseUpdateSink* sink_;  // null once closed
+  bool started_ = false;
   bool sending_ = false;
   std::optional<absl::Status> end_;  // set by End, applied when idle
   // The merged pending update: its header, and per node the newest (sequence, pose).

@@ -373,14 +373,11 @@ class WatchReactor final : public grpc::ServerWriteReactor<v1::PoseUpdate>, publ
  public:
   WatchReactor() = default;
   void Start(std::shared_ptr<maps::PoseSubscription> subscription) {
-    bool sent = false;
     {
       std::lock_guard<std::mutex> lock(mutex_);
       subscription_ = subscription;
-      sent = snapshot_sent_early_;
     }
-    // The snapshot, offered while the subscription was made, may be out already.
-    if (sent) subscription->Sent();
+    subscription->Start();  // the snapshot goes first
   }
   void Fail(const absl::Status& s) {
     std::lock_guard<std::mutex> lock(mutex_);
@@ -406,7 +403,6 @@ class WatchReactor final : public grpc::ServerWriteReactor<v1::PoseUpdate>, publ
       std::lock_guard<std::mutex> lock(mutex_);
       if (!ok) return FinishOnce(grpc::Status(grpc::StatusCode::CANCELLED, "the subscriber went away"));
       subscription = subscription_;
-      if (!subscription) snapshot_sent_early_ = true;
     }
     if (subscription) subscription->Sent();
   }
@@ -435,7 +431,6 @@ class WatchReactor final : public grpc::ServerWriteReactor<v1::PoseUpdate>, publ
   std::shared_ptr<maps::PoseSubscription> subscription_;
   v1::PoseUpdate message_;
   bool finished_ = false;
-  bool snapshot_sent_early_ = false;
 };
 
 }  // namespace

@@ -3,11 +3,15 @@
 #include <gtest/gtest.h>
 
 #include <algorithm>
+#include <chrono>
+#include <map>
+#include <mutex>
 #include <set>
 #include <thread>
 
 #include "server/graph/g2o_io.h"
 #include "server/graph/synthetic_graph.h"
+#include "server/solver/optimizer.h"
 #include "tests/test_util.h"
 
 namespace tether::maps {
@@ -326,6 +330,117 @@ TEST_F(MapManagerTest, ExportAndPagingSeeTheSamePoses) {
   for (size_t i = 0; i < paged.size(); ++i) EXPECT_EQ(paged[i], i);
   EXPECT_EQ(manager_->Export("m", ExportFormat::kTum, "nope").status().code(),
             StatusCode::kNotFound);
+}
+
+
+// Records what reaches a WatchPoses subscriber; `acknowledge`: finish each send at once (a fast
+// reader) or never (a reader that stalled).
+class CollectingSink final : public PoseUpdateSink {
+ public:
+  explicit CollectingSink(bool acknowledge) : acknowledge_(acknowledge) {}
+  void Attach(std::shared_ptr<PoseSubscription> s) {
+    subscription_ = std::move(s);
+    subscription_->Start();
+  }
+  void Send(const PoseUpdate& update) override {
+    {
+      std::lock_guard<std::mutex> lock(mutex_);
+      updates_.push_back(update);
+      for (const PoseRecord& p : update.poses) latest_[p.id] = p.T_map_node;
+    }
+    if (acknowledge_ && subscription_) subscription_->Sent();
+  }
+  void End(const absl::Status&) override {}
+  std::vector<PoseUpdate> updates() {
+    std::lock_guard<std::mutex> lock(mutex_);
+    return updates_;
+  }
+  std::map<uint64_t, Pose3> latest() {
+    std::lock_guard<std::mutex> lock(mutex_);
+    return latest_;
+  }
+
+ private:
+  const bool acknowledge_;
+  std::shared_ptr<PoseSubscription> subscription_;
+  std::mutex mutex_;
+  std::vector<PoseUpdate> updates_;
+  std::map<uint64_t, Pose3> latest_;
+};
+
+TEST_F(MapManagerTest, LiveMapsRelaxInTheBackgroundAndPushEveryChange) {
+  LiveSettings live;
+  live.enabled = true;
+  bool created = false;
+  ASSERT_TRUE(manager_->CreateMap("live", &created, live).ok());
+  ASSERT_TRUE(manager_->AddTrajectory("live", "robot", false).ok());
+  CollectingSink fast(true), stalled(false);
+  auto fast_sub = manager_->WatchPoses("live", "", &fast);
+  ASSERT_TRUE(fast_sub.ok()) << fast_sub.status();
+  fast.Attach(*fast_sub);
+  auto stalled_sub = manager_->WatchPoses("live", "robot", &stalled);
+  ASSERT_TRUE(stalled_sub.ok());
+  stalled.Attach(*stalled_sub);
+  EXPECT_EQ(manager_->WatchPoses("live", "nobody", &stalled).status().code(), StatusCode::kNotFound);
+
+  graph::SyntheticGraphOptions o;
+  o.nodes = 300;
+  const graph::SyntheticGraph s = graph::MakeSyntheticGraph(o);
+  std::vector<std::vector<graph::Edge>> edges_at(s.graph.nodes.size());
+  for (const auto& e : s.graph.edges) edges_at[std::max(e.from_id, e.to_id)].push_back(e);
+  uint64_t revision = 0;
+  for (const graph::Node& n : s.graph.nodes) {
+    graph::Node node = n;
+    node.trajectory = "robot";
+    auto written = manager_->AddNodes("live", {node}, edges_at[n.id]);
+    ASSERT_TRUE(written.ok()) << written.status();
+    revision = written->revision;
+  }
+  // No one asked for a solve: the map relaxes itself up to the last write.
+  for (int i = 0; i < 300 && manager_->GetMap("live")->last_optimization.revision != revision; ++i) {
+    std::this_thread::sleep_for(std::chrono::milliseconds(100));
+  }
+  const MapSummary summary = *manager_->GetMap("live");
+  ASSERT_EQ(summary.last_optimization.revision, revision);
+  graph::PoseGraph batch = s.graph;
+  solver::OptimizerOptions options;
+  options.initialization = solver::Initialization::kChordal;
+  auto batch_summary = solver::Optimize(&batch, options);
+  ASSERT_TRUE(batch_summary.ok());
+  EXPECT_NEAR(summary.last_optimization.final_chi2, batch_summary->final_chi2, 1e-6 * batch_summary->final_chi2);
+
+  // The fast subscriber saw a snapshot, then changes; applied in order they give every pose.
+  const std::vector<PoseUpdate> updates = fast.updates();
+  ASSERT_GT(updates.size(), 2u);
+  EXPECT_EQ(updates.front().cause, PoseUpdate::Cause::kSnapshot);
+  bool composed = false, solved = false;
+  for (size_t i = 1; i < updates.size(); ++i) {
+    EXPECT_GE(updates[i].sequence, updates[i - 1].sequence);
+    composed |= updates[i].cause == PoseUpdate::Cause::kComposed;
+    solved |= updates[i].cause == PoseUpdate::Cause::kSolved;
+  }
+  EXPECT_TRUE(composed && solved);
+  EXPECT_EQ(updates.back().solved_revision, revision);
+  auto page = manager_->GetPoses("live", "", std::nullopt, 1000);
+  ASSERT_TRUE(page.ok());
+  const std::map<uint64_t, Pose3> pushed = fast.latest();
+  ASSERT_EQ(pushed.size(), page->poses.size());
+  for (const PoseRecord& p : page->poses) EXPECT_POSE_NEAR(pushed.at(p.id), p.T_map_node, 1e-9, 1e-7);
+  // The stalled one holds its first update only: it never held anyone up.
+  EXPECT_EQ(stalled.updates().size(), 1u);
+  (*fast_sub)->Close();
+  (*stalled_sub)->Close();
+
+  // Settings and the last live solve survive a restart.
+  Reopen();
+  const MapSummary reopened = *manager_->GetMap("live");
+  EXPECT_TRUE(reopened.live.enabled);
+  EXPECT_EQ(reopened.last_optimization.revision, revision);
+  LiveSettings other = live;
+  other.enabled = false;
+  EXPECT_EQ(manager_->CreateMap("live", &created, other).status().code(), StatusCode::kAlreadyExists);
+  ASSERT_TRUE(manager_->UpdateLiveSettings("live", other).ok());
+  EXPECT_FALSE(manager_->GetMap("live")->live.enabled);
 }
 
 }  // namespace

@@ -1,0 +1,206 @@
+// API test of live relaxation: a graph streamed node by node into the real tether-server over
+// gRPC, a map the server relaxes on its own, and subscribers that watch it happen.
+
+#include <gmock/gmock.h>
+#include <gtest/gtest.h>
+
+#include <chrono>
+#include <map>
+#include <mutex>
+#include <thread>
+
+#include "client/pose_graph_client.h"
+#include "proto/wire.h"
+#include "server/graph/synthetic_graph.h"
+#include "server/solver/optimizer.h"
+#include "tests/api/process.h"
+#include "tests/test_util.h"
+
+namespace tether {
+namespace {
+
+using ::testing::HasSubstr;
+
+std::string Cli(const std::string& server, const std::string& args) {
+  return std::string(TETHER_CLI_BINARY) + " --server " + server + " " + args;
+}
+
+// Reads a map's updates on a thread, keeping the newest pose of every node.
+class Subscriber {
+ public:
+  Subscriber(v1::PoseGraph::Stub& stub, const std::string& map) {
+    v1::WatchPosesRequest request;
+    request.set_map(map);
+    reader_ = stub.WatchPoses(&context_, request);
+    thread_ = std::thread([this] {
+      v1::PoseUpdate update;
+      while (reader_->Read(&update)) {
+        std::lock_guard<std::mutex> lock(mutex_);
+        updates_.push_back(update);
+        for (const auto& p : update.poses()) poses_[p.id()] = p;
+        changed_.notify_all();
+      }
+      std::lock_guard<std::mutex> lock(mutex_);
+      ended_ = reader_->Finish();
+      done_ = true;
+      changed_.notify_all();
+    });
+  }
+  ~Subscriber() {
+    context_.TryCancel();
+    thread_.join();
+  }
+  bool WaitForSolved(uint64_t revision, double timeout_s) {
+    std::unique_lock<std::mutex> lock(mutex_);
+    return changed_.wait_for(lock, std::chrono::duration<double>(timeout_s), [&] {
+      return !updates_.empty() && updates_.back().solved_revision() >= revision;
+    });
+  }
+  // Waits for the stream to end; its status.
+  std::optional<grpc::Status> WaitForEnd(double timeout_s) {
+    std::unique_lock<std::mutex> lock(mutex_);
+    if (!changed_.wait_for(lock, std::chrono::duration<double>(timeout_s), [&] { return done_; })) return std::nullopt;
+    return ended_;
+  }
+  std::vector<v1::PoseUpdate> updates() {
+    std::lock_guard<std::mutex> lock(mutex_);
+    return updates_;
+  }
+  std::map<uint64_t, v1::PoseEntry> poses() {
+    std::lock_guard<std::mutex> lock(mutex_);
+    return poses_;
+  }
+
+ private:
+  grpc::ClientContext context_;
+  std::unique_ptr<grpc::ClientReader<v1::PoseUpdate>> reader_;
+  std::thread thread_;
+  std::mutex mutex_;
+  std::condition_variable changed_;
+  std::vector<v1::PoseUpdate> updates_;
+  std::map<uint64_t, v1::PoseEntry> poses_;
+  grpc::Status ended_;
+  bool done_ = false;
+};
+
+TEST(LiveApi, AStreamedGraphIsRelaxedWithoutAskingAndSubscribersSeeEveryChange) {
+  testing::TempDir dir;
+  testing::ChildProcess server({TETHER_SERVER_BINARY, "--listen", "127.0.0.1:0", "--data-dir", dir.path() + "/data"});
+  const std::string address = server.WaitForLine("listening on ");
+  ASSERT_FALSE(address.empty());
+  std::string output;
+  ASSERT_EQ(testing::RunCommand(Cli(address, "map create live --live"), &output), 0) << output;
+  ASSERT_EQ(testing::RunCommand(Cli(address, "map show live"), &output), 0) << output;
+  EXPECT_THAT(output, HasSubstr("live=ROBUST_MODE_NONE"));
+  // Bad settings and unknown maps are refused with their reason.
+  EXPECT_NE(testing::RunCommand(Cli(address, "graph watch nowhere --updates 1"), &output), 0);
+  EXPECT_THAT(output, HasSubstr("not found"));
+
+  auto client = client::PoseGraphClient::Connect(address);
+  ASSERT_TRUE(client.ok()) << client.status();
+  v1::PoseGraph::Stub& stub = (*client)->stub();
+  {
+    grpc::ClientContext ctx;
+    v1::AddTrajectoryRequest request;
+    request.set_map("live");
+    request.set_name("robot");
+    v1::AddTrajectoryResponse response;
+    ASSERT_TRUE(stub.AddTrajectory(&ctx, request, &response).ok());
+  }
+  {
+    grpc::ClientContext ctx;
+    v1::UpdateMapSettingsRequest request;
+    request.set_map("live");
+    request.mutable_settings()->mutable_live()->set_robust(static_cast<v1::RobustMode>(99));
+    v1::MapInfo response;
+    const grpc::Status st = stub.UpdateMapSettings(&ctx, request, &response);
+    EXPECT_EQ(st.error_code(), grpc::StatusCode::INVALID_ARGUMENT);
+    EXPECT_THAT(st.error_message(), HasSubstr("unknown robust mode"));
+  }
+  Subscriber subscriber(stub, "live");
+
+  graph::SyntheticGraphOptions o;
+  o.nodes = 400;
+  const graph::SyntheticGraph s = graph::MakeSyntheticGraph(o);
+  std::vector<std::vector<const graph::Edge*>> edges_at(s.graph.nodes.size());
+  for (const auto& e : s.graph.edges) edges_at[std::max(e.from_id, e.to_id)].push_back(&e);
+  uint64_t revision = 0;
+  for (const graph::Node& n : s.graph.nodes) {
+    v1::AddNodesRequest request;
+    request.set_map("live");
+    v1::Node* node = request.add_nodes();
+    node->set_id(n.id);
+    node->set_trajectory("robot");
+    node->set_stamp_ns(static_cast<int64_t>(n.id) * 1000);
+    wire::ToProto(n.T_map_node, node->mutable_t_map_node());
+    for (const graph::Edge* e : edges_at[n.id]) wire::ToProto(*e, request.add_edges());
+    grpc::ClientContext ctx;
+    v1::AddNodesResponse response;
+    const grpc::Status st = stub.AddNodes(&ctx, request, &response);
+    ASSERT_TRUE(st.ok()) << st.error_message();
+    EXPECT_EQ(response.added(), 1u + edges_at[n.id].size());
+    revision = response.revision();
+  }
+  ASSERT_TRUE(subscriber.WaitForSolved(revision, 60)) << "no solve reached the subscriber";
+
+  // The server's live solution is the batch optimum of the whole graph.
+  graph::PoseGraph batch = s.graph;
+  solver::OptimizerOptions options;
+  options.initialization = solver::Initialization::kChordal;
+  auto batch_summary = solver::Optimize(&batch, options);
+  ASSERT_TRUE(batch_summary.ok());
+  v1::MapInfo info;
+  {
+    grpc::ClientContext ctx;
+    v1::GetMapRequest request;
+    request.set_name("live");
+    ASSERT_TRUE(stub.GetMap(&ctx, request, &info).ok());
+  }
+  EXPECT_EQ(info.optimized_revision(), revision);
+  EXPECT_NEAR(info.last_optimization().final_chi2(), batch_summary->final_chi2, 1e-6 * batch_summary->final_chi2);
+
+  // What the subscriber pieced together from its updates is what GetPoses says.
+  const std::vector<v1::PoseUpdate> updates = subscriber.updates();
+  ASSERT_FALSE(updates.empty());
+  EXPECT_EQ(updates.front().cause(), v1::PoseUpdate::CAUSE_SNAPSHOT);
+  int composed = 0, solved = 0;
+  for (const auto& u : updates) {
+    composed += u.cause() == v1::PoseUpdate::CAUSE_COMPOSED;
+    solved += u.cause() == v1::PoseUpdate::CAUSE_SOLVED;
+  }
+  EXPECT_GT(composed, 0);
+  EXPECT_GT(solved, 0);
+  auto all = (*client)->AllPoses("live");
+  ASSERT_TRUE(all.ok()) << all.status();
+  const auto pushed = subscriber.poses();
+  ASSERT_EQ(pushed.size(), all->size());
+  for (const v1::PoseEntry& p : *all) {
+    auto expected = wire::FromProto(p.t_map_node(), "pose");
+    auto got = wire::FromProto(pushed.at(p.id()).t_map_node(), "pose");
+    ASSERT_TRUE(expected.ok() && got.ok());
+    EXPECT_POSE_NEAR(*got, *expected, 1e-9, 1e-7);
+    EXPECT_TRUE(p.optimized());
+  }
+
+  // The CLI's watcher: the snapshot first.
+  ASSERT_EQ(testing::RunCommand(Cli(address, "graph watch live --updates 1"), &output), 0) << output;
+  EXPECT_THAT(output, HasSubstr("snapshot revision=" + std::to_string(revision)));
+
+  // SIGTERM ends open pose streams with UNAVAILABLE and the server exits promptly, keeping
+  // its live solve.
+  const auto stop_started = std::chrono::steady_clock::now();
+  server.Signal(SIGTERM);
+  const std::optional<grpc::Status> end = subscriber.WaitForEnd(10);
+  ASSERT_TRUE(end.has_value()) << "the pose stream did not end";
+  EXPECT_EQ(end->error_code(), grpc::StatusCode::UNAVAILABLE) << end->error_message();
+  EXPECT_EQ(server.Wait(30), 0);
+  EXPECT_LT(std::chrono::duration<double>(std::chrono::steady_clock::now() - stop_started).count(), 8.0);
+  testing::ChildProcess restarted({TETHER_SERVER_BINARY, "--listen", "127.0.0.1:0", "--data-dir", dir.path() + "/data"});
+  const std::string again = restarted.WaitForLine("listening on ");
+  ASSERT_EQ(testing::RunCommand(Cli(again, "map show live"), &output), 0) << output;
+  EXPECT_THAT(output, HasSubstr("optimized_revision=" + std::to_string(revision)));
+  EXPECT_THAT(output, HasSubstr("live="));
+}
+
+}  // namespace
+}  // namespace tether
