@@ -41,6 +41,7 @@ find_path(OPENVDB_FIND_MODULE_DIR FindOpenVDB.cmake
 list(APPEND CMAKE_MODULE_PATH ${OPENVDB_FIND_MODULE_DIR})
 find_package(OpenVDB REQUIRED)
 find_package(octomap REQUIRED)
+find_package(CycloneDDS REQUIRED)
 
 add_subdirectory(proto)
 add_subdirectory(common)

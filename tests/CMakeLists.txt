@@ -86,3 +86,12 @@ add_dependencies(live_api_test tether_server tether_cli)
 target_compile_definitions(live_api_test PRIVATE
   TETHER_SERVER_BINARY="$<TARGET_FILE:tether_server>"
   TETHER_CLI_BINARY="$<TARGET_FILE:tether_cli>")
+tether_test(dds_api_test
+  SOURCES api/dds_api_test.cc
+  LIBS tether_dds tether_scan_source tether_eval)
+add_dependencies(dds_api_test tether_server tether_frontend tether_dds_bridge tether_cli)
+target_compile_definitions(dds_api_test PRIVATE
+  TETHER_SERVER_BINARY="$<TARGET_FILE:tether_server>"
+  TETHER_FRONTEND_BINARY="$<TARGET_FILE:tether_frontend>"
+  TETHER_DDS_BINARY="$<TARGET_FILE:tether_dds_bridge>"
+  TETHER_CLI_BINARY="$<TARGET_FILE:tether_cli>")
