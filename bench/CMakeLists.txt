@@ -55,8 +55,3 @@ set_target_properties(inter_robot_links_bench PROPERTIES OUTPUT_NAME inter_robot
 target_link_libraries(inter_robot_links_bench PRIVATE tether_frontend_engine tether_io
                                               nlohmann_json::nlohmann_json)
 tether_target_warnings(inter_robot_links_bench)
-
-add_executable(incremental_bench incremental.cc)
-set_target_properties(incremental_bench PROPERTIES OUTPUT_NAME incremental)
-target_link_libraries(incremental_bench PRIVATE tether_client tether_solver CLI11::CLI11 nlohmann_json::nlohmann_json)
-tether_target_warnings(incremental_bench)

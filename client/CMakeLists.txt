@@ -13,7 +13,7 @@ tether_target_warnings(tether_scan_source)
 add_executable(tether_cli tether_main.cc embedded_commands.cc remote_commands.cc eval_command.cc
                simulate_command.cc register_command.cc
                odometry_command.cc replay_command.cc mapping_commands.cc
-               export_command.cc)
+               export_command.cc stream_command.cc)
 set_target_properties(tether_cli PROPERTIES OUTPUT_NAME tether)
 target_link_libraries(tether_cli PRIVATE tether_client tether_scan_source tether_solver tether_eval tether_sim tether_registration tether_odometry tether_mapping tether_octree CLI11::CLI11
                                          nlohmann_json::nlohmann_json Ceres::ceres)

@@ -42,5 +42,7 @@ int RunBackendExport(const std::string& server, const std::string& map, const st
                      const std::string& trajectory, const std::string& output);
 // Commands that talk to a tether-server at *server: map ..., graph ...
 void AddRemoteCommands(CLI::App* app, const std::string* server, Action* action);
+// `graph stream`: a g2o graph streamed node by node into a live map, with its latencies.
+void AddStreamCommand(CLI::App* graph_cmd, const std::string* server, Action* action);
 
 }  // namespace tether::cli

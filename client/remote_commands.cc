@@ -325,6 +325,8 @@ void AddRemoteCommands(CLI::App* app, const std::string* server, Action* action)
     };
   });
 
+  AddStreamCommand(graph_cmd, server, action);
+
   CLI::App* watch = graph_cmd->add_subcommand("watch", "print a map's pose updates as they happen");
   watch->add_option("map", args->map)->required();
   watch->add_option("--trajectory", args->trajectory, "only this trajectory's poses and anchor");

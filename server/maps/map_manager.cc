@@ -816,6 +816,9 @@ void MapManager::SolverLoop(std::shared_ptr<MapState> st) {
     st->last_persisted = std::chrono::steady_clock::now();
   };
   graph::PoseGraph& working = st->solver_graph;
+  using Clock = std::chrono::steady_clock;
+  Clock::time_point next_live_solve = Clock::now();
+  const double duty = std::clamp(options_.live_duty_cycle, 0.05, 1.0);
   for (;;) {
     std::vector<MapState::PendingSolve> batch;
     uint64_t revision = 0;
@@ -833,6 +836,13 @@ void MapManager::SolverLoop(std::shared_ptr<MapState> st) {
         } else if (!st->wake.wait_for(lock, persist_interval, ready)) {
           persist();  // the map went idle
         }
+      }
+      // Live solves keep to a duty cycle: after one that took d seconds the next waits
+      // d * (1 / duty - 1), so that a stream of writes keeps CPU for itself (bursts coalesce
+      // meanwhile). Asked-for solves and stopping do not wait.
+      const auto live_only = [&] { return !st->stopping && st->pending.empty(); };
+      if (live_only() && Clock::now() < next_live_solve) {
+        st->wake.wait_until(lock, next_live_solve, [&] { return !live_only(); });
       }
       if (st->stopping) {
         persist();
@@ -916,7 +926,12 @@ void MapManager::SolverLoop(std::shared_ptr<MapState> st) {
                                                                     : solver::Initialization::kNone;
     solver_options.robust = options.robust;
     solver_options.merge_gate.min_links = options.min_inter_robot_links;
+    const Clock::time_point solve_started = Clock::now();
     auto summary = solver::Optimize(&working, solver_options);
+    if (live) {
+      const auto took = Clock::now() - solve_started;
+      next_live_solve = Clock::now() + std::chrono::duration_cast<Clock::duration>(took * (1.0 / duty - 1.0));
+    }
     absl::StatusOr<store::OptimizationRecord> result =
         absl::InternalError("solve produced no result");
     if (!summary.ok()) {

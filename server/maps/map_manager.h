@@ -35,6 +35,8 @@ struct ManagerOptions {
   // Live relaxation solves often; their poses reach the store at most this often (and when
   // the map goes idle or the server stops). The graph itself is always durable.
   double live_persist_interval_s = 2.0;
+  // Live solves take at most this share of the solver thread's time (see SolverLoop).
+  double live_duty_cycle = 0.5;
 };
 
 using store::LiveSettings;

@@ -1,6 +1,7 @@
 #include "server/service/pose_graph_service.h"
 
 #include <algorithm>
+#include <deque>
 #include <string>
 #include <thread>
 #include <vector>
@@ -256,6 +257,99 @@ grpc::ServerUnaryReactor* PoseGraphService::AddEdges(grpc::CallbackServerContext
     response->set_already_present(result->unchanged);
   }
   return Finish(context, result.status());
+}
+
+namespace {
+
+absl::StatusOr<maps::WriteResult> ApplyWriteRequest(maps::MapManager* manager, const v1::WriteRequest& request) {
+  std::vector<graph::Node> nodes;
+  nodes.reserve(request.nodes_size());
+  for (const v1::Node& n : request.nodes()) {
+    auto node = service::FromProto(n);
+    if (!node.ok()) return node.status();
+    nodes.push_back(std::move(*node));
+  }
+  std::vector<graph::Edge> edges;
+  edges.reserve(request.edges_size());
+  for (const v1::Edge& e : request.edges()) {
+    auto edge = service::FromProto(e);
+    if (!edge.ok()) return edge.status();
+    edges.push_back(std::move(*edge));
+  }
+  if (nodes.empty() && edges.empty()) return absl::InvalidArgumentError("no nodes and no edges in the write");
+  if (nodes.empty()) return manager->AddEdges(request.map(), std::move(edges));
+  return manager->AddNodes(request.map(), std::move(nodes), std::move(edges));
+}
+
+// One StreamWrites call: each write is applied as it is read (in order: the next read starts
+// after it), its response queued and written one at a time. The call ends when the client
+// has closed its side and every response is out.
+class WriteStreamReactor final : public grpc::ServerBidiReactor<v1::WriteRequest, v1::WriteResponse> {
+ public:
+  explicit WriteStreamReactor(maps::MapManager* manager) : manager_(manager) { StartRead(&incoming_); }
+
+  void OnReadDone(bool ok) override {
+    if (!ok) {
+      std::lock_guard<std::mutex> lock(mutex_);
+      reads_done_ = true;
+      MaybeFinishLocked();
+      return;
+    }
+    v1::WriteResponse response;
+    response.set_sequence(incoming_.sequence());
+    const absl::StatusOr<maps::WriteResult> result = ApplyWriteRequest(manager_, incoming_);
+    if (result.ok()) {
+      response.set_revision(result->revision);
+      response.set_added(result->added);
+      response.set_already_present(result->unchanged);
+    } else {
+      response.set_code(static_cast<int32_t>(result.status().code()));
+      response.set_message(std::string(result.status().message()));
+    }
+    std::lock_guard<std::mutex> lock(mutex_);
+    outgoing_.push_back(std::move(response));
+    WriteNextLocked();
+    StartRead(&incoming_);
+  }
+
+  void OnWriteDone(bool ok) override {
+    std::lock_guard<std::mutex> lock(mutex_);
+    writing_ = false;
+    outgoing_.pop_front();
+    if (!ok) {
+      outgoing_.clear();  // the client is gone; what it wrote is applied regardless
+      client_gone_ = true;
+    }
+    WriteNextLocked();
+    MaybeFinishLocked();
+  }
+
+  void OnDone() override { delete this; }
+
+ private:
+  void WriteNextLocked() {
+    if (writing_ || outgoing_.empty() || client_gone_) return;
+    writing_ = true;
+    StartWrite(&outgoing_.front());
+  }
+  void MaybeFinishLocked() {
+    if (finished_ || !reads_done_ || writing_ || (!outgoing_.empty() && !client_gone_)) return;
+    finished_ = true;
+    Finish(client_gone_ ? grpc::Status(grpc::StatusCode::CANCELLED, "the client went away") : grpc::Status::OK);
+  }
+
+  maps::MapManager* manager_;
+  std::mutex mutex_;
+  v1::WriteRequest incoming_;
+  std::deque<v1::WriteResponse> outgoing_;  // front() is being written while writing_
+  bool reads_done_ = false, writing_ = false, finished_ = false, client_gone_ = false;
+};
+
+}  // namespace
+
+grpc::ServerBidiReactor<v1::WriteRequest, v1::WriteResponse>* PoseGraphService::StreamWrites(
+    grpc::CallbackServerContext*) {
+  return new WriteStreamReactor(manager_);
 }
 
 PoseGraphService::~PoseGraphService() {

@@ -51,6 +51,8 @@ class PoseGraphService final : public v1::PoseGraph::CallbackService {
   grpc::ServerUnaryReactor* AddEdges(grpc::CallbackServerContext* context,
                                      const v1::AddEdgesRequest* request,
                                      v1::AddEdgesResponse* response) override;
+  grpc::ServerBidiReactor<v1::WriteRequest, v1::WriteResponse>* StreamWrites(
+      grpc::CallbackServerContext* context) override;
   grpc::ServerUnaryReactor* RemoveEdges(grpc::CallbackServerContext* context,
                                         const v1::RemoveEdgesRequest* request,
                                         v1::RemoveEdgesResponse* response) override;

@@ -202,5 +202,77 @@ TEST(LiveApi, AStreamedGraphIsRelaxedWithoutAskingAndSubscribersSeeEveryChange) 
   EXPECT_THAT(output, HasSubstr("live="));
 }
 
+
+TEST(LiveApi, StreamedWritesAreAppliedInOrderAndARefusedOneDoesNotEndTheStream) {
+  testing::TempDir dir;
+  testing::ChildProcess server({TETHER_SERVER_BINARY, "--listen", "127.0.0.1:0", "--data-dir", dir.path() + "/data"});
+  const std::string address = server.WaitForLine("listening on ");
+  ASSERT_FALSE(address.empty());
+  std::string output;
+  ASSERT_EQ(testing::RunCommand(Cli(address, "map create m"), &output), 0) << output;
+  auto client = client::PoseGraphClient::Connect(address);
+  ASSERT_TRUE(client.ok()) << client.status();
+  {
+    grpc::ClientContext ctx;
+    v1::AddTrajectoryRequest request;
+    request.set_map("m");
+    request.set_name("robot");
+    v1::AddTrajectoryResponse response;
+    ASSERT_TRUE((*client)->stub().AddTrajectory(&ctx, request, &response).ok());
+  }
+  graph::SyntheticGraphOptions o;
+  o.nodes = 50;
+  const graph::SyntheticGraph s = graph::MakeSyntheticGraph(o);
+  grpc::ClientContext ctx;
+  auto stream = (*client)->stub().StreamWrites(&ctx);
+  // Writes 0..49 each add a node with its odometry edge; write 50 names a node that does not
+  // exist; write 51 repeats write 10 (a retry: nothing changes); all are sent before any
+  // acknowledgement is read.
+  std::vector<v1::WriteRequest> writes;
+  for (const graph::Node& n : s.graph.nodes) {
+    v1::WriteRequest w;
+    w.set_map("m");
+    w.set_sequence(writes.size());
+    v1::Node* node = w.add_nodes();
+    node->set_id(n.id);
+    node->set_trajectory("robot");
+    wire::ToProto(n.T_map_node, node->mutable_t_map_node());
+    for (const graph::Edge& e : s.graph.edges) {
+      if (e.kind == graph::EdgeKind::kOdometry && e.to_id == n.id) wire::ToProto(e, w.add_edges());
+    }
+    writes.push_back(w);
+  }
+  v1::WriteRequest bad;
+  bad.set_map("m");
+  bad.set_sequence(writes.size());
+  graph::Edge dangling = s.graph.edges.front();
+  dangling.id = 999999;
+  dangling.to_id = 12345;
+  wire::ToProto(dangling, bad.add_edges());
+  writes.push_back(bad);
+  v1::WriteRequest retry = writes[10];
+  retry.set_sequence(writes.size());
+  writes.push_back(retry);
+  for (const auto& w : writes) ASSERT_TRUE(stream->Write(w));
+  stream->WritesDone();
+  std::vector<v1::WriteResponse> responses;
+  v1::WriteResponse r;
+  while (stream->Read(&r)) responses.push_back(r);
+  ASSERT_TRUE(stream->Finish().ok());
+  ASSERT_EQ(responses.size(), writes.size());
+  for (size_t i = 0; i < responses.size(); ++i) EXPECT_EQ(responses[i].sequence(), i) << "out of order";
+  for (size_t i = 1; i < 50; ++i) {
+    EXPECT_EQ(responses[i].code(), 0) << responses[i].message();
+    EXPECT_EQ(responses[i].revision(), responses[i - 1].revision() + 1);
+  }
+  EXPECT_EQ(responses[50].code(), static_cast<int>(grpc::StatusCode::FAILED_PRECONDITION));
+  EXPECT_THAT(responses[50].message(), HasSubstr("node 12345 does not exist"));
+  EXPECT_EQ(responses[51].code(), 0);
+  EXPECT_EQ(responses[51].added(), 0u);
+  EXPECT_EQ(responses[51].revision(), responses[49].revision()) << "a retry changes nothing";
+  ASSERT_EQ(testing::RunCommand(Cli(address, "map show m"), &output), 0) << output;
+  EXPECT_THAT(output, HasSubstr("nodes=50 edges=49"));
+}
+
 }  // namespace
 }  // namespace tether

@@ -1,21 +1,22 @@
-// Incremental relaxation through the API, as iSAM2's papers replay their benchmarks: a g2o
-// pose graph streamed node by node into a tether-server map with live relaxation on; each node
-// arrives with the edges that close on it (AddNodes with edges, one write per node), while a
-// WatchPoses subscriber records when each change reaches it. One JSON line per file:
+// `tether graph stream`: a g2o pose graph streamed node by node into a map with live
+// relaxation on, as iSAM2's papers replay their benchmarks. Each node arrives with the edges
+// that close on it (one write per node on a StreamWrites stream) while a WatchPoses subscriber
+// records when each change reaches it. Reported (and written as one JSON line with --json):
 //  - total_s: first write to the update that holds the solve of the last write needing one;
 //  - odometry_latency_ms / loop_latency_ms: p50, p99, max from a write's acknowledgement to the
 //    first update that reflects it (composed for odometry-only steps, solved for steps with a
-//    loop closure); an update that arrives before the acknowledgement counts as 0; the same
-//    from the moment the write was sent (*_from_request_ms, the round trip included);
+//    loop closure); an update that arrives before the acknowledgement counts as 0;
 //  - final_chi2, batch_chi2 (a chordal-initialised batch solve of the whole graph, locally) and
 //    their relative gap; solves: distinct solved revisions the subscriber saw.
-// Usage: incremental --server HOST:PORT [--data DIR] [--only NAME] [--limit N] [--robust gnc]
+// The map is replaced if it exists.
 
 #include <algorithm>
 #include <chrono>
 #include <cmath>
 #include <condition_variable>
 #include <cstdio>
+#include <filesystem>
+#include <fstream>
 #include <map>
 #include <mutex>
 #include <set>
@@ -23,15 +24,16 @@
 #include <thread>
 #include <vector>
 
-#include <CLI/CLI.hpp>
 #include <nlohmann/json.hpp>
 
-#include "bench/g2o_files.h"
+#include "absl/strings/str_cat.h"
+#include "client/commands.h"
 #include "client/pose_graph_client.h"
 #include "proto/wire.h"
+#include "server/graph/g2o_io.h"
 #include "server/solver/optimizer.h"
 
-namespace tether {
+namespace tether::cli {
 namespace {
 
 using Clock = std::chrono::steady_clock;
@@ -100,8 +102,8 @@ absl::Status Check(const grpc::Status& s, const std::string& what) {
   return absl::Status(client::FromGrpc(s).code(), what + ": " + s.error_message());
 }
 
-absl::StatusOr<nlohmann::json> Stream(client::PoseGraphClient& client, const std::string& name,
-                                      const graph::PoseGraph& input, size_t limit, v1::RobustMode robust) {
+absl::StatusOr<nlohmann::json> Stream(client::PoseGraphClient& client, const std::string& name, const std::string& map,
+                                      const graph::PoseGraph& input, size_t limit, v1::RobustMode robust, bool live_on) {
   graph::PoseGraph g = input;
   std::sort(g.nodes.begin(), g.nodes.end(), [](const graph::Node& a, const graph::Node& b) { return a.id < b.id; });
   if (limit > 0 && g.nodes.size() > limit) g.nodes.resize(limit);
@@ -119,7 +121,6 @@ absl::StatusOr<nlohmann::json> Stream(client::PoseGraphClient& client, const std
     streamed.edges.push_back(e);
   }
 
-  const std::string map = "incremental-" + name;
   {
     grpc::ClientContext ctx;
     v1::DeleteMapRequest request;
@@ -133,7 +134,7 @@ absl::StatusOr<nlohmann::json> Stream(client::PoseGraphClient& client, const std
     v1::CreateMapRequest request;
     request.set_name(map);
     v1::LiveRelaxation* live = request.mutable_settings()->mutable_live();
-    live->set_enabled(true);
+    live->set_enabled(live_on);
     live->set_robust(robust);
     v1::CreateMapResponse response;
     if (auto s = Check(client.stub().CreateMap(&ctx, request, &response), "CreateMap"); !s.ok()) return s;
@@ -150,16 +151,38 @@ absl::StatusOr<nlohmann::json> Stream(client::PoseGraphClient& client, const std
 
   Watcher watcher(client.stub(), map);
   struct Step {
-    Clock::time_point sent, acknowledged;
+    Clock::time_point acknowledged;
     uint64_t revision = 0;
     bool loop = false;  // closes a cycle: waits for a solve
   };
   std::vector<Step> steps(g.nodes.size());
+  // One write per node on a StreamWrites stream: sent ahead, acknowledged in order on the
+  // reading side. The latencies count from each write's own acknowledgement.
+  grpc::ClientContext stream_context;
+  auto stream = client.stub().StreamWrites(&stream_context);
+  absl::Status stream_error;
+  std::thread acknowledgements([&] {
+    v1::WriteResponse response;
+    while (stream->Read(&response)) {
+      const Clock::time_point at = Clock::now();
+      if (response.code() != 0) {
+        if (stream_error.ok()) {
+          stream_error = absl::Status(static_cast<absl::StatusCode>(response.code()),
+                                      absl::StrCat("write ", response.sequence(), ": ", response.message()));
+        }
+        continue;
+      }
+      if (response.sequence() < steps.size()) {
+        steps[response.sequence()].acknowledged = at;
+        steps[response.sequence()].revision = response.revision();
+      }
+    }
+  });
   const Clock::time_point start = Clock::now();
-  uint64_t last_loop_revision = 0;
   for (size_t i = 0; i < g.nodes.size(); ++i) {
-    v1::AddNodesRequest request;
+    v1::WriteRequest request;
     request.set_map(map);
+    request.set_sequence(i);
     const graph::Node& n = g.nodes[i];
     v1::Node* node = request.add_nodes();
     node->set_id(n.id);
@@ -175,22 +198,27 @@ absl::StatusOr<nlohmann::json> Stream(client::PoseGraphClient& client, const std
                                 (e->to_id == g.nodes[i - 1].id && e->from_id == n.id));
       if (!to_previous || edges_at[i].size() > 1) loop = true;
     }
-    grpc::ClientContext ctx;
-    v1::AddNodesResponse response;
-    const Clock::time_point sent = Clock::now();
-    if (auto s = Check(client.stub().AddNodes(&ctx, request, &response), "AddNodes"); !s.ok()) return s;
-    steps[i] = {sent, Clock::now(), response.revision(), loop};
-    if (loop) last_loop_revision = response.revision();
+    steps[i].loop = loop;
+    if (!stream->Write(request)) break;
+  }
+  stream->WritesDone();
+  acknowledgements.join();
+  if (auto s = Check(stream->Finish(), "StreamWrites"); !s.ok()) return s;
+  if (!stream_error.ok()) return stream_error;
+  uint64_t last_loop_revision = 0;
+  for (const Step& step : steps) {
+    if (step.revision == 0) return absl::InternalError("a write was not acknowledged");
+    if (step.loop) last_loop_revision = std::max(last_loop_revision, step.revision);
   }
   const Clock::time_point written = Clock::now();
-  if (last_loop_revision > 0 && !watcher.WaitForSolved(last_loop_revision, 600)) {
+  if (live_on && last_loop_revision > 0 && !watcher.WaitForSolved(last_loop_revision, 600)) {
     return absl::DeadlineExceededError("no solve of the last loop closure within 600 s");
   }
   const Clock::time_point finished = Clock::now();
 
   // Each step's latency: the first update reflecting it.
   const std::vector<Seen> seen = watcher.seen();
-  std::vector<double> odometry_ms, loop_ms, odometry_from_request_ms, loop_from_request_ms;
+  std::vector<double> odometry_ms, loop_ms;
   std::set<uint64_t> solves;
   for (const Seen& s : seen) solves.insert(s.solved_revision);
   solves.erase(0);
@@ -203,8 +231,6 @@ absl::StatusOr<nlohmann::json> Stream(client::PoseGraphClient& client, const std
     if (k >= seen.size()) continue;  // never seen (an odometry step at the very end)
     const double ms = std::max(0.0, std::chrono::duration<double, std::milli>(seen[k].at - step.acknowledged).count());
     (step.loop ? loop_ms : odometry_ms).push_back(ms);
-    const double from_request = std::chrono::duration<double, std::milli>(seen[k].at - step.sent).count();
-    (step.loop ? loop_from_request_ms : odometry_from_request_ms).push_back(from_request);
   }
 
   v1::MapInfo info;
@@ -232,8 +258,6 @@ absl::StatusOr<nlohmann::json> Stream(client::PoseGraphClient& client, const std
       {"write_s", std::chrono::duration<double>(written - start).count()},
       {"odometry_latency_ms", LatencyStats(odometry_ms)},
       {"loop_latency_ms", LatencyStats(loop_ms)},
-      {"odometry_latency_from_request_ms", LatencyStats(odometry_from_request_ms)},
-      {"loop_latency_from_request_ms", LatencyStats(loop_from_request_ms)},
       {"updates", seen.size()},
       {"solves", solves.size()},
       {"final_revision", info.revision()},
@@ -245,49 +269,64 @@ absl::StatusOr<nlohmann::json> Stream(client::PoseGraphClient& client, const std
   return line;
 }
 
-}  // namespace
-}  // namespace tether
 
-int main(int argc, char** argv) {
-  CLI::App app{"Incremental relaxation: a g2o graph streamed node by node through the API"};
-  std::string server, data = "../shared/data/posegraph", only, robust = "none";
-  size_t limit = 0;
-  app.add_option("--server", server, "tether-server address")->required();
-  app.add_option("--data", data, "folder of .g2o files");
-  app.add_option("--only", only, "one file (stem), e.g. city10000");
-  app.add_option("--limit", limit, "stream only the first N nodes");
-  app.add_option("--robust", robust, "live relaxation's robust mode")->check(CLI::IsMember({"none", "huber", "cauchy", "gnc"}));
-  CLI11_PARSE(app, argc, argv);
-  const std::map<std::string, tether::v1::RobustMode> modes = {{"none", tether::v1::ROBUST_MODE_NONE},
-                                                               {"huber", tether::v1::ROBUST_MODE_HUBER},
-                                                               {"cauchy", tether::v1::ROBUST_MODE_CAUCHY},
-                                                               {"gnc", tether::v1::ROBUST_MODE_GNC}};
-  auto client = tether::client::PoseGraphClient::Connect(server);
-  if (!client.ok()) {
-    std::fprintf(stderr, "incremental: %s\n", std::string(client.status().message()).c_str());
-    return 1;
-  }
-  const auto files = tether::bench::G2oFiles(data, only);
-  if (files.empty()) {
-    std::fprintf(stderr, "incremental: no .g2o files in %s%s\n", data.c_str(), only.empty() ? "" : (" named " + only).c_str());
-    return 1;
-  }
-  int failures = 0;
-  for (const auto& file : files) {
-    auto parsed = tether::bench::ReadBenchmark(file);
-    if (!parsed.ok()) {
-      std::fprintf(stderr, "incremental: %s\n", std::string(parsed.status().message()).c_str());
-      ++failures;
-      continue;
-    }
-    auto line = tether::Stream(**client, file.stem().string(), parsed->graph, limit, modes.at(robust));
-    if (!line.ok()) {
-      std::fprintf(stderr, "incremental: %s: %s\n", file.stem().c_str(), std::string(line.status().message()).c_str());
-      ++failures;
-      continue;
-    }
-    std::printf("%s\n", line->dump().c_str());
-    std::fflush(stdout);
-  }
-  return failures == 0 ? 0 : 1;
+}  // namespace
+
+void AddStreamCommand(CLI::App* graph_cmd, const std::string* server, Action* action) {
+  struct Args {
+    std::string file, map, robust = "none", json;
+    size_t limit = 0;
+    bool no_live = false;
+  };
+  auto args = std::make_shared<Args>();
+  CLI::App* stream = graph_cmd->add_subcommand("stream", "stream a g2o graph node by node into a live map and time it");
+  stream->add_option("file", args->file, "g2o file")->required()->check(CLI::ExistingFile);
+  stream->add_option("map", args->map, "map to (re)create")->required();
+  stream->add_option("--limit", args->limit, "only the first N nodes");
+  stream->add_option("--robust", args->robust, "robust mode of the live solves")
+      ->check(CLI::IsMember({"none", "huber", "cauchy", "gnc"}));
+  stream->add_flag("--no-live", args->no_live, "leave live relaxation off: the writes alone, nothing solved");
+  stream->add_option("--json", args->json, "write the figures as one JSON line to this file");
+  stream->callback([=] {
+    *action = [=] {
+      graph::G2oReadOptions read;
+      read.information_policy = graph::InformationPolicy::kRepair;
+      auto parsed = graph::ReadG2oFile(args->file, read);
+      if (!parsed.ok()) return FailStatus(parsed.status());
+      auto client = client::PoseGraphClient::Connect(*server);
+      if (!client.ok()) return FailStatus(client.status());
+      const v1::RobustMode robust = args->robust == "huber"    ? v1::ROBUST_MODE_HUBER
+                                    : args->robust == "cauchy" ? v1::ROBUST_MODE_CAUCHY
+                                    : args->robust == "gnc"    ? v1::ROBUST_MODE_GNC
+                                                               : v1::ROBUST_MODE_NONE;
+      const std::string name = std::filesystem::path(args->file).stem().string();
+      auto line = Stream(**client, name, args->map, parsed->graph, args->limit, robust, !args->no_live);
+      if (!line.ok()) return FailStatus(line.status());
+      const nlohmann::json& j = *line;
+      const auto stat = [&](const char* key, const char* q) {
+        return j[key].is_null() ? 0.0 : j[key][q].get<double>();
+      };
+      std::printf("streamed %s into %s: %zu nodes, %zu edges in %zu writes, %.2f s (%zu solves)\n", name.c_str(),
+                  args->map.c_str(), j["nodes"].get<size_t>(), j["edges"].get<size_t>(), j["writes"].get<size_t>(),
+                  j["total_s"].get<double>(), j["solves"].get<size_t>());
+      std::printf("  odometry-only writes: update p50 %.3f ms, p99 %.3f ms, max %.3f ms after the acknowledgement\n",
+                  stat("odometry_latency_ms", "p50"), stat("odometry_latency_ms", "p99"), stat("odometry_latency_ms", "max"));
+      if (!args->no_live) {
+        std::printf("  loop-closing writes:  solved update p50 %.1f ms, p99 %.1f ms after the acknowledgement\n",
+                    stat("loop_latency_ms", "p50"), stat("loop_latency_ms", "p99"));
+      }
+      if (!args->no_live) {
+        std::printf("  final chi2 %.9g, batch optimum %.9g (relative gap %.2e)\n", j["final_chi2"].get<double>(),
+                    j["batch_chi2"].get<double>(), j["chi2_gap"].get<double>());
+      }
+      if (!args->json.empty()) {
+        std::ofstream out(args->json);
+        out << j.dump() << "\n";
+        if (!out) return Fail("cannot write " + args->json);
+      }
+      return 0;
+    };
+  });
 }
+
+}  // namespace tether::cli
