@@ -8,7 +8,7 @@
 //    loop closure); an update that arrives before the acknowledgement counts as 0;
 //  - final_chi2, batch_chi2 (a chordal-initialised batch solve of the whole graph, locally) and
 //    their relative gap; solves: distinct solved revisions the subscriber saw.
-// The map is replaced if it exists.
+// The map must be new (or --replace deletes it first).
 
 #include <algorithm>
 #include <chrono>
@@ -103,7 +103,8 @@ absl::Status Check(const grpc::Status& s, const std::string& what) {
 }
 
 absl::StatusOr<nlohmann::json> Stream(client::PoseGraphClient& client, const std::string& name, const std::string& map,
-                                      const graph::PoseGraph& input, size_t limit, v1::RobustMode robust, bool live_on) {
+                                      const graph::PoseGraph& input, size_t limit, v1::RobustMode robust, bool live_on,
+                                      bool replace) {
   graph::PoseGraph g = input;
   std::sort(g.nodes.begin(), g.nodes.end(), [](const graph::Node& a, const graph::Node& b) { return a.id < b.id; });
   if (limit > 0 && g.nodes.size() > limit) g.nodes.resize(limit);
@@ -121,7 +122,7 @@ absl::StatusOr<nlohmann::json> Stream(client::PoseGraphClient& client, const std
     streamed.edges.push_back(e);
   }
 
-  {
+  if (replace) {
     grpc::ClientContext ctx;
     v1::DeleteMapRequest request;
     request.set_name(map);
@@ -138,6 +139,9 @@ absl::StatusOr<nlohmann::json> Stream(client::PoseGraphClient& client, const std
     live->set_robust(robust);
     v1::CreateMapResponse response;
     if (auto s = Check(client.stub().CreateMap(&ctx, request, &response), "CreateMap"); !s.ok()) return s;
+    if (!response.created()) {
+      return absl::AlreadyExistsError(absl::StrCat("map '", map, "' exists: the stream needs a new map (--replace deletes it first)"));
+    }
   }
   {
     grpc::ClientContext ctx;
@@ -276,15 +280,16 @@ void AddStreamCommand(CLI::App* graph_cmd, const std::string* server, Action* ac
   struct Args {
     std::string file, map, robust = "none", json;
     size_t limit = 0;
-    bool no_live = false;
+    bool no_live = false, replace = false;
   };
   auto args = std::make_shared<Args>();
-  CLI::App* stream = graph_cmd->add_subcommand("stream", "stream a g2o graph node by node into a live map and time it");
+  CLI::App* stream = graph_cmd->add_subcommand("stream", "stream a g2o graph node by node into a new live map and time it");
   stream->add_option("file", args->file, "g2o file")->required()->check(CLI::ExistingFile);
-  stream->add_option("map", args->map, "map to (re)create")->required();
+  stream->add_option("map", args->map, "the map to create")->required();
   stream->add_option("--limit", args->limit, "only the first N nodes");
   stream->add_option("--robust", args->robust, "robust mode of the live solves")
       ->check(CLI::IsMember({"none", "huber", "cauchy", "gnc"}));
+  stream->add_flag("--replace", args->replace, "delete the map first if it exists");
   stream->add_flag("--no-live", args->no_live, "leave live relaxation off: the writes alone, nothing solved");
   stream->add_option("--json", args->json, "write the figures as one JSON line to this file");
   stream->callback([=] {
@@ -300,7 +305,7 @@ void AddStreamCommand(CLI::App* graph_cmd, const std::string* server, Action* ac
                                     : args->robust == "gnc"    ? v1::ROBUST_MODE_GNC
                                                                : v1::ROBUST_MODE_NONE;
       const std::string name = std::filesystem::path(args->file).stem().string();
-      auto line = Stream(**client, name, args->map, parsed->graph, args->limit, robust, !args->no_live);
+      auto line = Stream(**client, name, args->map, parsed->graph, args->limit, robust, !args->no_live, args->replace);
       if (!line.ok()) return FailStatus(line.status());
       const nlohmann::json& j = *line;
       const auto stat = [&](const char* key, const char* q) {

@@ -95,3 +95,6 @@ target_compile_definitions(dds_api_test PRIVATE
   TETHER_FRONTEND_BINARY="$<TARGET_FILE:tether_frontend>"
   TETHER_DDS_BINARY="$<TARGET_FILE:tether_dds_bridge>"
   TETHER_CLI_BINARY="$<TARGET_FILE:tether_cli>")
+tether_test(ros2_convert_test
+  SOURCES unit/ros2_convert_test.cc
+  LIBS tether_dds)

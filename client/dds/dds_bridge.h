@@ -57,7 +57,7 @@ class DdsBridge {
 };
 
 // The frontend's scan id for a stamp: milliseconds since 2020-01-01 (or since the epoch for
-// earlier stamps, e.g. simulated time), below 2^40 for decades and the same for a republished
+// earlier stamps, e.g. simulated time): below 2^40 until 2054, and the same for a republished
 // scan, so that a retried or replayed scan is answered, not mapped twice.
 uint64_t ScanIdForStamp(int64_t stamp_ns);
 
