@@ -207,10 +207,19 @@ std::vector<graph::Edge> FrontendEngine::RecognisePlace(const Trajectory& t, con
       spdlog::warn("map {}: place index: {}", t.record.map, std::string(places.status().message()));
       return {};
     }
-    matches = (*places)->index.Query(descriptor, t.record.name, own_beyond_proximity);
-    if (matches.size() > static_cast<size_t>(options_.places.max_verified)) {
-      matches.resize(static_cast<size_t>(options_.places.max_verified));
+    // The best of the other trajectories' matches and, separately, of this one's: a robot's
+    // own revisits look most alike and must not take the place of links to the others.
+    const size_t budget = static_cast<size_t>(std::max(0, options_.places.max_verified));
+    size_t others = 0, own = 0;
+    std::vector<loops::PlaceMatch> kept;
+    for (loops::PlaceMatch& m : (*places)->index.Query(descriptor, t.record.name, own_beyond_proximity)) {
+      size_t& count = m.trajectory == t.record.name ? own : others;
+      if (count < budget) {
+        ++count;
+        kept.push_back(std::move(m));
+      }
     }
+    matches = std::move(kept);
     for (const loops::PlaceMatch& m : matches) clouds.push_back((*places)->clouds.at(m.node_id));
   }
   std::vector<graph::Edge> edges;

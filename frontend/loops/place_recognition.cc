@@ -68,20 +68,26 @@ void PlaceIndex::Add(uint64_t node_id, const std::string& trajectory, ScanContex
 
 std::vector<PlaceMatch> PlaceIndex::Query(const ScanContext& descriptor, const std::string& trajectory,
                                           const std::unordered_set<uint64_t>& own_admitted) const {
-  std::vector<std::pair<double, size_t>> by_ring_key;
+  // Ranked by ring key in two pools, the other trajectories' keyframes and the query's own,
+  // each keeping its best: a robot's own revisits must not crowd out the others.
+  std::vector<std::pair<double, size_t>> others, own;
   for (size_t i = 0; i < entries_.size(); ++i) {
     if (entries_[i].descriptor.planar != descriptor.planar) continue;
-    if (entries_[i].trajectory == trajectory && own_admitted.count(entries_[i].node_id) == 0) continue;
-    by_ring_key.emplace_back((entries_[i].descriptor.ring_key - descriptor.ring_key).norm(), i);
+    const bool same = entries_[i].trajectory == trajectory;
+    if (same && own_admitted.count(entries_[i].node_id) == 0) continue;
+    (same ? own : others).emplace_back((entries_[i].descriptor.ring_key - descriptor.ring_key).norm(), i);
   }
-  const size_t keep = std::min(by_ring_key.size(), static_cast<size_t>(std::max(1, config_.ring_key_candidates)));
-  std::partial_sort(by_ring_key.begin(), by_ring_key.begin() + keep, by_ring_key.end());
+  const size_t budget = static_cast<size_t>(std::max(1, config_.ring_key_candidates));
   std::vector<PlaceMatch> out;
-  for (size_t k = 0; k < keep; ++k) {
-    const Entry& e = entries_[by_ring_key[k].second];
-    // The candidate as a, the query as b: the yaw of the query's frame in the candidate's.
-    const ScanContextMatch m = CompareScanContexts(e.descriptor, descriptor);
-    if (m.distance <= config_.max_distance) out.push_back({e.node_id, e.trajectory, m.distance, m.yaw_rad});
+  for (std::vector<std::pair<double, size_t>>* pool : {&others, &own}) {
+    const size_t keep = std::min(pool->size(), budget);
+    std::partial_sort(pool->begin(), pool->begin() + static_cast<std::ptrdiff_t>(keep), pool->end());
+    for (size_t k = 0; k < keep; ++k) {
+      const Entry& e = entries_[(*pool)[k].second];
+      // The candidate as a, the query as b: the yaw of the query's frame in the candidate's.
+      const ScanContextMatch m = CompareScanContexts(e.descriptor, descriptor);
+      if (m.distance <= config_.max_distance) out.push_back({e.node_id, e.trajectory, m.distance, m.yaw_rad});
+    }
   }
   std::sort(out.begin(), out.end(), [](const PlaceMatch& a, const PlaceMatch& b) { return a.distance < b.distance; });
   return out;

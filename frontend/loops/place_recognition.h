@@ -28,9 +28,11 @@ struct PlaceRecognitionConfig {
   // are hit at the same ranges everywhere and would make every place look alike.
   double min_height_m = 0.25;
   double max_height_m = 2.5;
-  int ring_key_candidates = 10;  // ranked by ring key, then compared in full
+  int ring_key_candidates = 10;  // ranked by ring key, then compared in full (per pool:
+                                 // other trajectories, and the query's own)
   double max_distance = 0.3;     // Scan Context distance (0: identical, 1: unrelated)
-  int max_verified = 2;          // matches verified per new keyframe, best first
+  int max_verified = 2;          // matches verified per new keyframe, best first: of other
+                                 // trajectories, and as many of its own
   double max_correction_m = 3.0; // the registration may move the yaw-only guess this far
   // A recognised place has no proximity prior to back it: its registration must see more of
   // the query keyframe than a proximity closure's (LoopClosureConfig::min_verified_overlap).
