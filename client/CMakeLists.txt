@@ -1,7 +1,8 @@
 # Client library: talks tether.v1 over gRPC.
-add_library(tether_client STATIC pose_graph_client.cc)
+add_library(tether_client STATIC pose_graph_client.cc channel_security.cc)
 target_include_directories(tether_client PUBLIC ${PROJECT_SOURCE_DIR})
-target_link_libraries(tether_client PUBLIC tether_proto tether_wire absl::status absl::statusor)
+target_link_libraries(tether_client PUBLIC tether_proto tether_wire absl::status absl::statusor CLI11::CLI11
+                                    PRIVATE tether_io absl::strings)
 tether_target_warnings(tether_client)
 
 # The `tether` command-line tool: embedded commands link the cores, remote ones the client.

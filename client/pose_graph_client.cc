@@ -19,7 +19,8 @@ std::shared_ptr<grpc::Channel> PoseGraphClient::MakeChannel(const std::string& t
   args.SetInt(GRPC_ARG_INITIAL_RECONNECT_BACKOFF_MS, 100);
   args.SetInt(GRPC_ARG_MIN_RECONNECT_BACKOFF_MS, 100);
   args.SetInt(GRPC_ARG_MAX_RECONNECT_BACKOFF_MS, 1000);
-  return grpc::CreateCustomChannel(target, grpc::InsecureChannelCredentials(), args);
+  auto credentials = ChannelCredentials(&args);
+  return grpc::CreateCustomChannel(target, credentials, args);
 }
 
 absl::StatusOr<std::unique_ptr<PoseGraphClient>> PoseGraphClient::Connect(

@@ -16,13 +16,17 @@ namespace tether::client {
 
 absl::Status FromGrpc(const grpc::Status& status);
 
+// The credentials SetChannelSecurity (channel_security.h) chose: insecure by default, else TLS
+// with the optional client certificate and bearer token; may set the TLS name override.
+std::shared_ptr<grpc::ChannelCredentials> ChannelCredentials(grpc::ChannelArguments* args);
+
 class PoseGraphClient {
  public:
   explicit PoseGraphClient(std::shared_ptr<grpc::Channel> channel);
-  // A channel to HOST:PORT without TLS that reconnects within a second after its server
-  // restarts (gRPC's default reconnect backoff grows to two minutes).
+  // A channel to HOST:PORT (TLS and credentials as SetChannelSecurity chose) that reconnects
+  // within a second after its server restarts (gRPC's default backoff grows to two minutes).
   static std::shared_ptr<grpc::Channel> MakeChannel(const std::string& target);
-  // Connects to HOST:PORT without TLS and waits up to `timeout_s` for the channel.
+  // Connects to HOST:PORT and waits up to `timeout_s` for the channel.
   static absl::StatusOr<std::unique_ptr<PoseGraphClient>> Connect(const std::string& target,
                                                                   double timeout_s = 5.0);
 

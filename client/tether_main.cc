@@ -9,6 +9,7 @@
 #include <glog/logging.h>
 
 #include "absl/strings/str_cat.h"
+#include "client/channel_security.h"
 #include "client/commands.h"
 
 namespace tether::cli {
@@ -27,6 +28,8 @@ int main(int argc, char** argv) {
   app.require_subcommand(1);
   std::string server = "127.0.0.1:50051";
   app.add_option("--server", server, "tether-server address HOST:PORT");
+  tether::client::ChannelSecurity security;  // for the server and frontends alike
+  tether::client::AddChannelSecurityOptions(&app, &security);
   tether::cli::Action action;
   tether::cli::AddEmbeddedCommands(&app, &action);
   tether::cli::AddEvalCommand(&app, &action);
@@ -43,6 +46,10 @@ int main(int argc, char** argv) {
   } catch (const CLI::ParseError& e) {
     const int code = app.exit(e);
     return code == 0 ? 0 : 2;
+  }
+  if (auto s = tether::client::SetChannelSecurity(security); !s.ok()) {
+    tether::cli::FailStatus(s);
+    return 2;
   }
   return action ? action() : 2;
 }

@@ -12,6 +12,12 @@ target_link_libraries(tether_io PUBLIC tether_common absl::status absl::statusor
                                         PkgConfig::ZSTD)
 tether_target_warnings(tether_io)
 
+# Access policies: tokens, identities, per-map grants (no gRPC).
+add_library(tether_auth STATIC auth/access_policy.cc)
+target_link_libraries(tether_auth PUBLIC tether_common absl::status absl::statusor
+                                  PRIVATE tether_io absl::strings nlohmann_json::nlohmann_json)
+tether_target_warnings(tether_auth)
+
 # SLAM metrics (ATE, KITTI RPE, Freiburg relations) and top-view plots.
 add_library(tether_eval STATIC eval/trajectory_metrics.cc eval/mesh_metrics.cc eval/plot_png.cc)
 target_link_libraries(tether_eval PUBLIC tether_io PRIVATE PNG::PNG)

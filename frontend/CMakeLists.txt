@@ -25,7 +25,7 @@ tether_target_warnings(tether_frontend_engine)
 
 # gRPC layer: tether.v1.Frontend handlers and the backend client.
 add_library(tether_frontend_service STATIC service/frontend_service.cc service/backend_client.cc)
-target_link_libraries(tether_frontend_service PUBLIC tether_frontend_engine tether_client
+target_link_libraries(tether_frontend_service PUBLIC tether_frontend_engine tether_client tether_serve
                                               tether_wire)
 tether_target_warnings(tether_frontend_service)
 

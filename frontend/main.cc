@@ -12,10 +12,11 @@
 #include <grpcpp/grpcpp.h>
 #include <spdlog/spdlog.h>
 
-#include "proto/serve.h"
+#include "client/channel_security.h"
 #include "frontend/engine/frontend_engine.h"
 #include "frontend/service/backend_client.h"
 #include "frontend/service/frontend_service.h"
+#include "proto/serve.h"
 
 int main(int argc, char** argv) {
   CLI::App app{"tether-frontend: scan registration and keyframes for tether-server"};
@@ -52,7 +53,23 @@ int main(int argc, char** argv) {
       ->check(CLI::Range(0.0, 1e6));
   app.add_option("--max-message-mb", max_message_mb, "largest gRPC message accepted, MiB")
       ->check(CLI::Range(1, 1024));
+  tether::wire::ServeOptions serve;
+  std::string auth_file;
+  tether::wire::AddTlsServerOptions(&app, &serve, &auth_file);
+  tether::client::ChannelSecurity backend_security;  // how this frontend reaches the backend
+  tether::client::AddChannelSecurityOptions(&app, &backend_security, "backend-");
   CLI11_PARSE(app, argc, argv);
+  serve.listen = listen;
+  serve.max_message_mb = max_message_mb;
+  auto authorizer = tether::wire::MakeAuthorizer(serve, auth_file);
+  if (!authorizer.ok()) {
+    std::fprintf(stderr, "tether-frontend: %s\n", std::string(authorizer.status().message()).c_str());
+    return 2;
+  }
+  if (auto s = tether::client::SetChannelSecurity(backend_security); !s.ok()) {
+    std::fprintf(stderr, "tether-frontend: %s\n", std::string(s.message()).c_str());
+    return 2;
+  }
   spdlog::set_pattern("%Y-%m-%dT%H:%M:%S.%e %^%l%$ %v");
 
   const sigset_t stop_signals = tether::wire::BlockStopSignals();
@@ -63,9 +80,10 @@ int main(int argc, char** argv) {
     std::fprintf(stderr, "tether-frontend: %s\n", std::string(engine.status().message()).c_str());
     return 1;
   }
-  auto service = std::make_unique<tether::frontend::FrontendService>(engine->get());
+  auto service = std::make_unique<tether::frontend::FrontendService>(engine->get(), size_t{4} << 20, 8,
+                                                                     authorizer->get());
 
-  auto server = tether::wire::StartServer({listen, max_message_mb}, {service.get()});
+  auto server = tether::wire::StartServer(serve, {service.get()});
   if (!server.ok()) {
     std::fprintf(stderr, "tether-frontend: %s\n", std::string(server.status().message()).c_str());
     return 1;

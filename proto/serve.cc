@@ -8,6 +8,7 @@
 #include <grpcpp/health_check_service_interface.h>
 
 #include "absl/strings/str_cat.h"
+#include "common/io/file_io.h"
 
 namespace tether::wire {
 
@@ -26,13 +27,67 @@ int WaitForStopSignal(const sigset_t& signals) {
   return signal_number;
 }
 
+void AddTlsServerOptions(CLI::App* app, ServeOptions* options, std::string* auth_file) {
+  app->add_option("--tls-cert", options->tls_cert_file, "TLS certificate chain (PEM)")->check(CLI::ExistingFile);
+  app->add_option("--tls-key", options->tls_key_file, "TLS private key (PEM)")->check(CLI::ExistingFile);
+  app->add_option("--tls-client-ca", options->tls_client_ca_file,
+                  "verify client certificates against this CA (PEM); their subject becomes an identity")
+      ->check(CLI::ExistingFile);
+  app->add_flag("--insecure", options->allow_insecure, "allow listening without TLS on a non-loopback address");
+  app->add_option("--auth", *auth_file, "access policy (JSON: tokens and per-map grants); needs TLS")
+      ->check(CLI::ExistingFile);
+}
+
+absl::StatusOr<std::unique_ptr<Authorizer>> MakeAuthorizer(const ServeOptions& options, const std::string& auth_file) {
+  if (auth_file.empty()) return std::make_unique<Authorizer>();
+  if (options.tls_cert_file.empty()) {
+    return absl::FailedPreconditionError("--auth needs TLS (--tls-cert and --tls-key): credentials never travel in clear");
+  }
+  auto policy = auth::AccessPolicy::Load(auth_file);
+  if (!policy.ok()) return policy.status();
+  return std::make_unique<Authorizer>(std::move(*policy));
+}
+
+bool IsLoopbackAddress(const std::string& listen) {
+  std::string host = listen.substr(0, listen.rfind(':'));
+  if (host.size() >= 2 && host.front() == '[' && host.back() == ']') host = host.substr(1, host.size() - 2);
+  return host == "localhost" || host == "::1" || host.rfind("127.", 0) == 0;
+}
+
 absl::StatusOr<std::unique_ptr<grpc::Server>> StartServer(
     const ServeOptions& options, const std::vector<grpc::Service*>& services) {
+  std::shared_ptr<grpc::ServerCredentials> credentials;
+  if (options.tls_cert_file.empty() != options.tls_key_file.empty()) {
+    return absl::InvalidArgumentError("TLS needs both a certificate and its key");
+  }
+  if (!options.tls_cert_file.empty()) {
+    auto cert = io::ReadFile(options.tls_cert_file);
+    if (!cert.ok()) return cert.status();
+    auto key = io::ReadFile(options.tls_key_file);
+    if (!key.ok()) return key.status();
+    grpc::SslServerCredentialsOptions ssl;
+    ssl.pem_key_cert_pairs.push_back({*key, *cert});
+    if (!options.tls_client_ca_file.empty()) {
+      auto ca = io::ReadFile(options.tls_client_ca_file);
+      if (!ca.ok()) return ca.status();
+      ssl.pem_root_certs = *ca;
+      ssl.client_certificate_request = GRPC_SSL_REQUEST_CLIENT_CERTIFICATE_AND_VERIFY;
+    }
+    credentials = grpc::SslServerCredentials(ssl);
+  } else {
+    if (!options.tls_client_ca_file.empty()) return absl::InvalidArgumentError("a client CA needs TLS (a certificate and key)");
+    if (!IsLoopbackAddress(options.listen) && !options.allow_insecure) {
+      return absl::FailedPreconditionError(absl::StrCat(
+          "refusing to listen without TLS on ", options.listen,
+          ", which is not loopback: give a certificate and key, or allow it explicitly (--insecure)"));
+    }
+    credentials = grpc::InsecureServerCredentials();
+  }
   grpc::EnableDefaultHealthCheckService(true);
   grpc::reflection::InitProtoReflectionServerBuilderPlugin();
   grpc::ServerBuilder builder;
   int bound_port = 0;
-  builder.AddListeningPort(options.listen, grpc::InsecureServerCredentials(), &bound_port);
+  builder.AddListeningPort(options.listen, credentials, &bound_port);
   builder.SetMaxReceiveMessageSize(options.max_message_mb << 20);
   builder.SetMaxSendMessageSize(options.max_message_mb << 20);
   for (grpc::Service* service : services) builder.RegisterService(service);

@@ -1,16 +1,18 @@
 #pragma once
 // What both services do around their handlers: stop signals waited for on the main thread,
 // a gRPC server with health checking and reflection on a listen address whose port 0 picks a
-// free port, reported as "listening on HOST:PORT" on stdout.
+// free port, reported as "listening on HOST:PORT" on stdout; TLS when given a certificate.
 
 #include <csignal>
 #include <memory>
 #include <string>
 #include <vector>
 
+#include <CLI/CLI.hpp>
 #include <grpcpp/grpcpp.h>
 
 #include "absl/status/statusor.h"
+#include "proto/auth.h"
 
 namespace tether::wire {
 
@@ -22,7 +24,21 @@ int WaitForStopSignal(const sigset_t& signals);
 struct ServeOptions {
   std::string listen;
   int max_message_mb = 64;
+  // TLS: the server's certificate chain and key (PEM files); with a client CA, client
+  // certificates are requested and verified when presented (identity for authorisation).
+  std::string tls_cert_file, tls_key_file, tls_client_ca_file;
+  // Without TLS the server listens only on loopback unless this is set.
+  bool allow_insecure = false;
 };
+
+// --tls-cert, --tls-key, --tls-client-ca, --insecure and --auth FILE on a service's command line.
+void AddTlsServerOptions(CLI::App* app, ServeOptions* options, std::string* auth_file);
+// The authoriser the options ask for: open without --auth; with it, the policy file loaded
+// (InvalidArgument when it is bad, FailedPrecondition without TLS: tokens never travel in clear).
+absl::StatusOr<std::unique_ptr<Authorizer>> MakeAuthorizer(const ServeOptions& options, const std::string& auth_file);
+
+// Whether HOST:PORT names a loopback host (127.x, ::1, localhost).
+bool IsLoopbackAddress(const std::string& listen);
 
 absl::StatusOr<std::unique_ptr<grpc::Server>> StartServer(
     const ServeOptions& options, const std::vector<grpc::Service*>& services);

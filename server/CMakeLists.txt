@@ -37,7 +37,7 @@ tether_target_warnings(tether_maps)
 
 # gRPC service layer: conversions and handlers, thin.
 add_library(tether_service STATIC service/proto_convert.cc service/pose_graph_service.cc)
-target_link_libraries(tether_service PUBLIC tether_maps tether_wire)
+target_link_libraries(tether_service PUBLIC tether_maps tether_wire tether_serve)
 tether_target_warnings(tether_service)
 
 add_executable(tether_server main.cc)

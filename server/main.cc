@@ -1,5 +1,6 @@
 // tether-server: the pose-graph backend.
 //   tether-server --listen 127.0.0.1:50051 --data-dir DIR
+//                 [--tls-cert F --tls-key F [--tls-client-ca F]] [--auth POLICY.json] [--insecure]
 // Port 0 picks a free port; the chosen address is printed as "listening on HOST:PORT".
 // SIGTERM or SIGINT drains in-flight calls and queued solves, then exits 0.
 
@@ -28,7 +29,17 @@ int main(int argc, char** argv) {
       ->check(CLI::Range(1, 64));
   app.add_option("--max-message-mb", max_message_mb, "largest gRPC message accepted, MiB")
       ->check(CLI::Range(1, 1024));
+  tether::wire::ServeOptions serve;
+  std::string auth_file;
+  tether::wire::AddTlsServerOptions(&app, &serve, &auth_file);
   CLI11_PARSE(app, argc, argv);
+  serve.listen = listen;
+  serve.max_message_mb = max_message_mb;
+  auto authorizer = tether::wire::MakeAuthorizer(serve, auth_file);
+  if (!authorizer.ok()) {
+    std::fprintf(stderr, "tether-server: %s\n", std::string(authorizer.status().message()).c_str());
+    return 2;
+  }
 
   google::InitGoogleLogging(argv[0]);
   spdlog::set_pattern("%Y-%m-%dT%H:%M:%S.%e %^%l%$ %v");
@@ -42,9 +53,9 @@ int main(int argc, char** argv) {
     std::fprintf(stderr, "tether-server: %s\n", std::string(manager.status().message()).c_str());
     return 1;
   }
-  tether::service::PoseGraphService service(manager->get());
+  tether::service::PoseGraphService service(manager->get(), {}, authorizer->get());
 
-  auto server = tether::wire::StartServer({listen, max_message_mb}, {&service});
+  auto server = tether::wire::StartServer(serve, {&service});
   if (!server.ok()) {
     std::fprintf(stderr, "tether-server: %s\n", std::string(server.status().message()).c_str());
     return 1;

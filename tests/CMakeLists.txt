@@ -98,3 +98,14 @@ target_compile_definitions(dds_api_test PRIVATE
 tether_test(ros2_convert_test
   SOURCES unit/ros2_convert_test.cc
   LIBS tether_dds)
+tether_test(security_api_test
+  SOURCES api/security_api_test.cc
+  LIBS tether_client tether_io)
+add_dependencies(security_api_test tether_server tether_frontend tether_cli)
+target_compile_definitions(security_api_test PRIVATE
+  TETHER_SERVER_BINARY="$<TARGET_FILE:tether_server>"
+  TETHER_FRONTEND_BINARY="$<TARGET_FILE:tether_frontend>"
+  TETHER_CLI_BINARY="$<TARGET_FILE:tether_cli>")
+tether_test(access_policy_test
+  SOURCES unit/access_policy_test.cc
+  LIBS tether_auth)

@@ -15,6 +15,7 @@
 #include <CLI/CLI.hpp>
 #include <spdlog/spdlog.h>
 
+#include "client/channel_security.h"
 #include "client/dds/dds_bridge.h"
 #include "proto/serve.h"
 
@@ -38,7 +39,13 @@ int main(int argc, char** argv) {
       ->expected(7);
   app.add_option("--queue", o.queue_scans, "scans waiting for the frontend before the oldest is dropped")
       ->check(CLI::Range(1, 100000));
+  tether::client::ChannelSecurity security;  // to reach the frontend and the backend
+  tether::client::AddChannelSecurityOptions(&app, &security);
   CLI11_PARSE(app, argc, argv);
+  if (auto s = tether::client::SetChannelSecurity(security); !s.ok()) {
+    std::fprintf(stderr, "tether-dds: %s\n", std::string(s.message()).c_str());
+    return 2;
+  }
   if (!base_sensor.empty()) {
     o.T_base_sensor.translation = Eigen::Vector3d(base_sensor[0], base_sensor[1], base_sensor[2]);
     o.T_base_sensor.rotation = Eigen::Quaterniond(base_sensor[6], base_sensor[3], base_sensor[4], base_sensor[5]);

@@ -184,8 +184,10 @@ namespace {
 // once reading has ended, nothing is in flight and every result is written.
 class ScanStreamReactor final : public grpc::ServerBidiReactor<v1::Scan, v1::ScanResult> {
  public:
-  ScanStreamReactor(FrontendEngine* engine, size_t max_points, size_t max_in_flight)
-      : engine_(engine), max_points_(max_points), max_in_flight_(max_in_flight) {
+  ScanStreamReactor(FrontendEngine* engine, size_t max_points, size_t max_in_flight,
+                    const wire::Authorizer* authorizer, grpc::CallbackServerContext* context)
+      : engine_(engine), max_points_(max_points), max_in_flight_(max_in_flight), authorizer_(authorizer),
+        context_(context) {
     reading_ = true;
     StartRead(&incoming_);
   }
@@ -194,6 +196,13 @@ class ScanStreamReactor final : public grpc::ServerBidiReactor<v1::Scan, v1::Sca
     std::unique_lock<std::mutex> lock(mutex_);
     reading_ = false;
     if (!ok || !error_.ok()) {
+      reads_done_ = true;
+      MaybeFinishLocked();
+      return;
+    }
+    // Each scan names its map: each is authorised (an error ends the stream, as a bad scan does).
+    if (auto denied = authorizer_->Check(*context_, incoming_.map(), auth::Role::kWrite); !denied.ok()) {
+      error_ = denied;
       reads_done_ = true;
       MaybeFinishLocked();
       return;
@@ -272,6 +281,8 @@ class ScanStreamReactor final : public grpc::ServerBidiReactor<v1::Scan, v1::Sca
   FrontendEngine* engine_;
   size_t max_points_;
   size_t max_in_flight_;
+  const wire::Authorizer* authorizer_;
+  grpc::CallbackServerContext* context_;
   std::mutex mutex_;
   v1::Scan incoming_;
   std::deque<v1::ScanResult> outgoing_;  // front() is being written while writing_
@@ -287,10 +298,11 @@ class ScanStreamReactor final : public grpc::ServerBidiReactor<v1::Scan, v1::Sca
 }  // namespace
 
 FrontendService::FrontendService(FrontendEngine* engine, size_t max_points,
-                                 size_t max_in_flight_per_stream)
+                                 size_t max_in_flight_per_stream, const wire::Authorizer* authorizer)
     : engine_(engine),
       max_points_(max_points),
-      max_in_flight_per_stream_(max_in_flight_per_stream) {}
+      max_in_flight_per_stream_(max_in_flight_per_stream),
+      authorizer_(authorizer ? authorizer : &open_) {}
 
 FrontendService::~FrontendService() {
   std::unique_lock<std::mutex> lock(blocking_mutex_);
@@ -301,6 +313,10 @@ grpc::ServerUnaryReactor* FrontendService::SubmitScan(grpc::CallbackServerContex
                                                       const v1::Scan* request,
                                                       v1::ScanResult* response) {
   grpc::ServerUnaryReactor* reactor = context->DefaultReactor();
+  if (auto denied = authorizer_->Check(*context, request->map(), auth::Role::kWrite); !denied.ok()) {
+    reactor->Finish(wire::ToGrpcStatus(denied));
+    return reactor;
+  }
   absl::StatusOr<ScanRequest> scan = DecodeScan(*request, max_points_, engine_->options().loops);
   if (!scan.ok()) {
     reactor->Finish(wire::ToGrpcStatus(scan.status()));
@@ -315,7 +331,7 @@ grpc::ServerUnaryReactor* FrontendService::SubmitScan(grpc::CallbackServerContex
 
 grpc::ServerBidiReactor<v1::Scan, v1::ScanResult>* FrontendService::StreamScans(
     grpc::CallbackServerContext* context) {
-  return new ScanStreamReactor(engine_, max_points_, max_in_flight_per_stream_);
+  return new ScanStreamReactor(engine_, max_points_, max_in_flight_per_stream_, authorizer_, context);
 }
 
 void FrontendService::RunBlocking(grpc::ServerUnaryReactor* reactor,
@@ -386,8 +402,12 @@ class ExportScansReactor final : public grpc::ServerWriteReactor<v1::ExportedSca
 }  // namespace
 
 grpc::ServerWriteReactor<v1::ExportedScan>* FrontendService::ExportScans(
-    grpc::CallbackServerContext* /*context*/, const v1::ExportScansRequest* request) {
+    grpc::CallbackServerContext* context, const v1::ExportScansRequest* request) {
   auto* reactor = new ExportScansReactor();
+  if (auto denied = authorizer_->Check(*context, request->map(), auth::Role::kRead); !denied.ok()) {
+    reactor->Finish(wire::ToGrpcStatus(denied));
+    return reactor;
+  }
   if (auto s = graph::ValidateMapName(request->map()); !s.ok()) {
     reactor->Finish(wire::ToGrpcStatus(s));
     return reactor;
@@ -412,6 +432,10 @@ grpc::ServerUnaryReactor* FrontendService::Flush(grpc::CallbackServerContext* co
                                                  const v1::FlushRequest* request,
                                                  v1::FlushResponse* response) {
   grpc::ServerUnaryReactor* reactor = context->DefaultReactor();
+  if (auto denied = authorizer_->Check(*context, request->map(), auth::Role::kWrite); !denied.ok()) {
+    reactor->Finish(wire::ToGrpcStatus(denied));
+    return reactor;
+  }
   if (auto s = graph::ValidateMapName(request->map()); !s.ok()) {
     reactor->Finish(wire::ToGrpcStatus(s));
     return reactor;
@@ -440,6 +464,10 @@ grpc::ServerUnaryReactor* FrontendService::GetScanPoses(grpc::CallbackServerCont
                                                         const v1::GetScanPosesRequest* request,
                                                         v1::GetScanPosesResponse* response) {
   grpc::ServerUnaryReactor* reactor = context->DefaultReactor();
+  if (auto denied = authorizer_->Check(*context, request->map(), auth::Role::kRead); !denied.ok()) {
+    reactor->Finish(wire::ToGrpcStatus(denied));
+    return reactor;
+  }
   RunBlocking(reactor, [this, request, response]() -> absl::Status {
     auto poses = engine_->GetScanPoses(request->map(), request->trajectory());
     if (!poses.ok()) return poses.status();
@@ -460,6 +488,10 @@ grpc::ServerUnaryReactor* FrontendService::GetLoopClosures(
     grpc::CallbackServerContext* context, const v1::GetLoopClosuresRequest* request,
     v1::GetLoopClosuresResponse* response) {
   grpc::ServerUnaryReactor* reactor = context->DefaultReactor();
+  if (auto denied = authorizer_->Check(*context, request->map(), auth::Role::kRead); !denied.ok()) {
+    reactor->Finish(wire::ToGrpcStatus(denied));
+    return reactor;
+  }
   RunBlocking(reactor, [this, request, response]() -> absl::Status {
     auto loops = engine_->GetLoopClosures(request->map(), request->trajectory());
     if (!loops.ok()) return loops.status();

@@ -9,6 +9,7 @@
 
 #include "absl/status/statusor.h"
 #include "frontend/engine/frontend_engine.h"
+#include "proto/auth.h"
 #include "tether/v1/frontend.grpc.pb.h"
 
 namespace tether::frontend {
@@ -22,8 +23,9 @@ void EncodeReply(const ScanReply& reply, v1::ScanResult* out);
 
 class FrontendService final : public v1::Frontend::CallbackService {
  public:
+  // `authorizer`: who may map into or read which map (null: everyone); outlives the service.
   explicit FrontendService(FrontendEngine* engine, size_t max_points = size_t{4} << 20,
-                           size_t max_in_flight_per_stream = 8);
+                           size_t max_in_flight_per_stream = 8, const wire::Authorizer* authorizer = nullptr);
   ~FrontendService() override;  // waits for the blocking calls it started
 
   grpc::ServerUnaryReactor* SubmitScan(grpc::CallbackServerContext* context,
@@ -51,6 +53,8 @@ class FrontendService final : public v1::Frontend::CallbackService {
   FrontendEngine* engine_;
   size_t max_points_;
   size_t max_in_flight_per_stream_;
+  const wire::Authorizer open_;
+  const wire::Authorizer* authorizer_;
   std::mutex blocking_mutex_;
   std::condition_variable blocking_done_;
   int blocking_calls_ = 0;

@@ -56,8 +56,9 @@ maps::InitChoice FromProto(v1::Initialization init) {
 
 class ImportReactor final : public grpc::ServerReadReactor<v1::ImportGraphRequest> {
  public:
-  ImportReactor(maps::MapManager* manager, v1::ImportGraphResponse* response, size_t max_bytes)
-      : manager_(manager), response_(response), max_bytes_(max_bytes) {
+  ImportReactor(maps::MapManager* manager, v1::ImportGraphResponse* response, size_t max_bytes,
+                const wire::Authorizer* authorizer, grpc::CallbackServerContext* context)
+      : manager_(manager), response_(response), max_bytes_(max_bytes), authorizer_(authorizer), context_(context) {
     StartRead(&request_);
   }
 
@@ -70,6 +71,9 @@ class ImportReactor final : public grpc::ServerReadReactor<v1::ImportGraphReques
       if (have_options_) return Fail(absl::InvalidArgumentError("options sent twice"));
       options_ = request_.options();
       have_options_ = true;
+      if (auto denied = authorizer_->Check(*context_, options_.map(), auth::Role::kWrite); !denied.ok()) {
+        return Fail(denied);
+      }
     } else {
       if (!have_options_) {
         return Fail(absl::InvalidArgumentError("the first message must carry the options"));
@@ -111,6 +115,8 @@ class ImportReactor final : public grpc::ServerReadReactor<v1::ImportGraphReques
   maps::MapManager* manager_;
   v1::ImportGraphResponse* response_;
   size_t max_bytes_;
+  const wire::Authorizer* authorizer_;
+  grpc::CallbackServerContext* context_;
   v1::ImportGraphRequest request_;
   v1::ImportOptions options_;
   bool have_options_ = false;
@@ -155,6 +161,7 @@ class ExportReactor final : public grpc::ServerWriteReactor<v1::ExportGraphRespo
 grpc::ServerUnaryReactor* PoseGraphService::CreateMap(grpc::CallbackServerContext* context,
                                                       const v1::CreateMapRequest* request,
                                                       v1::CreateMapResponse* response) {
+  if (auto denied = authorizer_->Check(*context, request->name(), auth::Role::kWrite); !denied.ok()) return Finish(context, denied);
   bool created = false;
   std::optional<maps::LiveSettings> live;
   if (request->has_settings()) {
@@ -173,6 +180,7 @@ grpc::ServerUnaryReactor* PoseGraphService::CreateMap(grpc::CallbackServerContex
 grpc::ServerUnaryReactor* PoseGraphService::UpdateMapSettings(grpc::CallbackServerContext* context,
                                                               const v1::UpdateMapSettingsRequest* request,
                                                               v1::MapInfo* response) {
+  if (auto denied = authorizer_->Check(*context, request->map(), auth::Role::kAdmin); !denied.ok()) return Finish(context, denied);
   auto live = FromProto(request->settings().live());
   if (!live.ok()) return Finish(context, live.status());
   auto summary = manager_->UpdateLiveSettings(request->map(), *live);
@@ -183,6 +191,7 @@ grpc::ServerUnaryReactor* PoseGraphService::UpdateMapSettings(grpc::CallbackServ
 grpc::ServerUnaryReactor* PoseGraphService::GetMap(grpc::CallbackServerContext* context,
                                                    const v1::GetMapRequest* request,
                                                    v1::MapInfo* response) {
+  if (auto denied = authorizer_->Check(*context, request->name(), auth::Role::kRead); !denied.ok()) return Finish(context, denied);
   auto summary = manager_->GetMap(request->name());
   if (summary.ok()) ToProto(*summary, response);
   return Finish(context, summary.status());
@@ -191,13 +200,19 @@ grpc::ServerUnaryReactor* PoseGraphService::GetMap(grpc::CallbackServerContext* 
 grpc::ServerUnaryReactor* PoseGraphService::ListMaps(grpc::CallbackServerContext* context,
                                                      const v1::ListMapsRequest*,
                                                      v1::ListMapsResponse* response) {
-  for (const auto& summary : manager_->ListMaps()) ToProto(summary, response->add_maps());
+  auto identity = authorizer_->Identify(*context);
+  if (!identity.ok()) return Finish(context, identity.status());
+  // Only the maps the caller may read.
+  for (const auto& summary : manager_->ListMaps()) {
+    if (authorizer_->MayRead(*identity, summary.name)) ToProto(summary, response->add_maps());
+  }
   return Finish(context, absl::OkStatus());
 }
 
 grpc::ServerUnaryReactor* PoseGraphService::DeleteMap(grpc::CallbackServerContext* context,
                                                       const v1::DeleteMapRequest* request,
                                                       v1::DeleteMapResponse*) {
+  if (auto denied = authorizer_->Check(*context, request->name(), auth::Role::kAdmin); !denied.ok()) return Finish(context, denied);
   absl::Status deleted = manager_->DeleteMap(request->name());
   if (absl::IsNotFound(deleted) && request->allow_missing()) deleted = absl::OkStatus();
   return Finish(context, deleted);
@@ -206,6 +221,7 @@ grpc::ServerUnaryReactor* PoseGraphService::DeleteMap(grpc::CallbackServerContex
 grpc::ServerUnaryReactor* PoseGraphService::AddTrajectory(
     grpc::CallbackServerContext* context, const v1::AddTrajectoryRequest* request,
     v1::AddTrajectoryResponse* response) {
+  if (auto denied = authorizer_->Check(*context, request->map(), auth::Role::kWrite); !denied.ok()) return Finish(context, denied);
   auto result = manager_->AddTrajectory(request->map(), request->name(), request->planar());
   if (result.ok()) {
     response->set_revision(result->revision);
@@ -217,6 +233,7 @@ grpc::ServerUnaryReactor* PoseGraphService::AddTrajectory(
 grpc::ServerUnaryReactor* PoseGraphService::AddNodes(grpc::CallbackServerContext* context,
                                                      const v1::AddNodesRequest* request,
                                                      v1::AddNodesResponse* response) {
+  if (auto denied = authorizer_->Check(*context, request->map(), auth::Role::kWrite); !denied.ok()) return Finish(context, denied);
   std::vector<graph::Node> nodes;
   nodes.reserve(request->nodes_size());
   for (const v1::Node& n : request->nodes()) {
@@ -243,6 +260,7 @@ grpc::ServerUnaryReactor* PoseGraphService::AddNodes(grpc::CallbackServerContext
 grpc::ServerUnaryReactor* PoseGraphService::AddEdges(grpc::CallbackServerContext* context,
                                                      const v1::AddEdgesRequest* request,
                                                      v1::AddEdgesResponse* response) {
+  if (auto denied = authorizer_->Check(*context, request->map(), auth::Role::kWrite); !denied.ok()) return Finish(context, denied);
   std::vector<graph::Edge> edges;
   edges.reserve(request->edges_size());
   for (const v1::Edge& e : request->edges()) {
@@ -286,7 +304,10 @@ absl::StatusOr<maps::WriteResult> ApplyWriteRequest(maps::MapManager* manager, c
 // has closed its side and every response is out.
 class WriteStreamReactor final : public grpc::ServerBidiReactor<v1::WriteRequest, v1::WriteResponse> {
  public:
-  explicit WriteStreamReactor(maps::MapManager* manager) : manager_(manager) { StartRead(&incoming_); }
+  WriteStreamReactor(maps::MapManager* manager, const wire::Authorizer* authorizer, grpc::CallbackServerContext* context)
+      : manager_(manager), authorizer_(authorizer), context_(context) {
+    StartRead(&incoming_);
+  }
 
   void OnReadDone(bool ok) override {
     if (!ok) {
@@ -297,7 +318,10 @@ class WriteStreamReactor final : public grpc::ServerBidiReactor<v1::WriteRequest
     }
     v1::WriteResponse response;
     response.set_sequence(incoming_.sequence());
-    const absl::StatusOr<maps::WriteResult> result = ApplyWriteRequest(manager_, incoming_);
+    // Each write names its map: each is authorised on its own.
+    const absl::Status denied = authorizer_->Check(*context_, incoming_.map(), auth::Role::kWrite);
+    const absl::StatusOr<maps::WriteResult> result =
+        denied.ok() ? ApplyWriteRequest(manager_, incoming_) : absl::StatusOr<maps::WriteResult>(denied);
     if (result.ok()) {
       response.set_revision(result->revision);
       response.set_added(result->added);
@@ -339,6 +363,8 @@ class WriteStreamReactor final : public grpc::ServerBidiReactor<v1::WriteRequest
   }
 
   maps::MapManager* manager_;
+  const wire::Authorizer* authorizer_;
+  grpc::CallbackServerContext* context_;
   std::mutex mutex_;
   v1::WriteRequest incoming_;
   std::deque<v1::WriteResponse> outgoing_;  // front() is being written while writing_
@@ -348,8 +374,8 @@ class WriteStreamReactor final : public grpc::ServerBidiReactor<v1::WriteRequest
 }  // namespace
 
 grpc::ServerBidiReactor<v1::WriteRequest, v1::WriteResponse>* PoseGraphService::StreamWrites(
-    grpc::CallbackServerContext*) {
-  return new WriteStreamReactor(manager_);
+    grpc::CallbackServerContext* context) {
+  return new WriteStreamReactor(manager_, authorizer_, context);
 }
 
 PoseGraphService::~PoseGraphService() {
@@ -360,6 +386,13 @@ PoseGraphService::~PoseGraphService() {
 grpc::ServerUnaryReactor* PoseGraphService::MergeMaps(grpc::CallbackServerContext* context,
                                                       const v1::MergeMapsRequest* request,
                                                       v1::MergeMapsResponse* response) {
+  // The source disappears into the target: admin on the source, write on the target.
+  if (auto denied = authorizer_->Check(*context, request->target(), auth::Role::kWrite); !denied.ok()) {
+    return Finish(context, denied);
+  }
+  if (auto denied = authorizer_->Check(*context, request->source(), auth::Role::kAdmin); !denied.ok()) {
+    return Finish(context, denied);
+  }
   std::vector<graph::Edge> links;
   for (const v1::Edge& e : request->links()) {
     auto edge = FromProto(e);
@@ -392,6 +425,7 @@ grpc::ServerUnaryReactor* PoseGraphService::MergeMaps(grpc::CallbackServerContex
 grpc::ServerUnaryReactor* PoseGraphService::RemoveEdges(grpc::CallbackServerContext* context,
                                                         const v1::RemoveEdgesRequest* request,
                                                         v1::RemoveEdgesResponse* response) {
+  if (auto denied = authorizer_->Check(*context, request->map(), auth::Role::kWrite); !denied.ok()) return Finish(context, denied);
   const std::vector<uint64_t> ids(request->edge_ids().begin(), request->edge_ids().end());
   auto result = manager_->RemoveEdges(request->map(), ids);
   if (result.ok()) {
@@ -405,6 +439,7 @@ grpc::ServerUnaryReactor* PoseGraphService::RemoveEdges(grpc::CallbackServerCont
 grpc::ServerUnaryReactor* PoseGraphService::Optimize(grpc::CallbackServerContext* context,
                                                      const v1::OptimizeRequest* request,
                                                      v1::OptimizeResponse* response) {
+  if (auto denied = authorizer_->Check(*context, request->map(), auth::Role::kWrite); !denied.ok()) return Finish(context, denied);
   grpc::ServerUnaryReactor* reactor = context->DefaultReactor();
   maps::OptimizeOptions options;
   options.initialization = FromProto(request->initialization());
@@ -434,6 +469,7 @@ grpc::ServerUnaryReactor* PoseGraphService::Optimize(grpc::CallbackServerContext
 grpc::ServerUnaryReactor* PoseGraphService::GetPoses(grpc::CallbackServerContext* context,
                                                      const v1::GetPosesRequest* request,
                                                      v1::GetPosesResponse* response) {
+  if (auto denied = authorizer_->Check(*context, request->map(), auth::Role::kRead); !denied.ok()) return Finish(context, denied);
   uint32_t page_size = request->page_size() == 0 ? options_.default_page_size : request->page_size();
   if (page_size > options_.max_page_size) {
     return Finish(context, absl::InvalidArgumentError(absl::StrCat(
@@ -529,9 +565,13 @@ class WatchReactor final : public grpc::ServerWriteReactor<v1::PoseUpdate>, publ
 
 }  // namespace
 
-grpc::ServerWriteReactor<v1::PoseUpdate>* PoseGraphService::WatchPoses(grpc::CallbackServerContext*,
+grpc::ServerWriteReactor<v1::PoseUpdate>* PoseGraphService::WatchPoses(grpc::CallbackServerContext* context,
                                                                        const v1::WatchPosesRequest* request) {
   auto* reactor = new WatchReactor();
+  if (auto denied = authorizer_->Check(*context, request->map(), auth::Role::kRead); !denied.ok()) {
+    reactor->Fail(denied);
+    return reactor;
+  }
   auto subscription = manager_->WatchPoses(request->map(), request->trajectory(), reactor);
   if (!subscription.ok()) {
     reactor->Fail(subscription.status());
@@ -542,12 +582,15 @@ grpc::ServerWriteReactor<v1::PoseUpdate>* PoseGraphService::WatchPoses(grpc::Cal
 }
 
 grpc::ServerReadReactor<v1::ImportGraphRequest>* PoseGraphService::ImportGraph(
-    grpc::CallbackServerContext*, v1::ImportGraphResponse* response) {
-  return new ImportReactor(manager_, response, options_.max_import_bytes);
+    grpc::CallbackServerContext* context, v1::ImportGraphResponse* response) {
+  return new ImportReactor(manager_, response, options_.max_import_bytes, authorizer_, context);
 }
 
 grpc::ServerWriteReactor<v1::ExportGraphResponse>* PoseGraphService::ExportGraph(
-    grpc::CallbackServerContext*, const v1::ExportGraphRequest* request) {
+    grpc::CallbackServerContext* context, const v1::ExportGraphRequest* request) {
+  if (auto denied = authorizer_->Check(*context, request->map(), auth::Role::kRead); !denied.ok()) {
+    return new ExportReactor(denied);
+  }
   maps::ExportFormat format;
   switch (request->format()) {
     case v1::EXPORT_FORMAT_G2O:

@@ -6,6 +6,7 @@
 #include <cstddef>
 #include <mutex>
 
+#include "proto/auth.h"
 #include "server/maps/map_manager.h"
 #include "tether/v1/pose_graph.grpc.pb.h"
 
@@ -20,8 +21,10 @@ struct ServiceOptions {
 
 class PoseGraphService final : public v1::PoseGraph::CallbackService {
  public:
-  PoseGraphService(maps::MapManager* manager, const ServiceOptions& options = {})
-      : manager_(manager), options_(options) {}
+  // `authorizer`: who may do what (null: everyone everything); outlives the service.
+  PoseGraphService(maps::MapManager* manager, const ServiceOptions& options = {},
+                   const wire::Authorizer* authorizer = nullptr)
+      : manager_(manager), options_(options), authorizer_(authorizer ? authorizer : &open_) {}
   ~PoseGraphService() override;  // waits for the merges it started
   grpc::ServerUnaryReactor* MergeMaps(grpc::CallbackServerContext* context,
                                       const v1::MergeMapsRequest* request,
@@ -72,6 +75,8 @@ class PoseGraphService final : public v1::PoseGraph::CallbackService {
  private:
   maps::MapManager* manager_;
   ServiceOptions options_;
+  const wire::Authorizer open_;
+  const wire::Authorizer* authorizer_;
   // Merges solve; they run on their own threads, counted so that destruction waits for them.
   std::mutex merges_mutex_;
   std::condition_variable merges_done_;
