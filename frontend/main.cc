@@ -55,7 +55,7 @@ int main(int argc, char** argv) {
       ->check(CLI::Range(1, 1024));
   tether::wire::ServeOptions serve;
   std::string auth_file;
-  tether::wire::AddTlsServerOptions(&app, &serve, &auth_file);
+  tether::wire::AddServerAccessOptions(&app, &serve, &auth_file);
   tether::client::ChannelSecurity backend_security;  // how this frontend reaches the backend
   tether::client::AddChannelSecurityOptions(&app, &backend_security, "backend-");
   CLI11_PARSE(app, argc, argv);

@@ -27,7 +27,7 @@ int WaitForStopSignal(const sigset_t& signals) {
   return signal_number;
 }
 
-void AddTlsServerOptions(CLI::App* app, ServeOptions* options, std::string* auth_file) {
+void AddServerAccessOptions(CLI::App* app, ServeOptions* options, std::string* auth_file) {
   app->add_option("--tls-cert", options->tls_cert_file, "TLS certificate chain (PEM)")->check(CLI::ExistingFile);
   app->add_option("--tls-key", options->tls_key_file, "TLS private key (PEM)")->check(CLI::ExistingFile);
   app->add_option("--tls-client-ca", options->tls_client_ca_file,
@@ -36,16 +36,25 @@ void AddTlsServerOptions(CLI::App* app, ServeOptions* options, std::string* auth
   app->add_flag("--insecure", options->allow_insecure, "allow listening without TLS on a non-loopback address");
   app->add_option("--auth", *auth_file, "access policy (JSON: tokens and per-map grants); needs TLS")
       ->check(CLI::ExistingFile);
+  app->add_option("--rate-limit", options->rate_limit, "calls per second per client (0: no limit)")
+      ->check(CLI::NonNegativeNumber);
+  app->add_option("--rate-burst", options->rate_burst, "calls a client may make at once above the rate (default: 2 s of it)")
+      ->check(CLI::NonNegativeNumber);
 }
 
 absl::StatusOr<std::unique_ptr<Authorizer>> MakeAuthorizer(const ServeOptions& options, const std::string& auth_file) {
-  if (auth_file.empty()) return std::make_unique<Authorizer>();
+  std::shared_ptr<RateLimiter> limiter;
+  if (options.rate_limit > 0) {
+    limiter = std::make_shared<RateLimiter>(options.rate_limit,
+                                            options.rate_burst > 0 ? options.rate_burst : 2 * options.rate_limit);
+  }
+  if (auth_file.empty()) return std::make_unique<Authorizer>(std::nullopt, limiter);
   if (options.tls_cert_file.empty()) {
     return absl::FailedPreconditionError("--auth needs TLS (--tls-cert and --tls-key): credentials never travel in clear");
   }
   auto policy = auth::AccessPolicy::Load(auth_file);
   if (!policy.ok()) return policy.status();
-  return std::make_unique<Authorizer>(std::move(*policy));
+  return std::make_unique<Authorizer>(std::move(*policy), limiter);
 }
 
 bool IsLoopbackAddress(const std::string& listen) {

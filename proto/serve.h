@@ -29,12 +29,16 @@ struct ServeOptions {
   std::string tls_cert_file, tls_key_file, tls_client_ca_file;
   // Without TLS the server listens only on loopback unless this is set.
   bool allow_insecure = false;
+  // Calls per second per client (0: no limit) and the burst allowed above that rate.
+  double rate_limit = 0.0, rate_burst = 0.0;
 };
 
-// --tls-cert, --tls-key, --tls-client-ca, --insecure and --auth FILE on a service's command line.
-void AddTlsServerOptions(CLI::App* app, ServeOptions* options, std::string* auth_file);
+// --tls-cert, --tls-key, --tls-client-ca, --insecure, --auth FILE, --rate-limit and --rate-burst
+// on a service's command line.
+void AddServerAccessOptions(CLI::App* app, ServeOptions* options, std::string* auth_file);
 // The authoriser the options ask for: open without --auth; with it, the policy file loaded
-// (InvalidArgument when it is bad, FailedPrecondition without TLS: tokens never travel in clear).
+// (InvalidArgument when it is bad, FailedPrecondition without TLS: tokens never travel in clear);
+// with the rate limit when one is set.
 absl::StatusOr<std::unique_ptr<Authorizer>> MakeAuthorizer(const ServeOptions& options, const std::string& auth_file);
 
 // Whether HOST:PORT names a loopback host (127.x, ::1, localhost).

@@ -29,9 +29,13 @@ int main(int argc, char** argv) {
       ->check(CLI::Range(1, 64));
   app.add_option("--max-message-mb", max_message_mb, "largest gRPC message accepted, MiB")
       ->check(CLI::Range(1, 1024));
+  tether::service::ServiceOptions service_options;
+  app.add_option("--max-write-items", service_options.max_items_per_write,
+                 "nodes, edges or edge ids one write may hold")
+      ->check(CLI::Range(1, 10000000));
   tether::wire::ServeOptions serve;
   std::string auth_file;
-  tether::wire::AddTlsServerOptions(&app, &serve, &auth_file);
+  tether::wire::AddServerAccessOptions(&app, &serve, &auth_file);
   CLI11_PARSE(app, argc, argv);
   serve.listen = listen;
   serve.max_message_mb = max_message_mb;
@@ -53,7 +57,7 @@ int main(int argc, char** argv) {
     std::fprintf(stderr, "tether-server: %s\n", std::string(manager.status().message()).c_str());
     return 1;
   }
-  tether::service::PoseGraphService service(manager->get(), {}, authorizer->get());
+  tether::service::PoseGraphService service(manager->get(), service_options, authorizer->get());
 
   auto server = tether::wire::StartServer(serve, {&service});
   if (!server.ok()) {

@@ -20,6 +20,13 @@ grpc::ServerUnaryReactor* Finish(grpc::CallbackServerContext* context, const abs
   return reactor;
 }
 
+absl::Status CheckWriteSize(size_t items, size_t limit) {
+  if (items <= limit) return absl::OkStatus();
+  return absl::ResourceExhaustedError(
+      absl::StrCat("the write holds ", items, " nodes, edges or ids; the server takes at most ", limit,
+                   " at a time: split it"));
+}
+
 // Page tokens name the last pose returned: hex(trajectory) ":" id.
 std::string EncodePageToken(const std::string& trajectory, uint64_t id) {
   return absl::StrCat(absl::BytesToHexString(trajectory), ":", id);
@@ -200,6 +207,7 @@ grpc::ServerUnaryReactor* PoseGraphService::GetMap(grpc::CallbackServerContext* 
 grpc::ServerUnaryReactor* PoseGraphService::ListMaps(grpc::CallbackServerContext* context,
                                                      const v1::ListMapsRequest*,
                                                      v1::ListMapsResponse* response) {
+  if (auto denied = authorizer_->CheckCaller(*context); !denied.ok()) return Finish(context, denied);
   auto identity = authorizer_->Identify(*context);
   if (!identity.ok()) return Finish(context, identity.status());
   // Only the maps the caller may read.
@@ -234,6 +242,9 @@ grpc::ServerUnaryReactor* PoseGraphService::AddNodes(grpc::CallbackServerContext
                                                      const v1::AddNodesRequest* request,
                                                      v1::AddNodesResponse* response) {
   if (auto denied = authorizer_->Check(*context, request->map(), auth::Role::kWrite); !denied.ok()) return Finish(context, denied);
+  if (auto s = CheckWriteSize(request->nodes_size() + request->edges_size(), options_.max_items_per_write); !s.ok()) {
+    return Finish(context, s);
+  }
   std::vector<graph::Node> nodes;
   nodes.reserve(request->nodes_size());
   for (const v1::Node& n : request->nodes()) {
@@ -261,6 +272,7 @@ grpc::ServerUnaryReactor* PoseGraphService::AddEdges(grpc::CallbackServerContext
                                                      const v1::AddEdgesRequest* request,
                                                      v1::AddEdgesResponse* response) {
   if (auto denied = authorizer_->Check(*context, request->map(), auth::Role::kWrite); !denied.ok()) return Finish(context, denied);
+  if (auto s = CheckWriteSize(request->edges_size(), options_.max_items_per_write); !s.ok()) return Finish(context, s);
   std::vector<graph::Edge> edges;
   edges.reserve(request->edges_size());
   for (const v1::Edge& e : request->edges()) {
@@ -304,8 +316,9 @@ absl::StatusOr<maps::WriteResult> ApplyWriteRequest(maps::MapManager* manager, c
 // has closed its side and every response is out.
 class WriteStreamReactor final : public grpc::ServerBidiReactor<v1::WriteRequest, v1::WriteResponse> {
  public:
-  WriteStreamReactor(maps::MapManager* manager, const wire::Authorizer* authorizer, grpc::CallbackServerContext* context)
-      : manager_(manager), authorizer_(authorizer), context_(context) {
+  WriteStreamReactor(maps::MapManager* manager, const wire::Authorizer* authorizer, grpc::CallbackServerContext* context,
+                     size_t max_items)
+      : manager_(manager), authorizer_(authorizer), context_(context), max_items_(max_items) {
     StartRead(&incoming_);
   }
 
@@ -319,7 +332,8 @@ class WriteStreamReactor final : public grpc::ServerBidiReactor<v1::WriteRequest
     v1::WriteResponse response;
     response.set_sequence(incoming_.sequence());
     // Each write names its map: each is authorised on its own.
-    const absl::Status denied = authorizer_->Check(*context_, incoming_.map(), auth::Role::kWrite);
+    absl::Status denied = authorizer_->Check(*context_, incoming_.map(), auth::Role::kWrite);
+    if (denied.ok()) denied = CheckWriteSize(incoming_.nodes_size() + incoming_.edges_size(), max_items_);
     const absl::StatusOr<maps::WriteResult> result =
         denied.ok() ? ApplyWriteRequest(manager_, incoming_) : absl::StatusOr<maps::WriteResult>(denied);
     if (result.ok()) {
@@ -365,6 +379,7 @@ class WriteStreamReactor final : public grpc::ServerBidiReactor<v1::WriteRequest
   maps::MapManager* manager_;
   const wire::Authorizer* authorizer_;
   grpc::CallbackServerContext* context_;
+  size_t max_items_;
   std::mutex mutex_;
   v1::WriteRequest incoming_;
   std::deque<v1::WriteResponse> outgoing_;  // front() is being written while writing_
@@ -375,7 +390,7 @@ class WriteStreamReactor final : public grpc::ServerBidiReactor<v1::WriteRequest
 
 grpc::ServerBidiReactor<v1::WriteRequest, v1::WriteResponse>* PoseGraphService::StreamWrites(
     grpc::CallbackServerContext* context) {
-  return new WriteStreamReactor(manager_, authorizer_, context);
+  return new WriteStreamReactor(manager_, authorizer_, context, options_.max_items_per_write);
 }
 
 PoseGraphService::~PoseGraphService() {
@@ -393,6 +408,7 @@ grpc::ServerUnaryReactor* PoseGraphService::MergeMaps(grpc::CallbackServerContex
   if (auto denied = authorizer_->Check(*context, request->source(), auth::Role::kAdmin); !denied.ok()) {
     return Finish(context, denied);
   }
+  if (auto s = CheckWriteSize(request->links_size(), options_.max_items_per_write); !s.ok()) return Finish(context, s);
   std::vector<graph::Edge> links;
   for (const v1::Edge& e : request->links()) {
     auto edge = FromProto(e);
@@ -426,6 +442,7 @@ grpc::ServerUnaryReactor* PoseGraphService::RemoveEdges(grpc::CallbackServerCont
                                                         const v1::RemoveEdgesRequest* request,
                                                         v1::RemoveEdgesResponse* response) {
   if (auto denied = authorizer_->Check(*context, request->map(), auth::Role::kWrite); !denied.ok()) return Finish(context, denied);
+  if (auto s = CheckWriteSize(request->edge_ids_size(), options_.max_items_per_write); !s.ok()) return Finish(context, s);
   const std::vector<uint64_t> ids(request->edge_ids().begin(), request->edge_ids().end());
   auto result = manager_->RemoveEdges(request->map(), ids);
   if (result.ok()) {

@@ -17,6 +17,8 @@ struct ServiceOptions {
   size_t export_chunk_bytes = size_t{1} << 20;
   uint32_t default_page_size = 10000;
   uint32_t max_page_size = 100000;
+  // Nodes, edges and edge ids in one write; a bigger one is RESOURCE_EXHAUSTED (split it).
+  size_t max_items_per_write = 100000;
 };
 
 class PoseGraphService final : public v1::PoseGraph::CallbackService {

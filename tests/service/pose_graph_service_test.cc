@@ -9,6 +9,7 @@
 #include <grpcpp/grpcpp.h>
 
 #include <set>
+#include <thread>
 
 #include "client/pose_graph_client.h"
 #include "server/graph/g2o_io.h"
@@ -535,6 +536,67 @@ TEST_F(ServiceTest, ImportErrorsNameTheLineAndLimitsHold) {
   writer->Write(chunk_first);
   writer->WritesDone();
   EXPECT_EQ(writer->Finish().error_code(), grpc::StatusCode::INVALID_ARGUMENT);
+}
+
+
+TEST(ServiceLimits, OversizedWritesAndCallersOverTheirRateAreRefusedWithAReason) {
+  testing::TempDir dir;
+  auto manager = maps::MapManager::Open(dir.path());
+  ASSERT_TRUE(manager.ok());
+  ServiceOptions options;
+  options.max_items_per_write = 10;
+  // 2 calls per second after a burst of 5, per client.
+  const wire::Authorizer gate(std::nullopt, std::make_shared<wire::RateLimiter>(2.0, 5.0));
+  PoseGraphService service(manager->get(), options, &gate);
+  grpc::ServerBuilder builder;
+  int port = 0;
+  builder.AddListeningPort("127.0.0.1:0", grpc::InsecureServerCredentials(), &port);
+  builder.RegisterService(&service);
+  auto server = builder.BuildAndStart();
+  ASSERT_NE(port, 0);
+  auto client = client::PoseGraphClient::Connect("127.0.0.1:" + std::to_string(port));
+  ASSERT_TRUE(client.ok());
+
+  {  // 11 edges in one write: refused whole, nothing written.
+    grpc::ClientContext ctx;
+    v1::AddEdgesRequest request;
+    request.set_map("m");
+    for (int i = 0; i < 11; ++i) request.add_edges();
+    v1::AddEdgesResponse response;
+    const grpc::Status st = (*client)->stub().AddEdges(&ctx, request, &response);
+    EXPECT_EQ(st.error_code(), grpc::StatusCode::RESOURCE_EXHAUSTED);
+    EXPECT_THAT(st.error_message(), HasSubstr("at most 10 at a time: split it"));
+  }
+  // The burst is spent (one call above); three more pass, then the rate holds them back.
+  int admitted = 0;
+  grpc::Status refused;
+  std::string retry_after;
+  for (int i = 0; i < 10 && refused.ok(); ++i) {
+    grpc::ClientContext ctx;
+    v1::ListMapsResponse response;
+    const grpc::Status st = (*client)->stub().ListMaps(&ctx, {}, &response);
+    if (st.ok()) {
+      ++admitted;
+    } else {
+      refused = st;
+      auto it = ctx.GetServerTrailingMetadata().find("retry-after-ms");
+      if (it != ctx.GetServerTrailingMetadata().end()) retry_after = std::string(it->second.data(), it->second.size());
+    }
+  }
+  EXPECT_GE(admitted, 4);
+  EXPECT_LE(admitted, 5);
+  EXPECT_EQ(refused.error_code(), grpc::StatusCode::RESOURCE_EXHAUSTED);
+  EXPECT_THAT(refused.error_message(), HasSubstr("rate limit: retry after"));
+  ASSERT_FALSE(retry_after.empty());
+  EXPECT_GT(std::stoi(retry_after), 0);
+  EXPECT_LE(std::stoi(retry_after), 500);
+  // After the hinted wait the call goes through.
+  std::this_thread::sleep_for(std::chrono::milliseconds(std::stoi(retry_after) + 20));
+  grpc::ClientContext ctx;
+  v1::ListMapsResponse response;
+  EXPECT_TRUE((*client)->stub().ListMaps(&ctx, {}, &response).ok());
+  server->Shutdown();
+  (*manager)->Shutdown();
 }
 
 }  // namespace
