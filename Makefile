@@ -20,6 +20,7 @@ build: configure
 
 test: build
 	ctest --test-dir $(BUILD_DIR) --output-on-failure -j $(JOBS)
+	scripts/fuzz 10
 
 demo: build
 	scripts/demo $(BUILD_DIR)

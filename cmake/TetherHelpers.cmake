@@ -1,7 +1,7 @@
 # Warnings for the project's own targets; generated code is compiled without them.
 function(tether_target_warnings target)
-  target_compile_options(${target} PRIVATE -Wall -Wextra -Wpedantic -Wshadow=local
-                                           -Wnon-virtual-dtor -Wno-unused-parameter)
+  target_compile_options(${target} PRIVATE -Wall -Wextra -Wpedantic -Wnon-virtual-dtor -Wno-unused-parameter
+                                           $<$<CXX_COMPILER_ID:GNU>:-Wshadow=local>)
 endfunction()
 
 # Generates C++ protobuf + gRPC sources for PROTOS (paths relative to PROTO_ROOT) into a

@@ -24,8 +24,13 @@ target_link_libraries(tether_frontend_engine PUBLIC tether_scan_store tether_loo
 tether_target_warnings(tether_frontend_engine)
 
 # gRPC layer: tether.v1.Frontend handlers and the backend client.
+# Scan decoding on its own: the service's and the fuzzer's.
+add_library(tether_scan_decode STATIC service/scan_decode.cc)
+target_link_libraries(tether_scan_decode PUBLIC tether_wire tether_proto PRIVATE tether_io absl::strings)
+tether_target_warnings(tether_scan_decode)
+
 add_library(tether_frontend_service STATIC service/frontend_service.cc service/backend_client.cc)
-target_link_libraries(tether_frontend_service PUBLIC tether_frontend_engine tether_client tether_serve
+target_link_libraries(tether_frontend_service PUBLIC tether_frontend_engine tether_scan_decode tether_client tether_serve
                                               tether_wire)
 tether_target_warnings(tether_frontend_service)
 

@@ -28,6 +28,11 @@ void ToProto(const Pose3& pose, v1::Pose* out);
 // A graph edge as the wire's Edge: kind by value, information row-major (symmetric, so Eigen's
 // column-major order is the same).
 void ToProto(const graph::Edge& edge, v1::Edge* out);
+// The wire's Node and Edge as the core's, with the checks that belong to the wire (a pose
+// present and valid, a known kind, 9 or 36 information values); content checks are the
+// graph's (ValidateNodeContent, ValidateEdgeContent).
+absl::StatusOr<graph::Node> FromProto(const v1::Node& node);
+absl::StatusOr<graph::Edge> FromProto(const v1::Edge& edge);
 
 // Points (with per-point seconds when `time_offsets_s` is not empty) as the wire's packed
 // little-endian float32 records, zstd-compressed when asked.

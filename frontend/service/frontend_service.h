@@ -9,16 +9,12 @@
 
 #include "absl/status/statusor.h"
 #include "frontend/engine/frontend_engine.h"
+#include "frontend/service/scan_decode.h"
 #include "proto/auth.h"
 #include "tether/v1/frontend.grpc.pb.h"
 
 namespace tether::frontend {
 
-// Wire format to engine request: unpacks (and decompresses) the points, drops non-finite
-// records, turns laser ranges into points. Errors name the scan.
-// `loop_defaults` fill the loop-closure options a trajectory's first scan leaves at zero.
-absl::StatusOr<ScanRequest> DecodeScan(const v1::Scan& scan, size_t max_points,
-                                       const loops::LoopClosureConfig& loop_defaults);
 void EncodeReply(const ScanReply& reply, v1::ScanResult* out);
 
 class FrontendService final : public v1::Frontend::CallbackService {

@@ -1,5 +1,7 @@
 #include "server/graph/g2o_io.h"
 
+#include <Eigen/Cholesky>
+
 #include <algorithm>
 #include <charconv>
 #include <cstdio>
@@ -224,7 +226,12 @@ class Parser {
       edge.T_from_to = Pose3{*q, Eigen::Vector3d(v[0], v[1], v[2])};
       edge.information = FromUpperTriangle(v + 7, 6);
     }
-    if (MinEigenvalue(edge.information) <= 0.0) {
+    // Positive definite as the validators test it (a Cholesky factorisation that succeeds):
+    // the smallest eigenvalue can be positive yet too small for one.
+    const auto factorises = [](const Eigen::MatrixXd& m) {
+      return m.allFinite() && Eigen::LLT<Eigen::MatrixXd>(m).info() == Eigen::Success;
+    };
+    if (!factorises(edge.information)) {
       ++out_.report.non_positive_definite;
       if (out_.report.problems.size() < kMaxReportedProblems) {
         out_.report.problems.push_back(absl::StrFormat(
@@ -233,6 +240,12 @@ class Parser {
       }
       if (options_.information_policy == InformationPolicy::kRepair) {
         edge.information = NearestPositiveDefinite(edge.information);
+        // Eigenvalues are clipped relative to the largest: a matrix with no positive (or no
+        // finite) eigenvalue has nothing to keep, and no repair makes it an information.
+        if (!factorises(edge.information)) {
+          return Error(absl::StrFormat("edge %d -> %d: information has no positive eigenvalue to repair from",
+                                       from, to));
+        }
         ++out_.report.repaired_information;
       }
     }

@@ -8,62 +8,6 @@
 
 namespace tether::service {
 
-absl::StatusOr<graph::Node> FromProto(const v1::Node& node) {
-  graph::Node n;
-  n.id = node.id();
-  n.trajectory = node.trajectory();
-  n.stamp_ns = node.stamp_ns();
-  if (!node.has_t_map_node()) {
-    return absl::InvalidArgumentError(absl::StrCat("node ", n.id, ": T_map_node is missing"));
-  }
-  const std::string what = absl::StrCat("node ", n.id);
-  auto pose = FromProto(node.t_map_node(), what.c_str());
-  if (!pose.ok()) return pose.status();
-  n.T_map_node = *pose;
-  return n;
-}
-
-absl::StatusOr<graph::Edge> FromProto(const v1::Edge& edge) {
-  graph::Edge e;
-  e.id = edge.id();
-  e.from_id = edge.from_id();
-  e.to_id = edge.to_id();
-  const std::string what = absl::StrCat("edge ", e.id);
-  switch (edge.kind()) {
-    case v1::EDGE_KIND_ODOMETRY:
-      e.kind = graph::EdgeKind::kOdometry;
-      break;
-    case v1::EDGE_KIND_LOOP:
-      e.kind = graph::EdgeKind::kLoop;
-      break;
-    case v1::EDGE_KIND_INTER_ROBOT:
-      e.kind = graph::EdgeKind::kInterRobot;
-      break;
-    case v1::EDGE_KIND_PRIOR:
-      e.kind = graph::EdgeKind::kPrior;
-      break;
-    default:
-      return absl::InvalidArgumentError(absl::StrCat(what, ": kind is unspecified or unknown"));
-  }
-  if (!edge.has_t_from_to()) {
-    return absl::InvalidArgumentError(absl::StrCat(what, ": T_from_to is missing"));
-  }
-  auto pose = FromProto(edge.t_from_to(), what.c_str());
-  if (!pose.ok()) return pose.status();
-  e.T_from_to = *pose;
-  const int count = edge.information().values_size();
-  if (count != 9 && count != 36) {
-    return absl::InvalidArgumentError(absl::StrCat(
-        what, ": information needs 36 values (6x6) or 9 values (planar 3x3), got ", count));
-  }
-  const int dim = count == 9 ? 3 : 6;
-  e.information.resize(dim, dim);
-  for (int r = 0; r < dim; ++r)
-    for (int c = 0; c < dim; ++c) e.information(r, c) = edge.information().values(r * dim + c);
-  e.planar = dim == 3;
-  return e;
-}
-
 void ToProto(const store::OptimizationRecord& record, v1::OptimizeSummary* out) {
   out->set_revision(record.revision);
   out->set_initial_chi2(record.initial_chi2);

@@ -16,8 +16,6 @@ using wire::FromProto;
 using wire::ToGrpcStatus;
 using wire::ToProto;
 
-absl::StatusOr<graph::Node> FromProto(const v1::Node& node);
-absl::StatusOr<graph::Edge> FromProto(const v1::Edge& edge);
 
 void ToProto(const maps::MapSummary& summary, v1::MapInfo* out);
 void ToProto(const maps::PoseRecord& pose, v1::PoseEntry* out);

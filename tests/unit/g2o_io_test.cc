@@ -114,6 +114,11 @@ TEST(G2oRead, NonPositiveDefiniteInformationRefusedOrRepaired) {
   EXPECT_EQ(repaired->report.repaired_information, 1u);
   EXPECT_TRUE(ValidateEdgeContent(repaired->graph.edges[0]).ok());
   EXPECT_TRUE(ValidateEdgeContent(repaired->graph.edges[1]).ok());
+  // A zero information has nothing to repair from (found by tests/fuzz/g2o_reader_fuzz).
+  auto zero = ReadG2o("EDGE_SE2 0 1 1 0 0 0 0 0 0 0 0\n", "zero.g2o", repair);
+  ASSERT_FALSE(zero.ok());
+  EXPECT_THAT(std::string(zero.status().message()), ::testing::HasSubstr("zero.g2o:1: edge 0 -> 1"));
+  EXPECT_THAT(std::string(zero.status().message()), ::testing::HasSubstr("no positive eigenvalue"));
 }
 
 TEST(G2oWrite, RoundTripIsExact) {
