@@ -29,6 +29,7 @@
 #include "absl/strings/str_cat.h"
 #include "client/commands.h"
 #include "client/pose_graph_client.h"
+#include "client/pose_watcher.h"
 #include "proto/wire.h"
 #include "server/graph/g2o_io.h"
 #include "server/solver/optimizer.h"
@@ -37,52 +38,6 @@ namespace tether::cli {
 namespace {
 
 using Clock = std::chrono::steady_clock;
-
-struct Seen {
-  Clock::time_point at;
-  uint64_t map_revision = 0, solved_revision = 0;
-};
-
-// Receives a map's pose updates on its own thread and remembers when each arrived.
-class Watcher {
- public:
-  Watcher(v1::PoseGraph::Stub& stub, const std::string& map) {
-    v1::WatchPosesRequest request;
-    request.set_map(map);
-    reader_ = stub.WatchPoses(&context_, request);
-    thread_ = std::thread([this] {
-      v1::PoseUpdate update;
-      while (reader_->Read(&update)) {
-        std::lock_guard<std::mutex> lock(mutex_);
-        seen_.push_back({Clock::now(), update.map_revision(), update.solved_revision()});
-        changed_.notify_all();
-      }
-    });
-  }
-  ~Watcher() {
-    context_.TryCancel();
-    thread_.join();
-  }
-  // Waits until an update has solved_revision >= `revision`; false after `timeout_s`.
-  bool WaitForSolved(uint64_t revision, double timeout_s) {
-    std::unique_lock<std::mutex> lock(mutex_);
-    return changed_.wait_for(lock, std::chrono::duration<double>(timeout_s), [&] {
-      return !seen_.empty() && seen_.back().solved_revision >= revision;
-    });
-  }
-  std::vector<Seen> seen() {
-    std::lock_guard<std::mutex> lock(mutex_);
-    return seen_;
-  }
-
- private:
-  grpc::ClientContext context_;
-  std::unique_ptr<grpc::ClientReader<v1::PoseUpdate>> reader_;
-  std::thread thread_;
-  std::mutex mutex_;
-  std::condition_variable changed_;
-  std::vector<Seen> seen_;
-};
 
 nlohmann::json LatencyStats(std::vector<double> ms) {
   if (ms.empty()) return nullptr;
@@ -153,7 +108,7 @@ absl::StatusOr<nlohmann::json> Stream(client::PoseGraphClient& client, const std
     if (auto s = Check(client.stub().AddTrajectory(&ctx, request, &response), "AddTrajectory"); !s.ok()) return s;
   }
 
-  Watcher watcher(client.stub(), map);
+  client::PoseWatcher watcher(client.stub(), map);
   struct Step {
     Clock::time_point acknowledged;
     uint64_t revision = 0;
@@ -221,10 +176,10 @@ absl::StatusOr<nlohmann::json> Stream(client::PoseGraphClient& client, const std
   const Clock::time_point finished = Clock::now();
 
   // Each step's latency: the first update reflecting it.
-  const std::vector<Seen> seen = watcher.seen();
+  const std::vector<client::PoseWatcher::Received> seen = watcher.received();
   std::vector<double> odometry_ms, loop_ms;
   std::set<uint64_t> solves;
-  for (const Seen& s : seen) solves.insert(s.solved_revision);
+  for (const auto& s : seen) solves.insert(s.solved_revision);
   solves.erase(0);
   size_t cursor_any = 0, cursor_solved = 0;
   for (const Step& step : steps) {

@@ -52,6 +52,8 @@ struct DdsBridge::Impl {
   std::map<int64_t, Pose3> odometry;  // stamp -> T_odom_base, bounded
   DdsBridgeCounters counters;
   bool stopping = false;
+  bool reading_stopped = false;  // Stop: no more scans are read; those queued still go out
+  bool sending = false;          // a scan is on its way to the frontend
   grpc::ClientContext* watch_context = nullptr;
 
   std::thread dds_thread, send_thread, watch_thread;
@@ -82,7 +84,7 @@ void DdsBridge::Impl::ReadDds() {
   for (;;) {
     {
       std::lock_guard<std::mutex> lock(mutex);
-      if (stopping) return;
+      if (stopping || reading_stopped) return;
     }
     dds_waitset_wait(waitset, nullptr, 0, DDS_MSECS(200));
     // Odometry first: a scan taken in the same round finds its pose.
@@ -154,10 +156,13 @@ void DdsBridge::Impl::SendScans() {
     std::optional<Pose3> odom;
     {
       std::unique_lock<std::mutex> lock(mutex);
+      sending = false;
+      queue_changed.notify_all();  // Stop waits for the queue to drain
       queue_changed.wait(lock, [&] { return stopping || !queue.empty(); });
       if (stopping) return;
       scan = std::move(queue.front());
       queue.pop_front();
+      sending = true;
       odom = OdometryAt(scan.stamp_ns);
     }
     v1::Scan request;
@@ -338,19 +343,35 @@ absl::StatusOr<std::unique_ptr<DdsBridge>> DdsBridge::Start(const DdsBridgeOptio
 
 DdsBridge::DdsBridge(std::unique_ptr<Impl> impl) : impl_(std::move(impl)) {}
 
-DdsBridge::~DdsBridge() {
+DdsBridge::~DdsBridge() { Stop(); }
+
+void DdsBridge::Stop(double drain_timeout_s) {
   Impl& d = *impl_;
+  // First no more reading, then the scans already received go to the frontend (they were
+  // accepted from the robot), then everything stops.
   {
     std::lock_guard<std::mutex> lock(d.mutex);
+    d.reading_stopped = true;
+  }
+  if (d.stop_guard > 0) dds_set_guardcondition(d.stop_guard, true);
+  if (d.dds_thread.joinable()) d.dds_thread.join();
+  {
+    std::unique_lock<std::mutex> lock(d.mutex);
+    if (d.send_thread.joinable()) {
+      d.queue_changed.wait_for(lock, std::chrono::duration<double>(drain_timeout_s),
+                               [&] { return d.queue.empty() && !d.sending; });
+    }
     d.stopping = true;
     if (d.watch_context) d.watch_context->TryCancel();
   }
   d.queue_changed.notify_all();
-  if (d.stop_guard > 0) dds_set_guardcondition(d.stop_guard, true);
-  for (std::thread* t : {&d.dds_thread, &d.send_thread, &d.watch_thread}) {
+  for (std::thread* t : {&d.send_thread, &d.watch_thread}) {
     if (t->joinable()) t->join();
   }
-  if (d.participant > 0) dds_delete(d.participant);
+  if (d.participant > 0) {
+    dds_delete(d.participant);
+    d.participant = 0;
+  }
 }
 
 DdsBridgeCounters DdsBridge::counters() const {

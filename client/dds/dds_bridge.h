@@ -46,6 +46,9 @@ class DdsBridge {
  public:
   static absl::StatusOr<std::unique_ptr<DdsBridge>> Start(const DdsBridgeOptions& options);
   ~DdsBridge();  // stops
+  // Stops reading, sends the scans already received (for at most `drain_timeout_s`), then
+  // stops everything. Idempotent.
+  void Stop(double drain_timeout_s = 10.0);
   DdsBridge(const DdsBridge&) = delete;
   DdsBridge& operator=(const DdsBridge&) = delete;
   DdsBridgeCounters counters() const;

@@ -66,6 +66,7 @@ int main(int argc, char** argv) {
               o.map.c_str(), o.trajectory.c_str(), o.path_topic.c_str());
   std::fflush(stdout);
   tether::wire::WaitForStopSignal(stop_signals);
+  (*bridge)->Stop();
   const tether::dds::DdsBridgeCounters c = (*bridge)->counters();
   bridge->reset();
   std::printf("stopped: %llu scans received, %llu sent, %llu dropped, %llu refused; %llu odometry; %llu paths, "

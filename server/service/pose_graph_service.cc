@@ -20,6 +20,18 @@ grpc::ServerUnaryReactor* Finish(grpc::CallbackServerContext* context, const abs
   return reactor;
 }
 
+// Wire nodes or edges as the core's; the first that does not convert is the error.
+template <typename Message, typename Core>
+absl::Status ConvertEach(const google::protobuf::RepeatedPtrField<Message>& in, std::vector<Core>* out) {
+  out->reserve(static_cast<size_t>(in.size()));
+  for (const Message& m : in) {
+    auto converted = wire::FromProto(m);
+    if (!converted.ok()) return converted.status();
+    out->push_back(std::move(*converted));
+  }
+  return absl::OkStatus();
+}
+
 absl::Status CheckWriteSize(size_t items, size_t limit) {
   if (items <= limit) return absl::OkStatus();
   return absl::ResourceExhaustedError(
@@ -246,19 +258,9 @@ grpc::ServerUnaryReactor* PoseGraphService::AddNodes(grpc::CallbackServerContext
     return Finish(context, s);
   }
   std::vector<graph::Node> nodes;
-  nodes.reserve(request->nodes_size());
-  for (const v1::Node& n : request->nodes()) {
-    auto node = FromProto(n);
-    if (!node.ok()) return Finish(context, node.status());
-    nodes.push_back(std::move(*node));
-  }
+  if (auto s = ConvertEach(request->nodes(), &nodes); !s.ok()) return Finish(context, s);
   std::vector<graph::Edge> edges;
-  edges.reserve(request->edges_size());
-  for (const v1::Edge& e : request->edges()) {
-    auto edge = FromProto(e);
-    if (!edge.ok()) return Finish(context, edge.status());
-    edges.push_back(std::move(*edge));
-  }
+  if (auto s = ConvertEach(request->edges(), &edges); !s.ok()) return Finish(context, s);
   auto result = manager_->AddNodes(request->map(), std::move(nodes), std::move(edges));
   if (result.ok()) {
     response->set_revision(result->revision);
@@ -274,12 +276,7 @@ grpc::ServerUnaryReactor* PoseGraphService::AddEdges(grpc::CallbackServerContext
   if (auto denied = authorizer_->Check(*context, request->map(), auth::Role::kWrite); !denied.ok()) return Finish(context, denied);
   if (auto s = CheckWriteSize(request->edges_size(), options_.max_items_per_write); !s.ok()) return Finish(context, s);
   std::vector<graph::Edge> edges;
-  edges.reserve(request->edges_size());
-  for (const v1::Edge& e : request->edges()) {
-    auto edge = FromProto(e);
-    if (!edge.ok()) return Finish(context, edge.status());
-    edges.push_back(std::move(*edge));
-  }
+  if (auto s = ConvertEach(request->edges(), &edges); !s.ok()) return Finish(context, s);
   auto result = manager_->AddEdges(request->map(), std::move(edges));
   if (result.ok()) {
     response->set_revision(result->revision);
@@ -293,19 +290,9 @@ namespace {
 
 absl::StatusOr<maps::WriteResult> ApplyWriteRequest(maps::MapManager* manager, const v1::WriteRequest& request) {
   std::vector<graph::Node> nodes;
-  nodes.reserve(request.nodes_size());
-  for (const v1::Node& n : request.nodes()) {
-    auto node = service::FromProto(n);
-    if (!node.ok()) return node.status();
-    nodes.push_back(std::move(*node));
-  }
+  if (auto s = ConvertEach(request.nodes(), &nodes); !s.ok()) return s;
   std::vector<graph::Edge> edges;
-  edges.reserve(request.edges_size());
-  for (const v1::Edge& e : request.edges()) {
-    auto edge = service::FromProto(e);
-    if (!edge.ok()) return edge.status();
-    edges.push_back(std::move(*edge));
-  }
+  if (auto s = ConvertEach(request.edges(), &edges); !s.ok()) return s;
   if (nodes.empty() && edges.empty()) return absl::InvalidArgumentError("no nodes and no edges in the write");
   if (nodes.empty()) return manager->AddEdges(request.map(), std::move(edges));
   return manager->AddNodes(request.map(), std::move(nodes), std::move(edges));
@@ -410,11 +397,7 @@ grpc::ServerUnaryReactor* PoseGraphService::MergeMaps(grpc::CallbackServerContex
   }
   if (auto s = CheckWriteSize(request->links_size(), options_.max_items_per_write); !s.ok()) return Finish(context, s);
   std::vector<graph::Edge> links;
-  for (const v1::Edge& e : request->links()) {
-    auto edge = FromProto(e);
-    if (!edge.ok()) return Finish(context, edge.status());
-    links.push_back(std::move(*edge));
-  }
+  if (auto s = ConvertEach(request->links(), &links); !s.ok()) return Finish(context, s);
   const int min_links = request->min_inter_robot_links() > 0
                             ? static_cast<int>(std::min<uint32_t>(request->min_inter_robot_links(), 1000))
                             : 3;

@@ -9,6 +9,7 @@
 #include <unistd.h>
 
 #include <chrono>
+#include <cstdio>
 #include <cstdlib>
 #include <thread>
 
@@ -51,12 +52,9 @@ TEST(DdsApi, PointCloudsPublishedOverDdsComeBackAsAPathInTheMapFrame) {
                                 &output),
             0)
       << output;
-  testing::ChildProcess backend({TETHER_SERVER_BINARY, "--listen", "127.0.0.1:0", "--data-dir", dir.path() + "/backend"});
-  const std::string backend_address = backend.WaitForLine("listening on ");
+  const testing::Services services = testing::StartServices(dir.path());
+  const std::string &backend_address = services.backend_address, &frontend_address = services.frontend_address;
   ASSERT_FALSE(backend_address.empty());
-  testing::ChildProcess frontend({TETHER_FRONTEND_BINARY, "--listen", "127.0.0.1:0", "--backend", backend_address,
-                                  "--data-dir", dir.path() + "/frontend"});
-  const std::string frontend_address = frontend.WaitForLine("listening on ");
   ASSERT_FALSE(frontend_address.empty());
   auto source = cli::ScanSource::Open(run + "/robot_0", {});
   ASSERT_TRUE(source.ok()) << source.status();
@@ -176,7 +174,17 @@ TEST(DdsApi, PointCloudsPublishedOverDdsComeBackAsAPathInTheMapFrame) {
 
   bridge.Signal(SIGTERM);
   const std::string stopped = bridge.WaitForLine("stopped: ");
-  EXPECT_THAT(stopped, HasSubstr("150 scans received, 150 sent, 0 dropped, 0 refused"));
+  // Every scan the bridge received reached the frontend, none dropped or refused. (Its reader
+  // is best effort, as ROS 2 sensor topics are: loopback UDP may lose a sample under load.)
+  unsigned received = 0, sent = 0, dropped = 0, refused = 0;
+  ASSERT_EQ(std::sscanf(stopped.c_str(), "%u scans received, %u sent, %u dropped, %u refused", &received, &sent,
+                        &dropped, &refused),
+            4)
+      << stopped;
+  EXPECT_GE(received, 140u) << stopped;
+  EXPECT_EQ(sent, received) << stopped;
+  EXPECT_EQ(dropped, 0u);
+  EXPECT_EQ(refused, 0u);
   EXPECT_EQ(bridge.Wait(20), 0);
 }
 

@@ -10,6 +10,7 @@
 #include <thread>
 
 #include "client/pose_graph_client.h"
+#include "client/pose_watcher.h"
 #include "proto/wire.h"
 #include "server/graph/synthetic_graph.h"
 #include "server/solver/optimizer.h"
@@ -24,64 +25,6 @@ using ::testing::HasSubstr;
 std::string Cli(const std::string& server, const std::string& args) {
   return std::string(TETHER_CLI_BINARY) + " --server " + server + " " + args;
 }
-
-// Reads a map's updates on a thread, keeping the newest pose of every node.
-class Subscriber {
- public:
-  Subscriber(v1::PoseGraph::Stub& stub, const std::string& map) {
-    v1::WatchPosesRequest request;
-    request.set_map(map);
-    reader_ = stub.WatchPoses(&context_, request);
-    thread_ = std::thread([this] {
-      v1::PoseUpdate update;
-      while (reader_->Read(&update)) {
-        std::lock_guard<std::mutex> lock(mutex_);
-        updates_.push_back(update);
-        for (const auto& p : update.poses()) poses_[p.id()] = p;
-        changed_.notify_all();
-      }
-      std::lock_guard<std::mutex> lock(mutex_);
-      ended_ = reader_->Finish();
-      done_ = true;
-      changed_.notify_all();
-    });
-  }
-  ~Subscriber() {
-    context_.TryCancel();
-    thread_.join();
-  }
-  bool WaitForSolved(uint64_t revision, double timeout_s) {
-    std::unique_lock<std::mutex> lock(mutex_);
-    return changed_.wait_for(lock, std::chrono::duration<double>(timeout_s), [&] {
-      return !updates_.empty() && updates_.back().solved_revision() >= revision;
-    });
-  }
-  // Waits for the stream to end; its status.
-  std::optional<grpc::Status> WaitForEnd(double timeout_s) {
-    std::unique_lock<std::mutex> lock(mutex_);
-    if (!changed_.wait_for(lock, std::chrono::duration<double>(timeout_s), [&] { return done_; })) return std::nullopt;
-    return ended_;
-  }
-  std::vector<v1::PoseUpdate> updates() {
-    std::lock_guard<std::mutex> lock(mutex_);
-    return updates_;
-  }
-  std::map<uint64_t, v1::PoseEntry> poses() {
-    std::lock_guard<std::mutex> lock(mutex_);
-    return poses_;
-  }
-
- private:
-  grpc::ClientContext context_;
-  std::unique_ptr<grpc::ClientReader<v1::PoseUpdate>> reader_;
-  std::thread thread_;
-  std::mutex mutex_;
-  std::condition_variable changed_;
-  std::vector<v1::PoseUpdate> updates_;
-  std::map<uint64_t, v1::PoseEntry> poses_;
-  grpc::Status ended_;
-  bool done_ = false;
-};
 
 TEST(LiveApi, AStreamedGraphIsRelaxedWithoutAskingAndSubscribersSeeEveryChange) {
   testing::TempDir dir;
@@ -117,7 +60,7 @@ TEST(LiveApi, AStreamedGraphIsRelaxedWithoutAskingAndSubscribersSeeEveryChange) 
     EXPECT_EQ(st.error_code(), grpc::StatusCode::INVALID_ARGUMENT);
     EXPECT_THAT(st.error_message(), HasSubstr("unknown robust mode"));
   }
-  Subscriber subscriber(stub, "live");
+  client::PoseWatcher subscriber(stub, "live");
 
   graph::SyntheticGraphOptions o;
   o.nodes = 400;
@@ -160,13 +103,13 @@ TEST(LiveApi, AStreamedGraphIsRelaxedWithoutAskingAndSubscribersSeeEveryChange) 
   EXPECT_NEAR(info.last_optimization().final_chi2(), batch_summary->final_chi2, 1e-6 * batch_summary->final_chi2);
 
   // What the subscriber pieced together from its updates is what GetPoses says.
-  const std::vector<v1::PoseUpdate> updates = subscriber.updates();
+  const std::vector<client::PoseWatcher::Received> updates = subscriber.received();
   ASSERT_FALSE(updates.empty());
-  EXPECT_EQ(updates.front().cause(), v1::PoseUpdate::CAUSE_SNAPSHOT);
+  EXPECT_EQ(updates.front().cause, v1::PoseUpdate::CAUSE_SNAPSHOT);
   int composed = 0, solved = 0;
   for (const auto& u : updates) {
-    composed += u.cause() == v1::PoseUpdate::CAUSE_COMPOSED;
-    solved += u.cause() == v1::PoseUpdate::CAUSE_SOLVED;
+    composed += u.cause == v1::PoseUpdate::CAUSE_COMPOSED;
+    solved += u.cause == v1::PoseUpdate::CAUSE_SOLVED;
   }
   EXPECT_GT(composed, 0);
   EXPECT_GT(solved, 0);

@@ -34,12 +34,9 @@ TEST(MergeApi, TwoRobotsStreamingConcurrentlyEndInOneFrameEvenWhenOneJoinsLateAn
                                 &output),
             0)
       << output;
-  testing::ChildProcess backend({TETHER_SERVER_BINARY, "--listen", "127.0.0.1:0", "--data-dir", dir.path() + "/backend"});
-  const std::string backend_address = backend.WaitForLine("listening on ");
+  const testing::Services services = testing::StartServices(dir.path());
+  const std::string &backend_address = services.backend_address, &frontend_address = services.frontend_address;
   ASSERT_FALSE(backend_address.empty());
-  testing::ChildProcess frontend({TETHER_FRONTEND_BINARY, "--listen", "127.0.0.1:0", "--backend", backend_address,
-                                  "--data-dir", dir.path() + "/frontend"});
-  const std::string frontend_address = frontend.WaitForLine("listening on ");
   ASSERT_FALSE(frontend_address.empty());
 
   // robot_0 maps alone for 150 scans; then robot_1 joins and two streaming clients run at

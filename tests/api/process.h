@@ -9,6 +9,7 @@
 #include <unistd.h>
 
 #include <chrono>
+#include <memory>
 #include <string>
 #include <vector>
 
@@ -107,5 +108,25 @@ inline int RunCommand(const std::string& command, std::string* output) {
   const int status = pclose(pipe);
   return WIFEXITED(status) ? WEXITSTATUS(status) : -1;
 }
+
+#if defined(TETHER_SERVER_BINARY) && defined(TETHER_FRONTEND_BINARY)
+// A tether-server and a tether-frontend on free loopback ports, stores under `dir`; the
+// addresses are empty when one did not start.
+struct Services {
+  std::unique_ptr<ChildProcess> backend, frontend;
+  std::string backend_address, frontend_address;
+};
+inline Services StartServices(const std::string& dir) {
+  Services s;
+  s.backend = std::make_unique<ChildProcess>(
+      std::vector<std::string>{TETHER_SERVER_BINARY, "--listen", "127.0.0.1:0", "--data-dir", dir + "/backend"});
+  s.backend_address = s.backend->WaitForLine("listening on ");
+  if (s.backend_address.empty()) return s;
+  s.frontend = std::make_unique<ChildProcess>(std::vector<std::string>{
+      TETHER_FRONTEND_BINARY, "--listen", "127.0.0.1:0", "--backend", s.backend_address, "--data-dir", dir + "/frontend"});
+  s.frontend_address = s.frontend->WaitForLine("listening on ");
+  return s;
+}
+#endif
 
 }  // namespace tether::testing
