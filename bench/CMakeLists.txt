@@ -55,3 +55,16 @@ set_target_properties(inter_robot_links_bench PROPERTIES OUTPUT_NAME inter_robot
 target_link_libraries(inter_robot_links_bench PRIVATE tether_frontend_engine tether_io
                                               nlohmann_json::nlohmann_json)
 tether_target_warnings(inter_robot_links_bench)
+
+add_executable(load_bench load.cc)
+set_target_properties(load_bench PROPERTIES OUTPUT_NAME load)
+target_include_directories(load_bench PRIVATE ${PROJECT_SOURCE_DIR})
+target_link_libraries(load_bench PRIVATE tether_client CLI11::CLI11 nlohmann_json::nlohmann_json)
+tether_target_warnings(load_bench)
+if(TETHER_BUILD_TESTS)
+  # The fault test: concurrent streaming writers, the server SIGKILLed twice; fails if any
+  # acknowledged write is lost.
+  add_test(NAME LoadAndFaults.NothingAcknowledgedIsLostWhenTheServerIsKilledUnderLoad
+           COMMAND load_bench --server-binary $<TARGET_FILE:tether_server> --clients 4 --seconds 6 --kills 2)
+  set_tests_properties(LoadAndFaults.NothingAcknowledgedIsLostWhenTheServerIsKilledUnderLoad PROPERTIES TIMEOUT 120)
+endif()
