@@ -92,6 +92,8 @@ int main(int argc, char** argv) {
 
   const int signal_number = tether::wire::WaitForStopSignal(stop_signals);
   spdlog::info("signal {}: draining", signal_number);
+  // Health checks answer NOT_SERVING from here on: load balancers stop sending new calls.
+  if (auto* health = (*server)->GetHealthCheckService()) health->SetServingStatus(false);
   (*server)->Shutdown(std::chrono::system_clock::now() + std::chrono::seconds(10));
   service.reset();
   engine->reset();

@@ -68,6 +68,8 @@ int main(int argc, char** argv) {
 
   const int signal_number = tether::wire::WaitForStopSignal(stop_signals);
   spdlog::info("signal {}: draining", signal_number);
+  // Health checks answer NOT_SERVING from here on: load balancers stop sending new calls.
+  if (auto* health = (*server)->GetHealthCheckService()) health->SetServingStatus(false);
   // Pose streams never end on their own: end them first, so that draining waits only for
   // calls that do.
   (*manager)->EndWatches(absl::UnavailableError("the server is shutting down"));

@@ -9,6 +9,22 @@ function(tether_test name)
   gtest_discover_tests(${name} DISCOVERY_TIMEOUT 60 PROPERTIES TIMEOUT 300)
 endfunction()
 
+# API tests run the real binaries: BINARIES names which (server, frontend, dds, cli); each
+# becomes a dependency and a TETHER_*_BINARY definition.
+function(tether_api_test name)
+  cmake_parse_arguments(ARG "" "" "SOURCES;LIBS;BINARIES" ${ARGN})
+  tether_test(${name} SOURCES ${ARG_SOURCES} LIBS ${ARG_LIBS})
+  set(targets_server tether_server)
+  set(targets_frontend tether_frontend)
+  set(targets_dds tether_dds_bridge)
+  set(targets_cli tether_cli)
+  foreach(binary ${ARG_BINARIES})
+    string(TOUPPER ${binary} upper)
+    add_dependencies(${name} ${targets_${binary}})
+    target_compile_definitions(${name} PRIVATE TETHER_${upper}_BINARY="$<TARGET_FILE:${targets_${binary}}>")
+  endforeach()
+endfunction()
+
 tether_test(graph_test
   SOURCES unit/g2o_io_test.cc unit/information_test.cc unit/geometry_test.cc
           unit/trajectory_error_test.cc
@@ -24,13 +40,10 @@ tether_test(maps_test
 tether_test(service_test
   SOURCES service/pose_graph_service_test.cc
   LIBS tether_service tether_client)
-tether_test(api_test
+tether_api_test(api_test
   SOURCES api/server_api_test.cc
-  LIBS tether_client tether_graph nlohmann_json::nlohmann_json)
-add_dependencies(api_test tether_server tether_cli)
-target_compile_definitions(api_test PRIVATE
-  TETHER_SERVER_BINARY="$<TARGET_FILE:tether_server>"
-  TETHER_CLI_BINARY="$<TARGET_FILE:tether_cli>")
+  LIBS tether_client tether_graph nlohmann_json::nlohmann_json
+  BINARIES server cli)
 tether_test(eval_test
   SOURCES unit/trajectory_io_test.cc unit/trajectory_metrics_test.cc unit/point_cloud_io_test.cc
   LIBS tether_eval BZip2::BZip2)
@@ -46,14 +59,10 @@ tether_test(odometry_test
 tether_test(frontend_test
   SOURCES unit/frontend_engine_test.cc
   LIBS tether_frontend_engine tether_sim)
-tether_test(frontend_api_test
+tether_api_test(frontend_api_test
   SOURCES api/frontend_api_test.cc
-  LIBS tether_client tether_loops tether_io nlohmann_json::nlohmann_json PkgConfig::ZSTD)
-add_dependencies(frontend_api_test tether_server tether_frontend tether_cli)
-target_compile_definitions(frontend_api_test PRIVATE
-  TETHER_SERVER_BINARY="$<TARGET_FILE:tether_server>"
-  TETHER_FRONTEND_BINARY="$<TARGET_FILE:tether_frontend>"
-  TETHER_CLI_BINARY="$<TARGET_FILE:tether_cli>")
+  LIBS tether_client tether_loops tether_io nlohmann_json::nlohmann_json PkgConfig::ZSTD
+  BINARIES server frontend cli)
 tether_test(loop_closer_test
   SOURCES unit/loop_closer_test.cc unit/place_recognition_test.cc
   LIBS tether_loops tether_sim)
@@ -63,49 +72,29 @@ tether_test(frontend_decode_test
 tether_test(mapping_test
   SOURCES unit/mapping_test.cc
   LIBS tether_mapping tether_octree tether_eval tether_sim)
-tether_test(export_api_test
+tether_api_test(export_api_test
   SOURCES api/export_api_test.cc
-  LIBS tether_io nlohmann_json::nlohmann_json)
-add_dependencies(export_api_test tether_server tether_frontend tether_cli)
-target_compile_definitions(export_api_test PRIVATE
-  TETHER_SERVER_BINARY="$<TARGET_FILE:tether_server>"
-  TETHER_FRONTEND_BINARY="$<TARGET_FILE:tether_frontend>"
-  TETHER_CLI_BINARY="$<TARGET_FILE:tether_cli>")
-tether_test(merge_api_test
+  LIBS tether_io nlohmann_json::nlohmann_json
+  BINARIES server frontend cli)
+tether_api_test(merge_api_test
   SOURCES api/merge_api_test.cc
-  LIBS tether_client tether_eval)
-add_dependencies(merge_api_test tether_server tether_frontend tether_cli)
-target_compile_definitions(merge_api_test PRIVATE
-  TETHER_SERVER_BINARY="$<TARGET_FILE:tether_server>"
-  TETHER_FRONTEND_BINARY="$<TARGET_FILE:tether_frontend>"
-  TETHER_CLI_BINARY="$<TARGET_FILE:tether_cli>")
-tether_test(live_api_test
+  LIBS tether_client tether_eval
+  BINARIES server frontend cli)
+tether_api_test(live_api_test
   SOURCES api/live_api_test.cc
-  LIBS tether_client tether_solver)
-add_dependencies(live_api_test tether_server tether_cli)
-target_compile_definitions(live_api_test PRIVATE
-  TETHER_SERVER_BINARY="$<TARGET_FILE:tether_server>"
-  TETHER_CLI_BINARY="$<TARGET_FILE:tether_cli>")
-tether_test(dds_api_test
+  LIBS tether_client tether_solver
+  BINARIES server cli)
+tether_api_test(dds_api_test
   SOURCES api/dds_api_test.cc
-  LIBS tether_dds tether_scan_source tether_eval)
-add_dependencies(dds_api_test tether_server tether_frontend tether_dds_bridge tether_cli)
-target_compile_definitions(dds_api_test PRIVATE
-  TETHER_SERVER_BINARY="$<TARGET_FILE:tether_server>"
-  TETHER_FRONTEND_BINARY="$<TARGET_FILE:tether_frontend>"
-  TETHER_DDS_BINARY="$<TARGET_FILE:tether_dds_bridge>"
-  TETHER_CLI_BINARY="$<TARGET_FILE:tether_cli>")
+  LIBS tether_dds tether_scan_source tether_eval
+  BINARIES server frontend dds cli)
 tether_test(ros2_convert_test
   SOURCES unit/ros2_convert_test.cc
   LIBS tether_dds)
-tether_test(security_api_test
+tether_api_test(security_api_test
   SOURCES api/security_api_test.cc
-  LIBS tether_client tether_io)
-add_dependencies(security_api_test tether_server tether_frontend tether_cli)
-target_compile_definitions(security_api_test PRIVATE
-  TETHER_SERVER_BINARY="$<TARGET_FILE:tether_server>"
-  TETHER_FRONTEND_BINARY="$<TARGET_FILE:tether_frontend>"
-  TETHER_CLI_BINARY="$<TARGET_FILE:tether_cli>")
+  LIBS tether_client tether_io
+  BINARIES server frontend cli)
 tether_test(access_policy_test
   SOURCES unit/access_policy_test.cc
   LIBS tether_auth)
