@@ -83,9 +83,16 @@ int main(int argc, char** argv) {
   auto service = std::make_unique<tether::frontend::FrontendService>(engine->get(), size_t{4} << 20, 8,
                                                                      authorizer->get());
 
+  tether::wire::ServiceMetrics metrics;
+  serve.metrics = &metrics;
   auto server = tether::wire::StartServer(serve, {service.get()});
   if (!server.ok()) {
     std::fprintf(stderr, "tether-frontend: %s\n", std::string(server.status().message()).c_str());
+    return 1;
+  }
+  auto metrics_endpoint = tether::wire::StartMetricsEndpoint(serve, &metrics);
+  if (!metrics_endpoint.ok()) {
+    std::fprintf(stderr, "tether-frontend: %s\n", std::string(metrics_endpoint.status().message()).c_str());
     return 1;
   }
   spdlog::info("frontend for backend {}, store in {}", backend, data_dir);

@@ -36,6 +36,8 @@ void AddServerAccessOptions(CLI::App* app, ServeOptions* options, std::string* a
   app->add_flag("--insecure", options->allow_insecure, "allow listening without TLS on a non-loopback address");
   app->add_option("--auth", *auth_file, "access policy (JSON: tokens and per-map grants); needs TLS")
       ->check(CLI::ExistingFile);
+  app->add_option("--metrics-listen", options->metrics_listen,
+                  "serve Prometheus metrics (GET /metrics) on HOST:PORT (port 0: any free port)");
   app->add_option("--rate-limit", options->rate_limit, "calls per second per client (0: no limit)")
       ->check(CLI::NonNegativeNumber);
   app->add_option("--rate-burst", options->rate_burst, "calls a client may make at once above the rate (default: 2 s of it)")
@@ -55,6 +57,18 @@ absl::StatusOr<std::unique_ptr<Authorizer>> MakeAuthorizer(const ServeOptions& o
   auto policy = auth::AccessPolicy::Load(auth_file);
   if (!policy.ok()) return policy.status();
   return std::make_unique<Authorizer>(std::move(*policy), limiter);
+}
+
+absl::StatusOr<std::unique_ptr<MetricsEndpoint>> StartMetricsEndpoint(const ServeOptions& options,
+                                                                      const ServiceMetrics* metrics) {
+  if (options.metrics_listen.empty()) return std::unique_ptr<MetricsEndpoint>();
+  auto endpoint = MetricsEndpoint::Start(options.metrics_listen, options.allow_insecure,
+                                         [metrics] { return metrics->Render(); });
+  if (!endpoint.ok()) return endpoint.status();
+  const std::string host = options.metrics_listen.substr(0, options.metrics_listen.rfind(':'));
+  std::printf("metrics on %s:%d\n", host.c_str(), (*endpoint)->port());
+  std::fflush(stdout);
+  return endpoint;
 }
 
 bool IsLoopbackAddress(const std::string& listen) {
@@ -100,6 +114,11 @@ absl::StatusOr<std::unique_ptr<grpc::Server>> StartServer(
   builder.SetMaxReceiveMessageSize(options.max_message_mb << 20);
   builder.SetMaxSendMessageSize(options.max_message_mb << 20);
   for (grpc::Service* service : services) builder.RegisterService(service);
+  if (options.metrics) {
+    std::vector<std::unique_ptr<grpc::experimental::ServerInterceptorFactoryInterface>> interceptors;
+    interceptors.push_back(options.metrics->MakeInterceptorFactory());
+    builder.experimental().SetInterceptorCreators(std::move(interceptors));
+  }
   std::unique_ptr<grpc::Server> server = builder.BuildAndStart();
   if (!server || bound_port == 0) {
     return absl::UnavailableError(absl::StrCat("cannot listen on ", options.listen));

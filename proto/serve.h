@@ -13,6 +13,7 @@
 
 #include "absl/status/statusor.h"
 #include "proto/auth.h"
+#include "proto/metrics.h"
 
 namespace tether::wire {
 
@@ -31,15 +32,23 @@ struct ServeOptions {
   bool allow_insecure = false;
   // Calls per second per client (0: no limit) and the burst allowed above that rate.
   double rate_limit = 0.0, rate_burst = 0.0;
+  // Prometheus metrics: where to serve them (empty: nowhere) and what records the calls.
+  std::string metrics_listen;
+  ServiceMetrics* metrics = nullptr;
 };
 
-// --tls-cert, --tls-key, --tls-client-ca, --insecure, --auth FILE, --rate-limit and --rate-burst
-// on a service's command line.
+// --tls-cert, --tls-key, --tls-client-ca, --insecure, --auth FILE, --rate-limit, --rate-burst
+// and --metrics-listen on a service's command line.
 void AddServerAccessOptions(CLI::App* app, ServeOptions* options, std::string* auth_file);
 // The authoriser the options ask for: open without --auth; with it, the policy file loaded
 // (InvalidArgument when it is bad, FailedPrecondition without TLS: tokens never travel in clear);
 // with the rate limit when one is set.
 absl::StatusOr<std::unique_ptr<Authorizer>> MakeAuthorizer(const ServeOptions& options, const std::string& auth_file);
+
+// The metrics endpoint options.metrics_listen asks for (null when it is empty), serving
+// `metrics`; prints "metrics on HOST:PORT" on stdout.
+absl::StatusOr<std::unique_ptr<MetricsEndpoint>> StartMetricsEndpoint(const ServeOptions& options,
+                                                                      const ServiceMetrics* metrics);
 
 // Whether HOST:PORT names a loopback host (127.x, ::1, localhost).
 bool IsLoopbackAddress(const std::string& listen);

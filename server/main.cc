@@ -59,9 +59,31 @@ int main(int argc, char** argv) {
   }
   tether::service::PoseGraphService service(manager->get(), service_options, authorizer->get());
 
+  tether::wire::ServiceMetrics metrics;
+  // Per map: graph size, revision, the last solve's time, whether it relaxes itself.
+  metrics.SetGauges([m = manager->get()] {
+    std::string out =
+        "# TYPE tether_map_nodes gauge\n# TYPE tether_map_edges gauge\n# TYPE tether_map_revision gauge\n"
+        "# TYPE tether_map_last_solve_seconds gauge\n# TYPE tether_map_live gauge\n";
+    for (const tether::maps::MapSummary& s : m->ListMaps()) {
+      const std::string label = "{map=\"" + s.name + "\"} ";
+      out += "tether_map_nodes" + label + std::to_string(s.node_count) + "\n";
+      out += "tether_map_edges" + label + std::to_string(s.edge_count) + "\n";
+      out += "tether_map_revision" + label + std::to_string(s.revision) + "\n";
+      out += "tether_map_last_solve_seconds" + label + std::to_string(s.last_optimization.seconds) + "\n";
+      out += "tether_map_live" + label + (s.live.enabled ? "1" : "0") + "\n";
+    }
+    return out;
+  });
+  serve.metrics = &metrics;
   auto server = tether::wire::StartServer(serve, {&service});
   if (!server.ok()) {
     std::fprintf(stderr, "tether-server: %s\n", std::string(server.status().message()).c_str());
+    return 1;
+  }
+  auto metrics_endpoint = tether::wire::StartMetricsEndpoint(serve, &metrics);
+  if (!metrics_endpoint.ok()) {
+    std::fprintf(stderr, "tether-server: %s\n", std::string(metrics_endpoint.status().message()).c_str());
     return 1;
   }
   spdlog::info("serving {} maps from {}", (*manager)->ListMaps().size(), data_dir);

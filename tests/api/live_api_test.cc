@@ -4,6 +4,11 @@
 #include <gmock/gmock.h>
 #include <gtest/gtest.h>
 
+#include <arpa/inet.h>
+#include <netinet/in.h>
+#include <sys/socket.h>
+#include <unistd.h>
+
 #include <chrono>
 #include <map>
 #include <mutex>
@@ -215,6 +220,54 @@ TEST(LiveApi, StreamedWritesAreAppliedInOrderAndARefusedOneDoesNotEndTheStream) 
   EXPECT_EQ(responses[51].revision(), responses[49].revision()) << "a retry changes nothing";
   ASSERT_EQ(testing::RunCommand(Cli(address, "map show m"), &output), 0) << output;
   EXPECT_THAT(output, HasSubstr("nodes=50 edges=49"));
+}
+
+
+// GET /metrics from the server's metrics endpoint, raw HTTP/1.0 over a socket.
+std::string Scrape(int port) {
+  const int fd = socket(AF_INET, SOCK_STREAM, 0);
+  sockaddr_in address{};
+  address.sin_family = AF_INET;
+  address.sin_port = htons(static_cast<uint16_t>(port));
+  inet_pton(AF_INET, "127.0.0.1", &address.sin_addr);
+  if (connect(fd, reinterpret_cast<sockaddr*>(&address), sizeof address) != 0) {
+    close(fd);
+    return "";
+  }
+  const std::string request = "GET /metrics HTTP/1.0\r\n\r\n";
+  (void)write(fd, request.data(), request.size());
+  std::string response;
+  char chunk[4096];
+  ssize_t n;
+  while ((n = read(fd, chunk, sizeof chunk)) > 0) response.append(chunk, static_cast<size_t>(n));
+  close(fd);
+  return response;
+}
+
+TEST(LiveApi, TheServerServesPrometheusMetricsOfItsCallsAndMaps) {
+  testing::TempDir dir;
+  testing::ChildProcess server({TETHER_SERVER_BINARY, "--listen", "127.0.0.1:0", "--data-dir", dir.path() + "/data",
+                                "--metrics-listen", "127.0.0.1:0"});
+  const std::string address = server.WaitForLine("listening on ");
+  ASSERT_FALSE(address.empty());
+  const std::string metrics = server.WaitForLine("metrics on ");
+  ASSERT_FALSE(metrics.empty());
+  const int port = std::stoi(metrics.substr(metrics.rfind(':') + 1));
+  std::string output;
+  ASSERT_EQ(testing::RunCommand(Cli(address, "map create lab --live"), &output), 0) << output;
+  ASSERT_EQ(testing::RunCommand(Cli(address, "map create lab --live"), &output), 0) << output;
+  EXPECT_NE(testing::RunCommand(Cli(address, "map show nowhere"), &output), 0);
+  const std::string scraped = Scrape(port);
+  EXPECT_THAT(scraped, HasSubstr("HTTP/1.0 200 OK"));
+  EXPECT_THAT(scraped, HasSubstr("tether_rpc_total{method=\"/tether.v1.PoseGraph/CreateMap\",code=\"OK\"} 2"));
+  EXPECT_THAT(scraped, HasSubstr("tether_rpc_total{method=\"/tether.v1.PoseGraph/GetMap\",code=\"NOT_FOUND\"} 1"));
+  EXPECT_THAT(scraped, HasSubstr("tether_rpc_duration_seconds_count{method=\"/tether.v1.PoseGraph/CreateMap\"} 2"));
+  EXPECT_THAT(scraped, HasSubstr("tether_map_nodes{map=\"lab\"} 0"));
+  EXPECT_THAT(scraped, HasSubstr("tether_map_live{map=\"lab\"} 1"));
+  // Off loopback it needs --insecure, like the API.
+  testing::ChildProcess refused({TETHER_SERVER_BINARY, "--listen", "127.0.0.1:0", "--data-dir", dir.path() + "/data2",
+                                 "--metrics-listen", "0.0.0.0:0"});
+  EXPECT_EQ(refused.Wait(20), 1);
 }
 
 }  // namespace
