@@ -77,10 +77,39 @@ struct DdsBridge::Impl {
   void Publish(const std::map<uint64_t, std::pair<int64_t, Pose3>>& poses, const std::optional<Pose3>& anchor);
 };
 
-void DdsBridge::Impl::ReadDds() {
+namespace {
+
+// Takes every sample `reader` holds, in batches, and hands each valid one to `use` as a
+// `Message`; the loans go back after each batch.
+template <typename Message, typename Use>
+void TakeAll(dds_entity_t reader, Use use) {
   constexpr int kBatch = 8;
   void* samples[kBatch];
   dds_sample_info_t infos[kBatch];
+  for (;;) {
+    std::fill(std::begin(samples), std::end(samples), nullptr);
+    const int n = dds_take(reader, samples, infos, kBatch, kBatch);
+    if (n <= 0) return;
+    for (int i = 0; i < n; ++i) {
+      if (infos[i].valid_data) use(*static_cast<const Message*>(samples[i]));
+    }
+    dds_return_loan(reader, samples, n);
+  }
+}
+
+}  // namespace
+
+void DdsBridge::Impl::ReadDds() {
+  const auto enqueue = [&](PendingScan scan) {
+    std::lock_guard<std::mutex> lock(mutex);
+    ++counters.scans_received;
+    if (queue.size() >= options.queue_scans) {
+      queue.pop_front();
+      ++counters.scans_dropped;
+    }
+    queue.push_back(std::move(scan));
+    queue_changed.notify_all();
+  };
   for (;;) {
     {
       std::lock_guard<std::mutex> lock(mutex);
@@ -88,65 +117,31 @@ void DdsBridge::Impl::ReadDds() {
     }
     dds_waitset_wait(waitset, nullptr, 0, DDS_MSECS(200));
     // Odometry first: a scan taken in the same round finds its pose.
-    for (;;) {
-      std::fill(std::begin(samples), std::end(samples), nullptr);
-      const int n = dds_take(odom_reader, samples, infos, kBatch, kBatch);
-      if (n <= 0) break;
+    TakeAll<nav_msgs_msg_dds__Odometry_>(odom_reader, [&](const nav_msgs_msg_dds__Odometry_& m) {
       std::lock_guard<std::mutex> lock(mutex);
-      for (int i = 0; i < n; ++i) {
-        if (!infos[i].valid_data) continue;
-        const auto* m = static_cast<const nav_msgs_msg_dds__Odometry_*>(samples[i]);
-        odometry[StampNs(m->header.stamp)] = FromRos(m->pose.pose);
-        ++counters.odometry_received;
-      }
+      odometry[StampNs(m.header.stamp)] = FromRos(m.pose.pose);
+      ++counters.odometry_received;
       while (odometry.size() > 4096) odometry.erase(odometry.begin());
-      dds_return_loan(odom_reader, samples, n);
-    }
-    const auto enqueue = [&](PendingScan scan) {
-      std::lock_guard<std::mutex> lock(mutex);
-      ++counters.scans_received;
-      if (queue.size() >= options.queue_scans) {
-        queue.pop_front();
-        ++counters.scans_dropped;
+    });
+    TakeAll<sensor_msgs_msg_dds__PointCloud2_>(points_reader, [&](const sensor_msgs_msg_dds__PointCloud2_& m) {
+      auto points = PointsFromCloud(m);
+      if (!points.ok()) {
+        spdlog::warn("{}: {}", options.points_topic, std::string(points.status().message()));
+        std::lock_guard<std::mutex> lock(mutex);
+        ++counters.scans_refused;
+        return;
       }
-      queue.push_back(std::move(scan));
-      queue_changed.notify_all();
-    };
-    for (;;) {
-      std::fill(std::begin(samples), std::end(samples), nullptr);
-      const int n = dds_take(points_reader, samples, infos, kBatch, kBatch);
-      if (n <= 0) break;
-      for (int i = 0; i < n; ++i) {
-        if (!infos[i].valid_data) continue;
-        const auto* m = static_cast<const sensor_msgs_msg_dds__PointCloud2_*>(samples[i]);
-        auto points = PointsFromCloud(*m);
-        if (!points.ok()) {
-          spdlog::warn("{}: {}", options.points_topic, std::string(points.status().message()));
-          std::lock_guard<std::mutex> lock(mutex);
-          ++counters.scans_refused;
-          continue;
-        }
-        enqueue({StampNs(m->header.stamp), std::move(*points), std::nullopt});
-      }
-      dds_return_loan(points_reader, samples, n);
-    }
-    for (;;) {
-      std::fill(std::begin(samples), std::end(samples), nullptr);
-      const int n = dds_take(scan_reader, samples, infos, kBatch, kBatch);
-      if (n <= 0) break;
-      for (int i = 0; i < n; ++i) {
-        if (!infos[i].valid_data) continue;
-        const auto* m = static_cast<const sensor_msgs_msg_dds__LaserScan_*>(samples[i]);
-        v1::LaserScan laser;
-        laser.set_angle_min(m->angle_min);
-        laser.set_angle_increment(m->angle_increment);
-        laser.set_range_min(m->range_min);
-        laser.set_range_max(m->range_max);
-        for (uint32_t k = 0; k < m->ranges._length; ++k) laser.add_ranges(m->ranges._buffer[k]);
-        enqueue({StampNs(m->header.stamp), {}, std::move(laser)});
-      }
-      dds_return_loan(scan_reader, samples, n);
-    }
+      enqueue({StampNs(m.header.stamp), std::move(*points), std::nullopt});
+    });
+    TakeAll<sensor_msgs_msg_dds__LaserScan_>(scan_reader, [&](const sensor_msgs_msg_dds__LaserScan_& m) {
+      v1::LaserScan laser;
+      laser.set_angle_min(m.angle_min);
+      laser.set_angle_increment(m.angle_increment);
+      laser.set_range_min(m.range_min);
+      laser.set_range_max(m.range_max);
+      for (uint32_t k = 0; k < m.ranges._length; ++k) laser.add_ranges(m.ranges._buffer[k]);
+      enqueue({StampNs(m.header.stamp), {}, std::move(laser)});
+    });
   }
 }
 
