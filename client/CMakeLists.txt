@@ -1,5 +1,6 @@
 # Client library: talks tether.v1 over gRPC.
-add_library(tether_client STATIC pose_graph_client.cc channel_security.cc pose_watcher.cc)
+add_library(tether_client STATIC pose_graph_client.cc channel_security.cc pose_watcher.cc
+            health_check.cc)
 target_include_directories(tether_client PUBLIC ${PROJECT_SOURCE_DIR})
 target_link_libraries(tether_client PUBLIC tether_proto tether_wire absl::status absl::statusor CLI11::CLI11
                                     PRIVATE tether_io absl::strings)

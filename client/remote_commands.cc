@@ -6,6 +6,7 @@
 
 #include "absl/strings/str_cat.h"
 #include "client/commands.h"
+#include "client/health_check.h"
 #include "client/pose_graph_client.h"
 #include "proto/wire.h"
 #include "server/graph/g2o_io.h"
@@ -65,6 +66,8 @@ struct Args {
   bool live = false;
   uint64_t updates = 0;
   double timeout_s = 0;
+  std::string health_service;
+  double health_timeout_s = 5.0;
   bool repair_information = false;
   uint64_t edge_id_offset = 0;
   uint32_t max_iterations = 0;
@@ -285,10 +288,10 @@ void AddRemoteCommands(CLI::App* app, const std::string* server, Action* action)
           std::printf("  %d edges rejected as outliers; inlier chi2 %.6g\n",
                       m.rejected_edge_ids_size(), m.inlier_chi2());
         }
-        for (const v1::Merge& merge : m.merges()) {
-          std::printf("  %s + %s: %s%s\n", JoinNames(merge.trajectories_a()).c_str(),
-                      JoinNames(merge.trajectories_b()).c_str(), merge.merged() ? "merged, " : "",
-                      merge.reason().c_str());
+        for (const v1::Merge& verdict : m.merges()) {
+          std::printf("  %s + %s: %s%s\n", JoinNames(verdict.trajectories_a()).c_str(),
+                      JoinNames(verdict.trajectories_b()).c_str(), verdict.merged() ? "merged, " : "",
+                      verdict.reason().c_str());
         }
         return 0;
       });
@@ -374,6 +377,24 @@ void AddRemoteCommands(CLI::App* app, const std::string* server, Action* action)
   export_cmd->add_option("--trajectory", args->trajectory);
   export_cmd->callback([=] {
     *action = [=] { return RunBackendExport(*server, args->map, args->format, args->trajectory, args->output); };
+  });
+
+  // Works against either service (both serve grpc.health.v1): the container health check.
+  CLI::App* health = app->add_subcommand(
+      "health", "ask --server (a tether-server or tether-frontend) whether it is serving; exit 0 if so");
+  health->add_option("--service", args->health_service, "a service name; the whole server by default");
+  health->add_option("--timeout", args->health_timeout_s, "seconds to wait for an answer (default 5)")
+      ->check(CLI::PositiveNumber);
+  health->callback([=] {
+    *action = [=] {
+      auto status = client::CheckHealth(client::PoseGraphClient::MakeChannel(*server),
+                                        args->health_service, args->health_timeout_s);
+      if (!status.ok()) return FailStatus(status.status());
+      if (*status != client::ServingStatus::kServing)
+        return Fail(absl::StrCat(*server, " is ", client::ServingStatusName(*status)));
+      std::printf("%s SERVING\n", server->c_str());
+      return 0;
+    };
   });
 }
 

@@ -81,6 +81,9 @@ int main(int argc, char** argv) {
     std::fprintf(stderr, "tether-server: %s\n", std::string(server.status().message()).c_str());
     return 1;
   }
+  // Health checks by service name (Kubernetes' grpc probe, `tether health --service`) too.
+  if (auto* health = (*server)->GetHealthCheckService())
+    health->SetServingStatus(tether::v1::PoseGraph::service_full_name(), true);
   auto metrics_endpoint = tether::wire::StartMetricsEndpoint(serve, &metrics);
   if (!metrics_endpoint.ok()) {
     std::fprintf(stderr, "tether-server: %s\n", std::string(metrics_endpoint.status().message()).c_str());

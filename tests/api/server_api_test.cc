@@ -8,9 +8,9 @@
 #include <future>
 #include <thread>
 
-#include <grpcpp/generic/generic_stub.h>
 #include <nlohmann/json.hpp>
 
+#include "client/health_check.h"
 #include "client/pose_graph_client.h"
 #include "server/graph/g2o_io.h"
 #include "tests/api/process.h"
@@ -58,21 +58,23 @@ TEST(ServerApi, ListensOnAFreePortServesHealthAndDrainsOnSigterm) {
   Server server(dir.path() + "/data");
   ASSERT_FALSE(server.address().empty()) << "server did not print its address";
   auto channel = grpc::CreateChannel(server.address(), grpc::InsecureChannelCredentials());
-  // grpc.health.v1.Health/Check with an empty request; SERVING is field 1 = 1: bytes 08 01.
-  grpc::GenericStub stub(channel);
-  grpc::ClientContext ctx;
-  ctx.set_deadline(std::chrono::system_clock::now() + std::chrono::seconds(10));
-  grpc::Slice empty_message("");
-  grpc::ByteBuffer request(&empty_message, 1), response;
-  std::promise<grpc::Status> done;
-  stub.UnaryCall(&ctx, "/grpc.health.v1.Health/Check", grpc::StubOptions(), &request, &response,
-                 [&](grpc::Status s) { done.set_value(s); });
-  ASSERT_TRUE(done.get_future().get().ok());
-  std::vector<grpc::Slice> slices;
-  ASSERT_TRUE(response.Dump(&slices).ok());
-  std::string bytes;
-  for (const auto& s : slices) bytes.append(reinterpret_cast<const char*>(s.begin()), s.size());
-  EXPECT_EQ(bytes, std::string("\x08\x01", 2));
+  auto health = client::CheckHealth(channel, "", 10.0);
+  ASSERT_TRUE(health.ok()) << health.status();
+  EXPECT_EQ(*health, client::ServingStatus::kServing);
+  health = client::CheckHealth(channel, "tether.v1.PoseGraph", 10.0);
+  ASSERT_TRUE(health.ok()) << health.status();
+  EXPECT_EQ(*health, client::ServingStatus::kServing);
+  // An unknown service is NOT_FOUND, as the health protocol says.
+  health = client::CheckHealth(channel, "no.such.Service", 10.0);
+  EXPECT_EQ(health.status().code(), absl::StatusCode::kNotFound) << health.status();
+  // `tether health`, the container health check, says the same.
+  std::string output;
+  EXPECT_EQ(testing::RunCommand(std::string(TETHER_CLI_BINARY) + " --server " + server.address() +
+                                    " health", &output), 0) << output;
+  EXPECT_THAT(output, HasSubstr("SERVING"));
+  EXPECT_NE(testing::RunCommand(std::string(TETHER_CLI_BINARY) + " --server " + server.address() +
+                                    " health --service no.such.Service", &output), 0);
+  EXPECT_THAT(output, HasSubstr("NOT_FOUND"));
 
   server.process().Signal(SIGTERM);
   EXPECT_EQ(server.process().Wait(30), 0);
