@@ -59,7 +59,7 @@ tether_target_warnings(inter_robot_links_bench)
 add_executable(load_bench load.cc)
 set_target_properties(load_bench PROPERTIES OUTPUT_NAME load)
 target_include_directories(load_bench PRIVATE ${PROJECT_SOURCE_DIR})
-target_link_libraries(load_bench PRIVATE tether_client CLI11::CLI11 nlohmann_json::nlohmann_json)
+target_link_libraries(load_bench PRIVATE tether_client tether_scan_source CLI11::CLI11 nlohmann_json::nlohmann_json)
 tether_target_warnings(load_bench)
 if(TETHER_BUILD_TESTS)
   # The fault test: concurrent streaming writers, the server SIGKILLed twice; fails if any
@@ -67,4 +67,17 @@ if(TETHER_BUILD_TESTS)
   add_test(NAME LoadAndFaults.NothingAcknowledgedIsLostWhenTheServerIsKilledUnderLoad
            COMMAND load_bench --server-binary $<TARGET_FILE:tether_server> --clients 4 --seconds 6 --kills 2)
   set_tests_properties(LoadAndFaults.NothingAcknowledgedIsLostWhenTheServerIsKilledUnderLoad PROPERTIES TIMEOUT 120)
+  # The same with scans: clients streaming a simulated run through a tether-frontend while the
+  # frontend is SIGKILLed twice and the server once.
+  add_test(NAME LoadAndFaults.SimulateRun
+           COMMAND tether_cli simulate --preset office --seed 2 --lidar 3d --max-scans 120
+                   -o ${CMAKE_CURRENT_BINARY_DIR}/load_run)
+  set_tests_properties(LoadAndFaults.SimulateRun PROPERTIES FIXTURES_SETUP load_run TIMEOUT 120)
+  add_test(NAME LoadAndFaults.NothingAcknowledgedIsLostWhenTheFrontendIsKilledUnderLoad
+           COMMAND load_bench --server-binary $<TARGET_FILE:tether_server>
+                   --frontend-binary $<TARGET_FILE:tether_frontend>
+                   --scans ${CMAKE_CURRENT_BINARY_DIR}/load_run/robot_0
+                   --clients 2 --scan-clients 3 --seconds 8 --kills 1 --frontend-kills 2)
+  set_tests_properties(LoadAndFaults.NothingAcknowledgedIsLostWhenTheFrontendIsKilledUnderLoad PROPERTIES
+                       FIXTURES_REQUIRED load_run TIMEOUT 180)
 endif()

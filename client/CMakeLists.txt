@@ -9,7 +9,7 @@ tether_target_warnings(tether_client)
 # The `tether` command-line tool: embedded commands link the cores, remote ones the client.
 # Recorded and simulated runs, scan by scan, for the CLI and the tests.
 add_library(tether_scan_source STATIC scan_source.cc)
-target_link_libraries(tether_scan_source PUBLIC tether_io tether_eval absl::statusor PRIVATE nlohmann_json::nlohmann_json absl::strings)
+target_link_libraries(tether_scan_source PUBLIC tether_io tether_eval tether_proto absl::statusor PRIVATE tether_wire nlohmann_json::nlohmann_json absl::strings)
 tether_target_warnings(tether_scan_source)
 
 add_executable(tether_cli tether_main.cc embedded_commands.cc remote_commands.cc eval_command.cc

@@ -1,7 +1,8 @@
 #pragma once
 // How this process's clients reach the services: plain (loopback), or TLS with the server's CA,
 // optionally a client certificate (mTLS) and a bearer token. Set once at start-up from the
-// command line; every channel PoseGraphClient::MakeChannel makes uses it.
+// command line (or TETHER_* environment variables); every channel PoseGraphClient::MakeChannel
+// makes uses it.
 
 #include <string>
 

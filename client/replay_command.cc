@@ -54,32 +54,12 @@ struct ReplayArgs {
   double max_range_m = 40.0;
 };
 
-// Packs a scan for the wire; planar laser readings go as ranges, everything else as points.
+// The scan as the frontend receives it, with the replay's map, trajectory and loop options.
 absl::Status BuildScan(const ReplayArgs& args, const ScanSource& source, const std::string& trajectory,
                        uint64_t scan_id, const SourceScan& in, v1::Scan* out) {
+  if (auto s = PackScan(source, scan_id, in, args.compress, out); !s.ok()) return s;
   out->set_map(args.map);
   out->set_trajectory(trajectory);
-  out->set_scan_id(scan_id);
-  out->set_stamp_ns(in.stamp_ns);
-  out->set_planar(source.planar());
-  if (in.laser) {
-    v1::LaserScan* laser = out->mutable_laser();
-    laser->set_angle_min(static_cast<float>(in.laser->angle_min_rad));
-    laser->set_angle_increment(static_cast<float>(in.laser->angle_increment_rad));
-    laser->set_range_min(static_cast<float>(in.laser->range_min_m));
-    laser->set_range_max(static_cast<float>(in.laser->range_max_m));
-    laser->mutable_ranges()->Add(in.laser->ranges_m.begin(), in.laser->ranges_m.end());
-  } else {
-    if (auto s = wire::PackPointCloud(in.points, in.time_offsets_s, args.compress, out->mutable_points());
-        !s.ok()) {
-      return s;
-    }
-  }
-  if (in.T_odom_base) {
-    out->set_has_odometry(true);
-    wire::ToProto(*in.T_odom_base, out->mutable_t_odom_base());
-  }
-  wire::ToProto(source.T_base_sensor(), out->mutable_t_base_sensor());
   const bool loop_options = !args.loop_closure || args.loop_sample > 0 ||
                             args.loop_distance_m > 0 || args.loop_overlap != 0 ||
                             args.loop_separation_m > 0;
