@@ -44,6 +44,10 @@ tether_api_test(api_test
   SOURCES api/server_api_test.cc
   LIBS tether_client tether_graph nlohmann_json::nlohmann_json
   BINARIES server cli)
+tether_api_test(storage_faults_api_test
+  SOURCES api/storage_faults_api_test.cc
+  LIBS tether_client tether_scan_source
+  BINARIES server frontend cli)
 tether_test(eval_test
   SOURCES unit/trajectory_io_test.cc unit/trajectory_metrics_test.cc unit/point_cloud_io_test.cc
   LIBS tether_eval BZip2::BZip2)

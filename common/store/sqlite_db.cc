@@ -1,7 +1,10 @@
 #include "common/store/sqlite_db.h"
 
 #include <sqlite3.h>
+#include <fcntl.h>
+#include <unistd.h>
 
+#include <cerrno>
 #include <cstring>
 #include <filesystem>
 
@@ -19,6 +22,50 @@ uint64_t FromSql(int64_t v) {
   uint64_t out;
   std::memcpy(&out, &v, sizeof out);
   return out;
+}
+
+namespace {
+
+// 0 when the folder of `db`'s file takes a new file durably, else the errno why not.
+int ProbeWritable(sqlite3* db) {
+  const char* file = db ? sqlite3_db_filename(db, "main") : nullptr;
+  if (!file || !*file) return 0;
+  const std::string probe = (std::filesystem::path(file).parent_path() / ".write-probe").string();
+  const int fd = ::open(probe.c_str(), O_WRONLY | O_CREAT | O_TRUNC | O_CLOEXEC, 0600);
+  if (fd < 0) return errno;
+  const int written = (::write(fd, "x", 1) == 1 && ::fsync(fd) == 0) ? 0 : errno;
+  ::close(fd);
+  ::unlink(probe.c_str());
+  return written;
+}
+
+}  // namespace
+
+absl::Status ErrorStatus(sqlite3* db, int rc, const std::string& message) {
+  // What the caller can do about it decides the code: a full disk is RESOURCE_EXHAUSTED and a
+  // disk that turned read-only or fails I/O is UNAVAILABLE (both pass once an operator acts,
+  // and the write retried by id then succeeds); anything else is a bug: INTERNAL.
+  const int primary = rc & 0xff;
+  const bool io_error = primary == SQLITE_IOERR || primary == SQLITE_CANTOPEN;
+  int cause = db ? sqlite3_system_errno(db) : 0;
+  // SQLite does not always keep the errno of a failed write (seen: none, after ext4 turned
+  // read-only on an error, a mount that may even still say "rw"), so after an I/O error the
+  // database's folder is asked directly.
+  if (io_error && (cause == 0 || cause == EIO)) cause = ProbeWritable(db);
+  if (primary == SQLITE_FULL || cause == ENOSPC || cause == EDQUOT) {
+    return absl::ResourceExhaustedError(absl::StrCat("the data dir is full: ", message));
+  }
+  if (primary == SQLITE_READONLY || cause == EROFS) {
+    return absl::UnavailableError(absl::StrCat("the data dir is read-only: ", message));
+  }
+  if (io_error) {
+    return absl::UnavailableError(absl::StrCat(
+        "the data dir failed I/O", cause ? absl::StrCat(" (", std::strerror(cause), ")") : "", ": ", message));
+  }
+  if (primary == SQLITE_BUSY || primary == SQLITE_LOCKED) {
+    return absl::UnavailableError(absl::StrCat("the store is busy: ", message));
+  }
+  return absl::InternalError(absl::StrCat("sqlite: ", message));
 }
 
 absl::StatusOr<std::unique_ptr<Database>> Database::Open(const std::string& data_dir,
@@ -56,7 +103,7 @@ absl::Status Database::Exec(const char* sql) {
   if (sqlite3_exec(db_, sql, nullptr, nullptr, &error) != SQLITE_OK) {
     std::string why = error ? error : "unknown error";
     sqlite3_free(error);
-    return absl::InternalError(absl::StrCat("sqlite: ", why));
+    return ErrorStatus(db_, sqlite3_extended_errcode(db_), why);
   }
   return absl::OkStatus();
 }
@@ -72,7 +119,7 @@ absl::Status Database::InTransaction(const std::function<absl::Status()>& body) 
 }
 
 absl::Status Database::PrepareError() const {
-  return absl::InternalError(absl::StrCat("sqlite prepare: ", sqlite3_errmsg(db_)));
+  return ErrorStatus(db_, sqlite3_extended_errcode(db_), absl::StrCat("prepare: ", sqlite3_errmsg(db_)));
 }
 
 Statement::Statement(const Database& db, const char* sql) : db_(db.handle()) {
@@ -120,9 +167,10 @@ Statement& Statement::BindPose(int first, const Pose3& p) {
 
 absl::Status Statement::Run() {
   const int rc = sqlite3_step(stmt_);
+  // The error's message and errno before the reset that makes the statement reusable.
+  absl::Status status = rc == SQLITE_DONE ? absl::OkStatus() : ErrorStatus(db_, sqlite3_extended_errcode(db_), sqlite3_errmsg(db_));
   Reset();
-  if (rc != SQLITE_DONE) return absl::InternalError(absl::StrCat("sqlite: ", sqlite3_errmsg(db_)));
-  return absl::OkStatus();
+  return status;
 }
 
 bool Statement::Step() { return sqlite3_step(stmt_) == SQLITE_ROW; }

@@ -20,6 +20,10 @@ namespace tether::sqlite {
 int64_t ToSql(uint64_t v);
 uint64_t FromSql(int64_t v);
 
+// The status for SQLite result `rc` on `db` (null before it opened): RESOURCE_EXHAUSTED when
+// the disk is full, UNAVAILABLE when it is read-only, failing I/O or busy, INTERNAL otherwise.
+absl::Status ErrorStatus(sqlite3* db, int rc, const std::string& message);
+
 class Database {
  public:
   // Opens (creating DIR and the file if needed) DIR/FILE and applies `schema`.
