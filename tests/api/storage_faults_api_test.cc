@@ -183,6 +183,11 @@ TEST_F(StorageFaults, ADataDirTheKernelTurnsReadOnlyRefusesWritesServesReadsAndR
   if (testing::RunCommand("mount -o loop,errors=remount-ro " + image + " " + disk, &output) != 0)
     GTEST_SKIP() << "cannot mount a loop device here: " << output;
   const std::string umount = "umount " + disk;
+  // Unmounted however the test ends (the loop device goes with it: mount -o loop autoclears).
+  struct Unmount {
+    std::string path;
+    ~Unmount() { ::umount2(path.c_str(), MNT_DETACH); }
+  } unmount_at_end{disk};
   ASSERT_EQ(testing::RunCommand("basename $(findmnt -n -o SOURCE " + disk + ")", &output), 0) << output;
   const std::string device = output.substr(0, output.find('\n'));
   data_dir_ = disk + "/maps";
@@ -221,7 +226,6 @@ TEST_F(StorageFaults, ADataDirTheKernelTurnsReadOnlyRefusesWritesServesReadsAndR
   ExpectNodes(2 * kBatch);
   server_.reset();
   client_.reset();
-  testing::RunCommand(umount, &output);
 }
 
 // The frontend's keyframe store fills up mid-stream: the stream ends RESOURCE_EXHAUSTED, every
