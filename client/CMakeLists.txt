@@ -3,7 +3,7 @@ add_library(tether_client STATIC pose_graph_client.cc channel_security.cc pose_w
             health_check.cc)
 target_include_directories(tether_client PUBLIC ${PROJECT_SOURCE_DIR})
 target_link_libraries(tether_client PUBLIC tether_proto tether_wire absl::status absl::statusor CLI11::CLI11
-                                    PRIVATE tether_io absl::strings)
+                                    PRIVATE tether_io tether_routing absl::strings)
 tether_target_warnings(tether_client)
 
 # The `tether` command-line tool: embedded commands link the cores, remote ones the client.

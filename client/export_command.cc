@@ -54,8 +54,9 @@ absl::StatusOr<io::PointCloud> DecodeCloud(const v1::PointCloud& cloud) {
 int RunScanPoses(const ExportArgs& args) {
   if (args.format != "tum" && args.format != "kitti") return Fail("--scan-poses writes --format tum or kitti");
   if (args.trajectory.empty()) return Fail("--scan-poses needs --trajectory");
-  auto stub = client::ConnectFrontend(args.frontend);
-  if (!stub) return Fail("no tether-frontend answers at " + args.frontend);
+  const std::string frontend = client::AddressOfMap(args.frontend, args.map);
+  auto stub = client::ConnectFrontend(frontend);
+  if (!stub) return Fail("no tether-frontend answers at " + frontend);
   v1::GetScanPosesRequest request;
   request.set_map(args.map);
   request.set_trajectory(args.trajectory);
@@ -82,8 +83,9 @@ int RunScanPoses(const ExportArgs& args) {
 }
 
 int RunBundleExport(const ExportArgs& args) {
-  auto stub = client::ConnectFrontend(args.frontend);
-  if (!stub) return Fail("no tether-frontend answers at " + args.frontend);
+  const std::string frontend = client::AddressOfMap(args.frontend, args.map);
+  auto stub = client::ConnectFrontend(frontend);
+  if (!stub) return Fail("no tether-frontend answers at " + frontend);
   v1::ExportScansRequest request;
   request.set_map(args.map);
   request.set_trajectory(args.trajectory);
@@ -132,7 +134,7 @@ int RunBundleExport(const ExportArgs& args) {
 
 int RunBackendExport(const std::string& server, const std::string& map, const std::string& format,
                      const std::string& trajectory, const std::string& output) {
-  auto client = client::PoseGraphClient::Connect(server);
+  auto client = client::PoseGraphClient::Connect(client::AddressOfMap(server, map));
   if (!client.ok()) return FailStatus(client.status());
   v1::ExportGraphRequest request;
   request.set_map(map);
@@ -155,8 +157,8 @@ void AddExportCommand(CLI::App* app, Action* action) {
   CLI::App* cmd = app->add_subcommand(
       "export", "a map's graph or trajectories (from --backend), scan poses or a reconstruction bundle (from --frontend)");
   cmd->add_option("map", args->map)->required();
-  cmd->add_option("--backend", args->backend, "tether-server HOST:PORT");
-  cmd->add_option("--frontend", args->frontend, "tether-frontend HOST:PORT");
+  cmd->add_option("--backend", args->backend, "tether-server HOST:PORT (or A,B,... by map shard)");
+  cmd->add_option("--frontend", args->frontend, "tether-frontend HOST:PORT (or A,B,... by map shard)");
   cmd->add_option("--format", args->format, "g2o, open3d (graph), tum, kitti (trajectory)")
       ->check(CLI::IsMember({"g2o", "open3d", "tum", "kitti"}));
   cmd->add_option("-o,--output", args->output, "file to write");

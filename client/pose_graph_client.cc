@@ -1,5 +1,7 @@
 #include "client/pose_graph_client.h"
 
+#include "common/routing/map_shards.h"
+
 #include <chrono>
 
 #include "absl/strings/str_cat.h"
@@ -97,6 +99,11 @@ absl::StatusOr<std::vector<v1::PoseEntry>> PoseGraphClient::AllPoses(const std::
     request.set_page_token(response.next_page_token());
   }
   return poses;
+}
+
+std::string AddressOfMap(const std::string& addresses, const std::string& map) {
+  auto address = routing::AddressForMap(addresses, map);
+  return address.ok() ? *address : addresses;
 }
 
 std::unique_ptr<v1::Frontend::Stub> ConnectFrontend(const std::string& target) {

@@ -51,6 +51,11 @@ class PoseGraphClient {
   std::unique_ptr<v1::PoseGraph::Stub> stub_;
 };
 
+// The address serving `map` among `addresses`: one HOST:PORT, or the servers (or frontends) of
+// map shards 0..N-1 as "A,B,..." (common/routing/map_shards.h). A malformed list comes back as
+// it is, for the connection to fail on.
+std::string AddressOfMap(const std::string& addresses, const std::string& map);
+
 // A stub for the tether-frontend at `target`, or null when it does not answer within 5 s.
 std::unique_ptr<v1::Frontend::Stub> ConnectFrontend(const std::string& target);
 

@@ -8,16 +8,19 @@
 #include "client/commands.h"
 #include "client/health_check.h"
 #include "client/pose_graph_client.h"
+#include "common/routing/map_shards.h"
 #include "proto/wire.h"
 #include "server/graph/g2o_io.h"
 
 namespace tether::cli {
 namespace {
 
-// Connects, then runs `body` with the client; connection failures are one line and exit 1.
+// Connects to the server of `map` among `servers` (one address, or the shards' "A,B,..."),
+// then runs `body` with the client; failures are one line and exit 1.
 template <typename Body>
-int WithClient(const std::string& server, Body body) {
-  auto client = client::PoseGraphClient::Connect(server);
+int WithClient(const std::string& servers, const std::string& map, Body body) {
+  if (auto shards = routing::SplitAddresses(servers); !shards.ok()) return FailStatus(shards.status());
+  auto client = client::PoseGraphClient::Connect(client::AddressOfMap(servers, map));
   if (!client.ok()) return FailStatus(client.status());
   return body(**client);
 }
@@ -94,7 +97,7 @@ void AddRemoteCommands(CLI::App* app, const std::string* server, Action* action)
       ->check(CLI::IsMember(kRobustNames));
   create->callback([=] {
     *action = [=] {
-      return WithClient(*server, [&](client::PoseGraphClient& c) {
+      return WithClient(*server, args->map, [&](client::PoseGraphClient& c) {
         grpc::ClientContext ctx;
         v1::CreateMapRequest req;
         v1::CreateMapResponse resp;
@@ -118,7 +121,7 @@ void AddRemoteCommands(CLI::App* app, const std::string* server, Action* action)
   live->add_option("--robust", args->live_robust, "robust mode of the live solves")->check(CLI::IsMember(kRobustNames));
   live->callback([=] {
     *action = [=] {
-      return WithClient(*server, [&](client::PoseGraphClient& c) {
+      return WithClient(*server, args->map, [&](client::PoseGraphClient& c) {
         grpc::ClientContext ctx;
         v1::UpdateMapSettingsRequest req;
         v1::MapInfo resp;
@@ -137,14 +140,19 @@ void AddRemoteCommands(CLI::App* app, const std::string* server, Action* action)
   CLI::App* list = map_cmd->add_subcommand("list", "list maps");
   list->callback([=] {
     *action = [=] {
-      return WithClient(*server, [&](client::PoseGraphClient& c) {
+      // Every shard's maps, shard by shard.
+      auto shards = routing::SplitAddresses(*server);
+      if (!shards.ok()) return FailStatus(shards.status());
+      for (const std::string& shard : *shards) {
+        auto client = client::PoseGraphClient::Connect(shard);
+        if (!client.ok()) return FailStatus(client.status());
         grpc::ClientContext ctx;
         v1::ListMapsResponse resp;
-        auto s = client::FromGrpc(c.stub().ListMaps(&ctx, {}, &resp));
+        auto s = client::FromGrpc((*client)->stub().ListMaps(&ctx, {}, &resp));
         if (!s.ok()) return FailStatus(s);
         for (const auto& m : resp.maps()) PrintMap(m);
-        return 0;
-      });
+      }
+      return 0;
     };
   });
 
@@ -152,7 +160,7 @@ void AddRemoteCommands(CLI::App* app, const std::string* server, Action* action)
   show->add_option("name", args->map)->required();
   show->callback([=] {
     *action = [=] {
-      return WithClient(*server, [&](client::PoseGraphClient& c) {
+      return WithClient(*server, args->map, [&](client::PoseGraphClient& c) {
         grpc::ClientContext ctx;
         v1::GetMapRequest req;
         v1::MapInfo resp;
@@ -169,7 +177,7 @@ void AddRemoteCommands(CLI::App* app, const std::string* server, Action* action)
   remove->add_option("name", args->map)->required();
   remove->callback([=] {
     *action = [=] {
-      return WithClient(*server, [&](client::PoseGraphClient& c) {
+      return WithClient(*server, args->map, [&](client::PoseGraphClient& c) {
         grpc::ClientContext ctx;
         v1::DeleteMapRequest req;
         v1::DeleteMapResponse resp;
@@ -194,7 +202,7 @@ void AddRemoteCommands(CLI::App* app, const std::string* server, Action* action)
       auto links = graph::ReadG2oFile(args->file);
       if (!links.ok()) return FailStatus(links.status());
       if (links->graph.edges.empty()) return Fail(args->file + ": no EDGE lines");
-      return WithClient(*server, [&](client::PoseGraphClient& c) {
+      return WithClient(*server, args->map, [&](client::PoseGraphClient& c) {
         grpc::ClientContext ctx;
         v1::MergeMapsRequest req;
         v1::MergeMapsResponse resp;
@@ -225,7 +233,7 @@ void AddRemoteCommands(CLI::App* app, const std::string* server, Action* action)
     *action = [=] {
       auto text = graph::ReadTextFile(args->file);
       if (!text.ok()) return FailStatus(text.status());
-      return WithClient(*server, [&](client::PoseGraphClient& c) {
+      return WithClient(*server, args->map, [&](client::PoseGraphClient& c) {
         v1::ImportOptions options;
         options.set_map(args->map);
         options.set_trajectory(args->trajectory);
@@ -261,7 +269,7 @@ void AddRemoteCommands(CLI::App* app, const std::string* server, Action* action)
       ->check(CLI::Range(1, 1000));
   optimize->callback([=] {
     *action = [=] {
-      return WithClient(*server, [&](client::PoseGraphClient& c) {
+      return WithClient(*server, args->map, [&](client::PoseGraphClient& c) {
         grpc::ClientContext ctx;
         v1::OptimizeRequest req;
         v1::OptimizeResponse resp;
@@ -303,7 +311,7 @@ void AddRemoteCommands(CLI::App* app, const std::string* server, Action* action)
   poses->add_option("--trajectory", args->trajectory);
   poses->callback([=] {
     *action = [=] {
-      return WithClient(*server, [&](client::PoseGraphClient& c) {
+      return WithClient(*server, args->map, [&](client::PoseGraphClient& c) {
         uint64_t revision = 0;
         std::vector<v1::TrajectoryAnchor> anchors;
         auto all = c.AllPoses(args->map, args->trajectory, &revision, 0, 0.0, &anchors);
@@ -337,7 +345,7 @@ void AddRemoteCommands(CLI::App* app, const std::string* server, Action* action)
   watch->add_option("--timeout", args->timeout_s, "stop after this many seconds (0: never)")->check(CLI::NonNegativeNumber);
   watch->callback([=] {
     *action = [=] {
-      return WithClient(*server, [&](client::PoseGraphClient& c) {
+      return WithClient(*server, args->map, [&](client::PoseGraphClient& c) {
         grpc::ClientContext ctx;
         if (args->timeout_s > 0) {
           ctx.set_deadline(std::chrono::system_clock::now() +

@@ -122,8 +122,9 @@ int RunReplay(const ReplayArgs& args) {
   size_t total = source.size();
   if (args.max_scans > 0) total = std::min<size_t>(total, static_cast<size_t>(args.max_scans));
 
-  auto stub = client::ConnectFrontend(args.frontend);
-  if (!stub) return Fail("cannot connect to the frontend at " + args.frontend);
+  const std::string frontend = client::AddressOfMap(args.frontend, args.map);
+  auto stub = client::ConnectFrontend(frontend);
+  if (!stub) return Fail("cannot connect to the frontend at " + frontend);
 
   const auto start = std::chrono::steady_clock::now();
   auto elapsed = [&] {
@@ -253,7 +254,7 @@ int RunReplay(const ReplayArgs& args) {
   }
   if (!args.graph_out.empty()) {
     // The backend's graph: the frontend owns scans, the server owns graphs.
-    auto backend = client::PoseGraphClient::Connect(args.backend);
+    auto backend = client::PoseGraphClient::Connect(client::AddressOfMap(args.backend, args.map));
     if (!backend.ok()) return Fail(std::string(backend.status().message()));
     v1::ExportGraphRequest request;
     request.set_map(args.map);
@@ -318,8 +319,9 @@ struct LoopsArgs {
 };
 
 int RunLoops(const LoopsArgs& args) {
-  auto stub = client::ConnectFrontend(args.frontend);
-  if (!stub) return Fail("cannot connect to the frontend at " + args.frontend);
+  const std::string frontend = client::AddressOfMap(args.frontend, args.map);
+  auto stub = client::ConnectFrontend(frontend);
+  if (!stub) return Fail("cannot connect to the frontend at " + frontend);
   grpc::ClientContext context;
   context.set_deadline(std::chrono::system_clock::now() + std::chrono::seconds(60));
   v1::GetLoopClosuresRequest request;
@@ -357,7 +359,7 @@ void AddLoopsCommand(CLI::App* app, Action* action) {
   CLI::App* cmd = app->add_subcommand("loops", "a map's loop closures, from a tether-frontend");
   cmd->add_option("map", args->map)->required();
   cmd->add_option("--trajectory", args->trajectory, "one trajectory (default: all)");
-  cmd->add_option("--frontend", args->frontend, "tether-frontend address HOST:PORT");
+  cmd->add_option("--frontend", args->frontend, "tether-frontend HOST:PORT (or A,B,... by map shard)");
   cmd->add_flag("--all", args->all, "also the candidates refused or rejected, with the reason");
   cmd->callback([args, action] { *action = [args] { return RunLoops(*args); }; });
 }
@@ -369,7 +371,7 @@ void AddReplayCommand(CLI::App* app, Action* action) {
   cmd->add_option("source", args->source, "robot folder (RUN/robot_0) or CARMEN log")
       ->required()
       ->check(CLI::ExistingPath);
-  cmd->add_option("--frontend", args->frontend, "tether-frontend address HOST:PORT");
+  cmd->add_option("--frontend", args->frontend, "tether-frontend HOST:PORT (or A,B,... by map shard)");
   cmd->add_option("--map", args->map, "map to build");
   cmd->add_option("--trajectory", args->trajectory, "trajectory name (default: the source's)");
   cmd->add_option("--out", args->out, "TUM file: the optimised pose of every scan");
@@ -377,7 +379,7 @@ void AddReplayCommand(CLI::App* app, Action* action) {
                   "TUM file: every scan's odometry estimate, before relaxation");
   cmd->add_option("--graph-out", args->graph_out,
                   "g2o file: the relaxed graph, exported from the backend (needs --backend)");
-  cmd->add_option("--backend", args->backend, "tether-server address, for --graph-out");
+  cmd->add_option("--backend", args->backend, "tether-server HOST:PORT (or A,B,... by map shard), for --graph-out");
   cmd->add_option("--report", args->report, "JSON summary");
   cmd->add_option("--rate", args->rate, "playback speed relative to the recording (0: unpaced)")
       ->check(CLI::Range(0.0, 1000.0));

@@ -253,7 +253,7 @@ void AddStreamCommand(CLI::App* graph_cmd, const std::string* server, Action* ac
       read.information_policy = graph::InformationPolicy::kRepair;
       auto parsed = graph::ReadG2oFile(args->file, read);
       if (!parsed.ok()) return FailStatus(parsed.status());
-      auto client = client::PoseGraphClient::Connect(*server);
+      auto client = client::PoseGraphClient::Connect(client::AddressOfMap(*server, args->map));
       if (!client.ok()) return FailStatus(client.status());
       const v1::RobustMode robust = args->robust == "huber"    ? v1::ROBUST_MODE_HUBER
                                     : args->robust == "cauchy" ? v1::ROBUST_MODE_CAUCHY

@@ -27,7 +27,7 @@ int main(int argc, char** argv) {
   CLI::App app{"tether: pose-graph SLAM backend tools"};
   app.require_subcommand(1);
   std::string server = "127.0.0.1:50051";
-  app.add_option("--server", server, "tether-server address HOST:PORT")->envname("TETHER_SERVER");
+  app.add_option("--server", server, "tether-server HOST:PORT, or the servers of map shards 0..N-1 as A,B,...")->envname("TETHER_SERVER");
   tether::client::ChannelSecurity security;  // for the server and frontends alike
   tether::client::AddChannelSecurityOptions(&app, &security);
   tether::cli::Action action;

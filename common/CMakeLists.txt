@@ -46,3 +46,9 @@ add_library(tether_octree STATIC mapping/octree_map.cc)
 target_link_libraries(tether_octree PUBLIC tether_mapping PRIVATE ${OCTOMAP_LIBRARIES})
 target_include_directories(tether_octree SYSTEM PRIVATE ${OCTOMAP_INCLUDE_DIRS})
 tether_target_warnings(tether_octree)
+
+# Which server or frontend holds a map when there are several (no gRPC).
+add_library(tether_routing STATIC routing/map_shards.cc)
+target_include_directories(tether_routing PUBLIC ${PROJECT_SOURCE_DIR})
+target_link_libraries(tether_routing PUBLIC absl::status absl::statusor PRIVATE absl::strings)
+tether_target_warnings(tether_routing)

@@ -30,7 +30,7 @@ target_link_libraries(tether_scan_decode PUBLIC tether_wire tether_proto PRIVATE
 tether_target_warnings(tether_scan_decode)
 
 add_library(tether_frontend_service STATIC service/frontend_service.cc service/backend_client.cc)
-target_link_libraries(tether_frontend_service PUBLIC tether_frontend_engine tether_scan_decode tether_client tether_serve
+target_link_libraries(tether_frontend_service PUBLIC tether_frontend_engine tether_scan_decode tether_client tether_serve tether_routing
                                               tether_wire)
 tether_target_warnings(tether_frontend_service)
 

@@ -26,7 +26,9 @@ int main(int argc, char** argv) {
   tether::frontend::EngineOptions options;
   int max_message_mb = 64;
   app.add_option("--listen", listen, "address to listen on (port 0: pick a free port)");
-  app.add_option("--backend", backend, "tether-server address, HOST:PORT")->required();
+  app.add_option("--backend", backend,
+                 "tether-server address HOST:PORT, or the servers of map shards 0..N-1 as A,B,...")
+      ->required();
   app.add_option("--data-dir", data_dir, "folder holding the scan and keyframe store")
       ->required();
   app.add_option("--workers", options.workers, "trajectories registered in parallel")
@@ -74,8 +76,12 @@ int main(int argc, char** argv) {
 
   const sigset_t stop_signals = tether::wire::BlockStopSignals();
 
-  auto engine = tether::frontend::FrontendEngine::Open(
-      data_dir, options, std::make_unique<tether::frontend::GrpcBackendSink>(backend));
+  auto sink = tether::frontend::MakeBackendSink(backend);
+  if (!sink.ok()) {
+    std::fprintf(stderr, "tether-frontend: --backend: %s\n", std::string(sink.status().message()).c_str());
+    return 2;
+  }
+  auto engine = tether::frontend::FrontendEngine::Open(data_dir, options, std::move(*sink));
   if (!engine.ok()) {
     std::fprintf(stderr, "tether-frontend: %s\n", std::string(engine.status().message()).c_str());
     return 1;

@@ -84,6 +84,7 @@ absl::Status Authorizer::Check(grpc::ServerContextBase& context, const std::stri
     return absl::PermissionDeniedError(
         absl::StrCat("'", *identity, "' may not ", std::string(auth::RoleName(role)), " map '", map, "'"));
   }
+  if (auto elsewhere = routing::CheckMapShard(shard_, map); !elsewhere.ok()) return elsewhere;
   return AdmitRate(context, *identity);
 }
 

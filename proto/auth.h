@@ -19,6 +19,7 @@
 
 #include "absl/status/status.h"
 #include "common/auth/access_policy.h"
+#include "common/routing/map_shards.h"
 
 namespace tether::wire {
 
@@ -44,13 +45,16 @@ class RateLimiter {
 class Authorizer {
  public:
   Authorizer() = default;  // allows everything
-  explicit Authorizer(std::optional<auth::AccessPolicy> policy, std::shared_ptr<RateLimiter> limiter = nullptr)
-      : policy_(std::move(policy)), limiter_(std::move(limiter)) {}
+  // `shard`: the maps this service holds when maps are spread over several (map_shards.h);
+  // a call naming another map is FAILED_PRECONDITION, naming the shard to ask.
+  explicit Authorizer(std::optional<auth::AccessPolicy> policy, std::shared_ptr<RateLimiter> limiter = nullptr,
+                      routing::MapShard shard = {})
+      : policy_(std::move(policy)), limiter_(std::move(limiter)), shard_(shard) {}
   bool enabled() const { return policy_.has_value(); }
 
   // The caller's identity; empty when the policy is off.
   absl::StatusOr<std::string> Identify(const grpc::ServerContextBase& context) const;
-  // Identity, then permission, then the caller's rate. `context` is not const: a refusal for
+  // Identity, then permission, then the map's shard, then the caller's rate. `context` is not const: a refusal for
   // rate adds the retry hint to its trailers.
   absl::Status Check(grpc::ServerContextBase& context, const std::string& map, auth::Role role) const;
   // The same for calls that name no single map (the rate only, after the identity).
@@ -63,6 +67,7 @@ class Authorizer {
 
   std::optional<auth::AccessPolicy> policy_;
   std::shared_ptr<RateLimiter> limiter_;
+  routing::MapShard shard_;
 };
 
 }  // namespace tether::wire

@@ -38,6 +38,9 @@ void AddServerAccessOptions(CLI::App* app, ServeOptions* options, std::string* a
       ->check(CLI::ExistingFile);
   app->add_option("--metrics-listen", options->metrics_listen,
                   "serve Prometheus metrics (GET /metrics) on HOST:PORT (port 0: any free port)");
+  app->add_option("--shard", options->shard,
+                  "K/N: hold only the maps of shard K of N (by a hash of the map name); calls for "
+                  "other maps are FAILED_PRECONDITION");
   app->add_option("--rate-limit", options->rate_limit, "calls per second per client (0: no limit)")
       ->check(CLI::NonNegativeNumber);
   app->add_option("--rate-burst", options->rate_burst, "calls a client may make at once above the rate (default: 2 s of it)")
@@ -50,13 +53,19 @@ absl::StatusOr<std::unique_ptr<Authorizer>> MakeAuthorizer(const ServeOptions& o
     limiter = std::make_shared<RateLimiter>(options.rate_limit,
                                             options.rate_burst > 0 ? options.rate_burst : 2 * options.rate_limit);
   }
-  if (auth_file.empty()) return std::make_unique<Authorizer>(std::nullopt, limiter);
+  routing::MapShard shard;
+  if (!options.shard.empty()) {
+    auto parsed = routing::ParseMapShard(options.shard);
+    if (!parsed.ok()) return parsed.status();
+    shard = *parsed;
+  }
+  if (auth_file.empty()) return std::make_unique<Authorizer>(std::nullopt, limiter, shard);
   if (options.tls_cert_file.empty()) {
     return absl::FailedPreconditionError("--auth needs TLS (--tls-cert and --tls-key): credentials never travel in clear");
   }
   auto policy = auth::AccessPolicy::Load(auth_file);
   if (!policy.ok()) return policy.status();
-  return std::make_unique<Authorizer>(std::move(*policy), limiter);
+  return std::make_unique<Authorizer>(std::move(*policy), limiter, shard);
 }
 
 absl::StatusOr<std::unique_ptr<MetricsEndpoint>> StartMetricsEndpoint(const ServeOptions& options,

@@ -35,14 +35,16 @@ struct ServeOptions {
   // Prometheus metrics: where to serve them (empty: nowhere) and what records the calls.
   std::string metrics_listen;
   ServiceMetrics* metrics = nullptr;
+  // "K/N": this service holds the maps of shard K of N (common/routing/map_shards.h).
+  std::string shard;
 };
 
-// --tls-cert, --tls-key, --tls-client-ca, --insecure, --auth FILE, --rate-limit, --rate-burst
-// and --metrics-listen on a service's command line.
+// --tls-cert, --tls-key, --tls-client-ca, --insecure, --auth FILE, --rate-limit, --rate-burst,
+// --metrics-listen and --shard on a service's command line.
 void AddServerAccessOptions(CLI::App* app, ServeOptions* options, std::string* auth_file);
 // The authoriser the options ask for: open without --auth; with it, the policy file loaded
 // (InvalidArgument when it is bad, FailedPrecondition without TLS: tokens never travel in clear);
-// with the rate limit when one is set.
+// with the rate limit when one is set and the map shard when one is given.
 absl::StatusOr<std::unique_ptr<Authorizer>> MakeAuthorizer(const ServeOptions& options, const std::string& auth_file);
 
 // The metrics endpoint options.metrics_listen asks for (null when it is empty), serving

@@ -44,6 +44,10 @@ tether_api_test(api_test
   SOURCES api/server_api_test.cc
   LIBS tether_client tether_graph nlohmann_json::nlohmann_json
   BINARIES server cli)
+tether_api_test(sharding_api_test
+  SOURCES api/sharding_api_test.cc
+  LIBS tether_routing tether_common
+  BINARIES server frontend cli)
 tether_api_test(storage_faults_api_test
   SOURCES api/storage_faults_api_test.cc
   LIBS tether_client tether_scan_source
@@ -102,3 +106,6 @@ tether_api_test(security_api_test
 tether_test(access_policy_test
   SOURCES unit/access_policy_test.cc
   LIBS tether_auth)
+tether_test(map_shards_test
+  SOURCES unit/map_shards_test.cc
+  LIBS tether_routing)

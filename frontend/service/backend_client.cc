@@ -3,6 +3,7 @@
 #include <chrono>
 
 #include "absl/strings/str_cat.h"
+#include "common/routing/map_shards.h"
 #include "proto/wire.h"
 
 namespace tether::frontend {
@@ -129,6 +130,19 @@ absl::StatusOr<BackendPoses> GrpcBackendSink::Poses(const std::string& map,
     out.optimized[p.id()] = *pose;
   }
   return out;
+}
+
+BackendSink& ShardedBackendSink::For(const std::string& map) {
+  return *shards_[routing::ShardOfMap(map, static_cast<uint32_t>(shards_.size()))];
+}
+
+absl::StatusOr<std::unique_ptr<BackendSink>> MakeBackendSink(const std::string& addresses) {
+  auto split = routing::SplitAddresses(addresses);
+  if (!split.ok()) return split.status();
+  if (split->size() == 1) return std::unique_ptr<BackendSink>(std::make_unique<GrpcBackendSink>(split->front()));
+  std::vector<std::unique_ptr<BackendSink>> shards;
+  for (const std::string& address : *split) shards.push_back(std::make_unique<GrpcBackendSink>(address));
+  return std::unique_ptr<BackendSink>(std::make_unique<ShardedBackendSink>(std::move(shards)));
 }
 
 }  // namespace tether::frontend
