@@ -109,3 +109,11 @@ tether_test(access_policy_test
 tether_test(map_shards_test
   SOURCES unit/map_shards_test.cc
   LIBS tether_routing)
+
+# The deployment files (Dockerfile, compose, Kubernetes) run the binaries with flags they accept,
+# data dirs on volumes, health checks on the listen ports, shard counts matching replicas.
+# Debian's python3 with python3-yaml (scripts/bootstrap), whatever else is first on PATH.
+find_program(DEBIAN_PYTHON3 python3 PATHS /usr/bin NO_DEFAULT_PATH REQUIRED)
+add_test(NAME Deployment.FilesRunTheBinariesWithFlagsTheyAccept
+         COMMAND ${DEBIAN_PYTHON3} ${CMAKE_CURRENT_SOURCE_DIR}/deploy/check_deploy_files.py ${PROJECT_SOURCE_DIR}
+                 $<TARGET_FILE:tether_server> $<TARGET_FILE:tether_frontend> $<TARGET_FILE:tether_cli>)
