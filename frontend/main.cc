@@ -90,6 +90,21 @@ int main(int argc, char** argv) {
                                                                      authorizer->get());
 
   tether::wire::ServiceMetrics metrics;
+  // Queue depths: scans waiting for or in registration, and the outbox to the backend.
+  metrics.SetGauges([e = engine->get()] {
+    std::string out =
+        "# TYPE tether_frontend_scans_in_flight gauge\n# TYPE tether_frontend_backend_reachable gauge\n"
+        "# TYPE tether_frontend_outbox gauge\n# TYPE tether_frontend_delivered_total counter\n";
+    out += "tether_frontend_scans_in_flight " + std::to_string(e->InFlight()) + "\n";
+    out += std::string("tether_frontend_backend_reachable ") + (e->BackendReachable() ? "1" : "0") + "\n";
+    if (auto d = e->Deliveries(); d.ok()) {
+      out += "tether_frontend_outbox{kind=\"node\"} " + std::to_string(d->nodes_pending) + "\n";
+      out += "tether_frontend_outbox{kind=\"edge\"} " + std::to_string(d->edges_pending) + "\n";
+      out += "tether_frontend_delivered_total{kind=\"node\"} " + std::to_string(d->nodes_delivered) + "\n";
+      out += "tether_frontend_delivered_total{kind=\"edge\"} " + std::to_string(d->edges_delivered) + "\n";
+    }
+    return out;
+  });
   serve.metrics = &metrics;
   auto server = tether::wire::StartServer(serve, {service.get()});
   if (!server.ok()) {

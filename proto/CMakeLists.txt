@@ -13,5 +13,5 @@ tether_target_warnings(tether_wire)
 add_library(tether_serve STATIC serve.cc auth.cc metrics.cc)
 target_include_directories(tether_serve PUBLIC ${PROJECT_SOURCE_DIR})
 target_link_libraries(tether_serve PUBLIC gRPC::grpc++ absl::status absl::statusor tether_auth tether_routing CLI11::CLI11
-                                   PRIVATE gRPC::grpc++_reflection absl::strings absl::str_format tether_io)
+                                   PRIVATE gRPC::grpc++_reflection absl::strings absl::str_format tether_io spdlog::spdlog)
 tether_target_warnings(tether_serve)

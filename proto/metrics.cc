@@ -6,8 +6,12 @@
 #include <sys/socket.h>
 #include <unistd.h>
 
+#include <atomic>
 #include <chrono>
 #include <cstdio>
+#include <map>
+
+#include <spdlog/spdlog.h>
 
 #include "absl/strings/str_cat.h"
 #include "absl/strings/str_format.h"
@@ -39,23 +43,75 @@ const char* CodeName(grpc::StatusCode code) {
   }
 }
 
+// A request id a client sent (x-request-id), kept if it is short and printable; else a new one.
+std::string RequestId(const std::multimap<grpc::string_ref, grpc::string_ref>* metadata) {
+  if (metadata) {
+    const auto it = metadata->find("x-request-id");
+    if (it != metadata->end() && !it->second.empty() && it->second.size() <= 64) {
+      std::string id(it->second.data(), it->second.size());
+      bool printable = true;
+      for (const char c : id) printable = printable && c > ' ' && c < 127 && c != '"';
+      if (printable) return id;
+    }
+  }
+  static std::atomic<uint64_t> counter{0};
+  static const uint64_t process_salt =
+      static_cast<uint64_t>(std::chrono::steady_clock::now().time_since_epoch().count()) ^
+      (static_cast<uint64_t>(::getpid()) << 32);
+  return absl::StrFormat("%016x", process_salt * 0x9E3779B97F4A7C15ull + counter.fetch_add(1));
+}
+
 // One call: started when the interceptor is made (the call arrived), recorded when its status
-// is sent.
+// is sent. Each call has a request id (the client's x-request-id, or one made here), returned
+// in the initial metadata and named in the call's log line: one structured line per call, at
+// debug level when it succeeded, info when the caller's request was refused, warn when the
+// service failed it (INTERNAL, UNAVAILABLE, RESOURCE_EXHAUSTED, ...).
 class MetricsInterceptor final : public grpc::experimental::Interceptor {
  public:
-  MetricsInterceptor(ServiceMetrics* metrics, std::string method)
-      : metrics_(metrics), method_(std::move(method)), started_(std::chrono::steady_clock::now()) {}
+  MetricsInterceptor(ServiceMetrics* metrics, grpc::experimental::ServerRpcInfo* info)
+      : metrics_(metrics),
+        info_(info),
+        method_(info->method() ? info->method() : "unknown"),
+        started_(std::chrono::steady_clock::now()) {}
   void Intercept(grpc::experimental::InterceptorBatchMethods* methods) override {
-    if (methods->QueryInterceptionHookPoint(grpc::experimental::InterceptionHookPoints::PRE_SEND_STATUS)) {
+    using grpc::experimental::InterceptionHookPoints;
+    if (methods->QueryInterceptionHookPoint(InterceptionHookPoints::POST_RECV_INITIAL_METADATA)) {
+      request_id_ = RequestId(methods->GetRecvInitialMetadata());
+    }
+    if (methods->QueryInterceptionHookPoint(InterceptionHookPoints::PRE_SEND_INITIAL_METADATA)) {
+      if (request_id_.empty()) request_id_ = RequestId(nullptr);
+      methods->GetSendInitialMetadata()->emplace("x-request-id", request_id_);
+    }
+    if (methods->QueryInterceptionHookPoint(InterceptionHookPoints::PRE_SEND_STATUS)) {
       const double seconds = std::chrono::duration<double>(std::chrono::steady_clock::now() - started_).count();
-      metrics_->Record(method_, CodeName(methods->GetSendStatus().error_code()), seconds);
+      const grpc::Status status = methods->GetSendStatus();
+      metrics_->Record(method_, CodeName(status.error_code()), seconds);
+      Log(status, seconds);
     }
     methods->Proceed();
   }
 
  private:
+  void Log(const grpc::Status& status, double seconds) const {
+    using grpc::StatusCode;
+    const StatusCode code = status.error_code();
+    const bool service_failure = code == StatusCode::INTERNAL || code == StatusCode::UNAVAILABLE ||
+                                 code == StatusCode::RESOURCE_EXHAUSTED || code == StatusCode::DATA_LOSS ||
+                                 code == StatusCode::UNKNOWN || code == StatusCode::ABORTED;
+    const spdlog::level::level_enum level = code == StatusCode::OK ? spdlog::level::debug
+                                            : service_failure       ? spdlog::level::warn
+                                                                    : spdlog::level::info;
+    if (!spdlog::should_log(level)) return;
+    const grpc::ServerContextBase* context = info_->server_context();
+    spdlog::log(level, "rpc id={} method={} code={} ms={:.3f} peer={}{}", request_id_, method_,
+                CodeName(code), seconds * 1e3, context ? context->peer() : "unknown",
+                status.ok() ? "" : absl::StrCat(" message=\"", status.error_message(), "\""));
+  }
+
   ServiceMetrics* metrics_;
+  grpc::experimental::ServerRpcInfo* info_;
   std::string method_;
+  std::string request_id_;
   std::chrono::steady_clock::time_point started_;
 };
 
@@ -63,7 +119,7 @@ class MetricsInterceptorFactory final : public grpc::experimental::ServerInterce
  public:
   explicit MetricsInterceptorFactory(ServiceMetrics* metrics) : metrics_(metrics) {}
   grpc::experimental::Interceptor* CreateServerInterceptor(grpc::experimental::ServerRpcInfo* info) override {
-    return new MetricsInterceptor(metrics_, info->method() ? info->method() : "unknown");
+    return new MetricsInterceptor(metrics_, info);
   }
 
  private:

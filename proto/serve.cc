@@ -6,6 +6,7 @@
 
 #include <grpcpp/ext/proto_server_reflection_plugin.h>
 #include <grpcpp/health_check_service_interface.h>
+#include <spdlog/spdlog.h>
 
 #include "absl/strings/str_cat.h"
 #include "common/io/file_io.h"
@@ -38,6 +39,10 @@ void AddServerAccessOptions(CLI::App* app, ServeOptions* options, std::string* a
       ->check(CLI::ExistingFile);
   app->add_option("--metrics-listen", options->metrics_listen,
                   "serve Prometheus metrics (GET /metrics) on HOST:PORT (port 0: any free port)");
+  app->add_option("--log-level", options->log_level,
+                  "debug logs every call (request id, method, code, time, peer); info logs refused "
+                  "calls, warn the calls the service failed")
+      ->check(CLI::IsMember({"debug", "info", "warn", "error"}));
   app->add_option("--shard", options->shard,
                   "K/N: hold only the maps of shard K of N (by a hash of the map name); calls for "
                   "other maps are FAILED_PRECONDITION");
@@ -115,6 +120,7 @@ absl::StatusOr<std::unique_ptr<grpc::Server>> StartServer(
     }
     credentials = grpc::InsecureServerCredentials();
   }
+  spdlog::set_level(spdlog::level::from_str(options.log_level));
   grpc::EnableDefaultHealthCheckService(true);
   grpc::reflection::InitProtoReflectionServerBuilderPlugin();
   grpc::ServerBuilder builder;

@@ -37,10 +37,12 @@ struct ServeOptions {
   ServiceMetrics* metrics = nullptr;
   // "K/N": this service holds the maps of shard K of N (common/routing/map_shards.h).
   std::string shard;
+  // debug (a line per call), info, warn or error.
+  std::string log_level = "info";
 };
 
 // --tls-cert, --tls-key, --tls-client-ca, --insecure, --auth FILE, --rate-limit, --rate-burst,
-// --metrics-listen and --shard on a service's command line.
+// --metrics-listen, --shard and --log-level on a service's command line.
 void AddServerAccessOptions(CLI::App* app, ServeOptions* options, std::string* auth_file);
 // The authoriser the options ask for: open without --auth; with it, the policy file loaded
 // (InvalidArgument when it is bad, FailedPrecondition without TLS: tokens never travel in clear);

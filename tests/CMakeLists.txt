@@ -91,7 +91,7 @@ tether_api_test(merge_api_test
 tether_api_test(live_api_test
   SOURCES api/live_api_test.cc
   LIBS tether_client tether_solver
-  BINARIES server cli)
+  BINARIES server frontend cli)
 tether_api_test(dds_api_test
   SOURCES api/dds_api_test.cc
   LIBS tether_dds tether_scan_source tether_eval

@@ -439,6 +439,13 @@ absl::StatusOr<ScanReply> FrontendEngine::Process(Worker* w, const ScanRequest& 
   return ScanReply{std::move(commit.scan), false, std::move(commit.loop_records)};
 }
 
+absl::StatusOr<ScanStore::DeliveryCounts> FrontendEngine::Deliveries() { return store_->CountDeliveries(""); }
+
+bool FrontendEngine::BackendReachable() {
+  std::lock_guard<std::mutex> lock(delivery_mutex_);
+  return last_delivery_error_.ok();
+}
+
 void FrontendEngine::DeliveryLoop() {
   double backoff_s = options_.retry_initial_s;
   std::unique_lock<std::mutex> lock(delivery_mutex_);

@@ -121,6 +121,10 @@ class FrontendEngine {
   const EngineOptions& options() const { return options_; }
   // Scans queued or being processed, over all workers.
   size_t InFlight() const { return in_flight_.load(); }
+  // Keyframes and edges of every map, delivered to the backend or still in the outbox.
+  absl::StatusOr<ScanStore::DeliveryCounts> Deliveries();
+  // Whether the last delivery attempt reached the backend.
+  bool BackendReachable();
 
   // Waits until the map's keyframes and edges have all reached the backend (or the timeout),
   // then optionally relaxes the map there.

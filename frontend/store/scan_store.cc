@@ -417,11 +417,11 @@ absl::StatusOr<ScanStore::DeliveryCounts> ScanStore::CountDeliveries(const std::
   std::lock_guard<std::mutex> lock(mutex_);
   DeliveryCounts counts;
   for (const char* table : {"keyframes", "edges"}) {
-    const std::string sql =
-        absl::StrCat("SELECT delivered, COUNT(*) FROM ", table, " WHERE map = ? GROUP BY delivered");
+    const std::string sql = absl::StrCat("SELECT delivered, COUNT(*) FROM ", table,
+                                         map.empty() ? "" : " WHERE map = ?", " GROUP BY delivered");
     Statement q(*db_, sql.c_str());
     if (!q.ok()) return db_->PrepareError();
-    q.Bind(1, map);
+    if (!map.empty()) q.Bind(1, map);
     const bool nodes = std::string(table) == "keyframes";
     while (q.Step()) {
       const auto n = static_cast<uint64_t>(q.Int(1));

@@ -115,6 +115,7 @@ class ScanStore {
   struct DeliveryCounts {
     uint64_t nodes_pending = 0, edges_pending = 0, nodes_delivered = 0, edges_delivered = 0;
   };
+  // Of one map, or of every map when `map` is empty.
   absl::StatusOr<DeliveryCounts> CountDeliveries(const std::string& map);
 
   // Loop-closure candidates of a trajectory (every trajectory of the map when empty).

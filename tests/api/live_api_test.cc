@@ -270,5 +270,70 @@ TEST(LiveApi, TheServerServesPrometheusMetricsOfItsCallsAndMaps) {
   EXPECT_EQ(refused.Wait(20), 1);
 }
 
+TEST(LiveApi, EveryCallHasARequestIdInItsReplyAndInTheServersLogLine) {
+  testing::TempDir dir;
+  testing::ChildProcess server({TETHER_SERVER_BINARY, "--listen", "127.0.0.1:0", "--data-dir", dir.path() + "/data",
+                                "--log-level", "debug"});
+  const std::string address = server.WaitForLine("listening on ");
+  ASSERT_FALSE(address.empty());
+  auto client = client::PoseGraphClient::Connect(address);
+  ASSERT_TRUE(client.ok()) << client.status();
+  // The client's id is kept ...
+  grpc::ClientContext traced;
+  traced.AddMetadata("x-request-id", "trace-42");
+  v1::GetMapRequest request;
+  request.set_name("nowhere");
+  v1::MapInfo info;
+  EXPECT_EQ((*client)->stub().GetMap(&traced, request, &info).error_code(), grpc::StatusCode::NOT_FOUND);
+  const auto& replied = traced.GetServerInitialMetadata();
+  ASSERT_EQ(replied.count("x-request-id"), 1u);
+  EXPECT_EQ(std::string(replied.find("x-request-id")->second.data(), replied.find("x-request-id")->second.size()),
+            "trace-42");
+  const std::string line = server.WaitForLineContaining("rpc id=trace-42 ");
+  EXPECT_THAT(line, HasSubstr("method=/tether.v1.PoseGraph/GetMap code=NOT_FOUND"));
+  EXPECT_THAT(line, HasSubstr("message=\"map 'nowhere' not found\""));
+  // ... and a call without one gets a fresh one, different for the next call.
+  std::string ids[2];
+  for (std::string& id : ids) {
+    grpc::ClientContext plain;
+    v1::ListMapsResponse maps;
+    ASSERT_TRUE((*client)->stub().ListMaps(&plain, {}, &maps).ok());
+    const auto it = plain.GetServerInitialMetadata().find("x-request-id");
+    ASSERT_NE(it, plain.GetServerInitialMetadata().end());
+    id.assign(it->second.data(), it->second.size());
+    EXPECT_THAT(server.WaitForLineContaining("rpc id=" + id + " "), HasSubstr("method=/tether.v1.PoseGraph/ListMaps code=OK"));
+  }
+  EXPECT_NE(ids[0], ids[1]);
+}
+
+TEST(LiveApi, TheFrontendServesItsQueueDepthsAsMetrics) {
+  testing::TempDir dir;
+  testing::ChildProcess backend({TETHER_SERVER_BINARY, "--listen", "127.0.0.1:0", "--data-dir", dir.path() + "/data"});
+  const std::string backend_address = backend.WaitForLine("listening on ");
+  ASSERT_FALSE(backend_address.empty());
+  testing::ChildProcess frontend({TETHER_FRONTEND_BINARY, "--listen", "127.0.0.1:0", "--backend", backend_address,
+                                  "--data-dir", dir.path() + "/frontend", "--metrics-listen", "127.0.0.1:0"});
+  const std::string address = frontend.WaitForLine("listening on ");
+  ASSERT_FALSE(address.empty());
+  const std::string metrics = frontend.WaitForLine("metrics on ");
+  ASSERT_FALSE(metrics.empty());
+  const int port = std::stoi(metrics.substr(metrics.rfind(':') + 1));
+  std::string output;
+  ASSERT_EQ(testing::RunCommand(std::string(TETHER_CLI_BINARY) + " simulate --preset office --seed 6 --lidar 2d "
+                                    "--max-scans 40 -o " + dir.path() + "/run", &output), 0) << output;
+  ASSERT_EQ(testing::RunCommand(std::string(TETHER_CLI_BINARY) + " replay " + dir.path() + "/run/robot_0 --frontend " +
+                                    address + " --backend " + backend_address + " --map lab", &output), 0) << output;
+  // The replay flushed: nothing queued, nothing in the outbox, every keyframe delivered.
+  const std::string scraped = Scrape(port);
+  EXPECT_THAT(scraped, HasSubstr("tether_frontend_scans_in_flight 0\n"));
+  EXPECT_THAT(scraped, HasSubstr("tether_frontend_backend_reachable 1\n"));
+  EXPECT_THAT(scraped, HasSubstr("tether_frontend_outbox{kind=\"node\"} 0\n"));
+  EXPECT_THAT(scraped, HasSubstr("tether_frontend_outbox{kind=\"edge\"} 0\n"));
+  EXPECT_THAT(scraped, HasSubstr("tether_rpc_total{method=\"/tether.v1.Frontend/StreamScans\",code=\"OK\"} 1"));
+  const size_t at = scraped.find("tether_frontend_delivered_total{kind=\"node\"} ");
+  ASSERT_NE(at, std::string::npos);
+  EXPECT_GT(std::stoi(scraped.substr(at + std::string("tether_frontend_delivered_total{kind=\"node\"} ").size())), 0);
+}
+
 }  // namespace
 }  // namespace tether

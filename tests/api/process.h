@@ -48,24 +48,11 @@ class ChildProcess {
 
   // Reads stdout until a line starting with `prefix` appears; returns the rest of that line.
   std::string WaitForLine(const std::string& prefix, double timeout_s = 20.0) {
-    const auto deadline =
-        std::chrono::steady_clock::now() + std::chrono::milliseconds(int(timeout_s * 1000));
-    while (std::chrono::steady_clock::now() < deadline) {
-      size_t newline;
-      while ((newline = buffer_.find('\n')) != std::string::npos) {
-        const std::string line = buffer_.substr(0, newline);
-        buffer_.erase(0, newline + 1);
-        if (line.rfind(prefix, 0) == 0) return line.substr(prefix.size());
-      }
-      pollfd p{stdout_fd_, POLLIN, 0};
-      if (poll(&p, 1, 100) > 0) {
-        char chunk[4096];
-        const ssize_t n = read(stdout_fd_, chunk, sizeof chunk);
-        if (n <= 0) return "";
-        buffer_.append(chunk, static_cast<size_t>(n));
-      }
-    }
-    return "";
+    return WaitFor([&](const std::string& line) { return line.rfind(prefix, 0) == 0; }, prefix.size(), timeout_s);
+  }
+  // The first line of stdout that contains `text`, whole; empty after `timeout_s`.
+  std::string WaitForLineContaining(const std::string& text, double timeout_s = 20.0) {
+    return WaitFor([&](const std::string& line) { return line.find(text) != std::string::npos; }, 0, timeout_s);
   }
 
   void Signal(int signal_number) { kill(pid_, signal_number); }
@@ -90,6 +77,29 @@ class ChildProcess {
   bool started() const { return pid_ > 0; }
 
  private:
+  // Reads stdout until a line satisfies `match`; returns it from character `skip` on.
+  template <typename Match>
+  std::string WaitFor(Match match, size_t skip, double timeout_s) {
+    const auto deadline =
+        std::chrono::steady_clock::now() + std::chrono::milliseconds(int(timeout_s * 1000));
+    while (std::chrono::steady_clock::now() < deadline) {
+      size_t newline;
+      while ((newline = buffer_.find('\n')) != std::string::npos) {
+        const std::string line = buffer_.substr(0, newline);
+        buffer_.erase(0, newline + 1);
+        if (match(line)) return line.substr(skip);
+      }
+      pollfd p{stdout_fd_, POLLIN, 0};
+      if (poll(&p, 1, 100) > 0) {
+        char chunk[4096];
+        const ssize_t n = read(stdout_fd_, chunk, sizeof chunk);
+        if (n <= 0) return "";
+        buffer_.append(chunk, static_cast<size_t>(n));
+      }
+    }
+    return "";
+  }
+
   pid_t pid_ = -1;
   int stdout_fd_ = -1;
   bool exited_ = false;
