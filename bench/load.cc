@@ -22,6 +22,7 @@
 #include <cstdio>
 #include <deque>
 #include <filesystem>
+#include <limits>
 #include <mutex>
 #include <set>
 #include <string>
@@ -70,6 +71,38 @@ struct ClientResult {
   int reconnects = 0;
 };
 
+// One connection's sending: resends every unacknowledged item (in order), then sends new ones
+// while fewer than `window` are unacknowledged, until `until`, until `total` have been sent or
+// until the reader marks the stream `broken`. Returns whether the stream still takes writes.
+template <typename Index, typename Send>
+bool SendWindowed(std::mutex& mutex, std::deque<std::pair<Index, Clock::time_point>>& unacked, const bool& broken,
+                  Index& next, Index total, size_t window, Clock::time_point until, Send send,
+                  std::chrono::microseconds idle) {
+  std::vector<Index> resend;
+  {
+    std::lock_guard<std::mutex> lock(mutex);
+    for (const auto& entry : unacked) resend.push_back(entry.first);
+  }
+  bool ok = true;
+  for (Index k : resend) ok = ok && send(k);
+  while (ok && Clock::now() < until && next < total) {
+    bool room = false;
+    {
+      std::lock_guard<std::mutex> lock(mutex);
+      if (broken) break;
+      room = unacked.size() < window;
+      if (room) unacked.emplace_back(next, Clock::now());
+    }
+    if (room) {
+      ok = send(next);
+      ++next;
+    } else {
+      std::this_thread::sleep_for(idle);
+    }
+  }
+  return ok;
+}
+
 // One client: writes in order; after a broken stream, resends from the first unacknowledged.
 void RunClient(int id, const std::string& address, Clock::time_point until, ClientResult* out) {
   std::deque<std::pair<uint64_t, Clock::time_point>> unacked;  // sequence, first sent
@@ -109,28 +142,9 @@ void RunClient(int id, const std::string& address, Clock::time_point until, Clie
       std::lock_guard<std::mutex> lock(mutex);
       broken = true;
     });
-    std::vector<uint64_t> resend;
-    {
-      std::lock_guard<std::mutex> lock(mutex);
-      for (const auto& [seq, at] : unacked) resend.push_back(seq);
-    }
-    bool ok = true;
-    for (uint64_t seq : resend) ok = ok && stream->Write(WriteFor(id, seq));
-    while (ok && Clock::now() < until) {
-      bool room = false;
-      {
-        std::lock_guard<std::mutex> lock(mutex);
-        if (broken) break;
-        room = unacked.size() < 32;
-        if (room) unacked.emplace_back(next, Clock::now());
-      }
-      if (room) {
-        ok = stream->Write(WriteFor(id, next));
-        ++next;
-      } else {
-        std::this_thread::sleep_for(std::chrono::microseconds(200));
-      }
-    }
+    const bool ok = SendWindowed<uint64_t>(
+        mutex, unacked, broken, next, std::numeric_limits<uint64_t>::max(), 32, until,
+        [&](uint64_t seq) { return stream->Write(WriteFor(id, seq)); }, std::chrono::microseconds(200));
     if (ok) stream->WritesDone();
     reader.join();
     stream->Finish();
@@ -190,28 +204,8 @@ void RunScanClient(int id, const std::string& address, const std::vector<v1::Sca
       scan.set_trajectory(trajectory);
       return stream->Write(scan);
     };
-    std::vector<size_t> resend;
-    {
-      std::lock_guard<std::mutex> lock(mutex);
-      for (const auto& [k, at] : unacked) resend.push_back(k);
-    }
-    bool ok = true;
-    for (size_t k : resend) ok = ok && send(k);
-    while (ok && Clock::now() < until && next < scans.size()) {
-      bool room = false;
-      {
-        std::lock_guard<std::mutex> lock(mutex);
-        if (broken) break;
-        room = unacked.size() < 8;
-        if (room) unacked.emplace_back(next, Clock::now());
-      }
-      if (room) {
-        ok = send(next);
-        ++next;
-      } else {
-        std::this_thread::sleep_for(std::chrono::milliseconds(1));
-      }
-    }
+    const bool ok = SendWindowed<size_t>(mutex, unacked, broken, next, scans.size(), 8, until, send,
+                                         std::chrono::milliseconds(1));
     if (ok) stream->WritesDone();
     reader.join();
     const grpc::Status status = stream->Finish();

@@ -244,26 +244,38 @@ std::string Scrape(int port) {
   return response;
 }
 
+// Where a service started with --metrics-listen answers: its gRPC address and its metrics port
+// (empty and 0 when it did not say).
+struct Endpoints {
+  std::string address;
+  int metrics_port = 0;
+};
+Endpoints EndpointsOf(testing::ChildProcess& service) {
+  Endpoints e;
+  e.address = service.WaitForLine("listening on ");
+  const std::string metrics = e.address.empty() ? "" : service.WaitForLine("metrics on ");
+  if (!metrics.empty()) e.metrics_port = std::stoi(metrics.substr(metrics.rfind(':') + 1));
+  return e;
+}
+
 TEST(LiveApi, TheServerServesPrometheusMetricsOfItsCallsAndMaps) {
   testing::TempDir dir;
   testing::ChildProcess server({TETHER_SERVER_BINARY, "--listen", "127.0.0.1:0", "--data-dir", dir.path() + "/data",
                                 "--metrics-listen", "127.0.0.1:0"});
-  const std::string address = server.WaitForLine("listening on ");
-  ASSERT_FALSE(address.empty());
-  const std::string metrics = server.WaitForLine("metrics on ");
-  ASSERT_FALSE(metrics.empty());
-  const int port = std::stoi(metrics.substr(metrics.rfind(':') + 1));
+  const auto [address, port] = EndpointsOf(server);
+  ASSERT_NE(port, 0);
   std::string output;
   ASSERT_EQ(testing::RunCommand(Cli(address, "map create lab --live"), &output), 0) << output;
   ASSERT_EQ(testing::RunCommand(Cli(address, "map create lab --live"), &output), 0) << output;
   EXPECT_NE(testing::RunCommand(Cli(address, "map show nowhere"), &output), 0);
   const std::string scraped = Scrape(port);
-  EXPECT_THAT(scraped, HasSubstr("HTTP/1.0 200 OK"));
-  EXPECT_THAT(scraped, HasSubstr("tether_rpc_total{method=\"/tether.v1.PoseGraph/CreateMap\",code=\"OK\"} 2"));
-  EXPECT_THAT(scraped, HasSubstr("tether_rpc_total{method=\"/tether.v1.PoseGraph/GetMap\",code=\"NOT_FOUND\"} 1"));
-  EXPECT_THAT(scraped, HasSubstr("tether_rpc_duration_seconds_count{method=\"/tether.v1.PoseGraph/CreateMap\"} 2"));
-  EXPECT_THAT(scraped, HasSubstr("tether_map_nodes{map=\"lab\"} 0"));
-  EXPECT_THAT(scraped, HasSubstr("tether_map_live{map=\"lab\"} 1"));
+  for (const char* expected : {"HTTP/1.0 200 OK",
+                                "tether_rpc_total{method=\"/tether.v1.PoseGraph/CreateMap\",code=\"OK\"} 2",
+                                "tether_rpc_total{method=\"/tether.v1.PoseGraph/GetMap\",code=\"NOT_FOUND\"} 1",
+                                "tether_rpc_duration_seconds_count{method=\"/tether.v1.PoseGraph/CreateMap\"} 2",
+                                "tether_map_nodes{map=\"lab\"} 0", "tether_map_live{map=\"lab\"} 1"}) {
+    EXPECT_THAT(scraped, HasSubstr(expected));
+  }
   // Off loopback it needs --insecure, like the API.
   testing::ChildProcess refused({TETHER_SERVER_BINARY, "--listen", "127.0.0.1:0", "--data-dir", dir.path() + "/data2",
                                  "--metrics-listen", "0.0.0.0:0"});
@@ -313,11 +325,8 @@ TEST(LiveApi, TheFrontendServesItsQueueDepthsAsMetrics) {
   ASSERT_FALSE(backend_address.empty());
   testing::ChildProcess frontend({TETHER_FRONTEND_BINARY, "--listen", "127.0.0.1:0", "--backend", backend_address,
                                   "--data-dir", dir.path() + "/frontend", "--metrics-listen", "127.0.0.1:0"});
-  const std::string address = frontend.WaitForLine("listening on ");
-  ASSERT_FALSE(address.empty());
-  const std::string metrics = frontend.WaitForLine("metrics on ");
-  ASSERT_FALSE(metrics.empty());
-  const int port = std::stoi(metrics.substr(metrics.rfind(':') + 1));
+  const auto [address, port] = EndpointsOf(frontend);
+  ASSERT_NE(port, 0);
   std::string output;
   ASSERT_EQ(testing::RunCommand(std::string(TETHER_CLI_BINARY) + " simulate --preset office --seed 6 --lidar 2d "
                                     "--max-scans 40 -o " + dir.path() + "/run", &output), 0) << output;
@@ -325,11 +334,11 @@ TEST(LiveApi, TheFrontendServesItsQueueDepthsAsMetrics) {
                                     address + " --backend " + backend_address + " --map lab", &output), 0) << output;
   // The replay flushed: nothing queued, nothing in the outbox, every keyframe delivered.
   const std::string scraped = Scrape(port);
-  EXPECT_THAT(scraped, HasSubstr("tether_frontend_scans_in_flight 0\n"));
-  EXPECT_THAT(scraped, HasSubstr("tether_frontend_backend_reachable 1\n"));
-  EXPECT_THAT(scraped, HasSubstr("tether_frontend_outbox{kind=\"node\"} 0\n"));
-  EXPECT_THAT(scraped, HasSubstr("tether_frontend_outbox{kind=\"edge\"} 0\n"));
-  EXPECT_THAT(scraped, HasSubstr("tether_rpc_total{method=\"/tether.v1.Frontend/StreamScans\",code=\"OK\"} 1"));
+  for (const char* expected : {"tether_frontend_scans_in_flight 0\n", "tether_frontend_backend_reachable 1\n",
+                                "tether_frontend_outbox{kind=\"node\"} 0\n", "tether_frontend_outbox{kind=\"edge\"} 0\n",
+                                "tether_rpc_total{method=\"/tether.v1.Frontend/StreamScans\",code=\"OK\"} 1"}) {
+    EXPECT_THAT(scraped, HasSubstr(expected));
+  }
   const size_t at = scraped.find("tether_frontend_delivered_total{kind=\"node\"} ");
   ASSERT_NE(at, std::string::npos);
   EXPECT_GT(std::stoi(scraped.substr(at + std::string("tether_frontend_delivered_total{kind=\"node\"} ").size())), 0);
