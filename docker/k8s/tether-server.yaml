@@ -58,13 +58,16 @@ spec:
             - {name: metrics, containerPort: 9090}
           startupProbe:
             exec: {command: [tether, health, --timeout, "4"]}
+            timeoutSeconds: 5  # above the command's own 4 s (the default, 1 s, would cut it off)
             periodSeconds: 2
             failureThreshold: 60  # opening a large store may take a while
           readinessProbe:
             exec: {command: [tether, health, --timeout, "4"]}
+            timeoutSeconds: 5  # above the command's own 4 s (the default, 1 s, would cut it off)
             periodSeconds: 5
           livenessProbe:
             exec: {command: [tether, health, --timeout, "4"]}
+            timeoutSeconds: 5  # above the command's own 4 s (the default, 1 s, would cut it off)
             periodSeconds: 10
             failureThreshold: 6
           resources:

@@ -125,7 +125,10 @@ for path in sorted(glob.glob(os.path.join(root, "docker/k8s/*.yaml"))):
                 if probe not in container:
                     fail(where, f"no {probe}")
                 else:
-                    check_command(f"{where} {probe}", container[probe]["exec"]["command"])
+                    probe_tokens = check_command(f"{where} {probe}", container[probe]["exec"]["command"])
+                    own_timeout = float(flag_value(probe_tokens, "--timeout") or 5)
+                    if container[probe].get("timeoutSeconds", 1) <= own_timeout:
+                        fail(where, f"{probe} timeoutSeconds must exceed the health check's --timeout {own_timeout:g}")
             shard = flag_value(tokens, "--shard")
             if shard and shard.split("/")[-1] != str(spec["replicas"]):
                 fail(where, f"--shard {shard} but {spec['replicas']} replicas")
