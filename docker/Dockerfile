@@ -19,7 +19,8 @@ COPY server /src/server
 COPY frontend /src/frontend
 COPY client /src/client
 # ccache's directory is a build cache (kept between builds by BuildKit and buildah alike).
-RUN --mount=type=cache,target=/root/.cache/ccache \
+ENV CCACHE_DIR=/var/cache/ccache
+RUN --mount=type=cache,target=/var/cache/ccache \
     cmake -S /src -B /build -G Ninja -DCMAKE_BUILD_TYPE=Release \
           -DTETHER_BUILD_TESTS=OFF -DTETHER_BUILD_BENCH=OFF \
  && cmake --build /build --target tether_server tether_frontend tether_cli tether_dds_bridge \
