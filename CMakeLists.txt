@@ -31,7 +31,16 @@ list(APPEND CMAKE_MODULE_PATH ${CMAKE_CURRENT_SOURCE_DIR}/cmake)
 include(TetherHelpers)
 
 find_package(Eigen3 3.4 REQUIRED NO_MODULE)
+# BLAS is whatever sits behind libblas.so.3 (OpenBLAS, see scripts/bootstrap). Where ATLAS is
+# installed too, FindBLAS (run by Ceres' FindSuiteSparse) and Debian's Ceres export both add
+# ATLAS's libf77blas and libatlas; linked into an executable they win the symbol lookup for
+# dgemm_/dsyrk_/dtrsm_, and CHOLMOD's supernodal factorisation ran on ATLAS's generic kernels
+# (city10000: 0.60 s -> 0.47 s whole process with OpenBLAS).
+set(BLA_VENDOR Generic)
 find_package(Ceres REQUIRED)
+get_target_property(_ceres_link_libraries Ceres::ceres INTERFACE_LINK_LIBRARIES)
+list(FILTER _ceres_link_libraries EXCLUDE REGEX "lib(f77blas|atlas)\\.so")
+set_target_properties(Ceres::ceres PROPERTIES INTERFACE_LINK_LIBRARIES "${_ceres_link_libraries}")
 find_package(absl CONFIG REQUIRED)
 find_package(Protobuf REQUIRED)
 find_package(gRPC CONFIG REQUIRED)

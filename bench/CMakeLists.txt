@@ -41,7 +41,7 @@ tether_target_warnings(loop_recall_bench)
 
 add_executable(reconstruct_bench reconstruct.cc)
 set_target_properties(reconstruct_bench PROPERTIES OUTPUT_NAME reconstruct)
-target_link_libraries(reconstruct_bench PRIVATE tether_mapping tether_eval tether_sim
+target_link_libraries(reconstruct_bench PRIVATE tether_tsdf tether_eval tether_sim
                                         nlohmann_json::nlohmann_json)
 tether_target_warnings(reconstruct_bench)
 

@@ -32,7 +32,8 @@ void AddReplayCommand(CLI::App* app, Action* action);
 void AddLoopsCommand(CLI::App* app, Action* action);
 // `eval`: trajectory accuracy metrics and plots.
 void AddEvalCommand(CLI::App* app, Action* action);
-// `bundle`, `reconstruct`: reconstruction bundles and TSDF meshes, embedded.
+// `bundle`, `occupancy`, `mesh-eval`, `render`: reconstruction bundles and maps, embedded.
+// (`reconstruct`: reconstruct_command.h.)
 void AddMappingCommands(CLI::App* app, Action* action);
 // `export`: graphs and trajectories from a tether-server, scan poses and reconstruction
 // bundles from a tether-frontend.

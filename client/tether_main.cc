@@ -11,16 +11,7 @@
 #include "absl/strings/str_cat.h"
 #include "client/channel_security.h"
 #include "client/commands.h"
-
-namespace tether::cli {
-int Fail(const std::string& message) {
-  std::fprintf(stderr, "tether: %s\n", message.c_str());
-  return 1;
-}
-int FailStatus(const absl::Status& status) {
-  return Fail(absl::StrCat(absl::StatusCodeToString(status.code()), ": ", status.message()));
-}
-}  // namespace tether::cli
+#include "client/reconstruct_command.h"
 
 int main(int argc, char** argv) {
   google::InitGoogleLogging(argv[0]);
@@ -39,6 +30,7 @@ int main(int argc, char** argv) {
   tether::cli::AddReplayCommand(&app, &action);
   tether::cli::AddLoopsCommand(&app, &action);
   tether::cli::AddMappingCommands(&app, &action);
+  tether::cli::AddReconstructCommand(&app, &action);
   tether::cli::AddExportCommand(&app, &action);
   tether::cli::AddRemoteCommands(&app, &server, &action);
   try {

@@ -34,12 +34,17 @@ target_link_libraries(tether_sqlite PUBLIC tether_common absl::status absl::stat
                                     PRIVATE absl::strings SQLite::SQLite3)
 tether_target_warnings(tether_sqlite)
 
-# Maps from optimised poses and scans: TSDF meshes on OpenVDB (marching cubes), occupancy.
-# OpenVDB's headers stay in tsdf_volume.cc.
-add_library(tether_mapping STATIC mapping/marching_cubes.cc mapping/tsdf_volume.cc
-                                  mapping/occupancy_grid.cc)
-target_link_libraries(tether_mapping PUBLIC tether_io PRIVATE OpenVDB::openvdb absl::str_format)
+# Maps from optimised poses and scans: marching cubes, occupancy grids.
+add_library(tether_mapping STATIC mapping/marching_cubes.cc mapping/occupancy_grid.cc)
+target_link_libraries(tether_mapping PUBLIC tether_io PRIVATE absl::str_format)
 tether_target_warnings(tether_mapping)
+
+# TSDF volumes on OpenVDB, apart: whatever links OpenVDB's shared library pays ~34 ms of
+# relocations at every start, so only tether-reconstruct, its tests and benchmark link it.
+# OpenVDB's headers stay in tsdf_volume.cc.
+add_library(tether_tsdf STATIC mapping/tsdf_volume.cc)
+target_link_libraries(tether_tsdf PUBLIC tether_mapping PRIVATE OpenVDB::openvdb absl::str_format)
+tether_target_warnings(tether_tsdf)
 
 # 3D occupancy octrees with the OctoMap library (its headers stay in octree_map.cc).
 add_library(tether_octree STATIC mapping/octree_map.cc)

@@ -79,7 +79,7 @@ tether_test(frontend_decode_test
   LIBS tether_frontend_service PkgConfig::ZSTD)
 tether_test(mapping_test
   SOURCES unit/mapping_test.cc
-  LIBS tether_mapping tether_octree tether_eval tether_sim)
+  LIBS tether_tsdf tether_octree tether_eval tether_sim)
 tether_api_test(export_api_test
   SOURCES api/export_api_test.cc
   LIBS tether_io nlohmann_json::nlohmann_json

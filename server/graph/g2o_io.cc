@@ -6,7 +6,6 @@
 #include <charconv>
 #include <cstdio>
 #include <fstream>
-#include <set>
 #include <sstream>
 #include <utility>
 
@@ -24,8 +23,11 @@ constexpr size_t kMaxReportedProblems = 5;
 
 bool IsSpace(char c) { return c == ' ' || c == '\t' || c == '\r' || c == '\f' || c == '\v'; }
 
-std::vector<absl::string_view> Tokenize(absl::string_view line) {
-  std::vector<absl::string_view> tokens;
+// Splits `line` at blanks into *tokens (cleared first; reused from line to line, so that a
+// file's lines allocate nothing).
+void Tokenize(absl::string_view line, std::vector<absl::string_view>* tokens_out) {
+  std::vector<absl::string_view>& tokens = *tokens_out;
+  tokens.clear();
   size_t i = 0;
   while (i < line.size()) {
     while (i < line.size() && IsSpace(line[i])) ++i;
@@ -33,7 +35,6 @@ std::vector<absl::string_view> Tokenize(absl::string_view line) {
     while (i < line.size() && !IsSpace(line[i])) ++i;
     if (i > start) tokens.push_back(line.substr(start, i - start));
   }
-  return tokens;
 }
 
 bool ParseDouble(absl::string_view token, double* value) {
@@ -64,7 +65,8 @@ class Parser {
 
   absl::Status ParseLine(absl::string_view line, size_t line_number) {
     line_number_ = line_number;
-    const std::vector<absl::string_view> tokens = Tokenize(line);
+    Tokenize(line, &tokens_);
+    const std::vector<absl::string_view>& tokens = tokens_;
     if (tokens.empty() || tokens[0][0] == '#') return absl::OkStatus();
     const absl::string_view tag = tokens[0];
     if (tag == "VERTEX_SE2") return ParseVertex(tokens, /*planar=*/true);
@@ -105,6 +107,10 @@ class Parser {
       }
       return absl::InvalidArgumentError(message);
     }
+    // Duplicated edges: the same (from, to) pair more than once.
+    std::sort(endpoint_pairs_.begin(), endpoint_pairs_.end());
+    out_.report.duplicate_edges = static_cast<size_t>(
+        endpoint_pairs_.end() - std::unique(endpoint_pairs_.begin(), endpoint_pairs_.end()));
     out_.report.nodes_without_vertex = 0;
     for (bool has : out_.has_initial_pose) out_.report.nodes_without_vertex += has ? 0 : 1;
     ClassifyEdges();
@@ -229,7 +235,11 @@ class Parser {
     // Positive definite as the validators test it (a Cholesky factorisation that succeeds):
     // the smallest eigenvalue can be positive yet too small for one.
     const auto factorises = [](const Eigen::MatrixXd& m) {
-      return m.allFinite() && Eigen::LLT<Eigen::MatrixXd>(m).info() == Eigen::Success;
+      if (!m.allFinite()) return false;
+      // Fixed sizes: the file's every edge is checked, and a dynamic LLT allocates.
+      if (m.rows() == 6) return Eigen::LLT<Eigen::Matrix<double, 6, 6>>(m).info() == Eigen::Success;
+      if (m.rows() == 3) return Eigen::LLT<Eigen::Matrix3d>(m).info() == Eigen::Success;
+      return Eigen::LLT<Eigen::MatrixXd>(m).info() == Eigen::Success;
     };
     if (!factorises(edge.information)) {
       ++out_.report.non_positive_definite;
@@ -249,7 +259,7 @@ class Parser {
         ++out_.report.repaired_information;
       }
     }
-    if (!seen_pairs_.insert({from, to}).second) ++out_.report.duplicate_edges;
+    endpoint_pairs_.emplace_back(from, to);
     NodeFor(from, planar);
     NodeFor(to, planar);
     out_.graph.edges.push_back(std::move(edge));
@@ -263,7 +273,8 @@ class Parser {
   size_t line_number_ = 0;
   bool dimension_known_ = false;
   bool planar_ = false;
-  std::set<std::pair<uint64_t, uint64_t>> seen_pairs_;
+  std::vector<std::pair<uint64_t, uint64_t>> endpoint_pairs_;
+  std::vector<absl::string_view> tokens_;
 };
 
 // Appends " value" in the shortest form that reads back to the same double.

@@ -32,9 +32,11 @@ struct OptimizerOptions {
   int max_iterations = 100;
   int num_threads = 2;
   // Relative decrease of the cost below which the solve has converged. Near the minimum the
-  // steps converge quadratically, so what is left is far below this; on the standard
-  // benchmarks 1e-9 ends at the same gaps to F* as 1e-12, one or two iterations sooner.
-  double function_tolerance = 1e-9;
+  // steps converge quadratically, so what is left is far below this: on the standard
+  // benchmarks 1e-7 ends at the same gaps to F* as 1e-9 and 1e-12 (`bench/posegraph
+  // --function-tolerance`), final chi2 within 2e-8 relative of 1e-9's, and often one
+  // iteration sooner. (Ceres' own default is 1e-6.)
+  double function_tolerance = 1e-7;
   double gradient_tolerance = 1e-12;
   double parameter_tolerance = 1e-12;
   // Levenberg-Marquardt starts with damping 1 / radius. From a chordal start the problem is
