@@ -52,11 +52,15 @@ int main(int argc, char** argv) {
     if (arg == "--data") data = argv[i + 1];
     else if (arg == "--runs") runs = std::stoi(argv[i + 1]);
     else if (arg == "--threads") threads = std::stoi(argv[i + 1]);
-    else if (arg == "--pcl-runs") pcl_runs = std::stoi(argv[i + 1]);
+    else if (arg == "--pcl-runs") pcl_runs = std::stoi(argv[i + 1]);  // 0: no PCL baselines
     else {
       std::fprintf(stderr, "registration: unknown argument %s\n", arg.c_str());
       return 2;
     }
+  }
+  if (runs < 1 || pcl_runs < 0 || threads < 1) {
+    std::fprintf(stderr, "registration: --runs and --threads need at least 1, --pcl-runs at least 0\n");
+    return 2;
   }
   struct Pair {
     const char *name, *source, *target, *truth;
@@ -104,6 +108,7 @@ int main(int argc, char** argv) {
             {"rotation_error_deg", error.rotation.angularDistance(Eigen::Quaterniond::Identity()) * 180.0 / M_PI},
             {"overlap", r.overlap}, {"alignability", r.alignability}};
 #ifdef TETHER_WITH_PCL_BASELINES
+        if (pcl_runs > 0) {
         std::vector<double> pcl_ms;
         bench::PclRun pcl_run;
         for (int k = 0; k < pcl_runs; ++k) {
@@ -121,6 +126,7 @@ int main(int argc, char** argv) {
         line["pcl_rotation_error_deg"] =
             pcl_error.rotation.angularDistance(Eigen::Quaterniond::Identity()) * 180.0 / M_PI;
         line["speedup_vs_pcl"] = Percentile(pcl_ms, 0.5) / Percentile(ms, 0.5);
+        }
 #endif
         std::printf("%s\n", line.dump().c_str());
         std::fflush(stdout);
