@@ -41,6 +41,6 @@ target_link_libraries(tether_frontend PRIVATE tether_frontend_service tether_ser
 tether_target_warnings(tether_frontend)
 
 # Loop-closure candidates (S, E, O) and their verification by registration.
-add_library(tether_loops STATIC loops/loop_closer.cc loops/place_recognition.cc)
+add_library(tether_loops STATIC loops/loop_closer.cc loops/place_recognition.cc loops/correlative_matcher.cc)
 target_link_libraries(tether_loops PUBLIC tether_odometry PRIVATE absl::str_format)
 tether_target_warnings(tether_loops)

@@ -72,7 +72,7 @@ tether_api_test(frontend_api_test
   LIBS tether_client tether_loops tether_io nlohmann_json::nlohmann_json PkgConfig::ZSTD
   BINARIES server frontend cli)
 tether_test(loop_closer_test
-  SOURCES unit/loop_closer_test.cc unit/place_recognition_test.cc
+  SOURCES unit/loop_closer_test.cc unit/place_recognition_test.cc unit/correlative_matcher_test.cc
   LIBS tether_loops tether_sim)
 tether_test(frontend_decode_test
   SOURCES service/frontend_decode_test.cc

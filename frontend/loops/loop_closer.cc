@@ -140,7 +140,9 @@ std::vector<LoopCandidate> LoopCloser::Search(
   if (proximate.size() > static_cast<size_t>(config_.max_verified)) {
     proximate.resize(static_cast<size_t>(config_.max_verified));
   }
-  if (proximate.empty()) return out;
+  const bool drift_search = registration_.planar && config_.drift_search &&
+                            query % static_cast<size_t>(std::max(1, config_.drift_search_every)) == 0;
+  if (proximate.empty() && !drift_search) return out;
 
   const registration::PreparedCloud query_cloud(q.points_base, registration_.covariance_neighbors,
                                                 registration_.num_threads, registration_.planar);
@@ -160,6 +162,143 @@ std::vector<LoopCandidate> LoopCloser::Search(
     candidate.edge = v.edge;
     out.push_back(std::move(candidate));
   }
+  const bool closed = std::any_of(out.begin(), out.end(), [](const LoopCandidate& c) { return c.verified; });
+  if (drift_search && !closed) {
+    for (LoopCandidate& c : SearchSubmaps(estimates, query_cloud)) {
+      // One verdict per pair: the drift search's replaces a refused proximity candidate's.
+      auto same = std::find_if(out.begin(), out.end(), [&](const LoopCandidate& o) {
+        return o.from_id == c.from_id && o.to_id == c.to_id;
+      });
+      if (same != out.end()) {
+        *same = std::move(c);
+      } else {
+        out.push_back(std::move(c));
+      }
+    }
+  }
+  return out;
+}
+
+const LoopCloser::Submap& LoopCloser::SubmapOf(size_t block, const std::vector<Pose3>& estimates) const {
+  auto it = submaps_.find(block);
+  if (it == submaps_.end()) {
+    const size_t m = static_cast<size_t>(config_.submap_keyframes);
+    Submap submap;
+    submap.first = block * m;
+    submap.anchor = block * m + m / 2;
+    submap.T_map_anchor = estimates[submap.anchor];
+    for (size_t i = block * m; i < (block + 1) * m; ++i) submap.T_map_keyframes.push_back(estimates[i]);
+    const Pose3 T_anchor_map = estimates[submap.anchor].Inverse();
+    std::vector<Eigen::Vector2d> plane;
+    for (size_t i = block * m; i < (block + 1) * m; ++i) {
+      const Pose3 T_anchor_i = T_anchor_map * estimates[i];
+      for (const Eigen::Vector3d& p : keyframes_[i].points_base) {
+        submap.points_anchor.push_back(T_anchor_i * p);
+        plane.push_back(submap.points_anchor.back().head<2>());
+      }
+    }
+    submap.grid = std::make_unique<LikelihoodGrid>(plane, config_.correlative, PyramidDepthFor(config_.correlative));
+    // Keep the cache small: each grid holds a pyramid of a few MB.
+    constexpr size_t kMaxCached = 16;
+    if (submaps_.size() >= kMaxCached) {
+      auto oldest = std::min_element(submaps_.begin(), submaps_.end(), [](const auto& a, const auto& b) {
+        return a.second.last_used < b.second.last_used;
+      });
+      submaps_.erase(oldest);
+    }
+    it = submaps_.emplace(block, std::move(submap)).first;
+  }
+  it->second.last_used = ++submap_clock_;
+  return it->second;
+}
+
+std::vector<LoopCandidate> LoopCloser::SearchSubmaps(const std::vector<Pose3>& estimates,
+                                                     const registration::PreparedCloud& query_cloud) const {
+  std::vector<LoopCandidate> out;
+  const size_t query = keyframes_.size() - 1;
+  const LoopKeyframe& q = keyframes_[query];
+  const size_t m = static_cast<size_t>(std::max(1, config_.submap_keyframes));
+  // Complete blocks far enough back along the path, whose anchor the drift could have moved
+  // to within the search window of the query's estimate.
+  struct Reachable {
+    size_t block;
+    double distance_m;
+  };
+  std::vector<Reachable> reachable;
+  for (size_t block = 0; (block + 1) * m <= query; ++block) {
+    const size_t last = (block + 1) * m - 1;
+    const double separation = q.path_length_m - keyframes_[last].path_length_m;
+    if (separation < config_.min_separation_m) break;  // later blocks are nearer still
+    const size_t anchor = block * m + m / 2;
+    const double distance = (estimates[anchor].translation - estimates[query].translation).norm();
+    const double drift_bound = config_.max_distance_m + config_.max_drift_per_m * separation;
+    if (distance > std::min(drift_bound, config_.correlative.linear_window_m)) continue;
+    reachable.push_back({block, distance});
+  }
+  std::sort(reachable.begin(), reachable.end(),
+            [](const Reachable& a, const Reachable& b) { return a.distance_m < b.distance_m; });
+  if (reachable.size() > static_cast<size_t>(std::max(0, config_.drift_max_submaps))) {
+    reachable.resize(static_cast<size_t>(std::max(0, config_.drift_max_submaps)));
+  }
+  std::vector<Eigen::Vector2d> scan;
+  scan.reserve(q.points_base.size());
+  for (const Eigen::Vector3d& p : q.points_base) scan.push_back(p.head<2>());
+  // The best correlative match over the reachable submaps; only it is verified.
+  const Submap* best_submap = nullptr;
+  CorrelativeMatch best;
+  double best_distance = 0.0;
+  for (const Reachable& r : reachable) {
+    const Submap& submap = SubmapOf(r.block, estimates);
+    const Eigen::Vector3d guess = PlanarFromPose(estimates[submap.anchor].Inverse() * estimates[query]);
+    const CorrelativeMatch match = MatchScan(*submap.grid, scan, guess.x(), guess.y(), guess.z(), config_.correlative);
+    if (match.found && match.score > best.score) {
+      best = match;
+      best_submap = &submap;
+      best_distance = r.distance_m;
+    }
+  }
+  if (!best_submap) return out;
+  LoopClosureConfig check = config_;
+  check.min_verified_overlap = std::max(config_.min_verified_overlap, config_.drift_min_verified_overlap);
+  const LoopKeyframe& anchor = keyframes_[best_submap->anchor];
+  Verification v = VerifyClosure(query_cloud, q.id, best_submap->points_anchor, anchor.id,
+                                       PoseFromPlanar(best.x, best.y, best.yaw), config_.drift_max_correction_m,
+                                       graph::EdgeKind::kLoop, check, registration_);
+  LoopCandidate candidate;
+  candidate.from_id = anchor.id;
+  candidate.to_id = q.id;
+  if (v.verified) {
+    // The edge starts at the submap's keyframe nearest to where the query was found (its pose
+    // in the anchor's frame from the estimates, which hold within a submap): a short, local
+    // relation. The information is unchanged: it is of the query-side perturbation.
+    const Pose3& T_anchor_query = v.edge.T_from_to;
+    const Pose3 T_map_anchor = best_submap->T_map_anchor;
+    size_t nearest = best_submap->anchor;
+    double nearest_distance = T_anchor_query.translation.norm();
+    for (size_t i = best_submap->first; i < best_submap->first + m; ++i) {
+      const Pose3 T_anchor_i = T_map_anchor.Inverse() * best_submap->T_map_keyframes[i - best_submap->first];
+      const double d = (T_anchor_i.translation - T_anchor_query.translation).norm();
+      if (d < nearest_distance) {
+        nearest_distance = d;
+        nearest = i;
+      }
+    }
+    if (nearest != best_submap->anchor) {
+      const Pose3 T_anchor_nearest =
+          T_map_anchor.Inverse() * best_submap->T_map_keyframes[nearest - best_submap->first];
+      const uint64_t from_id = keyframes_[nearest].id;
+      v.edge.id = LoopEdgeId(from_id, q.id);
+      v.edge.from_id = from_id;
+      v.edge.T_from_to = T_anchor_nearest.Inverse() * T_anchor_query;
+      candidate.from_id = from_id;
+    }
+  }
+  candidate.distance_m = best_distance;
+  candidate.verified = v.verified;
+  candidate.reason = absl::StrFormat("submap search (score %.2f)%s%s", best.score, v.verified ? "" : ": ", v.reason);
+  candidate.registration = v.registration;
+  candidate.edge = v.edge;
+  out.push_back(std::move(candidate));
   return out;
 }
 

@@ -8,12 +8,14 @@
 // with the registration's information. The backend decides what survives relaxation.
 
 #include <cstdint>
+#include <memory>
 #include <string>
 #include <unordered_map>
 #include <unordered_set>
 #include <vector>
 
 #include "common/geometry.h"
+#include "frontend/loops/correlative_matcher.h"
 #include "frontend/registration/registration.h"
 #include "server/graph/pose_graph.h"
 
@@ -36,11 +38,25 @@ struct LoopClosureConfig {
   // within its correspondence distance, and be well conditioned.
   double min_verified_overlap = 0.7;
   double coarse_correspondence_m = 2.0;  // first pass, from the estimates' relative pose
-  // Beyond E, place recognition may still close a loop within the trajectory, but only with
-  // keyframes the drift could have moved that far: within E + max_drift_per_m x the path
-  // length between them (LiDAR odometry drifts ~1 %; a look-alike room farther off is not
-  // a revisit).
-  double max_drift_per_m = 0.05;
+  // Beyond E, place recognition and the drift search may still close a loop within the
+  // trajectory, but only with keyframes the drift could have moved that far: within
+  // E + max_drift_per_m x the path length between them (a look-alike room farther off is not
+  // a revisit). 3D LiDAR odometry drifts ~1 %; 2D laser odometry in real buildings far more:
+  // on the ACES log 10-15 m over 200-300 m of path, which 0.05 did not reach.
+  double max_drift_per_m = 0.1;
+  // Planar trajectories, after drift: when no proximity candidate of a keyframe verifies, it is
+  // matched against submaps of the trajectory's older keyframes (blocks of submap_keyframes
+  // consecutive ones, stitched by their estimates) by correlative search over +- the window
+  // (correlative_matcher.h), the nearest drift_max_submaps submaps within reach of the drift
+  // bound above; the best match that reaches the score is verified by registration against
+  // the submap like any candidate, with drift_min_verified_overlap.
+  bool drift_search = true;
+  int drift_search_every = 2;  // every n-th keyframe searches
+  int submap_keyframes = 15;
+  int drift_max_submaps = 8;
+  double drift_min_verified_overlap = 0.85;
+  double drift_max_correction_m = 1.0;  // registration may move the correlative match this far
+  CorrelativeMatchConfig correlative;
 };
 
 struct LoopKeyframe {
@@ -107,11 +123,28 @@ class LoopCloser {
  private:
   std::vector<Pose3> CurrentEstimates(const std::unordered_map<uint64_t, Pose3>& optimized) const;
   double ViewOverlap(size_t query, size_t candidate, const Pose3& T_query_candidate) const;
+  // The drift search of the newest keyframe (see LoopClosureConfig::drift_search).
+  std::vector<LoopCandidate> SearchSubmaps(const std::vector<Pose3>& estimates,
+                                           const registration::PreparedCloud& query_cloud) const;
+  struct Submap {
+    size_t first = 0;                           // keyframe index of its first keyframe
+    size_t anchor = 0;                          // keyframe index; the submap's frame
+    Pose3 T_map_anchor;                         // the estimates it was stitched with
+    std::vector<Pose3> T_map_keyframes;         // of first, first + 1, ...
+    std::vector<Eigen::Vector3d> points_anchor;  // every keyframe's points in that frame
+    std::unique_ptr<LikelihoodGrid> grid;
+    uint64_t last_used = 0;
+  };
+  const Submap& SubmapOf(size_t block, const std::vector<Pose3>& estimates) const;
 
   LoopClosureConfig config_;
   registration::RegistrationConfig registration_;
   std::vector<LoopKeyframe> keyframes_;
   std::vector<std::vector<uint64_t>> voxels_;  // sorted voxel keys of each keyframe, base frame
+  // Built on first use, the most recently used kept (a trajectory is searched by one worker
+  // at a time).
+  mutable std::unordered_map<size_t, Submap> submaps_;
+  mutable uint64_t submap_clock_ = 0;
 };
 
 }  // namespace tether::loops

@@ -95,11 +95,12 @@ TEST(LoopCloser, TheProximityFiltersDecideWhatIsVerified) {
   {
     LoopClosureConfig config;
     config.max_distance_m = 1.0;
+    config.max_drift_per_m = 0.05;
     LoopCloser closer(config, Planar());
     for (auto& k : loop.keyframes) closer.AddKeyframe(k);
     for (const auto& c : closer.Search({})) EXPECT_NE(c.from_id, 100u);
-    // 2.7 m off after 23 m of path: more than 5 % drift, so not even place recognition may
-    // close it with the first keyframe.
+    // 2.7 m off after 23 m of path: more than E + 5 % drift, so not even place recognition
+    // (or the drift search) may close it with the first keyframe.
     EXPECT_EQ(closer.BeyondProximity({}).count(100), 0u);
   }
   {
