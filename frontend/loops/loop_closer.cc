@@ -186,12 +186,11 @@ const LoopCloser::Submap& LoopCloser::SubmapOf(size_t block, const std::vector<P
     Submap submap;
     submap.first = block * m;
     submap.anchor = block * m + m / 2;
-    submap.T_map_anchor = estimates[submap.anchor];
-    for (size_t i = block * m; i < (block + 1) * m; ++i) submap.T_map_keyframes.push_back(estimates[i]);
     const Pose3 T_anchor_map = estimates[submap.anchor].Inverse();
     std::vector<Eigen::Vector2d> plane;
     for (size_t i = block * m; i < (block + 1) * m; ++i) {
       const Pose3 T_anchor_i = T_anchor_map * estimates[i];
+      submap.T_anchor_keyframes.push_back(T_anchor_i);
       for (const Eigen::Vector3d& p : keyframes_[i].points_base) {
         submap.points_anchor.push_back(T_anchor_i * p);
         plane.push_back(submap.points_anchor.back().head<2>());
@@ -272,11 +271,10 @@ std::vector<LoopCandidate> LoopCloser::SearchSubmaps(const std::vector<Pose3>& e
     // in the anchor's frame from the estimates, which hold within a submap): a short, local
     // relation. The information is unchanged: it is of the query-side perturbation.
     const Pose3& T_anchor_query = v.edge.T_from_to;
-    const Pose3 T_map_anchor = best_submap->T_map_anchor;
     size_t nearest = best_submap->anchor;
     double nearest_distance = T_anchor_query.translation.norm();
     for (size_t i = best_submap->first; i < best_submap->first + m; ++i) {
-      const Pose3 T_anchor_i = T_map_anchor.Inverse() * best_submap->T_map_keyframes[i - best_submap->first];
+      const Pose3& T_anchor_i = best_submap->T_anchor_keyframes[i - best_submap->first];
       const double d = (T_anchor_i.translation - T_anchor_query.translation).norm();
       if (d < nearest_distance) {
         nearest_distance = d;
@@ -284,8 +282,7 @@ std::vector<LoopCandidate> LoopCloser::SearchSubmaps(const std::vector<Pose3>& e
       }
     }
     if (nearest != best_submap->anchor) {
-      const Pose3 T_anchor_nearest =
-          T_map_anchor.Inverse() * best_submap->T_map_keyframes[nearest - best_submap->first];
+      const Pose3& T_anchor_nearest = best_submap->T_anchor_keyframes[nearest - best_submap->first];
       const uint64_t from_id = keyframes_[nearest].id;
       v.edge.id = LoopEdgeId(from_id, q.id);
       v.edge.from_id = from_id;

@@ -129,8 +129,7 @@ class LoopCloser {
   struct Submap {
     size_t first = 0;                           // keyframe index of its first keyframe
     size_t anchor = 0;                          // keyframe index; the submap's frame
-    Pose3 T_map_anchor;                         // the estimates it was stitched with
-    std::vector<Pose3> T_map_keyframes;         // of first, first + 1, ...
+    std::vector<Pose3> T_anchor_keyframes;      // first, first + 1, ... as stitched
     std::vector<Eigen::Vector3d> points_anchor;  // every keyframe's points in that frame
     std::unique_ptr<LikelihoodGrid> grid;
     uint64_t last_used = 0;
