@@ -59,7 +59,7 @@ tether_target_warnings(inter_robot_links_bench)
 add_executable(load_bench load.cc)
 set_target_properties(load_bench PROPERTIES OUTPUT_NAME load)
 target_include_directories(load_bench PRIVATE ${PROJECT_SOURCE_DIR})
-target_link_libraries(load_bench PRIVATE tether_client tether_scan_source CLI11::CLI11 nlohmann_json::nlohmann_json)
+target_link_libraries(load_bench PRIVATE tether_client tether_scan_packing CLI11::CLI11 nlohmann_json::nlohmann_json)
 tether_target_warnings(load_bench)
 if(TETHER_BUILD_TESTS)
   # The fault test: concurrent streaming writers, the server SIGKILLed twice; fails if any

@@ -33,7 +33,7 @@
 #include <nlohmann/json.hpp>
 
 #include "client/pose_graph_client.h"
-#include "client/scan_source.h"
+#include "client/scan_packing.h"
 #include "proto/wire.h"
 #include "tests/api/process.h"
 

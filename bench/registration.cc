@@ -5,7 +5,7 @@
 // When built with PCL, PCL 1.13's ICP, point-to-plane ICP and GICP run in the same process on
 // the same clouds with the same voxel size, correspondence distance and iteration cap
 // (--pcl-runs times; "pcl_p50_ms" and "speedup_vs_pcl" in the same line).
-// Usage: registration [--data DIR] [--runs N] [--pcl-runs N] [--threads N]
+// Usage: registration [--data DIR] [--runs N] [--pcl-runs N] [--threads N] [--method gicp|plane|point]
 
 #include <algorithm>
 #include <chrono>
@@ -47,16 +47,22 @@ double Percentile(std::vector<double> v, double q) {
 int main(int argc, char** argv) {
   std::string data = "../shared/data/clouds";
   int runs = 10, pcl_runs = 3, threads = 2;
+  std::string only_method;  // empty: every method
   for (int i = 1; i + 1 < argc; i += 2) {
     const std::string arg = argv[i];
     if (arg == "--data") data = argv[i + 1];
     else if (arg == "--runs") runs = std::stoi(argv[i + 1]);
     else if (arg == "--threads") threads = std::stoi(argv[i + 1]);
     else if (arg == "--pcl-runs") pcl_runs = std::stoi(argv[i + 1]);  // 0: no PCL baselines
+    else if (arg == "--method") only_method = argv[i + 1];
     else {
       std::fprintf(stderr, "registration: unknown argument %s\n", arg.c_str());
       return 2;
     }
+  }
+  if (!only_method.empty() && only_method != "gicp" && only_method != "plane" && only_method != "point") {
+    std::fprintf(stderr, "registration: --method must be gicp, plane or point, not %s\n", only_method.c_str());
+    return 2;
   }
   if (runs < 1 || pcl_runs < 0 || threads < 1) {
     std::fprintf(stderr, "registration: --runs and --threads need at least 1, --pcl-runs at least 0\n");
@@ -83,19 +89,31 @@ int main(int argc, char** argv) {
     const Pose3 truth = *truth_file;
     for (double voxel : {0.25, 0.2}) {
       for (const auto& [method, method_name] : methods) {
+        if (!only_method.empty() && only_method != method_name) continue;
         registration::RegistrationConfig config;
         config.method = method;
         config.num_threads = threads;
-        std::vector<double> ms;
+        // Whole pipeline per run, and its stages: downsampling both clouds, preparing both
+        // (search index, covariances and normals), aligning.
+        std::vector<double> ms, downsample_ms, prepare_ms;
         registration::RegistrationResult r;
+        size_t source_points = 0, target_points = 0;
+        const auto since = [](std::chrono::steady_clock::time_point t0) {
+          return 1e3 * std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
+        };
         for (int k = 0; k < runs; ++k) {
           const auto start = std::chrono::steady_clock::now();
-          const registration::PreparedCloud s(registration::VoxelDownsample(source, voxel),
-                                              config.covariance_neighbors, threads);
-          const registration::PreparedCloud t(registration::VoxelDownsample(target, voxel),
-                                              config.covariance_neighbors, threads);
+          auto source_down = registration::VoxelDownsample(source, voxel);
+          auto target_down = registration::VoxelDownsample(target, voxel);
+          downsample_ms.push_back(since(start));
+          const auto prepare_start = std::chrono::steady_clock::now();
+          source_points = source_down.size();
+          target_points = target_down.size();
+          const registration::PreparedCloud s(std::move(source_down), config.covariance_neighbors, threads);
+          const registration::PreparedCloud t(std::move(target_down), config.covariance_neighbors, threads);
+          prepare_ms.push_back(since(prepare_start));
           r = registration::Align(s, t, Pose3::Identity(), config);
-          ms.push_back(1e3 * std::chrono::duration<double>(std::chrono::steady_clock::now() - start).count());
+          ms.push_back(since(start));
         }
         const Pose3 error = truth.Inverse() * r.T_target_source;
         nlohmann::json line = {
@@ -103,7 +121,10 @@ int main(int argc, char** argv) {
             {"voxel_m", voxel}, {"max_correspondence_m", config.max_correspondence_m},
             {"threads", threads}, {"runs", runs},
             {"p50_ms", Percentile(ms, 0.5)}, {"p95_ms", Percentile(ms, 0.95)},
-            {"align_ms", 1e3 * r.seconds}, {"iterations", r.iterations}, {"converged", r.converged},
+            {"downsample_p50_ms", Percentile(downsample_ms, 0.5)},
+            {"prepare_p50_ms", Percentile(prepare_ms, 0.5)}, {"align_ms", 1e3 * r.seconds},
+            {"input_points", {source.size(), target.size()}},
+            {"downsampled_points", {source_points, target_points}}, {"iterations", r.iterations}, {"converged", r.converged},
             {"translation_error_m", error.translation.norm()},
             {"rotation_error_deg", error.rotation.angularDistance(Eigen::Quaterniond::Identity()) * 180.0 / M_PI},
             {"overlap", r.overlap}, {"alignability", r.alignability}};

@@ -4,25 +4,10 @@
 // command line (or TETHER_* environment variables); every channel PoseGraphClient::MakeChannel
 // makes uses it.
 
-#include <string>
-
-#include <CLI/CLI.hpp>
-
 #include "absl/status/status.h"
+#include "client/channel_options.h"
 
 namespace tether::client {
-
-struct ChannelSecurity {
-  std::string ca_file;    // PEM: the CA that signed the server's certificate; set: TLS
-  std::string cert_file;  // PEM client certificate and key, for mTLS
-  std::string key_file;
-  std::string token_file;  // a bearer token, on its first line
-  std::string server_name;  // the name to check the certificate against, when not the host
-};
-
-// Adds --PREFIXtls-ca, --PREFIXtls-cert, --PREFIXtls-key, --PREFIXtoken-file and
-// --PREFIXtls-server-name (prefix e.g. "backend-" for a service's own client).
-void AddChannelSecurityOptions(CLI::App* app, ChannelSecurity* security, const std::string& prefix = "");
 
 // Reads the files; InvalidArgument when they are unreadable or a token is given without TLS
 // (a bearer token never travels in clear).

@@ -14,6 +14,7 @@
 
 #include "absl/strings/str_cat.h"
 #include "client/commands.h"
+#include "client/sibling_tool.h"
 #include "client/pose_graph_client.h"
 #include "common/io/bundle.h"
 #include "common/io/zstd_codec.h"
@@ -154,8 +155,7 @@ int RunBackendExport(const std::string& server, const std::string& map, const st
 
 void AddExportCommand(CLI::App* app, Action* action) {
   auto args = std::make_shared<ExportArgs>();
-  CLI::App* cmd = app->add_subcommand(
-      "export", "a map's graph or trajectories (from --backend), scan poses or a reconstruction bundle (from --frontend)");
+  CLI::App* cmd = app->add_subcommand("export", RemoteCommandDescription("export"));
   cmd->add_option("map", args->map)->required();
   cmd->add_option("--backend", args->backend, "tether-server HOST:PORT (or A,B,... by map shard)");
   cmd->add_option("--frontend", args->frontend, "tether-frontend HOST:PORT (or A,B,... by map shard)");

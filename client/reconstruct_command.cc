@@ -2,17 +2,11 @@
 
 #include "client/reconstruct_command.h"
 
-#include <unistd.h>
-
-#include <cerrno>
-#include <cstdio>
-#include <cstring>
-#include <filesystem>
 #include <memory>
-#include <system_error>
+#include <utility>
 
-#include "absl/strings/str_cat.h"
 #include "absl/strings/str_format.h"
+#include "client/sibling_tool.h"
 
 namespace tether::cli {
 
@@ -46,20 +40,9 @@ std::vector<std::string> ReconstructArguments(const ReconstructArgs& args) {
 namespace {
 
 int ExecuteReconstructTool(const ReconstructArgs& args) {
-  std::error_code error;
-  const std::filesystem::path self = std::filesystem::read_symlink("/proc/self/exe", error);
-  if (error) return Fail(absl::StrCat("cannot find tether's own folder: ", error.message()));
-  const std::filesystem::path tool = self.parent_path() / "tether-reconstruct";
   std::vector<std::string> arguments = ReconstructArguments(args);
-  arguments.insert(arguments.begin(), tool.string());
-  std::vector<char*> argv;
-  for (std::string& a : arguments) argv.push_back(a.data());
-  argv.push_back(nullptr);
-  std::fflush(stdout);
-  std::fflush(stderr);
-  execv(tool.c_str(), argv.data());
-  // execv returns only on failure.
-  return Fail(absl::StrCat("cannot run ", tool.string(), " (installed next to tether?): ", std::strerror(errno)));
+  arguments.insert(arguments.begin(), "tether-reconstruct");
+  return ExecuteSiblingTool("tether-reconstruct", std::move(arguments));
 }
 
 }  // namespace

@@ -6,6 +6,7 @@
 
 #include "absl/strings/str_cat.h"
 #include "client/commands.h"
+#include "client/sibling_tool.h"
 #include "client/health_check.h"
 #include "client/pose_graph_client.h"
 #include "common/routing/map_shards.h"
@@ -87,7 +88,7 @@ std::string JoinNames(const google::protobuf::RepeatedPtrField<std::string>& nam
 
 void AddRemoteCommands(CLI::App* app, const std::string* server, Action* action) {
   auto args = std::make_shared<Args>();
-  CLI::App* map_cmd = app->add_subcommand("map", "create, list, show or delete maps");
+  CLI::App* map_cmd = app->add_subcommand("map", RemoteCommandDescription("map"));
   map_cmd->require_subcommand(1);
 
   CLI::App* create = map_cmd->add_subcommand("create", "create a map (a retry is harmless)");
@@ -219,7 +220,7 @@ void AddRemoteCommands(CLI::App* app, const std::string* server, Action* action)
     };
   });
 
-  CLI::App* graph_cmd = app->add_subcommand("graph", "import, optimise, read and export graphs");
+  CLI::App* graph_cmd = app->add_subcommand("graph", RemoteCommandDescription("graph"));
   graph_cmd->require_subcommand(1);
 
   CLI::App* import = graph_cmd->add_subcommand("import", "stream a local g2o file into a map");
@@ -388,8 +389,7 @@ void AddRemoteCommands(CLI::App* app, const std::string* server, Action* action)
   });
 
   // Works against either service (both serve grpc.health.v1): the container health check.
-  CLI::App* health = app->add_subcommand(
-      "health", "ask --server (a tether-server or tether-frontend) whether it is serving; exit 0 if so");
+  CLI::App* health = app->add_subcommand("health", RemoteCommandDescription("health"));
   health->add_option("--service", args->health_service, "a service name; the whole server by default");
   health->add_option("--timeout", args->health_timeout_s, "seconds to wait for an answer (default 5)")
       ->check(CLI::PositiveNumber);

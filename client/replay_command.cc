@@ -21,8 +21,9 @@
 
 #include "absl/strings/str_format.h"
 #include "client/commands.h"
+#include "client/sibling_tool.h"
 #include "client/pose_graph_client.h"
-#include "client/scan_source.h"
+#include "client/scan_packing.h"
 #include "common/io/zstd_codec.h"
 #include "proto/wire.h"
 #include "server/graph/g2o_io.h"
@@ -356,7 +357,7 @@ int RunLoops(const LoopsArgs& args) {
 
 void AddLoopsCommand(CLI::App* app, Action* action) {
   auto args = std::make_shared<LoopsArgs>();
-  CLI::App* cmd = app->add_subcommand("loops", "a map's loop closures, from a tether-frontend");
+  CLI::App* cmd = app->add_subcommand("loops", RemoteCommandDescription("loops"));
   cmd->add_option("map", args->map)->required();
   cmd->add_option("--trajectory", args->trajectory, "one trajectory (default: all)");
   cmd->add_option("--frontend", args->frontend, "tether-frontend HOST:PORT (or A,B,... by map shard)");
@@ -366,8 +367,7 @@ void AddLoopsCommand(CLI::App* app, Action* action) {
 
 void AddReplayCommand(CLI::App* app, Action* action) {
   auto args = std::make_shared<ReplayArgs>();
-  CLI::App* cmd = app->add_subcommand(
-      "replay", "stream a run folder or CARMEN log through a tether-frontend, then optimise");
+  CLI::App* cmd = app->add_subcommand("replay", RemoteCommandDescription("replay"));
   cmd->add_option("source", args->source, "robot folder (RUN/robot_0) or CARMEN log")
       ->required()
       ->check(CLI::ExistingPath);

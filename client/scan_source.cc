@@ -8,7 +8,6 @@
 
 #include "absl/strings/str_cat.h"
 #include "common/io/point_cloud_io.h"
-#include "proto/wire.h"
 
 namespace tether::cli {
 namespace {
@@ -108,30 +107,6 @@ absl::StatusOr<SourceScan> ScanSource::Read(size_t k) const {
   }
   if (k < wheel_.size()) out.T_odom_base = wheel_[k].T_world_body;
   return out;
-}
-
-absl::Status PackScan(const ScanSource& source, uint64_t scan_id, const SourceScan& in, bool compress,
-                      v1::Scan* out) {
-  out->set_scan_id(scan_id);
-  out->set_stamp_ns(in.stamp_ns);
-  out->set_planar(source.planar());
-  if (in.laser) {
-    v1::LaserScan* laser = out->mutable_laser();
-    laser->set_angle_min(static_cast<float>(in.laser->angle_min_rad));
-    laser->set_angle_increment(static_cast<float>(in.laser->angle_increment_rad));
-    laser->set_range_min(static_cast<float>(in.laser->range_min_m));
-    laser->set_range_max(static_cast<float>(in.laser->range_max_m));
-    laser->mutable_ranges()->Add(in.laser->ranges_m.begin(), in.laser->ranges_m.end());
-  } else if (auto s = wire::PackPointCloud(in.points, in.time_offsets_s, compress, out->mutable_points());
-             !s.ok()) {
-    return s;
-  }
-  if (in.T_odom_base) {
-    out->set_has_odometry(true);
-    wire::ToProto(*in.T_odom_base, out->mutable_t_odom_base());
-  }
-  wire::ToProto(source.T_base_sensor(), out->mutable_t_base_sensor());
-  return absl::OkStatus();
 }
 
 }  // namespace tether::cli

@@ -12,7 +12,6 @@
 #include "absl/status/statusor.h"
 #include "common/geometry.h"
 #include "common/io/trajectory_io.h"
-#include "tether/v1/frontend.pb.h"
 
 namespace tether::cli {
 
@@ -61,11 +60,5 @@ class ScanSource {
   std::vector<std::string> scan_files_;
   io::Trajectory wheel_;
 };
-
-// Packs scan `scan_id` of `source` for the wire into `out` (map, trajectory and loop options are
-// the caller's): planar laser readings as ranges, everything else as points (zstd-compressed
-// when `compress`), with the odometry pose and the sensor extrinsic.
-absl::Status PackScan(const ScanSource& source, uint64_t scan_id, const SourceScan& in, bool compress,
-                      v1::Scan* out);
 
 }  // namespace tether::cli

@@ -1,5 +1,6 @@
 # Tether's services and CLI in one image: tether-server (the default command), tether-frontend,
-# tether (with tether-reconstruct, which its `reconstruct` runs) and tether-dds. Build from the repository root:
+# tether (with tether-remote and tether-reconstruct, which it runs for its service commands and
+# `reconstruct`) and tether-dds. Build from the repository root:
 #   docker build -f docker/Dockerfile -t tether .
 #   buildah bud --isolation chroot --network host -f docker/Dockerfile -t tether .
 # The build stage compiles only the services (no tests, benchmarks or PCL); the runtime stage
@@ -26,7 +27,7 @@ RUN --mount=type=cache,target=/var/cache/ccache \
  && cmake --build /build --target tether_server tether_frontend tether_cli tether_dds_bridge \
  && mkdir -p /out/bin \
  && cp /build/server/tether-server /build/frontend/tether-frontend /build/client/tether \
-       /build/client/tether-reconstruct /build/client/tether-dds /out/bin/ \
+       /build/client/tether-remote /build/client/tether-reconstruct /build/client/tether-dds /out/bin/ \
  && strip /out/bin/* \
  && /src/scripts/runtime-packages /out/bin/* > /out/runtime-packages
 

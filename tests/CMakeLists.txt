@@ -30,7 +30,7 @@ tether_test(graph_test
           unit/trajectory_error_test.cc
   LIBS tether_graph)
 tether_test(solver_test
-  SOURCES unit/factors_test.cc unit/initialization_test.cc unit/optimizer_test.cc
+  SOURCES unit/factors_test.cc unit/factor_density_test.cc unit/initialization_test.cc unit/optimizer_test.cc
           unit/merge_gate_test.cc
   LIBS tether_solver Ceres::ceres)
 tether_test(maps_test
@@ -50,7 +50,7 @@ tether_api_test(sharding_api_test
   BINARIES server frontend cli)
 tether_api_test(storage_faults_api_test
   SOURCES api/storage_faults_api_test.cc
-  LIBS tether_client tether_scan_source
+  LIBS tether_client tether_scan_packing
   BINARIES server frontend cli)
 tether_test(eval_test
   SOURCES unit/trajectory_io_test.cc unit/trajectory_metrics_test.cc unit/point_cloud_io_test.cc

@@ -12,6 +12,7 @@
 
 #include "absl/strings/str_cat.h"
 #include "absl/strings/str_format.h"
+#include "server/solver/factor_density.h"
 #include "server/solver/factors.h"
 #include "server/solver/gauge.h"
 #include "server/solver/initialization.h"
@@ -74,6 +75,25 @@ double Chi2Threshold(const Edge& e, double configured) {
 double OutlierChi2(const Edge& e, double configured) {
   if (configured > 0.0) return configured;
   return e.planar ? 16.2662 : 22.4577;  // chi-squared 99.9 % quantiles, 3 and 6 dof
+}
+
+// Supernodal CHOLMOD for factors with large dense column blocks, CXSparse's simplicial
+// factorisation otherwise (factor_density.h). The cut, 120 flops per factor entry, lies between
+// the graphs each side wins on (whole-process `tether optimize`, CXSparse / CHOLMOD, medians
+// of 3 to 15 runs): city10000 85 (0.35 / 0.38 s), parking-garage 54 (0.17 / 0.19 s), cubicle 233
+// (1.98 / 0.96 s), sphere2500 300 (0.93 / 0.41 s), torus3D 403 (3.28 / 0.80 s).
+ceres::SparseLinearAlgebraLibraryType SparseLibraryFor(const PoseGraph& graph) {
+  std::vector<std::pair<int, int>> pairs;
+  pairs.reserve(graph.edges.size());
+  for (const Edge& e : graph.edges) {
+    if (e.kind == EdgeKind::kPrior) continue;
+    pairs.emplace_back(static_cast<int>(graph.node_index.at(e.from_id)),
+                       static_cast<int>(graph.node_index.at(e.to_id)));
+  }
+  const bool any_3d = std::any_of(graph.nodes.begin(), graph.nodes.end(), [](const Node& node) { return !node.planar; });
+  const double block_size = any_3d ? 6.0 : 3.0;
+  const double work_per_entry = PredictFactorDensity(graph.nodes.size(), pairs).work_per_entry * block_size;
+  return work_per_entry > 120.0 ? ceres::SUITE_SPARSE : ceres::CX_SPARSE;
 }
 
 }  // namespace
@@ -341,7 +361,7 @@ absl::StatusOr<OptimizeSummary> Optimize(PoseGraph* graph, const OptimizerOption
 
   ceres::Solver::Options solver_options;
   solver_options.linear_solver_type = ceres::SPARSE_NORMAL_CHOLESKY;
-  solver_options.sparse_linear_algebra_library_type = ceres::SUITE_SPARSE;
+  solver_options.sparse_linear_algebra_library_type = SparseLibraryFor(*graph);
   solver_options.max_num_iterations = options.max_iterations;
   solver_options.num_threads = options.num_threads;
   solver_options.function_tolerance = options.function_tolerance;

@@ -20,7 +20,7 @@
 #include <thread>
 
 #include "client/pose_graph_client.h"
-#include "client/scan_source.h"
+#include "client/scan_packing.h"
 #include "tests/api/process.h"
 #include "tests/test_util.h"
 

@@ -1,0 +1,37 @@
+// tether-remote: the `tether` commands that talk to a tether-server or tether-frontend over
+// gRPC. `tether` executes it with its own command line (sibling_tool.h), so its usage reads
+// as tether's. Exit code 0 on success, 1 on an error (one line on stderr), 2 on bad usage.
+
+#include <string>
+
+#include <CLI/CLI.hpp>
+#include <glog/logging.h>
+
+#include "client/channel_security.h"
+#include "client/commands.h"
+
+int main(int argc, char** argv) {
+  google::InitGoogleLogging(argv[0]);
+  CLI::App app{"tether: pose-graph SLAM backend tools (commands that talk to the services)"};
+  app.require_subcommand(1);
+  std::string server = "127.0.0.1:50051";
+  app.add_option("--server", server, "tether-server HOST:PORT, or the servers of map shards 0..N-1 as A,B,...")->envname("TETHER_SERVER");
+  tether::client::ChannelSecurity security;  // for the server and frontends alike
+  tether::client::AddChannelSecurityOptions(&app, &security);
+  tether::cli::Action action;
+  tether::cli::AddReplayCommand(&app, &action);
+  tether::cli::AddLoopsCommand(&app, &action);
+  tether::cli::AddExportCommand(&app, &action);
+  tether::cli::AddRemoteCommands(&app, &server, &action);
+  try {
+    app.parse(argc, argv);
+  } catch (const CLI::ParseError& e) {
+    const int code = app.exit(e);
+    return code == 0 ? 0 : 2;
+  }
+  if (auto s = tether::client::SetChannelSecurity(security); !s.ok()) {
+    tether::cli::FailStatus(s);
+    return 2;
+  }
+  return action ? action() : 2;
+}
