@@ -4,8 +4,10 @@
 // the translation/rotation error against the pair's truth.
 // When built with PCL, PCL 1.13's ICP, point-to-plane ICP and GICP run in the same process on
 // the same clouds with the same voxel size, correspondence distance and iteration cap
-// (--pcl-runs times; "pcl_p50_ms" and "speedup_vs_pcl" in the same line).
-// Usage: registration [--data DIR] [--runs N] [--pcl-runs N] [--threads N] [--method gicp|plane|point]
+// (--pcl-runs times; "pcl_p50_ms" and "speedup_vs_pcl" in the same line). Each is run once
+// more before the timed runs, untimed. VGICP's line is compared with PCL's GICP.
+// Usage: registration [--data DIR] [--runs N] [--pcl-runs N] [--threads N] [--method gicp|vgicp|plane|point]
+//                     [--vgicp-resolution M]
 
 #include <algorithm>
 #include <chrono>
@@ -48,6 +50,8 @@ int main(int argc, char** argv) {
   std::string data = "../shared/data/clouds";
   int runs = 10, pcl_runs = 3, threads = 2;
   std::string only_method;  // empty: every method
+  double vgicp_resolution_m = registration::RegistrationConfig{}.vgicp_resolution_m;
+  int vgicp_neighbours = registration::RegistrationConfig{}.vgicp_neighbours;
   for (int i = 1; i + 1 < argc; i += 2) {
     const std::string arg = argv[i];
     if (arg == "--data") data = argv[i + 1];
@@ -55,17 +59,20 @@ int main(int argc, char** argv) {
     else if (arg == "--threads") threads = std::stoi(argv[i + 1]);
     else if (arg == "--pcl-runs") pcl_runs = std::stoi(argv[i + 1]);  // 0: no PCL baselines
     else if (arg == "--method") only_method = argv[i + 1];
+    else if (arg == "--vgicp-resolution") vgicp_resolution_m = std::stod(argv[i + 1]);
+    else if (arg == "--vgicp-neighbours") vgicp_neighbours = std::stoi(argv[i + 1]);
     else {
       std::fprintf(stderr, "registration: unknown argument %s\n", arg.c_str());
       return 2;
     }
   }
-  if (!only_method.empty() && only_method != "gicp" && only_method != "plane" && only_method != "point") {
-    std::fprintf(stderr, "registration: --method must be gicp, plane or point, not %s\n", only_method.c_str());
+  if (!only_method.empty() && only_method != "gicp" && only_method != "vgicp" && only_method != "plane" &&
+      only_method != "point") {
+    std::fprintf(stderr, "registration: --method must be gicp, vgicp, plane or point, not %s\n", only_method.c_str());
     return 2;
   }
-  if (runs < 1 || pcl_runs < 0 || threads < 1) {
-    std::fprintf(stderr, "registration: --runs and --threads need at least 1, --pcl-runs at least 0\n");
+  if (runs < 1 || pcl_runs < 0 || threads < 1 || !(vgicp_resolution_m > 0)) {
+    std::fprintf(stderr, "registration: --runs and --threads need at least 1, --pcl-runs at least 0, --vgicp-resolution a positive length\n");
     return 2;
   }
   struct Pair {
@@ -76,6 +83,7 @@ int main(int argc, char** argv) {
       {"fast_gicp", "fast_gicp/251371071.pcd", "fast_gicp/251370668.pcd", "fast_gicp/relative.txt"}};
   const std::pair<registration::Method, const char*> methods[] = {
       {registration::Method::kGicp, "gicp"},
+      {registration::Method::kVgicp, "vgicp"},
       {registration::Method::kPointToPlane, "plane"},
       {registration::Method::kPointToPoint, "point"}};
   for (const Pair& pair : pairs) {
@@ -93,6 +101,8 @@ int main(int argc, char** argv) {
         registration::RegistrationConfig config;
         config.method = method;
         config.num_threads = threads;
+        config.vgicp_resolution_m = vgicp_resolution_m;
+        config.vgicp_neighbours = vgicp_neighbours;
         // Whole pipeline per run, and its stages: downsampling both clouds, preparing both
         // (search index, covariances and normals), aligning.
         std::vector<double> ms, downsample_ms, prepare_ms;
@@ -101,24 +111,36 @@ int main(int argc, char** argv) {
         const auto since = [](std::chrono::steady_clock::time_point t0) {
           return 1e3 * std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
         };
-        for (int k = 0; k < runs; ++k) {
+        // Run -1 warms up (page faults, worker threads) and is not counted, as for PCL below.
+        for (int k = -1; k < runs; ++k) {
+          if (k == 0) ms.clear(), downsample_ms.clear(), prepare_ms.clear();
           const auto start = std::chrono::steady_clock::now();
-          auto source_down = registration::VoxelDownsample(source, voxel);
-          auto target_down = registration::VoxelDownsample(target, voxel);
+          auto source_down = registration::VoxelDownsample(source, voxel, threads);
+          auto target_down = registration::VoxelDownsample(target, voxel, threads);
           downsample_ms.push_back(since(start));
           const auto prepare_start = std::chrono::steady_clock::now();
           source_points = source_down.size();
           target_points = target_down.size();
-          const registration::PreparedCloud s(std::move(source_down), config.covariance_neighbors, threads);
-          const registration::PreparedCloud t(std::move(target_down), config.covariance_neighbors, threads);
-          prepare_ms.push_back(since(prepare_start));
-          r = registration::Align(s, t, Pose3::Identity(), config);
+          if (method == registration::Method::kVgicp) {
+            const registration::VoxelizedCloud s(std::move(source_down), config.vgicp_covariance_cell_m,
+                                                 config.vgicp_resolution_m, threads);
+            const registration::VoxelizedCloud t(std::move(target_down), config.vgicp_covariance_cell_m,
+                                                 config.vgicp_resolution_m, threads);
+            prepare_ms.push_back(since(prepare_start));
+            r = registration::Align(s, t, Pose3::Identity(), config);
+          } else {
+            const registration::PreparedCloud s(std::move(source_down), config.covariance_neighbors, threads);
+            const registration::PreparedCloud t(std::move(target_down), config.covariance_neighbors, threads);
+            prepare_ms.push_back(since(prepare_start));
+            r = registration::Align(s, t, Pose3::Identity(), config);
+          }
           ms.push_back(since(start));
         }
         const Pose3 error = truth.Inverse() * r.T_target_source;
         nlohmann::json line = {
             {"bench", "registration"}, {"pair", pair.name}, {"method", method_name},
             {"voxel_m", voxel}, {"max_correspondence_m", config.max_correspondence_m},
+            {"vgicp_resolution_m", config.vgicp_resolution_m},
             {"threads", threads}, {"runs", runs},
             {"p50_ms", Percentile(ms, 0.5)}, {"p95_ms", Percentile(ms, 0.95)},
             {"downsample_p50_ms", Percentile(downsample_ms, 0.5)},
@@ -132,8 +154,10 @@ int main(int argc, char** argv) {
         if (pcl_runs > 0) {
         std::vector<double> pcl_ms;
         bench::PclRun pcl_run;
-        for (int k = 0; k < pcl_runs; ++k) {
-          pcl_run = bench::RunPcl(method_name, source, target, voxel, config.max_correspondence_m,
+        for (int k = -1; k < pcl_runs; ++k) {
+          if (k == 0) pcl_ms.clear();
+          // VGICP is measured against PCL's GICP.
+          pcl_run = bench::RunPcl(method == registration::Method::kVgicp ? "gicp" : method_name, source, target, voxel, config.max_correspondence_m,
                                   config.max_iterations);
           pcl_ms.push_back(1e3 * pcl_run.seconds);
         }

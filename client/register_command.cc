@@ -1,6 +1,7 @@
 // `tether register`: align two point clouds here, no server.
 
 #include <chrono>
+#include <utility>
 #include <cstdio>
 #include <memory>
 
@@ -22,6 +23,7 @@ struct RegisterArgs {
   double max_distance_m = 1.0;
   int max_iterations = 50;
   int threads = 2;
+  double vgicp_resolution_m = 0, vgicp_cell_m = 0;  // 0: the defaults
 };
 
 absl::StatusOr<std::vector<Eigen::Vector3d>> LoadPoints(const std::string& path) {
@@ -48,18 +50,29 @@ int RunRegister(const RegisterArgs& args) {
   registration::RegistrationConfig config;
   config.method = args.method == "point"   ? registration::Method::kPointToPoint
                   : args.method == "plane" ? registration::Method::kPointToPlane
+                  : args.method == "vgicp" ? registration::Method::kVgicp
                                            : registration::Method::kGicp;
   config.max_correspondence_m = args.max_distance_m;
   config.max_iterations = args.max_iterations;
   config.num_threads = args.threads;
+  if (args.vgicp_resolution_m > 0) config.vgicp_resolution_m = args.vgicp_resolution_m;
+  if (args.vgicp_cell_m > 0) config.vgicp_covariance_cell_m = args.vgicp_cell_m;
   const auto read_done = std::chrono::steady_clock::now();
-  const registration::PreparedCloud source(
-      registration::VoxelDownsample(*source_points, args.voxel_m), config.covariance_neighbors,
-      config.num_threads);
-  const registration::PreparedCloud target(
-      registration::VoxelDownsample(*target_points, args.voxel_m), config.covariance_neighbors,
-      config.num_threads);
-  const registration::RegistrationResult r = registration::Align(source, target, guess, config);
+  auto source_down = registration::VoxelDownsample(*source_points, args.voxel_m, config.num_threads);
+  auto target_down = registration::VoxelDownsample(*target_points, args.voxel_m, config.num_threads);
+  const size_t source_count = source_down.size(), target_count = target_down.size();
+  registration::RegistrationResult r;
+  if (config.method == registration::Method::kVgicp) {
+    const registration::VoxelizedCloud source(std::move(source_down), config.vgicp_covariance_cell_m,
+                                              config.vgicp_resolution_m, config.num_threads);
+    const registration::VoxelizedCloud target(std::move(target_down), config.vgicp_covariance_cell_m,
+                                              config.vgicp_resolution_m, config.num_threads);
+    r = registration::Align(source, target, guess, config);
+  } else {
+    const registration::PreparedCloud source(std::move(source_down), config.covariance_neighbors, config.num_threads);
+    const registration::PreparedCloud target(std::move(target_down), config.covariance_neighbors, config.num_threads);
+    r = registration::Align(source, target, guess, config);
+  }
   const auto done = std::chrono::steady_clock::now();
   const double seconds = std::chrono::duration<double>(done - read_done).count();
 
@@ -68,7 +81,7 @@ int RunRegister(const RegisterArgs& args) {
   M.topRightCorner<3, 1>() = r.T_target_source.translation;
   std::printf("%s %s: %zu -> %zu and %zu -> %zu points after %.3g m voxels\n", args.method.c_str(),
               r.converged ? "converged" : "did not converge", source_points->size(),
-              source.points().size(), target_points->size(), target.points().size(), args.voxel_m);
+              source_count, target_points->size(), target_count, args.voxel_m);
   std::printf("  %d iterations, %.1f ms (downsampling, covariances and alignment), overlap %.3f, "
               "inliers %.3f, rmse %.4f m, alignability %.3f%s\n",
               r.iterations, 1e3 * seconds, r.overlap, r.inlier_ratio, r.rmse_m, r.alignability,
@@ -85,7 +98,7 @@ int RunRegister(const RegisterArgs& args) {
       {"inlier_ratio", r.inlier_ratio}, {"overlap", r.overlap},
       {"rmse_m", r.rmse_m},          {"alignability", r.alignability},
       {"degenerate", r.degenerate},
-      {"source_points", source.points().size()}, {"target_points", target.points().size()}};
+      {"source_points", source_count}, {"target_points", target_count}};
   std::vector<double> T16, info36;
   for (int i = 0; i < 16; ++i) T16.push_back(M(i / 4, i % 4));
   for (int i = 0; i < 36; ++i) info36.push_back(r.information(i / 6, i % 6));
@@ -118,7 +131,13 @@ void AddRegisterCommand(CLI::App* app, Action* action) {
   cmd->add_option("target", args->target)->required();
   cmd->add_option("--init", args->init, "initial T_target_source, a 4x4 text matrix");
   cmd->add_option("--truth", args->truth, "true T_target_source, to report the error");
-  cmd->add_option("--method", args->method)->check(CLI::IsMember({"point", "plane", "gicp"}));
+  cmd->add_option("--method", args->method, "point, plane, gicp, or vgicp (GICP against a Gaussian voxel map)")
+      ->check(CLI::IsMember({"point", "plane", "gicp", "vgicp"}));
+  cmd->add_option("--vgicp-resolution", args->vgicp_resolution_m, "VGICP voxel edge, metres (default 1)")
+      ->check(CLI::PositiveNumber);
+  cmd->add_option("--vgicp-cell", args->vgicp_cell_m,
+                  "VGICP covariance cell, metres: each point's covariance comes from the 3x3x3 cells around it (default 0.5)")
+      ->check(CLI::PositiveNumber);
   cmd->add_option("--voxel", args->voxel_m, "downsampling voxel, m (0: none)")
       ->check(CLI::Range(0.0, 100.0));
   cmd->add_option("--max-distance", args->max_distance_m, "correspondence distance, m")

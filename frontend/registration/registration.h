@@ -1,7 +1,9 @@
 #pragma once
 // Scan registration in the AICP style: point-to-point, point-to-plane or GICP Gauss-Newton
 // with a robust kernel, correspondences trimmed by distance, the overlap they imply,
-// alignability from the Hessian's eigenvalues, and the information matrix of the result.
+// alignability from the Hessian's eigenvalues, and the information matrix of the result; and
+// VGICP (Koide et al. 2021), GICP against a Gaussian voxel map of the target, whose
+// correspondence is a hash lookup instead of a nearest-neighbour search.
 //
 // Perturbations are on the right, T <- T Exp(delta), delta = [dt; dtheta] (metres, radians):
 // the information matrix is that of delta, in [translation; rotation] order.
@@ -16,7 +18,7 @@
 
 namespace tether::registration {
 
-enum class Method { kPointToPoint, kPointToPlane, kGicp };
+enum class Method { kPointToPoint, kPointToPlane, kGicp, kVgicp };
 
 struct RegistrationConfig {
   Method method = Method::kGicp;
@@ -32,6 +34,16 @@ struct RegistrationConfig {
   // (0: every point independent). See Align().
   double information_correlation_m = 0.0;
   int num_threads = 2;
+  // VGICP: the voxel edge of the target's Gaussian map (Koide et al.'s 1 m), and the edge of the
+  // cells whose 3x3x3 block (1.5 m across) gives each point its covariance. On the shared pair
+  // at 0.25 m voxels, cells of 0.25 / 0.4 / 0.5 / 0.6 m give 0.58 / 0.31 / 0.15 / 0.13 deg of
+  // rotation error (`bench/registration --method vgicp`); 0.5 m is also what kNN with k = 10
+  // reaches at that density.
+  double vgicp_resolution_m = 1.0;
+  double vgicp_covariance_cell_m = 0.5;
+  // Target voxels each source point is paired with: 1 (the voxel it falls in) or 7 (and its
+  // six face neighbours; Koide et al.'s DIRECT7).
+  int vgicp_neighbours = 1;
   // Planar scans (2D LiDAR, z = 0): point-to-line in the plane, estimating x, y and yaw only.
   bool planar = false;
 };
@@ -56,9 +68,40 @@ class PreparedCloud {
   std::unique_ptr<class PointIndex> index_;
 };
 
-// Centroid of the points in each voxel of edge `voxel_m` (order follows first appearance).
+// A cloud ready for VGICP: points with covariances from their neighbourhood (the points in the
+// 3x3x3 block of cells of edge cell_m around each, plane-regularised like PreparedCloud's) and
+// the Gaussian voxel map of edge resolution_m (per voxel: the mean of its points and the mean of
+// their covariances, as in fast_gicp's VGICP). No search tree is built.
+class VoxelizedCloud {
+ public:
+  struct Voxel {
+    Eigen::Vector3d mean;
+    Eigen::Matrix3d covariance;
+    int count;
+  };
+  VoxelizedCloud(std::vector<Eigen::Vector3d> points, double cell_m, double resolution_m, int num_threads);
+  ~VoxelizedCloud();
+  const std::vector<Eigen::Vector3d>& points() const { return points_; }
+  // Points of one cell share their covariance.
+  const Eigen::Matrix3d& covariance(size_t i) const { return cell_covariances_[cell_of_point_[i]]; }
+  const std::vector<Voxel>& voxels() const { return voxels_; }
+  // The index in voxels() of the voxel that contains p (with `offset`, of the voxel that many
+  // voxels away), or -1.
+  int32_t FindIndex(const Eigen::Vector3d& p, const Eigen::Vector3i& offset = Eigen::Vector3i::Zero()) const;
+
+ private:
+  std::vector<Eigen::Vector3d> points_;
+  std::vector<int32_t> cell_of_point_;
+  std::vector<Eigen::Matrix3d> cell_covariances_;
+  std::vector<Voxel> voxels_;
+  double inverse_resolution_;
+  std::unique_ptr<class VoxelHashIndex> voxel_index_;
+};
+
+// Centroid of the points in each voxel of edge `voxel_m` (order follows first appearance;
+// non-finite points are dropped). Large clouds are split over num_threads.
 std::vector<Eigen::Vector3d> VoxelDownsample(const std::vector<Eigen::Vector3d>& points,
-                                             double voxel_m);
+                                             double voxel_m, int num_threads = 1);
 
 struct RegistrationResult {
   Pose3 T_target_source;
@@ -83,6 +126,13 @@ struct RegistrationResult {
 Eigen::Matrix3d PlanarInformation(const RegistrationResult& result);
 
 RegistrationResult Align(const PreparedCloud& source, const PreparedCloud& target,
+                         const Pose3& T_target_source_guess, const RegistrationConfig& config);
+
+// VGICP (config.method is not consulted; planar is not supported). Each source point is paired
+// with the target voxel that contains it and weighted by the square root of the voxel's point
+// count; overlap is the share of source points that fall in a target voxel, and rmse_m their
+// RMS distance to the voxel means.
+RegistrationResult Align(const VoxelizedCloud& source, const VoxelizedCloud& target,
                          const Pose3& T_target_source_guess, const RegistrationConfig& config);
 
 }  // namespace tether::registration

@@ -7,8 +7,13 @@
 #include <fstream>
 #include <random>
 
+#include <atomic>
+#include <thread>
+
 #include "common/io/point_cloud_io.h"
 #include "common/io/trajectory_io.h"
+#include "frontend/registration/voxel_hash.h"
+#include "frontend/registration/worker_pool.h"
 #include "tests/test_util.h"
 
 namespace tether::registration {
@@ -75,6 +80,92 @@ TEST_P(RegistrationMethods, RecoversAKnownMotionFromIdentity) {
 INSTANTIATE_TEST_SUITE_P(Methods, RegistrationMethods,
                          ::testing::Values(Method::kPointToPoint, Method::kPointToPlane,
                                            Method::kGicp));
+
+TEST(Registration, VgicpRecoversAKnownMotionFromIdentity) {
+  const std::vector<Eigen::Vector3d> target = Room(1);
+  const Pose3 T_target_source{
+      Eigen::Quaterniond(Eigen::AngleAxisd(0.05, Eigen::Vector3d(0.2, 0.1, 1).normalized())),
+      Eigen::Vector3d(0.3, -0.2, 0.05)};
+  const std::vector<Eigen::Vector3d> source = Transformed(Room(2), T_target_source.Inverse());
+  RegistrationConfig config;
+  config.max_iterations = 100;
+  // Room scale: 0.5 m voxels and 0.25 m covariance cells for a 10 m room at 0.1 m spacing (the
+  // 1 m / 0.5 m defaults are for outdoor scans at 0.25 m; here they end 2 cm / 0.2 deg off).
+  config.vgicp_resolution_m = 0.5;
+  config.vgicp_covariance_cell_m = 0.25;
+  const VoxelizedCloud s(VoxelDownsample(source, 0.1, 2), config.vgicp_covariance_cell_m, config.vgicp_resolution_m, 2);
+  const VoxelizedCloud t(VoxelDownsample(target, 0.1, 2), config.vgicp_covariance_cell_m, config.vgicp_resolution_m, 2);
+  const RegistrationResult r = Align(s, t, Pose3::Identity(), config);
+  EXPECT_TRUE(r.converged);
+  EXPECT_POSE_NEAR(r.T_target_source, T_target_source, 0.01, 0.1);
+  EXPECT_GT(r.overlap, 0.9);
+  EXPECT_FALSE(r.degenerate);
+  EXPECT_TRUE(r.information.isApprox(r.information.transpose()));
+  EXPECT_GT(Eigen::SelfAdjointEigenSolver<Matrix6d>(r.information).eigenvalues().minCoeff(), 0.0);
+  // The voxel map holds every target point once.
+  size_t counted = 0;
+  for (const VoxelizedCloud::Voxel& v : t.voxels()) counted += static_cast<size_t>(v.count);
+  EXPECT_EQ(counted, t.points().size());
+  // A wall's points get the plane model: variance 1e-3 across it (along y for the side wall).
+  size_t wall = 0;
+  while (wall < t.points().size() && !(std::abs(t.points()[wall].y()) < 0.02 && std::abs(t.points()[wall].z() - 1.5) < 0.25 &&
+                                       t.points()[wall].x() > 2.0 && t.points()[wall].x() < 8.0)) {
+    ++wall;
+  }
+  ASSERT_LT(wall, t.points().size());
+  EXPECT_NEAR(t.covariance(wall)(1, 1), 1e-3, 2e-3);
+  EXPECT_NEAR(t.covariance(wall)(0, 0), 1.0, 0.01);
+}
+
+TEST(Registration, VoxelHashIndexFindsWhatWasInserted) {
+  VoxelHashIndex index(4);  // grows well past its first size
+  std::vector<uint64_t> keys;
+  for (int64_t x = -20; x <= 20; ++x)
+    for (int64_t y = -5; y <= 5; ++y) keys.push_back(VoxelKey({x, y, -x * y}));
+  bool inserted;
+  for (size_t i = 0; i < keys.size(); ++i) {
+    EXPECT_EQ(index.FindOrInsert(keys[i], static_cast<int32_t>(i), &inserted), static_cast<int32_t>(i));
+    EXPECT_TRUE(inserted);
+  }
+  for (size_t i = 0; i < keys.size(); ++i) {
+    EXPECT_EQ(index.Find(keys[i]), static_cast<int32_t>(i));
+    EXPECT_EQ(index.FindOrInsert(keys[i], -7, &inserted), static_cast<int32_t>(i));
+    EXPECT_FALSE(inserted);
+  }
+  EXPECT_EQ(index.Find(VoxelKey({100, 100, 100})), -1);
+  // floor, not truncation: -0.5 lies in voxel -1.
+  EXPECT_EQ(VoxelOf(Eigen::Vector3d(-0.5, 0.5, -1.0), 1.0).x, -1);
+  EXPECT_EQ(VoxelOf(Eigen::Vector3d(-0.5, 0.5, -1.0), 1.0).y, 0);
+  EXPECT_EQ(VoxelOf(Eigen::Vector3d(-0.5, 0.5, -1.0), 1.0).z, -1);
+}
+
+TEST(Registration, ParallelDownsamplingEqualsSequential) {
+  const std::vector<Eigen::Vector3d> room = Room(7);
+  const auto one = VoxelDownsample(room, 0.2, 1);
+  const auto two = VoxelDownsample(room, 0.2, 2);
+  ASSERT_EQ(one.size(), two.size());
+  for (size_t i = 0; i < one.size(); ++i) EXPECT_LT((one[i] - two[i]).norm(), 1e-12) << i;
+}
+
+// Loops from several threads at once all complete with every index visited exactly once (a
+// caller that finds the pool busy runs its chunks itself).
+TEST(Registration, ParallelForServesConcurrentCallers) {
+  std::atomic<int> failures{0};
+  std::vector<std::thread> callers;
+  for (int c = 0; c < 4; ++c) {
+    callers.emplace_back([&failures, c] {
+      for (int round = 0; round < 200; ++round) {
+        std::vector<int> visits(1000 + 37 * c, 0);
+        ParallelFor(visits.size(), 2, [&](size_t begin, size_t end, int) {
+          for (size_t i = begin; i < end; ++i) ++visits[i];
+        });
+        for (int v : visits) failures += v != 1;
+      }
+    });
+  }
+  for (std::thread& t : callers) t.join();
+  EXPECT_EQ(failures.load(), 0);
+}
 
 TEST(Registration, PlanarScansRecoverXYAndYawOnly) {
   // A 2D scan of a room outline with a pillar: points on line segments in the plane, 5 mm noise.
@@ -155,6 +246,11 @@ TEST(Registration, PublicPairsReachTheirTolerances) {
     const RegistrationResult r = Align(s, t, Pose3::Identity(), config);
     EXPECT_TRUE(r.converged) << p.source;
     EXPECT_POSE_NEAR(r.T_target_source, truth, p.tolerance_m, p.tolerance_deg) << p.source;
+    const VoxelizedCloud vs(load(p.source), config.vgicp_covariance_cell_m, config.vgicp_resolution_m, 2);
+    const VoxelizedCloud vt(load(p.target), config.vgicp_covariance_cell_m, config.vgicp_resolution_m, 2);
+    const RegistrationResult v = Align(vs, vt, Pose3::Identity(), config);
+    EXPECT_TRUE(v.converged) << "VGICP " << p.source;
+    EXPECT_POSE_NEAR(v.T_target_source, truth, p.tolerance_m, p.tolerance_deg) << "VGICP " << p.source;
   }
 }
 
