@@ -11,6 +11,7 @@ tether_target_warnings(tether_graph)
 
 # Solver: Ceres factors, gauge, chordal and odometry initialisation, relaxation.
 add_library(tether_solver STATIC
+  solver/edge_prediction.cc
   solver/factor_density.cc
   solver/factors.cc
   solver/gauge.cc

@@ -30,7 +30,7 @@ tether_test(graph_test
           unit/trajectory_error_test.cc
   LIBS tether_graph)
 tether_test(solver_test
-  SOURCES unit/factors_test.cc unit/factor_density_test.cc unit/initialization_test.cc unit/optimizer_test.cc
+  SOURCES unit/factors_test.cc unit/edge_prediction_test.cc unit/factor_density_test.cc unit/initialization_test.cc unit/optimizer_test.cc
           unit/merge_gate_test.cc
   LIBS tether_solver Ceres::ceres)
 tether_test(maps_test

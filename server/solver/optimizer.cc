@@ -12,6 +12,7 @@
 
 #include "absl/strings/str_cat.h"
 #include "absl/strings/str_format.h"
+#include "server/solver/edge_prediction.h"
 #include "server/solver/factor_density.h"
 #include "server/solver/factors.h"
 #include "server/solver/gauge.h"
@@ -75,6 +76,23 @@ double Chi2Threshold(const Edge& e, double configured) {
 double OutlierChi2(const Edge& e, double configured) {
   if (configured > 0.0) return configured;
   return e.planar ? 16.2662 : 22.4577;  // chi-squared 99.9 % quantiles, 3 and 6 dof
+}
+
+// The chi-squared bound that N tests of d-dimensional errors exceed with probability 0.1 % in
+// all (Bonferroni: each at 0.001 / N), by Wilson and Hilferty's cube-root normal
+// approximation, chi2_p(d) ~ d (1 - 2/(9d) + z_p sqrt(2/(9d)))^3, accurate to ~1 % here.
+double FamilyChi2Bound(const Edge& e, size_t tests) {
+  const double d = e.planar ? 3.0 : 6.0;
+  const double tail = 0.001 / static_cast<double>(std::max<size_t>(1, tests));
+  // z with P(Z > z) = tail: bisection on erfc.
+  double lo = 0.0, hi = 40.0;
+  for (int i = 0; i < 100; ++i) {
+    const double mid = 0.5 * (lo + hi);
+    (0.5 * std::erfc(mid / std::sqrt(2.0)) > tail ? lo : hi) = mid;
+  }
+  const double z = 0.5 * (lo + hi);
+  const double c = 2.0 / (9.0 * d);
+  return d * std::pow(1.0 - c + z * std::sqrt(c), 3.0);
 }
 
 // Supernodal CHOLMOD for factors with large dense column blocks, CXSparse's simplicial
@@ -437,12 +455,20 @@ absl::StatusOr<OptimizeSummary> Optimize(PoseGraph* graph, const OptimizerOption
     // off). The inliers, chordally initialised with their loop closures, relax to that optimum.
     // Rejected edges that fit that optimum within the bound (true loop closures GNC or the
     // pairwise filter were unsure of) are then taken back, kept ones that do not fit are
-    // dropped, and the graph relaxed again, until nothing changes (at most four rounds).
+    // dropped, and the graph relaxed again, until nothing changes (at most twelve rounds).
+    // A rejected edge that does not fit is also taken back, once, when the inliers predict it
+    // within the bound given their own uncertainty (edge_prediction.h: true loop closures in a
+    // region that drifted without them; manhattan with 50 % false loops lost 175 true ones
+    // before, 23 with it); what was taken back so is then data-snooped at the next optimum and
+    // dropped for good when its standardised error exceeds the family-wise bound (intel: the
+    // false loops a weakly constrained graph predicts within the bound, 50 times it).
     std::unordered_set<uint64_t> outliers(summary.rejected_edge_ids.begin(),
                                           summary.rejected_edge_ids.end());
     OptimizerOptions plain = options;
     plain.robust = RobustMode::kNone;
-    for (int round = 0; round < 4; ++round) {
+    std::unordered_set<uint64_t> snooped_out;  // dropped by data snooping: not taken back
+    std::unordered_set<uint64_t> tried;        // taken back once on prediction
+    for (int round = 0; round < 12; ++round) {
       PoseGraph inliers = *graph;
       inliers.edges.erase(std::remove_if(inliers.edges.begin(), inliers.edges.end(),
                                          [&](const Edge& e) { return outliers.count(e.id) > 0; }),
@@ -459,10 +485,75 @@ absl::StatusOr<OptimizeSummary> Optimize(PoseGraph* graph, const OptimizerOption
       plain.initialization = Initialization::kNone;  // later rounds start from this optimum
       // Loop closures are judged against this optimum: in when they fit the bound, out when
       // they exceed it (a false one that slipped through and still does not fit).
+      std::unordered_set<uint64_t> predicted;
+      {
+        std::vector<size_t> in_problem, tested, kept_loops;
+        for (size_t k = 0; k < graph->edges.size(); ++k) {
+          const Edge& e = graph->edges[k];
+          const bool testable = IsRobustKind(e) && e.kind != EdgeKind::kPrior && e.from_id != e.to_id;
+          if (!outliers.count(e.id)) {
+            in_problem.push_back(k);
+            if (testable) kept_loops.push_back(k);
+          } else if (testable && !tried.count(e.id)) {
+            tested.push_back(k);
+          }
+        }
+        // The poses' covariance costs about one sparse solve per node block the tested edges
+        // touch: only the kMaxPredicted rejected edges that fit best (by chi2) are tested, the
+        // plausible ones (a false loop closure misses by metres, one in a drifted region by
+        // the drift).
+        constexpr size_t kMaxPredicted = 512;
+        if (tested.size() > kMaxPredicted) {
+          std::nth_element(tested.begin(), tested.begin() + kMaxPredicted, tested.end(), [&](size_t a, size_t b) {
+            return EdgeChi2(*graph, graph->edges[a]) < EdgeChi2(*graph, graph->edges[b]);
+          });
+          tested.resize(kMaxPredicted);
+        }
+        const Gauge inlier_gauge = ChooseGauge(inliers, options.fixed_ids);
+        auto w = tried.empty() ? absl::StatusOr<std::vector<double>>(std::vector<double>())
+                               : StandardisedEdgeChi2(*graph, in_problem, inlier_gauge.constant_nodes, kept_loops,
+                                                      options.num_threads);
+        if (!tried.empty() && w.ok()) {
+          // The variance of unit weight, robustly: the median of the loop closures'
+          // standardised errors over the chi-squared median for their dimension (2.366 for 3,
+          // 5.348 for 6). It says how far the information matrices overstate (> 1) or
+          // understate (< 1) the actual spread (intel's: 0.017); the snooping compares
+          // w / variance_factor with its bound (Pope's tau test). A median does not shrink as
+          // the largest are dropped.
+          double variance_factor = 1.0;
+          std::vector<double> normalised;
+          for (size_t t = 0; t < kept_loops.size(); ++t) {
+            if ((*w)[t] > 0.0) normalised.push_back((*w)[t] / (graph->edges[kept_loops[t]].planar ? 2.366 : 5.348));
+          }
+          if (normalised.size() >= 10) {
+            std::nth_element(normalised.begin(), normalised.begin() + normalised.size() / 2, normalised.end());
+            variance_factor = normalised[normalised.size() / 2];
+          }
+          for (size_t t = 0; t < kept_loops.size(); ++t) {
+            const Edge& e = graph->edges[kept_loops[t]];
+            if (!tried.count(e.id)) continue;  // only what prediction took back is snooped
+            if ((*w)[t] / variance_factor > FamilyChi2Bound(e, tried.size())) snooped_out.insert(e.id);
+          }
+        }
+        auto d2 = tested.empty() ? absl::StatusOr<std::vector<double>>(std::vector<double>())
+                                 : PredictedEdgeChi2(*graph, in_problem, inlier_gauge.constant_nodes, tested,
+                                                     options.num_threads);
+        if (d2.ok()) {
+          for (size_t t = 0; t < tested.size(); ++t) {
+            const Edge& e = graph->edges[tested[t]];
+            if ((*d2)[t] <= OutlierChi2(e, options.outlier_chi2_threshold)) {
+              predicted.insert(e.id);
+              tried.insert(e.id);
+            }
+          }
+        }
+      }
       size_t changed = 0;
       for (const Edge& e : graph->edges) {
         if (!IsRobustKind(e)) continue;
-        const bool fits = EdgeChi2(*graph, e) <= OutlierChi2(e, options.outlier_chi2_threshold);
+        const bool fits = (EdgeChi2(*graph, e) <= OutlierChi2(e, options.outlier_chi2_threshold) ||
+                           predicted.count(e.id) > 0) &&
+                          !snooped_out.count(e.id);
         if (fits == (outliers.count(e.id) > 0)) {
           if (fits) {
             outliers.erase(e.id);

@@ -1,0 +1,110 @@
+#include "server/solver/edge_prediction.h"
+
+#include <gtest/gtest.h>
+
+#include <cmath>
+#include <numeric>
+
+#include "server/solver/gauge.h"
+#include "server/solver/optimizer.h"
+
+namespace tether::solver {
+namespace {
+
+using graph::Edge;
+using graph::EdgeKind;
+using graph::Node;
+using graph::PoseGraph;
+
+// A planar square run of 4 x 10 one-metre steps, nodes at their true poses, noise-free
+// odometry with information diag(100, 100, 1000) (10 cm, 1.8 deg per step).
+PoseGraph SquareRun() {
+  PoseGraph g;
+  std::vector<Pose3> truth;
+  Pose3 T = Pose3::Identity();
+  for (int side = 0; side < 4; ++side) {
+    for (int step = 0; step < 10; ++step) {
+      truth.push_back(T);
+      T = T * PoseFromPlanar(1.0, 0.0, step == 9 ? M_PI / 2 : 0.0);
+    }
+  }
+  for (size_t i = 0; i < truth.size(); ++i) {
+    Node n;
+    n.id = i;
+    n.planar = true;
+    n.T_map_node = truth[i];
+    g.AddNode(n);
+  }
+  for (size_t i = 0; i + 1 < truth.size(); ++i) {
+    Edge e;
+    e.id = 1000 + i;
+    e.from_id = i;
+    e.to_id = i + 1;
+    e.planar = true;
+    e.T_from_to = truth[i].Inverse() * truth[i + 1];
+    e.information = Eigen::Vector3d(100, 100, 1000).asDiagonal();
+    g.edges.push_back(e);
+  }
+  return g;
+}
+
+Edge Loop(const PoseGraph& g, uint64_t id, uint64_t from, uint64_t to, const Pose3& error) {
+  Edge e;
+  e.id = id;
+  e.kind = EdgeKind::kLoop;
+  e.from_id = from;
+  e.to_id = to;
+  e.planar = true;
+  e.T_from_to = g.nodes[from].T_map_node.Inverse() * g.nodes[to].T_map_node * error;
+  e.information = Eigen::Vector3d(100, 100, 1000).asDiagonal();
+  return e;
+}
+
+std::vector<size_t> Odometry(const PoseGraph& g) {
+  std::vector<size_t> k;
+  for (size_t i = 0; i < g.edges.size(); ++i)
+    if (g.edges[i].kind == EdgeKind::kOdometry) k.push_back(i);
+  return k;
+}
+
+// Closing the square after 39 steps: 0.5 m of disagreement does not fit the loop's own
+// 10 cm (chi2 25 > 16.3), but it is what 39 uncertain steps allow; 10 m is not.
+TEST(EdgePrediction, TheGraphsUncertaintyDecidesWhetherALoopIsPredicted) {
+  PoseGraph g = SquareRun();
+  g.edges.push_back(Loop(g, 1, 39, 0, PoseFromPlanar(0.5, 0.0, 0.0)));
+  g.edges.push_back(Loop(g, 2, 39, 0, PoseFromPlanar(10.0, 0.0, 0.0)));
+  const Gauge gauge = ChooseGauge(g, {});
+  auto d2 = PredictedEdgeChi2(g, Odometry(g), gauge.constant_nodes, {g.edges.size() - 2, g.edges.size() - 1}, 2);
+  ASSERT_TRUE(d2.ok()) << d2.status();
+  EXPECT_LT((*d2)[0], 16.27);
+  EXPECT_GT((*d2)[1], 4 * 16.27);
+  // Without the poses' uncertainty the test would be the edge's own chi2.
+  EXPECT_LT((*d2)[0], 25.0 / 4);
+}
+
+// Short loops every other node pin the square down; a loop closure among them that is 1 m off
+// bends the graph (part of its error moves into its neighbours) but its standardised error is
+// far beyond every true one's.
+TEST(EdgePrediction, DataSnoopingSinglesOutTheLoopTheGraphBentFor) {
+  PoseGraph g = SquareRun();
+  uint64_t id = 1;
+  for (uint64_t i = 0; i + 3 < 40; i += 2) g.edges.push_back(Loop(g, id++, i, i + 3, Pose3::Identity()));
+  g.edges.push_back(Loop(g, 99, 11, 15, PoseFromPlanar(1.0, 0.0, 0.0)));
+  OptimizerOptions options;
+  options.initialization = Initialization::kNone;
+  ASSERT_TRUE(Optimize(&g, options).ok());
+  std::vector<size_t> all(g.edges.size()), loops;
+  std::iota(all.begin(), all.end(), 0);
+  for (size_t k = 0; k < g.edges.size(); ++k)
+    if (g.edges[k].kind == EdgeKind::kLoop) loops.push_back(k);
+  const Gauge gauge = ChooseGauge(g, {});
+  auto w = StandardisedEdgeChi2(g, all, gauge.constant_nodes, loops, 2);
+  ASSERT_TRUE(w.ok()) << w.status();
+  // The false loop's error spills into its neighbours' (which is why snooping drops only the
+  // largest per round), but it stays the largest and beyond the bound.
+  for (size_t t = 0; t + 1 < loops.size(); ++t) EXPECT_LT((*w)[t], 0.5 * w->back()) << t;
+  EXPECT_GT(w->back(), 16.27);
+}
+
+}  // namespace
+}  // namespace tether::solver
