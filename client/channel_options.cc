@@ -21,4 +21,11 @@ void AddChannelSecurityOptions(CLI::App* app, ChannelSecurity* security, const s
          "name the server's certificate must carry, when not the host connected to");
 }
 
+void AddServerOptions(CLI::App* app, std::string* server, ChannelSecurity* security) {
+  *server = "127.0.0.1:50051";
+  app->add_option("--server", *server, "tether-server HOST:PORT, or the servers of map shards 0..N-1 as A,B,...")
+      ->envname("TETHER_SERVER");
+  AddChannelSecurityOptions(app, security);
+}
+
 }  // namespace tether::client

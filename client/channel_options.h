@@ -21,4 +21,8 @@ struct ChannelSecurity {
 // --PREFIXtls-server-name (prefix e.g. "backend-" for a service's own client).
 void AddChannelSecurityOptions(CLI::App* app, ChannelSecurity* security, const std::string& prefix = "");
 
+// The top-level options of the tether tools: --server (TETHER_SERVER; default 127.0.0.1:50051)
+// and the channel security options.
+void AddServerOptions(CLI::App* app, std::string* server, ChannelSecurity* security);
+
 }  // namespace tether::client

@@ -14,10 +14,10 @@ int main(int argc, char** argv) {
   google::InitGoogleLogging(argv[0]);
   CLI::App app{"tether: pose-graph SLAM backend tools (commands that talk to the services)"};
   app.require_subcommand(1);
-  std::string server = "127.0.0.1:50051";
-  app.add_option("--server", server, "tether-server HOST:PORT, or the servers of map shards 0..N-1 as A,B,...")->envname("TETHER_SERVER");
-  tether::client::ChannelSecurity security;  // for the server and frontends alike
-  tether::client::AddChannelSecurityOptions(&app, &security);
+  // The security options serve the server and the frontends alike.
+  std::string server;
+  tether::client::ChannelSecurity security;
+  tether::client::AddServerOptions(&app, &server, &security);
   tether::cli::Action action;
   tether::cli::AddReplayCommand(&app, &action);
   tether::cli::AddLoopsCommand(&app, &action);

@@ -18,10 +18,9 @@ int main(int argc, char** argv) {
   CLI::App app{"tether: pose-graph SLAM backend tools"};
   app.require_subcommand(1);
   // Accepted here so that they may precede any command; tether-remote reads them.
-  std::string server = "127.0.0.1:50051";
-  app.add_option("--server", server, "tether-server HOST:PORT, or the servers of map shards 0..N-1 as A,B,...")->envname("TETHER_SERVER");
+  std::string server;
   tether::client::ChannelSecurity security;
-  tether::client::AddChannelSecurityOptions(&app, &security);
+  tether::client::AddServerOptions(&app, &server, &security);
   tether::cli::Action action;
   tether::cli::AddEmbeddedCommands(&app, &action);
   tether::cli::AddEvalCommand(&app, &action);

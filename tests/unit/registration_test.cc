@@ -53,28 +53,36 @@ std::vector<Eigen::Vector3d> Transformed(const std::vector<Eigen::Vector3d>& poi
   return out;
 }
 
+// The room seen twice, the second time from a sensor moved by T_target_source (which maps the
+// source points back), each with its own sampling and noise.
+struct RoomPair {
+  Pose3 T_target_source{Eigen::Quaterniond(Eigen::AngleAxisd(0.05, Eigen::Vector3d(0.2, 0.1, 1).normalized())),
+                        Eigen::Vector3d(0.3, -0.2, 0.05)};
+  std::vector<Eigen::Vector3d> source = Transformed(Room(2), T_target_source.Inverse());
+  std::vector<Eigen::Vector3d> target = Room(1);
+};
+
+// Converged to the truth, with a symmetric positive-definite information matrix.
+void ExpectRecovered(const RegistrationResult& r, const Pose3& truth) {
+  EXPECT_TRUE(r.converged);
+  EXPECT_POSE_NEAR(r.T_target_source, truth, 0.01, 0.1);
+  EXPECT_GT(r.overlap, 0.9);
+  EXPECT_FALSE(r.degenerate);
+  EXPECT_TRUE(r.information.isApprox(r.information.transpose()));
+  EXPECT_GT(Eigen::SelfAdjointEigenSolver<Matrix6d>(r.information).eigenvalues().minCoeff(), 0.0);
+}
+
 class RegistrationMethods : public ::testing::TestWithParam<Method> {};
 
 TEST_P(RegistrationMethods, RecoversAKnownMotionFromIdentity) {
-  const std::vector<Eigen::Vector3d> target = Room(1);
-  // Source points are the same surfaces seen from a moved sensor: T_target_source maps them back.
-  const Pose3 T_target_source{
-      Eigen::Quaterniond(Eigen::AngleAxisd(0.05, Eigen::Vector3d(0.2, 0.1, 1).normalized())),
-      Eigen::Vector3d(0.3, -0.2, 0.05)};
-  const std::vector<Eigen::Vector3d> source = Transformed(Room(2), T_target_source.Inverse());
+  const RoomPair pair;
+  const auto& [T_target_source, source, target] = pair;
   RegistrationConfig config;
   config.method = GetParam();
   config.max_iterations = 100;
   const PreparedCloud s(VoxelDownsample(source, 0.1), config.covariance_neighbors, 2);
   const PreparedCloud t(VoxelDownsample(target, 0.1), config.covariance_neighbors, 2);
-  const RegistrationResult r = Align(s, t, Pose3::Identity(), config);
-  EXPECT_TRUE(r.converged);
-  EXPECT_POSE_NEAR(r.T_target_source, T_target_source, 0.01, 0.1);
-  EXPECT_GT(r.overlap, 0.9);
-  EXPECT_FALSE(r.degenerate);
-  // Information is symmetric positive definite.
-  EXPECT_TRUE(r.information.isApprox(r.information.transpose()));
-  EXPECT_GT(Eigen::SelfAdjointEigenSolver<Matrix6d>(r.information).eigenvalues().minCoeff(), 0.0);
+  ExpectRecovered(Align(s, t, Pose3::Identity(), config), T_target_source);
 }
 
 INSTANTIATE_TEST_SUITE_P(Methods, RegistrationMethods,
@@ -82,11 +90,8 @@ INSTANTIATE_TEST_SUITE_P(Methods, RegistrationMethods,
                                            Method::kGicp));
 
 TEST(Registration, VgicpRecoversAKnownMotionFromIdentity) {
-  const std::vector<Eigen::Vector3d> target = Room(1);
-  const Pose3 T_target_source{
-      Eigen::Quaterniond(Eigen::AngleAxisd(0.05, Eigen::Vector3d(0.2, 0.1, 1).normalized())),
-      Eigen::Vector3d(0.3, -0.2, 0.05)};
-  const std::vector<Eigen::Vector3d> source = Transformed(Room(2), T_target_source.Inverse());
+  const RoomPair pair;
+  const auto& [T_target_source, source, target] = pair;
   RegistrationConfig config;
   config.max_iterations = 100;
   // Room scale: 0.5 m voxels and 0.25 m covariance cells for a 10 m room at 0.1 m spacing (the
@@ -95,13 +100,7 @@ TEST(Registration, VgicpRecoversAKnownMotionFromIdentity) {
   config.vgicp_covariance_cell_m = 0.25;
   const VoxelizedCloud s(VoxelDownsample(source, 0.1, 2), config.vgicp_covariance_cell_m, config.vgicp_resolution_m, 2);
   const VoxelizedCloud t(VoxelDownsample(target, 0.1, 2), config.vgicp_covariance_cell_m, config.vgicp_resolution_m, 2);
-  const RegistrationResult r = Align(s, t, Pose3::Identity(), config);
-  EXPECT_TRUE(r.converged);
-  EXPECT_POSE_NEAR(r.T_target_source, T_target_source, 0.01, 0.1);
-  EXPECT_GT(r.overlap, 0.9);
-  EXPECT_FALSE(r.degenerate);
-  EXPECT_TRUE(r.information.isApprox(r.information.transpose()));
-  EXPECT_GT(Eigen::SelfAdjointEigenSolver<Matrix6d>(r.information).eigenvalues().minCoeff(), 0.0);
+  ExpectRecovered(Align(s, t, Pose3::Identity(), config), T_target_source);
   // The voxel map holds every target point once.
   size_t counted = 0;
   for (const VoxelizedCloud::Voxel& v : t.voxels()) counted += static_cast<size_t>(v.count);
