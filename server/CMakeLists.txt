@@ -14,6 +14,7 @@ add_library(tether_solver STATIC
   solver/edge_prediction.cc
   solver/factor_density.cc
   solver/factors.cc
+  solver/problem_blocks.cc
   solver/gauge.cc
   solver/initialization.cc
   solver/optimizer.cc

@@ -10,7 +10,7 @@
 #include <Eigen/Eigenvalues>
 #include <ceres/covariance.h>
 
-#include "server/solver/factors.h"
+#include "server/solver/problem_blocks.h"
 
 namespace tether::solver {
 
@@ -24,45 +24,11 @@ namespace {
 absl::StatusOr<std::vector<double>> EdgeMahalanobis(const PoseGraph& graph, const std::vector<size_t>& in_problem,
                                                     const std::vector<size_t>& constant_nodes,
                                                     const std::vector<size_t>& tested, int num_threads, double sign) {
-  const size_t n = graph.nodes.size();
-  std::vector<std::array<double, kSe3BlockSize>> blocks(n);
-  for (size_t i = 0; i < n; ++i) {
-    const Pose3& T = graph.nodes[i].T_map_node;
-    if (graph.nodes[i].planar) {
-      const Eigen::Vector3d xyt = PlanarFromPose(T);
-      blocks[i] = {xyt[0], xyt[1], xyt[2], 0, 0, 0, 0};
-    } else {
-      blocks[i] = {T.translation.x(), T.translation.y(), T.translation.z(), T.rotation.x(),
-                   T.rotation.y(),    T.rotation.z(),    T.rotation.w()};
-    }
-  }
-  const auto new_cost = [](const Edge& e) {
-    return e.planar ? NewSe2BetweenCost(PlanarFromPose(e.T_from_to), e.information)
-                    : NewSe3BetweenCost(e.T_from_to, e.information);
-  };
-  const auto new_prior = [](const Edge& e) {
-    return e.planar ? NewSe2PriorCost(PlanarFromPose(e.T_from_to), e.information)
-                    : NewSe3PriorCost(e.T_from_to, e.information);
-  };
   ceres::Problem::Options problem_options;
   problem_options.manifold_ownership = ceres::TAKE_OWNERSHIP;
   ceres::Problem problem(problem_options);
-  for (size_t i = 0; i < n; ++i) {
-    if (graph.nodes[i].planar) {
-      problem.AddParameterBlock(blocks[i].data(), kSe2BlockSize);
-    } else {
-      problem.AddParameterBlock(blocks[i].data(), kSe3BlockSize, NewSe3TangentManifold());
-    }
-  }
-  for (size_t k : in_problem) {
-    const Edge& e = graph.edges[k];
-    double* to = blocks[graph.node_index.at(e.to_id)].data();
-    if (e.kind == EdgeKind::kPrior) {
-      problem.AddResidualBlock(new_prior(e), nullptr, to);
-    } else {
-      problem.AddResidualBlock(new_cost(e), nullptr, blocks[graph.node_index.at(e.from_id)].data(), to);
-    }
-  }
+  std::vector<ParameterBlock> blocks = AddNodeBlocks(graph, &problem);
+  for (size_t k : in_problem) AddEdgeResidual(graph, graph.edges[k], nullptr, &blocks, &problem);
   for (size_t i : constant_nodes) problem.SetParameterBlockConstant(blocks[i].data());
 
   // The covariance blocks the tested edges need: each end's own, and the pair's.
@@ -92,7 +58,7 @@ absl::StatusOr<std::vector<double>> EdgeMahalanobis(const PoseGraph& graph, cons
     const int ambient = planar ? kSe2BlockSize : kSe3BlockSize;
     double* a = blocks[graph.node_index.at(e.from_id)].data();
     double* b = blocks[graph.node_index.at(e.to_id)].data();
-    std::unique_ptr<ceres::CostFunction> cost(new_cost(e));
+    std::unique_ptr<ceres::CostFunction> cost(NewEdgeCost(e));
     Eigen::VectorXd r(dims);
     // Row-major ambient Jacobians; the tangent Jacobian is their first `dims` columns (the SE(3)
     // costs give it there, see factors.h; planar blocks have no manifold).

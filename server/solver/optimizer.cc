@@ -18,6 +18,7 @@
 #include "server/solver/gauge.h"
 #include "server/solver/initialization.h"
 #include "server/solver/pairwise_consistency.h"
+#include "server/solver/problem_blocks.h"
 
 namespace tether::solver {
 namespace {
@@ -322,32 +323,11 @@ absl::StatusOr<OptimizeSummary> Optimize(PoseGraph* graph, const OptimizerOption
   const Gauge gauge = ChooseGauge(*graph, options.fixed_ids);
   summary.components = gauge.components.count;
 
-  // Parameter blocks, one per node: [t, q(x,y,z,w)] for 3D, [x, y, yaw] for planar.
   const size_t n = graph->nodes.size();
-  std::vector<std::array<double, kSe3BlockSize>> blocks(n);
-  for (size_t i = 0; i < n; ++i) {
-    const Pose3& T = graph->nodes[i].T_map_node;
-    if (graph->nodes[i].planar) {
-      const Eigen::Vector3d xyt = PlanarFromPose(T);
-      blocks[i] = {xyt[0], xyt[1], xyt[2], 0, 0, 0, 0};
-    } else {
-      blocks[i] = {T.translation.x(), T.translation.y(), T.translation.z(), T.rotation.x(),
-                   T.rotation.y(),    T.rotation.z(),    T.rotation.w()};
-    }
-  }
-
   ceres::Problem::Options problem_options;
   problem_options.manifold_ownership = ceres::TAKE_OWNERSHIP;
   ceres::Problem problem(problem_options);
-  ceres::Manifold* se3_manifold = nullptr;
-  for (size_t i = 0; i < n; ++i) {
-    if (graph->nodes[i].planar) {
-      problem.AddParameterBlock(blocks[i].data(), kSe2BlockSize);
-    } else {
-      if (!se3_manifold) se3_manifold = NewSe3TangentManifold();
-      problem.AddParameterBlock(blocks[i].data(), kSe3BlockSize, se3_manifold);
-    }
-  }
+  std::vector<ParameterBlock> blocks = AddNodeBlocks(*graph, &problem);
   // Robust edges get a loss wrapper (owned by the problem) that GNC re-weights between solves.
   std::vector<std::pair<size_t, ceres::LossFunctionWrapper*>> robust_losses;  // edge index
   for (size_t k = 0; k < graph->edges.size(); ++k) {
@@ -363,17 +343,7 @@ absl::StatusOr<OptimizeSummary> Optimize(PoseGraph* graph, const OptimizerOption
       robust_losses.emplace_back(k, wrapper);
       loss = wrapper;
     }
-    double* to = blocks[graph->node_index.at(e.to_id)].data();
-    if (e.kind == EdgeKind::kPrior) {
-      problem.AddResidualBlock(e.planar ? NewSe2PriorCost(PlanarFromPose(e.T_from_to), e.information)
-                                        : NewSe3PriorCost(e.T_from_to, e.information),
-                               loss, to);
-      continue;
-    }
-    double* from = blocks[graph->node_index.at(e.from_id)].data();
-    problem.AddResidualBlock(e.planar ? NewSe2BetweenCost(PlanarFromPose(e.T_from_to), e.information)
-                                      : NewSe3BetweenCost(e.T_from_to, e.information),
-                             loss, from, to);
+    AddEdgeResidual(*graph, e, loss, &blocks, &problem);
   }
   for (size_t i : gauge.constant_nodes) problem.SetParameterBlockConstant(blocks[i].data());
 
