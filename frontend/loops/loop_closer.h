@@ -44,7 +44,7 @@ struct LoopClosureConfig {
   // a revisit). 3D LiDAR odometry drifts ~1 %; 2D laser odometry in real buildings far more:
   // on the ACES log 10-15 m over 200-300 m of path, which 0.05 did not reach.
   double max_drift_per_m = 0.1;
-  // Planar trajectories, after drift: when no proximity candidate of a keyframe verifies, it is
+  // Planar trajectories, after drift: every drift_search_every-th keyframe is also
   // matched against submaps of the trajectory's older keyframes (blocks of submap_keyframes
   // consecutive ones, stitched by their estimates) by correlative search over +- the window
   // (correlative_matcher.h), the nearest drift_max_submaps submaps within reach of the drift
