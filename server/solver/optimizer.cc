@@ -426,10 +426,11 @@ absl::StatusOr<OptimizeSummary> Optimize(PoseGraph* graph, const OptimizerOption
     // Rejected edges that fit that optimum within the bound (true loop closures GNC or the
     // pairwise filter were unsure of) are then taken back, kept ones that do not fit are
     // dropped, and the graph relaxed again, until nothing changes (at most twelve rounds).
-    // A rejected edge that does not fit is also taken back, once, when the inliers predict it
-    // within the bound given their own uncertainty (edge_prediction.h: true loop closures in a
-    // region that drifted without them; manhattan with 50 % false loops lost 175 true ones
-    // before, 23 with it); what was taken back so is then data-snooped at the next optimum and
+    // Each rejected edge is also tested once against the inliers' prediction, and taken back
+    // when they predict it within the bound given their own uncertainty (edge_prediction.h:
+    // true loop closures in a region that drifted without them; manhattan with 50 % false
+    // loops lost 175 true ones before, 23 with it); what was taken back so is data-snooped at
+    // every later optimum and
     // dropped for good when its standardised error exceeds the family-wise bound (intel: the
     // false loops a weakly constrained graph predicts within the bound, 50 times it).
     std::unordered_set<uint64_t> outliers(summary.rejected_edge_ids.begin(),
