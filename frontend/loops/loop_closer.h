@@ -33,9 +33,10 @@ struct LoopClosureConfig {
   double min_separation_m = 10.0;   // path length between them
   double min_view_overlap = 0.45;   // O: fraction of voxels the two clouds share (0: no filter)
   double overlap_voxel_m = 0.5;
-  // Candidates verified per new keyframe, best O first. 2D office runs, recall with 3 / 5 / 8:
-  // seed 3 65 / 68 / 69 %, seed 5 38 / 40 % (precision 100 % in all), ACES 0.055 / 0.054 m.
-  int max_verified = 5;
+  // Candidates verified per new keyframe, best O first. With 5 (3 / 5 / 8 measured): 2D office
+  // recall seed 3 65 / 68 / 69 %, seed 5 38 / 40 %, ACES 0.055 / 0.054 m, but the 3D office
+  // demo run's ATE 0.025 -> 0.040 m (more slightly-off loops verified and kept).
+  int max_verified = 3;
   // Verification: the fine registration must converge, see this much of the query keyframe
   // within its correspondence distance, and be well conditioned.
   double min_verified_overlap = 0.7;
