@@ -18,6 +18,7 @@
 
 namespace tether::registration {
 
+// kVgicp needs VoxelizedClouds (their Align overload); Align on PreparedClouds runs it as GICP.
 enum class Method { kPointToPoint, kPointToPlane, kGicp, kVgicp };
 
 struct RegistrationConfig {
