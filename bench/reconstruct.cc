@@ -28,6 +28,7 @@
 
 #include "absl/strings/str_split.h"
 #include "common/eval/mesh_metrics.h"
+#include "common/voxel_key.h"
 #include "common/io/ply_io.h"
 #include "common/io/trajectory_io.h"
 #include "common/mapping/occupancy_grid.h"
@@ -42,8 +43,7 @@ namespace {
 
 uint64_t CellKey(const Eigen::Vector3d& p, double cell) {
   const Eigen::Vector3i c = (p / cell).array().floor().cast<int>();
-  return (uint64_t(c.x() + (1 << 20)) & 0x1FFFFF) | ((uint64_t(c.y() + (1 << 20)) & 0x1FFFFF) << 21) |
-         ((uint64_t(c.z() + (1 << 20)) & 0x1FFFFF) << 42);
+  return PackVoxelKey(c.x(), c.y(), c.z());
 }
 
 struct Run {

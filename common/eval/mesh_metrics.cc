@@ -5,6 +5,8 @@
 #include <limits>
 #include <random>
 
+#include "common/voxel_key.h"
+
 namespace tether::eval {
 
 double PointTriangleDistance(const Eigen::Vector3d& p, const Eigen::Vector3d& a,
@@ -83,8 +85,7 @@ MeshProximity::MeshProximity(const io::TriangleMesh& mesh, double radius) : mesh
 }
 
 uint64_t MeshProximity::Key(const Eigen::Vector3i& c) const {
-  return (uint64_t(c.x() + (1 << 20)) & 0x1FFFFF) | ((uint64_t(c.y() + (1 << 20)) & 0x1FFFFF) << 21) |
-         ((uint64_t(c.z() + (1 << 20)) & 0x1FFFFF) << 42);
+  return PackVoxelKey(c.x(), c.y(), c.z());
 }
 
 double MeshProximity::Distance(const Eigen::Vector3d& p) const {

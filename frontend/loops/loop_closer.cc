@@ -5,18 +5,15 @@
 #include <memory>
 
 #include "absl/strings/str_format.h"
+#include "common/voxel_key.h"
 #include "frontend/odometry/keyframe_odometry.h"
 
 namespace tether::loops {
 namespace {
 
-// 21 bits per axis, offset so that negative cells pack too.
 uint64_t VoxelKey(const Eigen::Vector3d& p, double voxel_m, bool planar) {
-  auto cell = [voxel_m](double v) {
-    return static_cast<uint64_t>(static_cast<int64_t>(std::floor(v / voxel_m)) + (1 << 20)) &
-           0x1FFFFFu;
-  };
-  return (cell(p.x()) << 42) | (cell(p.y()) << 21) | (planar ? 0 : cell(p.z()));
+  const auto cell = [voxel_m](double v) { return static_cast<int64_t>(std::floor(v / voxel_m)); };
+  return PackVoxelKey(cell(p.x()), cell(p.y()), planar ? 0 : cell(p.z()));
 }
 
 std::vector<uint64_t> VoxelSet(const std::vector<Eigen::Vector3d>& points, const Pose3& T,

@@ -9,6 +9,8 @@
 
 #include <Eigen/Core>
 
+#include "common/voxel_key.h"
+
 namespace tether::registration {
 
 struct VoxelCoord {
@@ -25,14 +27,7 @@ inline VoxelCoord VoxelOf(const Eigen::Vector3d& p, double inverse_size) {
   return {FloorToInt(p.x() * inverse_size), FloorToInt(p.y() * inverse_size), FloorToInt(p.z() * inverse_size)};
 }
 
-// 21 bits per axis, offset to keep them positive: +-1M voxels. Bit 63 stays clear, so the
-// all-ones word never is a key.
-inline uint64_t VoxelKey(const VoxelCoord& c) {
-  constexpr int64_t kOffset = int64_t{1} << 20;
-  constexpr uint64_t kMask = (uint64_t{1} << 21) - 1;
-  return ((static_cast<uint64_t>(c.x + kOffset) & kMask) << 42) |
-         ((static_cast<uint64_t>(c.y + kOffset) & kMask) << 21) | (static_cast<uint64_t>(c.z + kOffset) & kMask);
-}
+inline uint64_t VoxelKey(const VoxelCoord& c) { return PackVoxelKey(c.x, c.y, c.z); }
 
 class VoxelHashIndex {
  public:

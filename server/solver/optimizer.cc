@@ -82,8 +82,8 @@ double OutlierChi2(const Edge& e, double configured) {
 // The chi-squared bound that N tests of d-dimensional errors exceed with probability 0.1 % in
 // all (Bonferroni: each at 0.001 / N), by Wilson and Hilferty's cube-root normal
 // approximation, chi2_p(d) ~ d (1 - 2/(9d) + z_p sqrt(2/(9d)))^3, accurate to ~1 % here.
-double FamilyChi2Bound(const Edge& e, size_t tests) {
-  const double d = e.planar ? 3.0 : 6.0;
+double FamilyChi2Bound(bool planar, size_t tests) {
+  const double d = planar ? 3.0 : 6.0;
   const double tail = 0.001 / static_cast<double>(std::max<size_t>(1, tests));
   // z with P(Z > z) = tail: bisection on erfc.
   double lo = 0.0, hi = 40.0;
@@ -500,10 +500,12 @@ absl::StatusOr<OptimizeSummary> Optimize(PoseGraph* graph, const OptimizerOption
             std::nth_element(normalised.begin(), normalised.begin() + normalised.size() / 2, normalised.end());
             variance_factor = normalised[normalised.size() / 2];
           }
+          const double bound_planar = FamilyChi2Bound(true, tried.size());
+          const double bound_3d = FamilyChi2Bound(false, tried.size());
           for (size_t t = 0; t < kept_loops.size(); ++t) {
             const Edge& e = graph->edges[kept_loops[t]];
             if (!tried.count(e.id)) continue;  // only what prediction took back is snooped
-            if ((*w)[t] / variance_factor > FamilyChi2Bound(e, tried.size())) snooped_out.insert(e.id);
+            if ((*w)[t] / variance_factor > (e.planar ? bound_planar : bound_3d)) snooped_out.insert(e.id);
           }
         }
         auto d2 = tested.empty() ? absl::StatusOr<std::vector<double>>(std::vector<double>())
