@@ -41,6 +41,17 @@ find_package(Ceres REQUIRED)
 get_target_property(_ceres_link_libraries Ceres::ceres INTERFACE_LINK_LIBRARIES)
 list(FILTER _ceres_link_libraries EXCLUDE REGEX "lib(f77blas|atlas)\\.so")
 set_target_properties(Ceres::ceres PROPERTIES INTERFACE_LINK_LIBRARIES "${_ceres_link_libraries}")
+# Start-up: OpenBLAS exports ~13000 symbols and binds its own calls through the global scope,
+# so every one is looked up in each library loaded before it (it came 30th of 57 in `tether`'s
+# search order): 5-6 ms of the dynamic loader's work in every process, half of `tether --help`.
+# Named first among the executables' needed libraries (with libstdc++, the next most looked-up),
+# the search stops after the executable itself: `tether --help` 11.3 -> 6.7 ms, `tether optimize`
+# on CSAIL 23.9 -> 19.2 ms (perf stat -r 30). Found by its soname, which libblas.so.3 needs anyway.
+find_library(TETHER_OPENBLAS_RUNTIME NAMES libopenblas.so.0)
+if(TETHER_OPENBLAS_RUNTIME AND NOT TETHER_FUZZ)
+  add_link_options("LINKER:--push-state,--no-as-needed" ${TETHER_OPENBLAS_RUNTIME} -lstdc++
+                   "LINKER:--pop-state")
+endif()
 find_package(absl CONFIG REQUIRED)
 find_package(Protobuf REQUIRED)
 find_package(gRPC CONFIG REQUIRED)
