@@ -31,12 +31,14 @@ struct OptimizerOptions {
   Initialization initialization = Initialization::kNone;
   int max_iterations = 100;
   int num_threads = 2;
-  // Relative decrease of the cost below which the solve has converged. Near the minimum the
-  // steps converge quadratically, so what is left is far below this: on the standard
-  // benchmarks 1e-7 ends at the same gaps to F* as 1e-9 and 1e-12 (`bench/posegraph
-  // --function-tolerance`), final chi2 within 2e-8 relative of 1e-9's, and often one
-  // iteration sooner. (Ceres' own default is 1e-6.)
-  double function_tolerance = 1e-7;
+  // Relative decrease of the cost below which the solve has converged: Ceres' own default,
+  // and the measure g2o's times in ../shared/BASELINES.md stop at (chi2 within 1e-6 of final).
+  // Near the minimum the steps converge quadratically, so what is left is far below it: on
+  // the standard benchmarks the gaps to F* stay within tolerance (largest 3.9e-6 kitti_00,
+  // 3.5e-6 parking-garage, 9.7e-7 cubicle; `bench/posegraph --objective isotropic
+  // --function-tolerance T`), file-weight final chi2 within 7e-7 relative of 1e-7's, and one
+  // iteration fewer than 1e-7 on parking-garage, CSAIL, cubicle and torus3D.
+  double function_tolerance = 1e-6;
   double gradient_tolerance = 1e-12;
   double parameter_tolerance = 1e-12;
   // Levenberg-Marquardt starts with damping 1 / radius. From a chordal start the problem is
