@@ -13,11 +13,12 @@ for file in "$data_dir"/*.g2o; do
   name=$(basename "$file" .g2o)
   times=()
   for _ in $(seq 1 "$runs"); do
-    start=$(date +%s.%N)
+    # Bash's own clock: a `date` process would add its start-up (~1 ms) to every run.
+    start=$EPOCHREALTIME
     # Files with non-positive-definite information (cubicle) are repaired; the report says so.
     "$tether" optimize "$file" -o "$work/out.g2o" --report "$work/report.json" \
       --repair-information >/dev/null
-    end=$(date +%s.%N)
+    end=$EPOCHREALTIME
     times+=("$(awk -v a="$start" -v b="$end" 'BEGIN { printf "%.6f", b - a }')")
   done
   median=$(printf '%s\n' "${times[@]}" | sort -g | sed -n "$(( (runs + 1) / 2 ))p")
