@@ -1,9 +1,11 @@
 #include "server/solver/initialization.h"
 
+#include <algorithm>
 #include <cmath>
 #include <deque>
 
 #include <Eigen/LU>
+#include <Eigen/OrderingMethods>
 #include <Eigen/SVD>
 #include <Eigen/SparseCholesky>
 
@@ -30,25 +32,64 @@ struct SyncTerm {
   double w;
 };
 
-// Minimises sum_k w_k ||X_j - M_k X_i - C_k||_F^2 over the unknown X (each d x c). `known` nodes
-// and the map frame (value map_value) stay fixed. Normal equations, sparse LDL^T with AMD.
-absl::Status SolveLinearSync(int d, int c, const std::vector<bool>& known,
-                             const Block& map_value, const std::vector<SyncTerm>& terms,
-                             std::vector<Block>* X) {
+// Where each free node comes in the elimination order of both synchronisation stages (-1 for a
+// known node). Their normal matrices share one pattern, the free nodes' graph with d x d blocks
+// (d = 2 or 3 for rotations, 1 for translations), so one minimum-degree ordering of that graph
+// serves both: ordering the scalar matrices separately cost more than factoring them (manhattan:
+// 6.7 of 15.7 ms).
+std::vector<int> EliminationPositions(const std::vector<bool>& known, const std::vector<SyncTerm>& terms) {
   const int n = static_cast<int>(known.size());
   std::vector<int> free_index(n, -1);
   int num_free = 0;
   for (int i = 0; i < n; ++i)
     if (!known[i]) free_index[i] = num_free++;
+  std::vector<Eigen::Triplet<double>> pattern;
+  pattern.reserve(terms.size() + num_free);
+  for (int i = 0; i < num_free; ++i) pattern.emplace_back(i, i, 1.0);
+  for (const SyncTerm& t : terms) {
+    const int fi = t.i < 0 ? -1 : free_index[t.i];
+    const int fj = t.j < 0 ? -1 : free_index[t.j];
+    if (fi >= 0 && fj >= 0 && fi != fj) pattern.emplace_back(std::max(fi, fj), std::min(fi, fj), 1.0);
+  }
+  Eigen::SparseMatrix<double> graph_pattern(num_free, num_free);
+  graph_pattern.setFromTriplets(pattern.begin(), pattern.end());
+  Eigen::PermutationMatrix<Eigen::Dynamic, Eigen::Dynamic, int> order;
+  // AMD of the symmetric pattern; order.indices()[k] is the free node eliminated k-th.
+  Eigen::AMDOrdering<int>()(graph_pattern.selfadjointView<Eigen::Lower>(), order);
+  std::vector<int> position_of_free(num_free);
+  for (int k = 0; k < num_free; ++k) position_of_free[order.indices()[k]] = k;
+  std::vector<int> position(n, -1);
+  for (int i = 0; i < n; ++i)
+    if (free_index[i] >= 0) position[i] = position_of_free[free_index[i]];
+  return position;
+}
+
+// Minimises sum_k w_k ||X_j - M_k X_i - C_k||_F^2 over the unknown X (each d x c). Nodes with
+// position -1 and the map frame (value map_value) stay fixed; the others are numbered by their
+// elimination position. Normal equations (lower triangle only), sparse LDL^T in that order.
+absl::Status SolveLinearSync(int d, int c, const std::vector<int>& position, const Block& map_value,
+                             const std::vector<SyncTerm>& terms, std::vector<Block>* X) {
+  const int n = static_cast<int>(position.size());
+  const int num_free = static_cast<int>(std::count_if(position.begin(), position.end(), [](int p) { return p >= 0; }));
   if (num_free == 0) return absl::OkStatus();
 
   std::vector<Eigen::Triplet<double>> triplets;
-  triplets.reserve(terms.size() * 4 * d * d);
+  triplets.reserve(terms.size() * 3 * d * d);
   Eigen::MatrixXd G = Eigen::MatrixXd::Zero(num_free * d, c);
-  const auto add_block = [&](int row_var, int col_var, const Block& block) {
+  // Block (row_var, col_var) of the symmetric matrix, stored where it falls in the lower triangle.
+  const auto add_off_diagonal = [&](int row_var, int col_var, const Block& block) {
+    const bool lower = row_var > col_var;
     for (int r = 0; r < d; ++r)
       for (int k = 0; k < d; ++k)
-        if (block(r, k) != 0.0) triplets.emplace_back(row_var * d + r, col_var * d + k, block(r, k));
+        if (block(r, k) != 0.0) {
+          lower ? triplets.emplace_back(row_var * d + r, col_var * d + k, block(r, k))
+                : triplets.emplace_back(col_var * d + k, row_var * d + r, block(r, k));
+        }
+  };
+  const auto add_diagonal = [&](int var, const Block& block) {
+    for (int r = 0; r < d; ++r)
+      for (int k = 0; k <= r; ++k)
+        if (block(r, k) != 0.0) triplets.emplace_back(var * d + r, var * d + k, block(r, k));
   };
   const auto value_of = [&](int node) -> const Block& {
     if (node < 0) return map_value;
@@ -56,27 +97,26 @@ absl::Status SolveLinearSync(int d, int c, const std::vector<bool>& known,
   };
   const Block I = Block::Identity(d, d);
   for (const SyncTerm& t : terms) {
-    const int fi = t.i < 0 ? -1 : free_index[t.i];
-    const int fj = t.j < 0 ? -1 : free_index[t.j];
+    const int fi = t.i < 0 ? -1 : position[t.i];
+    const int fj = t.j < 0 ? -1 : position[t.j];
     if (fi < 0 && fj < 0) continue;
     if (fi >= 0 && fj >= 0) {
-      add_block(fi, fi, t.w * t.M.transpose() * t.M);
-      add_block(fj, fj, t.w * I);
-      add_block(fi, fj, -t.w * t.M.transpose());
-      add_block(fj, fi, -t.w * t.M);
+      add_diagonal(fi, t.w * t.M.transpose() * t.M);
+      add_diagonal(fj, t.w * I);
+      add_off_diagonal(fj, fi, -t.w * t.M);
       G.middleRows(fi * d, d) -= t.w * t.M.transpose() * t.C;
       G.middleRows(fj * d, d) += t.w * t.C;
     } else if (fi >= 0) {  // X_j known: minimise ||M X_i - (X_j - C)||^2
-      add_block(fi, fi, t.w * t.M.transpose() * t.M);
+      add_diagonal(fi, t.w * t.M.transpose() * t.M);
       G.middleRows(fi * d, d) += t.w * t.M.transpose() * (value_of(t.j) - t.C);
     } else {  // X_i known: minimise ||X_j - (M X_i + C)||^2
-      add_block(fj, fj, t.w * I);
+      add_diagonal(fj, t.w * I);
       G.middleRows(fj * d, d) += t.w * (t.M * value_of(t.i) + t.C);
     }
   }
   Eigen::SparseMatrix<double> H(num_free * d, num_free * d);
   H.setFromTriplets(triplets.begin(), triplets.end());
-  Eigen::SimplicialLDLT<Eigen::SparseMatrix<double>> ldlt(H);
+  Eigen::SimplicialLDLT<Eigen::SparseMatrix<double>, Eigen::Lower, Eigen::NaturalOrdering<int>> ldlt(H);
   if (ldlt.info() != Eigen::Success) {
     return absl::FailedPreconditionError("chordal initialisation: the linear system is singular");
   }
@@ -85,7 +125,7 @@ absl::Status SolveLinearSync(int d, int c, const std::vector<bool>& known,
     return absl::FailedPreconditionError("chordal initialisation: solve failed");
   }
   for (int i = 0; i < n; ++i)
-    if (free_index[i] >= 0) (*X)[i] = solution.middleRows(free_index[i] * d, d);
+    if (position[i] >= 0) (*X)[i] = solution.middleRows(position[i] * d, d);
   return absl::OkStatus();
 }
 
@@ -167,7 +207,8 @@ absl::Status ChordalForDimension(PoseGraph* graph, const Gauge& gauge, bool plan
     taus.push_back(tau);
   }
   const Block map_rotation = planar ? Block(Eigen::Vector2d(1.0, 0.0)) : Block::Identity(3, 3);
-  if (auto s = SolveLinearSync(dr, cr, known, map_rotation, terms, &rot); !s.ok()) return s;
+  const std::vector<int> position = EliminationPositions(known, terms);
+  if (auto s = SolveLinearSync(dr, cr, position, map_rotation, terms, &rot); !s.ok()) return s;
 
   std::vector<Eigen::Matrix3d> R(n);
   for (int i = 0; i < n; ++i) {
@@ -192,7 +233,7 @@ absl::Status ChordalForDimension(PoseGraph* graph, const Gauge& gauge, bool plan
     t.w = taus[k];
     ++k;
   }
-  if (auto s = SolveLinearSync(1, ct, known, Block::Zero(1, ct), terms, &trans);
+  if (auto s = SolveLinearSync(1, ct, position, Block::Zero(1, ct), terms, &trans);
       !s.ok()) {
     return s;
   }
