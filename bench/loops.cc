@@ -1,7 +1,13 @@
 // Loop-closure outliers: every .g2o file of a folder, relaxed clean and then with 10 %, 30 %
-// and 50 % extra false loop closures (as many as that fraction of the file's edges, from the
-// seeded generator in server/graph/synthetic_graph.h), robustly. One JSON line per file and
-// fraction:
+// and 50 % false loop closures (from the seeded generator in server/graph/synthetic_graph.h),
+// robustly. How many a fraction f means (--fraction-of):
+//  - edges (default): f times the file's edge count, false loops *added* on top of every edge:
+//    a stress far beyond the literature's (MIT: 413 false loops against its 20 true ones, an
+//    outlier ratio of 95 %; kitti_00 94 %, CSAIL 82 %);
+//  - loop-closures: the outlier ratio among the loop closures, false / (false + true) = f, the
+//    convention of the robust pose-graph literature (GNC, Yang et al. 2020; Kimera-RPGO): at
+//    50 % as many false loop closures as true ones.
+// One JSON line per file and fraction:
 //  - "chi2_relative_gap": (chi2 of the file's own edges at the robust solution - clean optimum)
 //    / clean optimum: 0 when the outliers changed nothing;
 //  - "translation_rmse_vs_clean_m": node positions against the clean solution (same gauge);
@@ -9,7 +15,7 @@
 //  - "seconds": the robust solve (initialisation included).
 //
 // Usage: loops [--data DIR] [--only NAME] [--fractions 0.1,0.3,0.5] [--seed S]
-//              [--robust gnc|pcm+gnc]
+//              [--robust gnc|pcm+gnc] [--fraction-of edges|loop-closures]
 
 #include <chrono>
 #include <cmath>
@@ -36,6 +42,7 @@ int main(int argc, char** argv) {
   std::vector<double> fractions = {0.1, 0.3, 0.5};
   uint64_t seed = 1;
   std::string robust_mode = "pcm+gnc";
+  std::string fraction_of = "edges";
   for (int i = 1; i < argc; ++i) {
     const std::string arg = argv[i];
     auto value = [&]() -> std::string {
@@ -53,6 +60,12 @@ int main(int argc, char** argv) {
       robust_mode = value();
       if (robust_mode != "gnc" && robust_mode != "pcm+gnc") {
         std::fprintf(stderr, "loops: --robust must be gnc or pcm+gnc\n");
+        return 2;
+      }
+    } else if (arg == "--fraction-of") {
+      fraction_of = value();
+      if (fraction_of != "edges" && fraction_of != "loop-closures") {
+        std::fprintf(stderr, "loops: --fraction-of must be edges or loop-closures\n");
         return 2;
       }
     } else if (arg == "--seed") {
@@ -97,7 +110,13 @@ int main(int argc, char** argv) {
       graph::PoseGraph corrupted = g2o->graph;
       // Edge ids of the file are its line order; the false ones come after.
       const uint64_t first_false = corrupted.edges.size();
-      const auto count = static_cast<size_t>(std::llround(fraction * g2o->graph.edges.size()));
+      if (fraction_of == "loop-closures" && fraction >= 1.0) {
+        std::fprintf(stderr, "loops: an outlier ratio must be below 1\n");
+        return 2;
+      }
+      const double wanted = fraction_of == "edges" ? fraction * static_cast<double>(g2o->graph.edges.size())
+                                                   : fraction / (1.0 - fraction) * static_cast<double>(file_loops);
+      const auto count = static_cast<size_t>(std::llround(wanted));
       const std::vector<uint64_t> false_ids =
           graph::AddFalseLoopClosures(&corrupted, count, seed, first_false);
       solver::OptimizerOptions robust = options;
@@ -130,6 +149,7 @@ int main(int argc, char** argv) {
           {"robust", robust_mode},
           {"pairwise_rejected", summary->pairwise_rejected},
           {"outlier_fraction", fraction},
+          {"fraction_of", fraction_of},
           {"seed", seed},
           {"nodes", clean.nodes.size()},
           {"edges", g2o->graph.edges.size()},

@@ -96,6 +96,33 @@ double FamilyChi2Bound(bool planar, size_t tests) {
   return d * std::pow(1.0 - c + z * std::sqrt(c), 3.0);
 }
 
+// Chi-squared medians and 90 % quantiles for 3 and 6 degrees of freedom.
+double Chi2Median(bool planar) { return planar ? 2.366 : 5.348; }
+double Chi2Quantile90(bool planar) { return planar ? 6.251 : 10.645; }
+
+// How far the information matrices misstate the spread of the loop closures' errors, from
+// values v_k that follow chi-squared with the edges' dimension when they are right: > 1 when
+// the errors are larger than stated, < 1 when smaller (intel's: 0.02, manhattan's: 0.4). The
+// larger of the estimates at the median and at the 90th percentile: the benchmarks' true loop
+// closures have heavier tails than a Gaussian (manhattan: the 90th percentile says 0.75 where
+// the median says 0.39), and a factor fitted to the median alone calls that tail outliers.
+// False values beyond a tenth push the 90th percentile up: the factor grows and the tests it
+// scales reject less, never more. 1 with fewer than 10 values.
+double VarianceFactor(const std::vector<std::pair<double, bool>>& values_planar) {
+  if (values_planar.size() < 10) return 1.0;
+  std::vector<double> at_median, at_90;
+  for (const auto& [v, planar] : values_planar) {
+    at_median.push_back(v / Chi2Median(planar));
+    at_90.push_back(v / Chi2Quantile90(planar));
+  }
+  const auto quantile = [](std::vector<double>& x, double q) {
+    const size_t k = std::min(x.size() - 1, static_cast<size_t>(q * static_cast<double>(x.size())));
+    std::nth_element(x.begin(), x.begin() + static_cast<std::ptrdiff_t>(k), x.end());
+    return x[k];
+  };
+  return std::max(quantile(at_median, 0.5), quantile(at_90, 0.9));
+}
+
 // Supernodal CHOLMOD for factors with large dense column blocks, CXSparse's simplicial
 // factorisation otherwise (factor_density.h). The cut, 120 flops per factor entry, lies between
 // the graphs each side wins on (whole-process `tether optimize`, CXSparse / CHOLMOD, medians
@@ -115,7 +142,45 @@ ceres::SparseLinearAlgebraLibraryType SparseLibraryFor(const PoseGraph& graph) {
   return work_per_entry > 120.0 ? ceres::SUITE_SPARSE : ceres::CX_SPARSE;
 }
 
+// At most this many kept loop closures are left out per round (one relaxation each).
+constexpr size_t kMaxLeftOutPerRound = 16;
+
+// Kept loop closures (indices into graph.edges) whose chi2 over the variance factor of all of
+// them exceeds the family-wise bound, largest first, not yet tested.
+std::vector<size_t> LeaveOneOutCandidates(const PoseGraph& graph, const std::vector<size_t>& kept_loops,
+                                          const std::unordered_set<uint64_t>& tested) {
+  std::vector<std::pair<double, bool>> chi2s;
+  for (size_t k : kept_loops) chi2s.emplace_back(EdgeChi2(graph, graph.edges[k]), graph.edges[k].planar);
+  if (chi2s.size() < 10) return {};
+  const double variance_factor = std::max(1e-300, VarianceFactor(chi2s));
+  std::vector<std::pair<double, size_t>> standing_out;
+  for (size_t t = 0; t < kept_loops.size(); ++t) {
+    const Edge& e = graph.edges[kept_loops[t]];
+    const double scaled = chi2s[t].first / variance_factor;
+    if (!tested.count(e.id) && scaled > FamilyChi2Bound(e.planar, kept_loops.size())) {
+      standing_out.emplace_back(scaled, kept_loops[t]);
+    }
+  }
+  std::sort(standing_out.begin(), standing_out.end(), std::greater<>());
+  std::vector<size_t> out;
+  for (size_t i = 0; i < standing_out.size() && i < kMaxLeftOutPerRound; ++i) out.push_back(standing_out[i].second);
+  return out;
+}
+
 }  // namespace
+
+absl::StatusOr<double> LeaveOneOutChi2Rise(const PoseGraph& solved, uint64_t edge_id, const OptimizerOptions& options) {
+  PoseGraph without = solved;
+  const auto it = std::find_if(without.edges.begin(), without.edges.end(), [&](const Edge& e) { return e.id == edge_id; });
+  if (it == without.edges.end()) return absl::NotFoundError(absl::StrCat("no edge ", edge_id));
+  without.edges.erase(it);
+  OptimizerOptions relax = options;
+  relax.robust = RobustMode::kNone;
+  relax.initialization = Initialization::kNone;  // from the optimum with the edge
+  auto summary = Optimize(&without, relax);
+  if (!summary.ok()) return summary.status();
+  return Chi2(solved) - Chi2(without);
+}
 
 absl::Status ValidateForSolve(const PoseGraph& graph) {
   for (const Edge& e : graph.edges) {
@@ -439,6 +504,7 @@ absl::StatusOr<OptimizeSummary> Optimize(PoseGraph* graph, const OptimizerOption
     plain.robust = RobustMode::kNone;
     std::unordered_set<uint64_t> snooped_out;  // dropped by data snooping: not taken back
     std::unordered_set<uint64_t> tried;        // taken back once on prediction
+    std::unordered_set<uint64_t> loo_tested;   // left out once to measure the rise in chi2
     for (int round = 0; round < 12; ++round) {
       PoseGraph inliers = *graph;
       inliers.edges.erase(std::remove_if(inliers.edges.begin(), inliers.edges.end(),
@@ -485,21 +551,15 @@ absl::StatusOr<OptimizeSummary> Optimize(PoseGraph* graph, const OptimizerOption
                                : StandardisedEdgeChi2(*graph, in_problem, inlier_gauge.constant_nodes, kept_loops,
                                                       options.num_threads);
         if (!tried.empty() && w.ok()) {
-          // The variance of unit weight, robustly: the median of the loop closures'
-          // standardised errors over the chi-squared median for their dimension (2.366 for 3,
-          // 5.348 for 6). It says how far the information matrices overstate (> 1) or
-          // understate (< 1) the actual spread (intel's: 0.017); the snooping compares
-          // w / variance_factor with its bound (Pope's tau test). A median does not shrink as
-          // the largest are dropped.
-          double variance_factor = 1.0;
-          std::vector<double> normalised;
+          // Pope's tau test: the standardised errors w over the variance factor (how far the
+          // information misstates the loop closures' spread, from the same w) against the
+          // family-wise bound. A factor fitted to all kept loops does not shrink as the largest
+          // are dropped.
+          std::vector<std::pair<double, bool>> positive;
           for (size_t t = 0; t < kept_loops.size(); ++t) {
-            if ((*w)[t] > 0.0) normalised.push_back((*w)[t] / (graph->edges[kept_loops[t]].planar ? 2.366 : 5.348));
+            if ((*w)[t] > 0.0) positive.emplace_back((*w)[t], graph->edges[kept_loops[t]].planar);
           }
-          if (normalised.size() >= 10) {
-            std::nth_element(normalised.begin(), normalised.begin() + normalised.size() / 2, normalised.end());
-            variance_factor = normalised[normalised.size() / 2];
-          }
+          const double variance_factor = VarianceFactor(positive);
           const double bound_planar = FamilyChi2Bound(true, tried.size());
           const double bound_3d = FamilyChi2Bound(false, tried.size());
           for (size_t t = 0; t < kept_loops.size(); ++t) {
@@ -508,13 +568,31 @@ absl::StatusOr<OptimizeSummary> Optimize(PoseGraph* graph, const OptimizerOption
             if ((*w)[t] / variance_factor > (e.planar ? bound_planar : bound_3d)) snooped_out.insert(e.id);
           }
         }
+        // Kept loop closures that stand out from the data's own spread (chi2 over the variance
+        // factor beyond the family-wise bound) are tested exactly: the rise in the optimal cost
+        // they cause, chi2 with them minus chi2 relaxed without them, is their likelihood-ratio
+        // statistic. It catches what the linearised tests cannot: a false loop closure that a
+        // weakly constrained region bends to fit (intel, 10 % false loops: its own chi2 1.0,
+        // the rise 226, and the map metres off).
+        for (const size_t k : LeaveOneOutCandidates(*graph, kept_loops, loo_tested)) {
+          const Edge& e = graph->edges[k];
+          loo_tested.insert(e.id);
+          auto rise = LeaveOneOutChi2Rise(inliers, e.id, plain);
+          if (rise.ok() && *rise > FamilyChi2Bound(e.planar, kept_loops.size())) snooped_out.insert(e.id);
+        }
         auto d2 = tested.empty() ? absl::StatusOr<std::vector<double>>(std::vector<double>())
                                  : PredictedEdgeChi2(*graph, in_problem, inlier_gauge.constant_nodes, tested,
                                                      options.num_threads);
         if (d2.ok()) {
+          // Family-wise over the edges tested: at 99.9 % each, one true loop closure in a
+          // thousand tests would stay out by chance, and a drifted region's true ones come in
+          // clusters whose members each miss by a little (manhattan: 17-33 against 16.3; the
+          // nearest false loop closure 200). What comes back is data-snooped at the next optimum.
+          const double admit_planar = FamilyChi2Bound(true, tested.size());
+          const double admit_3d = FamilyChi2Bound(false, tested.size());
           for (size_t t = 0; t < tested.size(); ++t) {
             const Edge& e = graph->edges[tested[t]];
-            if ((*d2)[t] <= OutlierChi2(e, options.outlier_chi2_threshold)) {
+            if ((*d2)[t] <= (e.planar ? admit_planar : admit_3d)) {
               predicted.insert(e.id);
               tried.insert(e.id);
             }

@@ -90,6 +90,13 @@ absl::Status ValidateForSolve(const graph::PoseGraph& graph);
 // chi2 of the graph at its nodes' current poses, with g2o's error definitions.
 double Chi2(const graph::PoseGraph& graph);
 
+// The likelihood-ratio statistic of one edge of a relaxed graph: chi2 of `solved` (at its
+// optimum) minus chi2 of the graph without the edge, relaxed from there without robustness.
+// For a linear problem it equals the edge's standardised error; for a loop closure that bends
+// a weakly constrained region to fit it is much larger.
+absl::StatusOr<double> LeaveOneOutChi2Rise(const graph::PoseGraph& solved, uint64_t edge_id,
+                                           const OptimizerOptions& options);
+
 // Initialises (per options) and relaxes the graph, writing the result into each node's
 // T_map_node. Non-convergence is reported in the summary, not as an error.
 absl::StatusOr<OptimizeSummary> Optimize(graph::PoseGraph* graph, const OptimizerOptions& options);

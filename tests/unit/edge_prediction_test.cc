@@ -106,5 +106,42 @@ TEST(EdgePrediction, DataSnoopingSinglesOutTheLoopTheGraphBentFor) {
   EXPECT_GT(w->back(), 16.27);
 }
 
+
+// The same square: left out, each loop closure's rise in the optimal chi2 is its standardised
+// error (the problem is nearly linear here), and the rise is never below the edge's own chi2:
+// the others relax once it is gone. The false loop's rise is beyond the bound and more than
+// twice any true one's (its neighbours share some of its error, as in the test above).
+TEST(LeaveOneOut, TheChi2RiseMatchesTheStandardisedErrorAndExposesTheFalseLoop) {
+  PoseGraph g = SquareRun();
+  uint64_t id = 1;
+  for (uint64_t i = 0; i + 3 < 40; i += 2) g.edges.push_back(Loop(g, id++, i, i + 3, PoseFromPlanar(0.02 * ((i % 4) - 1.0), 0.0, 0.0)));
+  g.edges.push_back(Loop(g, 99, 11, 15, PoseFromPlanar(1.0, 0.0, 0.0)));
+  OptimizerOptions options;
+  options.initialization = Initialization::kNone;
+  ASSERT_TRUE(Optimize(&g, options).ok());
+  std::vector<size_t> all(g.edges.size()), loops;
+  std::iota(all.begin(), all.end(), 0);
+  for (size_t k = 0; k < g.edges.size(); ++k)
+    if (g.edges[k].kind == EdgeKind::kLoop) loops.push_back(k);
+  const Gauge gauge = ChooseGauge(g, {});
+  auto w = StandardisedEdgeChi2(g, all, gauge.constant_nodes, loops, 2);
+  ASSERT_TRUE(w.ok()) << w.status();
+  std::vector<double> rises;
+  for (size_t t = 0; t < loops.size(); ++t) {
+    const Edge& e = g.edges[loops[t]];
+    auto rise = LeaveOneOutChi2Rise(g, e.id, options);
+    ASSERT_TRUE(rise.ok()) << rise.status();
+    PoseGraph own = g;
+    own.edges = {e};
+    EXPECT_GE(*rise, Chi2(own) - 1e-9) << "edge " << e.id;
+    EXPECT_NEAR(*rise, (*w)[t], 0.05 * (*w)[t] + 1e-6) << "edge " << e.id;
+    rises.push_back(*rise);
+  }
+  ASSERT_EQ(g.edges[loops.back()].id, 99u);
+  EXPECT_GT(rises.back(), 16.27);
+  for (size_t t = 0; t + 1 < rises.size(); ++t) EXPECT_LT(rises[t], 0.5 * rises.back()) << t;
+  EXPECT_FALSE(LeaveOneOutChi2Rise(g, 12345, options).ok()) << "no such edge";
+}
+
 }  // namespace
 }  // namespace tether::solver

@@ -144,6 +144,37 @@ TEST(RobustOptimize, GncRejectsThirtyPercentFalseLoopsAndMatchesTheCleanSolution
   EXPECT_GT(MaxTranslationError(plain, s.truth), 5.0 * clean_error) << "without GNC the map breaks";
 }
 
+// intel with a tenth of its edge count in false loop closures (251): one of them fits where it
+// is once the weak odometry has bent to it (chi2 1.0, the map metres off). Left out, the optimal
+// chi2 falls by 226: the likelihood-ratio test drops it, and the relaxed graph ends at the
+// clean optimum.
+TEST(RobustOptimize, IntelWithTenPercentFalseLoopsEndsAtTheCleanOptimum) {
+  REQUIRE_SHARED_DATA(data);
+  graph::G2oReadOptions read;
+  read.information_policy = graph::InformationPolicy::kRepair;
+  auto g2o = graph::ReadG2oFile(data + "/posegraph/intel.g2o", read);
+  ASSERT_TRUE(g2o.ok()) << g2o.status();
+  OptimizerOptions options;
+  options.initialization = Initialization::kChordal;
+  graph::PoseGraph clean = g2o->graph;
+  auto clean_summary = Optimize(&clean, options);
+  ASSERT_TRUE(clean_summary.ok()) << clean_summary.status();
+
+  graph::PoseGraph corrupted = g2o->graph;
+  const uint64_t first_false = corrupted.edges.size();
+  const auto false_ids = graph::AddFalseLoopClosures(&corrupted, corrupted.edges.size() / 10, 1, first_false);
+  options.robust = RobustMode::kPcmGnc;
+  auto summary = Optimize(&corrupted, options);
+  ASSERT_TRUE(summary.ok()) << summary.status();
+  size_t false_rejected = 0;
+  for (uint64_t id : summary->rejected_edge_ids) false_rejected += id >= first_false ? 1 : 0;
+  EXPECT_EQ(false_rejected, false_ids.size());
+  graph::PoseGraph own = corrupted;
+  own.edges.resize(first_false);
+  const double gap = (Chi2(own) - clean_summary->final_chi2) / clean_summary->final_chi2;
+  EXPECT_LT(gap, 1e-3);
+}
+
 // The certified-optimum check on real benchmarks (bench/posegraph runs all of them).
 class CertifiedOptimum : public ::testing::TestWithParam<std::pair<const char*, double>> {};
 
