@@ -5,6 +5,9 @@
 //    at least --separation metres of true path before it;
 //  - recall: true revisits that got at least one correct loop closure (kept by the backend,
 //    within 0.2 m and 2 deg of the true relative pose) to a keyframe within the radius;
+//  - recall_any_partner: the same with the correct loop closure's partner anywhere at least
+//    --separation metres of true path back (a revisit closed to a keyframe 3 m off in the
+//    same room is closed too; E lets the loop closer pair keyframes up to 5 m apart);
 //  - precision: correct ones among the loop closures the backend kept.
 // One JSON line.
 //
@@ -80,7 +83,7 @@ int main(int argc, char** argv) {
     }
   }
   size_t loops = 0, kept = 0, correct = 0;
-  std::set<uint64_t> recalled;
+  std::set<uint64_t> recalled, recalled_any_partner;
   for (const graph::Edge& e : g2o->graph.edges) {
     if (e.kind != graph::EdgeKind::kLoop) continue;
     ++loops;
@@ -93,14 +96,18 @@ int main(int argc, char** argv) {
     correct += ok ? 1 : 0;
     const bool near = (pose(from).translation - pose(to).translation).norm() <= radius_m;
     if (ok && near) recalled.insert(std::max(from, to));
+    if (ok && std::abs(path[to] - path[from]) >= separation_m) recalled_any_partner.insert(std::max(from, to));
   }
   size_t recalled_revisits = 0;
   for (uint64_t r : recalled) recalled_revisits += revisits.count(r);
+  size_t recalled_any = 0;
+  for (uint64_t r : recalled_any_partner) recalled_any += revisits.count(r);
   nlohmann::json line = {{"bench", "loop_recall"},
                          {"keyframes", node_of_scan.size()},
                          {"true_revisits", revisits.size()},
                          {"recalled_revisits", recalled_revisits},
                          {"recall", revisits.empty() ? 1.0 : double(recalled_revisits) / revisits.size()},
+                         {"recall_any_partner", revisits.empty() ? 1.0 : double(recalled_any) / revisits.size()},
                          {"loop_edges", loops},
                          {"kept", kept},
                          {"correct_kept", correct},

@@ -134,16 +134,18 @@ std::vector<LoopCandidate> LoopCloser::Search(
   std::sort(proximate.begin(), proximate.end(), [](const Proximate& a, const Proximate& b) {
     return a.view_overlap > b.view_overlap;
   });
-  if (proximate.size() > static_cast<size_t>(config_.max_verified)) {
-    proximate.resize(static_cast<size_t>(config_.max_verified));
-  }
+  const size_t attempts = static_cast<size_t>(
+      std::max(config_.max_verified, registration_.planar ? config_.planar_max_attempts : config_.max_verified));
+  if (proximate.size() > attempts) proximate.resize(attempts);
   const bool drift_search = registration_.planar && config_.drift_search &&
                             query % static_cast<size_t>(std::max(1, config_.drift_search_every)) == 0;
   if (proximate.empty() && !drift_search) return out;
 
   const registration::PreparedCloud query_cloud(q.points_base, registration_.covariance_neighbors,
                                                 registration_.num_threads, registration_.planar);
+  int accepted = 0;
   for (const Proximate& p : proximate) {
+    if (accepted >= config_.max_verified) break;
     const LoopKeyframe& c = keyframes_[p.index];
     const Verification v = VerifyClosure(query_cloud, q.id, c.points_base, c.id, p.T_candidate_query,
                                          config_.max_distance_m, graph::EdgeKind::kLoop, config_,
@@ -157,6 +159,7 @@ std::vector<LoopCandidate> LoopCloser::Search(
     candidate.reason = v.reason;
     candidate.registration = v.registration;
     candidate.edge = v.edge;
+    accepted += v.verified ? 1 : 0;
     out.push_back(std::move(candidate));
   }
   // Also when a proximity candidate verified: after drift, the keyframes near the estimate

@@ -33,10 +33,17 @@ struct LoopClosureConfig {
   double min_separation_m = 10.0;   // path length between them
   double min_view_overlap = 0.45;   // O: fraction of voxels the two clouds share (0: no filter)
   double overlap_voxel_m = 0.5;
-  // Candidates verified per new keyframe, best O first. With 5 (3 / 5 / 8 measured): 2D office
+  // Candidates accepted per new keyframe, best O first. With 5 (3 / 5 / 8 measured): 2D office
   // recall seed 3 65 / 68 / 69 %, seed 5 38 / 40 %, ACES 0.055 / 0.054 m, but the 3D office
   // demo run's ATE 0.025 -> 0.040 m (more slightly-off loops verified and kept).
   int max_verified = 3;
+  // Candidates tried per new keyframe on planar trajectories: a refused one lets the next best
+  // be tried until max_verified are accepted. The refused are mostly keyframes 3-5 m off in
+  // the same room (registered overlap under 0.7), with a nearer one further down the list. 2D
+  // office runs (bench/loop_recall): recall of revisits closed to any earlier keyframe 84 ->
+  // 90 % (seed 3) and 66 -> 70 % (seed 5), ATE unchanged (0.011 / 0.0085 m). 3D trajectories
+  // try max_verified only: there the 3D office demo run's ATE went 0.025 -> 0.040 m.
+  int planar_max_attempts = 6;
   // Verification: the fine registration must converge, see this much of the query keyframe
   // within its correspondence distance, and be well conditioned.
   double min_verified_overlap = 0.7;
