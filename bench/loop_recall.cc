@@ -9,29 +9,118 @@
 //    --separation metres of true path back (a revisit closed to a keyframe 3 m off in the
 //    same room is closed too; E lets the loop closer pair keyframes up to 5 m apart);
 //  - precision: correct ones among the loop closures the backend kept.
+// With --run (the robot folder `tether simulate` wrote: meta.json, scans/), a true revisit
+// must also be one the sensor could verify: the two keyframes' scans, placed by their true
+// relative pose, share --min-overlap of the query scan (points within --overlap-distance of
+// the earlier scan's; 0.7 and 0.5 m, the verification's bar and the keyframe registration's
+// correspondence distance). Passing the other way along a corridor with a 270-degree laser
+// leaves about half of the view in common, which no registration checks to that bar.
+// "true_revisits_by_position" keeps the count without the check.
 // One JSON line.
 //
 // Usage: loop_recall --graph G.g2o --report replay.json --truth groundtruth.tum
 //                    [--radius 1.5] [--separation 10]
+//                    [--run ROBOT_DIR [--min-overlap 0.7] [--overlap-distance 0.5]]
 
 #include <cmath>
 #include <cstdio>
 #include <fstream>
 #include <map>
+#include <optional>
 #include <set>
 #include <string>
+#include <unordered_map>
+#include <vector>
 
 #include <nlohmann/json.hpp>
 
+#include "common/io/ply_io.h"
 #include "common/io/trajectory_io.h"
+#include "common/voxel_key.h"
 #include "frontend/loops/loop_closer.h"
 #include "server/graph/g2o_io.h"
 
 using namespace tether;
 
+namespace {
+
+// The scans of a simulated robot folder, read on demand, in the base frame.
+class RunScans {
+ public:
+  static absl::StatusOr<RunScans> Open(const std::string& dir) {
+    RunScans run;
+    run.dir_ = dir;
+    std::ifstream meta_file(dir + "/meta.json");
+    if (!meta_file) return absl::NotFoundError("no meta.json in " + dir);
+    const nlohmann::json meta = nlohmann::json::parse(meta_file, nullptr, false);
+    if (meta.is_discarded() || !meta.contains("T_base_sensor")) {
+      return absl::InvalidArgumentError(dir + "/meta.json: no T_base_sensor");
+    }
+    const auto& t = meta["T_base_sensor"];
+    run.T_base_sensor_ = Pose3{Eigen::Quaterniond(t.value("qw", 1.0), t.value("qx", 0.0), t.value("qy", 0.0),
+                                                  t.value("qz", 0.0)).normalized(),
+                               Eigen::Vector3d(t.value("x", 0.0), t.value("y", 0.0), t.value("z", 0.0))};
+    return run;
+  }
+  const std::vector<Eigen::Vector3d>* Points(uint64_t scan) {
+    auto it = cache_.find(scan);
+    if (it != cache_.end()) return &it->second;
+    char name[32];
+    std::snprintf(name, sizeof(name), "/scans/%06llu.ply", static_cast<unsigned long long>(scan));
+    auto cloud = io::ReadPly(dir_ + name);
+    if (!cloud.ok()) return nullptr;
+    std::vector<Eigen::Vector3d> points;
+    points.reserve(cloud->points.size());
+    for (const Eigen::Vector3f& p : cloud->points) points.push_back(T_base_sensor_ * p.cast<double>());
+    return &cache_.emplace(scan, std::move(points)).first->second;
+  }
+
+ private:
+  std::string dir_;
+  Pose3 T_base_sensor_;
+  std::unordered_map<uint64_t, std::vector<Eigen::Vector3d>> cache_;
+};
+
+// Fraction of `query`'s points that lie, placed by T_earlier_query, within `distance` of one
+// of `earlier`'s (a hash of `distance` cells, searched over the 27 around each point).
+double TrueOverlap(const std::vector<Eigen::Vector3d>& query, const std::vector<Eigen::Vector3d>& earlier,
+                   const Pose3& T_earlier_query, double distance) {
+  if (query.empty() || earlier.empty()) return 0.0;
+  std::unordered_map<uint64_t, std::vector<Eigen::Vector3d>> cells;
+  const auto cell_of = [&](const Eigen::Vector3d& p) {
+    return Eigen::Vector3i(static_cast<int>(std::floor(p.x() / distance)), static_cast<int>(std::floor(p.y() / distance)),
+                           static_cast<int>(std::floor(p.z() / distance)));
+  };
+  for (const Eigen::Vector3d& e : earlier) {
+    const Eigen::Vector3i cell = cell_of(e);
+    cells[PackVoxelKey(cell.x(), cell.y(), cell.z())].push_back(e);
+  }
+  size_t seen = 0;
+  for (const Eigen::Vector3d& q : query) {
+    const Eigen::Vector3d p = T_earlier_query * q;
+    const Eigen::Vector3i c = cell_of(p);
+    bool found = false;
+    for (int dx = -1; dx <= 1 && !found; ++dx)
+      for (int dy = -1; dy <= 1 && !found; ++dy)
+        for (int dz = -1; dz <= 1 && !found; ++dz) {
+          auto it = cells.find(PackVoxelKey(c.x() + dx, c.y() + dy, c.z() + dz));
+          if (it == cells.end()) continue;
+          for (const Eigen::Vector3d& e : it->second)
+            if ((e - p).squaredNorm() <= distance * distance) {
+              found = true;
+              break;
+            }
+        }
+    seen += found ? 1 : 0;
+  }
+  return static_cast<double>(seen) / static_cast<double>(query.size());
+}
+
+}  // namespace
+
 int main(int argc, char** argv) {
-  std::string graph_path, report_path, truth_path;
-  double radius_m = 1.5, separation_m = 10.0;
+  std::string graph_path, report_path, truth_path, run_dir;
+  double radius_m = 1.5, separation_m = 10.0, min_overlap = 0.7, overlap_distance_m = 0.5;
   for (int i = 1; i + 1 < argc; i += 2) {
     const std::string arg = argv[i], value = argv[i + 1];
     if (arg == "--graph") graph_path = value;
@@ -39,6 +128,9 @@ int main(int argc, char** argv) {
     else if (arg == "--truth") truth_path = value;
     else if (arg == "--radius") radius_m = std::stod(value);
     else if (arg == "--separation") separation_m = std::stod(value);
+    else if (arg == "--run") run_dir = value;
+    else if (arg == "--min-overlap") min_overlap = std::stod(value);
+    else if (arg == "--overlap-distance") overlap_distance_m = std::stod(value);
     else {
       std::fprintf(stderr, "loop_recall: unknown argument %s\n", arg.c_str());
       return 2;
@@ -72,15 +164,40 @@ int main(int argc, char** argv) {
                              (*truth)[k - 1].T_world_body.translation).norm();
   }
   const auto pose = [&](uint64_t scan) { return (*truth)[scan].T_world_body; };
+  std::optional<RunScans> scans;
+  if (!run_dir.empty()) {
+    auto opened = RunScans::Open(run_dir);
+    if (!opened.ok()) {
+      std::fprintf(stderr, "loop_recall: %s\n", std::string(opened.status().message()).c_str());
+      return 1;
+    }
+    scans = std::move(*opened);
+  }
   std::set<uint64_t> revisits;  // scan indices of keyframes with a true revisit
+  size_t revisits_by_position = 0;
   for (auto it = node_of_scan.begin(); it != node_of_scan.end(); ++it) {
-    for (auto jt = node_of_scan.begin(); jt != it; ++jt) {
+    bool by_position = false, verifiable = false;
+    for (auto jt = node_of_scan.begin(); jt != it && !verifiable; ++jt) {
       if (path[it->first] - path[jt->first] < separation_m) continue;
-      if ((pose(it->first).translation - pose(jt->first).translation).norm() <= radius_m) {
-        revisits.insert(it->first);
+      if ((pose(it->first).translation - pose(jt->first).translation).norm() > radius_m) continue;
+      by_position = true;
+      if (!scans) {
+        verifiable = true;
         break;
       }
+      const std::vector<Eigen::Vector3d>* query = scans->Points(it->first);
+      const std::vector<Eigen::Vector3d>* earlier = scans->Points(jt->first);
+      if (!query || !earlier) {
+        std::fprintf(stderr, "loop_recall: cannot read the scans of keyframes %llu and %llu in %s\n",
+                     static_cast<unsigned long long>(it->first), static_cast<unsigned long long>(jt->first),
+                     run_dir.c_str());
+        return 1;
+      }
+      const Pose3 T_earlier_query = pose(jt->first).Inverse() * pose(it->first);
+      verifiable = TrueOverlap(*query, *earlier, T_earlier_query, overlap_distance_m) >= min_overlap;
     }
+    revisits_by_position += by_position ? 1 : 0;
+    if (verifiable) revisits.insert(it->first);
   }
   size_t loops = 0, kept = 0, correct = 0;
   std::set<uint64_t> recalled, recalled_any_partner;
@@ -105,6 +222,8 @@ int main(int argc, char** argv) {
   nlohmann::json line = {{"bench", "loop_recall"},
                          {"keyframes", node_of_scan.size()},
                          {"true_revisits", revisits.size()},
+                         {"true_revisits_by_position", revisits_by_position},
+                         {"verifiable_by_scans", scans.has_value()},
                          {"recalled_revisits", recalled_revisits},
                          {"recall", revisits.empty() ? 1.0 : double(recalled_revisits) / revisits.size()},
                          {"recall_any_partner", revisits.empty() ? 1.0 : double(recalled_any) / revisits.size()},
