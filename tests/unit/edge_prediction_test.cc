@@ -82,65 +82,71 @@ TEST(EdgePrediction, TheGraphsUncertaintyDecidesWhetherALoopIsPredicted) {
   EXPECT_LT((*d2)[0], 25.0 / 4);
 }
 
-// Short loops every other node pin the square down; a loop closure among them that is 1 m off
-// bends the graph (part of its error moves into its neighbours) but its standardised error is
-// far beyond every true one's.
-TEST(EdgePrediction, DataSnoopingSinglesOutTheLoopTheGraphBentFor) {
-  PoseGraph g = SquareRun();
+// The square pinned down by short loop closures every other node (i -> i + 3, each
+// jitter_m * (i % 4 - 1) off along x), with one false loop closure 1 m off from 11 to 15,
+// relaxed; `loops` are the loop closures' positions (the false one last), `w` their
+// standardised errors.
+struct BentSquare {
+  PoseGraph graph;
+  std::vector<size_t> loops;
+  std::vector<double> w;
+};
+
+void RelaxBentSquare(double jitter_m, BentSquare* out) {
+  PoseGraph& g = out->graph;
+  g = SquareRun();
   uint64_t id = 1;
-  for (uint64_t i = 0; i + 3 < 40; i += 2) g.edges.push_back(Loop(g, id++, i, i + 3, Pose3::Identity()));
+  for (uint64_t i = 0; i + 3 < 40; i += 2) {
+    g.edges.push_back(Loop(g, id++, i, i + 3, PoseFromPlanar(jitter_m * (static_cast<double>(i % 4) - 1.0), 0.0, 0.0)));
+  }
   g.edges.push_back(Loop(g, 99, 11, 15, PoseFromPlanar(1.0, 0.0, 0.0)));
   OptimizerOptions options;
   options.initialization = Initialization::kNone;
   ASSERT_TRUE(Optimize(&g, options).ok());
-  std::vector<size_t> all(g.edges.size()), loops;
+  std::vector<size_t> all(g.edges.size());
   std::iota(all.begin(), all.end(), 0);
   for (size_t k = 0; k < g.edges.size(); ++k)
-    if (g.edges[k].kind == EdgeKind::kLoop) loops.push_back(k);
+    if (g.edges[k].kind == EdgeKind::kLoop) out->loops.push_back(k);
   const Gauge gauge = ChooseGauge(g, {});
-  auto w = StandardisedEdgeChi2(g, all, gauge.constant_nodes, loops, 2);
+  auto w = StandardisedEdgeChi2(g, all, gauge.constant_nodes, out->loops, 2);
   ASSERT_TRUE(w.ok()) << w.status();
-  // The false loop's error spills into its neighbours' (which is why snooping drops only the
-  // largest per round), but it stays the largest and beyond the bound.
-  for (size_t t = 0; t + 1 < loops.size(); ++t) EXPECT_LT((*w)[t], 0.5 * w->back()) << t;
-  EXPECT_GT(w->back(), 16.27);
+  out->w = *w;
+  ASSERT_EQ(g.edges[out->loops.back()].id, 99u);
 }
 
+// A loop closure 1 m off among the short ones bends the graph (part of its error moves into
+// its neighbours) but its standardised error is far beyond every true one's.
+TEST(EdgePrediction, DataSnoopingSinglesOutTheLoopTheGraphBentFor) {
+  BentSquare s;
+  ASSERT_NO_FATAL_FAILURE(RelaxBentSquare(0.0, &s));
+  // The false loop's error spills into its neighbours' (which is why snooping drops only the
+  // largest per round), but it stays the largest and beyond the bound.
+  for (size_t t = 0; t + 1 < s.loops.size(); ++t) EXPECT_LT(s.w[t], 0.5 * s.w.back()) << t;
+  EXPECT_GT(s.w.back(), 16.27);
+}
 
-// The same square: left out, each loop closure's rise in the optimal chi2 is its standardised
-// error (the problem is nearly linear here), and the rise is never below the edge's own chi2:
-// the others relax once it is gone. The false loop's rise is beyond the bound and more than
-// twice any true one's (its neighbours share some of its error, as in the test above).
+// Left out, each loop closure's rise in the optimal chi2 is its standardised error (the
+// problem is nearly linear here), and the rise is never below the edge's own chi2: the others
+// relax once it is gone. The false loop's rise is beyond the bound and more than twice any
+// true one's (its neighbours share some of its error, as above).
 TEST(LeaveOneOut, TheChi2RiseMatchesTheStandardisedErrorAndExposesTheFalseLoop) {
-  PoseGraph g = SquareRun();
-  uint64_t id = 1;
-  for (uint64_t i = 0; i + 3 < 40; i += 2) g.edges.push_back(Loop(g, id++, i, i + 3, PoseFromPlanar(0.02 * ((i % 4) - 1.0), 0.0, 0.0)));
-  g.edges.push_back(Loop(g, 99, 11, 15, PoseFromPlanar(1.0, 0.0, 0.0)));
+  BentSquare s;
+  ASSERT_NO_FATAL_FAILURE(RelaxBentSquare(0.02, &s));
   OptimizerOptions options;
-  options.initialization = Initialization::kNone;
-  ASSERT_TRUE(Optimize(&g, options).ok());
-  std::vector<size_t> all(g.edges.size()), loops;
-  std::iota(all.begin(), all.end(), 0);
-  for (size_t k = 0; k < g.edges.size(); ++k)
-    if (g.edges[k].kind == EdgeKind::kLoop) loops.push_back(k);
-  const Gauge gauge = ChooseGauge(g, {});
-  auto w = StandardisedEdgeChi2(g, all, gauge.constant_nodes, loops, 2);
-  ASSERT_TRUE(w.ok()) << w.status();
   std::vector<double> rises;
-  for (size_t t = 0; t < loops.size(); ++t) {
-    const Edge& e = g.edges[loops[t]];
-    auto rise = LeaveOneOutChi2Rise(g, e.id, options);
+  for (size_t t = 0; t < s.loops.size(); ++t) {
+    const Edge& e = s.graph.edges[s.loops[t]];
+    auto rise = LeaveOneOutChi2Rise(s.graph, e.id, options);
     ASSERT_TRUE(rise.ok()) << rise.status();
-    PoseGraph own = g;
+    PoseGraph own = s.graph;
     own.edges = {e};
     EXPECT_GE(*rise, Chi2(own) - 1e-9) << "edge " << e.id;
-    EXPECT_NEAR(*rise, (*w)[t], 0.05 * (*w)[t] + 1e-6) << "edge " << e.id;
+    EXPECT_NEAR(*rise, s.w[t], 0.05 * s.w[t] + 1e-6) << "edge " << e.id;
     rises.push_back(*rise);
   }
-  ASSERT_EQ(g.edges[loops.back()].id, 99u);
   EXPECT_GT(rises.back(), 16.27);
   for (size_t t = 0; t + 1 < rises.size(); ++t) EXPECT_LT(rises[t], 0.5 * rises.back()) << t;
-  EXPECT_FALSE(LeaveOneOutChi2Rise(g, 12345, options).ok()) << "no such edge";
+  EXPECT_FALSE(LeaveOneOutChi2Rise(s.graph, 12345, options).ok()) << "no such edge";
 }
 
 }  // namespace

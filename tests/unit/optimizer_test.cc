@@ -144,37 +144,6 @@ TEST(RobustOptimize, GncRejectsThirtyPercentFalseLoopsAndMatchesTheCleanSolution
   EXPECT_GT(MaxTranslationError(plain, s.truth), 5.0 * clean_error) << "without GNC the map breaks";
 }
 
-// intel with a tenth of its edge count in false loop closures (251): one of them fits where it
-// is once the weak odometry has bent to it (chi2 1.0, the map metres off). Left out, the optimal
-// chi2 falls by 226: the likelihood-ratio test drops it, and the relaxed graph ends at the
-// clean optimum.
-TEST(RobustOptimize, IntelWithTenPercentFalseLoopsEndsAtTheCleanOptimum) {
-  REQUIRE_SHARED_DATA(data);
-  graph::G2oReadOptions read;
-  read.information_policy = graph::InformationPolicy::kRepair;
-  auto g2o = graph::ReadG2oFile(data + "/posegraph/intel.g2o", read);
-  ASSERT_TRUE(g2o.ok()) << g2o.status();
-  OptimizerOptions options;
-  options.initialization = Initialization::kChordal;
-  graph::PoseGraph clean = g2o->graph;
-  auto clean_summary = Optimize(&clean, options);
-  ASSERT_TRUE(clean_summary.ok()) << clean_summary.status();
-
-  graph::PoseGraph corrupted = g2o->graph;
-  const uint64_t first_false = corrupted.edges.size();
-  const auto false_ids = graph::AddFalseLoopClosures(&corrupted, corrupted.edges.size() / 10, 1, first_false);
-  options.robust = RobustMode::kPcmGnc;
-  auto summary = Optimize(&corrupted, options);
-  ASSERT_TRUE(summary.ok()) << summary.status();
-  size_t false_rejected = 0;
-  for (uint64_t id : summary->rejected_edge_ids) false_rejected += id >= first_false ? 1 : 0;
-  EXPECT_EQ(false_rejected, false_ids.size());
-  graph::PoseGraph own = corrupted;
-  own.edges.resize(first_false);
-  const double gap = (Chi2(own) - clean_summary->final_chi2) / clean_summary->final_chi2;
-  EXPECT_LT(gap, 1e-3);
-}
-
 // The certified-optimum check on real benchmarks (bench/posegraph runs all of them).
 class CertifiedOptimum : public ::testing::TestWithParam<std::pair<const char*, double>> {};
 
@@ -209,11 +178,16 @@ INSTANTIATE_TEST_SUITE_P(Benchmarks, CertifiedOptimum,
 namespace tether::solver {
 namespace {
 
-TEST(RobustOptimize, PairwiseConsistencyFilterOnIntelWithHalfTheLoopClosuresFalse) {
-  REQUIRE_SHARED_DATA(data);
+// intel.g2o from the shared data, its information matrices repaired where not positive definite.
+absl::StatusOr<graph::G2oGraph> ReadIntel(const std::string& data) {
   graph::G2oReadOptions read;
   read.information_policy = graph::InformationPolicy::kRepair;
-  auto g2o = graph::ReadG2oFile(data + "/posegraph/intel.g2o", read);
+  return graph::ReadG2oFile(data + "/posegraph/intel.g2o", read);
+}
+
+TEST(RobustOptimize, PairwiseConsistencyFilterOnIntelWithHalfTheLoopClosuresFalse) {
+  REQUIRE_SHARED_DATA(data);
+  auto g2o = ReadIntel(data);
   ASSERT_TRUE(g2o.ok()) << g2o.status();
   size_t true_loops = 0;
   for (const graph::Edge& e : g2o->graph.edges) true_loops += e.kind == graph::EdgeKind::kLoop;
@@ -228,6 +202,36 @@ TEST(RobustOptimize, PairwiseConsistencyFilterOnIntelWithHalfTheLoopClosuresFals
   for (uint64_t id : pcm.rejected_edge_ids) false_removed += id >= first_false ? 1 : 0;
   EXPECT_GT(false_removed, false_ids.size() * 95 / 100);
   EXPECT_LT(pcm.rejected_edge_ids.size() - false_removed, true_loops * 3 / 100);
+}
+
+
+// intel with a tenth of its edge count in false loop closures (251): one of them fits where it
+// is once the weak odometry has bent to it (chi2 1.0, the map metres off). Left out, the optimal
+// chi2 falls by 226: the likelihood-ratio test drops it, and the relaxed graph ends at the
+// clean optimum.
+TEST(RobustOptimize, IntelWithTenPercentFalseLoopsEndsAtTheCleanOptimum) {
+  REQUIRE_SHARED_DATA(data);
+  auto g2o = ReadIntel(data);
+  ASSERT_TRUE(g2o.ok()) << g2o.status();
+  OptimizerOptions options;
+  options.initialization = Initialization::kChordal;
+  graph::PoseGraph clean = g2o->graph;
+  auto clean_summary = Optimize(&clean, options);
+  ASSERT_TRUE(clean_summary.ok()) << clean_summary.status();
+
+  graph::PoseGraph corrupted = g2o->graph;
+  const uint64_t first_false = corrupted.edges.size();
+  const auto false_ids = graph::AddFalseLoopClosures(&corrupted, corrupted.edges.size() / 10, 1, first_false);
+  options.robust = RobustMode::kPcmGnc;
+  auto summary = Optimize(&corrupted, options);
+  ASSERT_TRUE(summary.ok()) << summary.status();
+  size_t false_rejected = 0;
+  for (uint64_t id : summary->rejected_edge_ids) false_rejected += id >= first_false ? 1 : 0;
+  EXPECT_EQ(false_rejected, false_ids.size());
+  graph::PoseGraph own = corrupted;
+  own.edges.resize(first_false);
+  const double gap = (Chi2(own) - clean_summary->final_chi2) / clean_summary->final_chi2;
+  EXPECT_LT(gap, 1e-3);
 }
 
 }  // namespace
