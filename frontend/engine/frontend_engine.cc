@@ -213,6 +213,13 @@ std::vector<graph::Edge> FrontendEngine::RecognisePlace(const Trajectory& t, con
     size_t others = 0, own = 0;
     std::vector<loops::PlaceMatch> kept;
     for (loops::PlaceMatch& m : (*places)->index.Query(descriptor, t.record.name, own_beyond_proximity)) {
+      // One verdict per pair: the store keeps one record per (from, to), and a second
+      // verification of a pair the proximity search checked would either hide its verdict or
+      // send the backend a second edge of the same id.
+      const bool checked = std::any_of(records->begin(), records->end(), [&](const LoopRecord& r) {
+        return r.from_id == m.node_id && r.to_id == keyframe.node.id;
+      });
+      if (checked) continue;
       size_t& count = m.trajectory == t.record.name ? own : others;
       if (count < budget) {
         ++count;
@@ -548,9 +555,15 @@ absl::Status FrontendEngine::RefreshOptimizedPoses(const std::string& map) {
       std::move(poses->optimized));
   std::lock_guard<std::mutex> lock(optimized_mutex_);
   optimized_[map] = std::move(shared);
-  rejected_[map] = std::set<uint64_t>(optimized->rejected_edge_ids.begin(),
-                                      optimized->rejected_edge_ids.end());
+  RecordVerdictsLocked(map, *optimized);
   return absl::OkStatus();
+}
+
+void FrontendEngine::RecordVerdictsLocked(const std::string& map, const BackendOptimizeResult& result) {
+  auto [at, fresh] = rejected_revision_.emplace(map, result.revision);
+  if (!fresh && result.revision < at->second) return;
+  at->second = result.revision;
+  rejected_[map] = std::set<uint64_t>(result.rejected_edge_ids.begin(), result.rejected_edge_ids.end());
 }
 
 absl::StatusOr<FrontendEngine::LoopClosures> FrontendEngine::GetLoopClosures(
@@ -603,8 +616,7 @@ absl::StatusOr<FlushResult> FrontendEngine::Flush(const std::string& map, double
     if (!optimized.ok()) return optimized.status();
     result.optimization = *optimized;
     std::lock_guard<std::mutex> lock(optimized_mutex_);
-    rejected_[map] = std::set<uint64_t>(optimized->rejected_edge_ids.begin(),
-                                        optimized->rejected_edge_ids.end());
+    RecordVerdictsLocked(map, *optimized);
   }
   return result;
 }
