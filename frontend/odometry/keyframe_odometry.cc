@@ -28,6 +28,12 @@ KeyframeConfig DefaultConfigPlanar() {
   c.registration.robust_kernel_m = 0.1;
   c.keyframe_distance_m = 0.5;
   c.registration.information_correlation_m = 0.5;
+  // Laser corridors: a weakly constrained axis the registration still resolves from doors and
+  // corners is better taken from the wheels. Bars 0.02 / 0.03 / 0.05 / 0.08 on the ACES log:
+  // mean relation error 0.0546 / 0.0497 / 0.0487 / 0.0478 m (736 / 933 / 1219 / 1626 of the
+  // 7374 scans then degenerate); simulated 2D office ATE 0.011 / - / 0.0078 / 0.0067 m (seed 3)
+  // and 0.0084 / - / 0.0063 / 0.0070 m (seed 5), recall unchanged or better.
+  c.degenerate_ratio = 0.05;
   return c;
 }
 
@@ -138,6 +144,7 @@ ScanOutput KeyframeOdometry::Process(const ScanInput& scan) {
   out.registration_accepted = out.registration.overlap >= config_.min_accepted_overlap;
   Pose3 T_reference_base = out.registration_accepted ? out.registration.T_target_source : guess;
   const bool wheel_prediction = scan.T_odom_base.has_value() && T_odom_last_.has_value();
+  out.registration.degenerate = out.registration.alignability < config_.degenerate_ratio;
   if (out.registration_accepted && out.registration.degenerate && wheel_prediction) {
     // Along the unobserved direction (e.g. a corridor's axis) the registration only follows
     // the initial guess or noise; keep the wheel odometry's translation there (AICP). Without

@@ -37,6 +37,12 @@ struct KeyframeConfig {
   // the wheels fill in: sigma = floor + fraction * distance from the keyframe.
   double wheel_sigma_floor_m = 0.01;
   double wheel_sigma_fraction = 0.05;
+  // The odometry's own degeneracy bar (translation alignability, the registration's smallest
+  // over largest Hessian eigenvalue; the registration's degenerate_ratio decides for loop
+  // verification): below it, with wheel odometry, the wheels' translation along the weakest
+  // direction replaces the registration's. 0.02 as the registration's in 3D. Planar: 0.05 (see
+  // DefaultConfigPlanar).
+  double degenerate_ratio = 0.02;
   std::string trajectory = "lidar";
 };
 
