@@ -1,7 +1,6 @@
 #include "server/solver/optimizer.h"
 
 #include <algorithm>
-#include <cstdlib>
 #include <set>
 #include <limits>
 #include <functional>
@@ -485,7 +484,7 @@ absl::StatusOr<OptimizeSummary> Optimize(PoseGraph* graph, const OptimizerOption
       }
     }
   }
-  if (gnc && !robust_losses.empty() && (options.initialization == Initialization::kChordal || std::getenv("TETHER_EXP_WARM_ROUNDS"))) {
+  if (gnc && !robust_losses.empty() && options.initialization == Initialization::kChordal) {
     // GNC decides which edges are outliers; its poses can still sit in a poorer basin than the
     // inliers' optimum (seen on intel with 10 % false loops: every outlier found, poses metres
     // off). The inliers, chordally initialised with their loop closures, relax to that optimum.
