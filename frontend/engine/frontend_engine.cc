@@ -555,15 +555,9 @@ absl::Status FrontendEngine::RefreshOptimizedPoses(const std::string& map) {
       std::move(poses->optimized));
   std::lock_guard<std::mutex> lock(optimized_mutex_);
   optimized_[map] = std::move(shared);
-  RecordVerdictsLocked(map, *optimized);
+  rejected_[map] = std::set<uint64_t>(optimized->rejected_edge_ids.begin(),
+                                      optimized->rejected_edge_ids.end());
   return absl::OkStatus();
-}
-
-void FrontendEngine::RecordVerdictsLocked(const std::string& map, const BackendOptimizeResult& result) {
-  auto [at, fresh] = rejected_revision_.emplace(map, result.revision);
-  if (!fresh && result.revision < at->second) return;
-  at->second = result.revision;
-  rejected_[map] = std::set<uint64_t>(result.rejected_edge_ids.begin(), result.rejected_edge_ids.end());
 }
 
 absl::StatusOr<FrontendEngine::LoopClosures> FrontendEngine::GetLoopClosures(
@@ -616,7 +610,8 @@ absl::StatusOr<FlushResult> FrontendEngine::Flush(const std::string& map, double
     if (!optimized.ok()) return optimized.status();
     result.optimization = *optimized;
     std::lock_guard<std::mutex> lock(optimized_mutex_);
-    RecordVerdictsLocked(map, *optimized);
+    rejected_[map] = std::set<uint64_t>(optimized->rejected_edge_ids.begin(),
+                                        optimized->rejected_edge_ids.end());
   }
   return result;
 }

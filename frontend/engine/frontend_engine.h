@@ -169,10 +169,6 @@ class FrontendEngine {
   // After loop edges reach the backend: relax the map there (robustly) and keep its poses for
   // the next proximity searches.
   absl::Status RefreshOptimizedPoses(const std::string& map);
-  // Keeps `result`'s rejected loop closures as the map's unless a relaxation of a later revision
-  // is already recorded (the delivery thread's and a flush's relaxations can finish in either
-  // order). Caller holds optimized_mutex_.
-  void RecordVerdictsLocked(const std::string& map, const BackendOptimizeResult& result);
   // Shared, not copied: a keyframe's search reads the map's latest poses without a copy.
   std::shared_ptr<const std::unordered_map<uint64_t, Pose3>> OptimizedPoses(const std::string& map);
 
@@ -195,7 +191,6 @@ class FrontendEngine {
   std::map<std::string, std::shared_ptr<const std::unordered_map<uint64_t, Pose3>>>
       optimized_;  // by map
   std::map<std::string, std::set<uint64_t>> rejected_;  // by map: from the last relaxation
-  std::map<std::string, uint64_t> rejected_revision_;   // the revision that relaxation solved
   std::thread delivery_thread_;
 };
 

@@ -492,12 +492,13 @@ absl::StatusOr<OptimizeSummary> Optimize(PoseGraph* graph, const OptimizerOption
     // pairwise filter were unsure of) are then taken back, kept ones that do not fit are
     // dropped, and the graph relaxed again, until nothing changes (at most twelve rounds).
     // Each rejected edge is also tested once against the inliers' prediction, and taken back
-    // when they predict it within the bound given their own uncertainty (edge_prediction.h:
-    // true loop closures in a region that drifted without them; manhattan with 50 % false
-    // loops lost 175 true ones before, 23 with it); what was taken back so is data-snooped at
-    // every later optimum and
-    // dropped for good when its standardised error exceeds the family-wise bound (intel: the
-    // false loops a weakly constrained graph predicts within the bound, 50 times it).
+    // when they predict it within the family-wise bound given their own uncertainty
+    // (edge_prediction.h: true loop closures in a region that drifted without them; manhattan
+    // with 50 % false loops lost 175 true ones without it, 4 with it); what was taken back so
+    // is data-snooped at every later optimum and dropped for good when its standardised error
+    // exceeds the family-wise bound (intel: the false loops a weakly constrained graph
+    // predicts within the bound, 50 times it). Kept loop closures that stand out from the
+    // data's spread are left out one at a time and dropped when the rise in chi2 says so.
     std::unordered_set<uint64_t> outliers(summary.rejected_edge_ids.begin(),
                                           summary.rejected_edge_ids.end());
     OptimizerOptions plain = options;
