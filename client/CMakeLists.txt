@@ -2,29 +2,31 @@
 add_library(tether_client STATIC pose_graph_client.cc channel_security.cc pose_watcher.cc
             health_check.cc)
 target_include_directories(tether_client PUBLIC ${PROJECT_SOURCE_DIR})
-target_link_libraries(tether_client PUBLIC tether_cli_common tether_proto tether_wire absl::status absl::statusor CLI11::CLI11
-                                    PRIVATE tether_io tether_routing absl::strings)
+target_link_libraries(tether_client PUBLIC tether_cli_common tether_proto tether_wire tether_absl_status tether_absl_statusor CLI11::CLI11
+                                    PRIVATE tether_io tether_routing tether_absl_strings)
 tether_target_warnings(tether_client)
 
 # The `tether` command-line tool: embedded commands link the cores, remote ones the client.
 # Recorded and simulated runs, scan by scan, for the CLI and the tests.
 add_library(tether_scan_source STATIC scan_source.cc)
-target_link_libraries(tether_scan_source PUBLIC tether_io tether_eval absl::statusor PRIVATE nlohmann_json::nlohmann_json absl::strings)
+target_link_libraries(tether_scan_source PUBLIC tether_io tether_eval tether_absl_statusor PRIVATE nlohmann_json::nlohmann_json tether_absl_strings)
 tether_target_warnings(tether_scan_source)
 add_library(tether_scan_packing STATIC scan_packing.cc)
-target_link_libraries(tether_scan_packing PUBLIC tether_scan_source tether_proto absl::status PRIVATE tether_wire)
+target_link_libraries(tether_scan_packing PUBLIC tether_scan_source tether_proto tether_absl_status PRIVATE tether_wire)
 tether_target_warnings(tether_scan_packing)
 
 add_library(tether_cli_common STATIC command_errors.cc reconstruct_command.cc sibling_tool.cc channel_options.cc)
 target_include_directories(tether_cli_common PUBLIC ${PROJECT_SOURCE_DIR})
-target_link_libraries(tether_cli_common PUBLIC absl::status CLI11::CLI11 PRIVATE absl::strings absl::str_format)
+target_link_libraries(tether_cli_common PUBLIC tether_absl_status CLI11::CLI11 PRIVATE tether_absl_strings tether_absl_str_format)
 tether_target_warnings(tether_cli_common)
 
 # `tether`: the embedded commands, linking the cores only; it executes tether-remote for the
 # commands that talk to services and tether-reconstruct for the TSDF (client/sibling_tool.h).
 add_executable(tether_cli tether_main.cc embedded_commands.cc eval_command.cc
                simulate_command.cc register_command.cc odometry_command.cc mapping_commands.cc)
-set_target_properties(tether_cli PROPERTIES OUTPUT_NAME tether)
+# No gRPC in this process, so Abseil comes from its static archives: 20 fewer shared libraries to
+# map at every start (cmake/TetherAbseil.cmake).
+set_target_properties(tether_cli PROPERTIES OUTPUT_NAME tether TETHER_STATIC_ABSEIL ON)
 target_link_libraries(tether_cli PRIVATE tether_cli_common tether_scan_source tether_solver tether_eval tether_sim tether_registration tether_odometry tether_mapping tether_octree CLI11::CLI11
                                          nlohmann_json::nlohmann_json Ceres::ceres)
 tether_target_warnings(tether_cli)
@@ -41,7 +43,7 @@ tether_target_warnings(tether_remote)
 add_executable(tether_reconstruct reconstruct_main.cc)
 set_target_properties(tether_reconstruct PROPERTIES OUTPUT_NAME tether-reconstruct)
 target_link_libraries(tether_reconstruct PRIVATE tether_cli_common tether_tsdf tether_io
-                                                 CLI11::CLI11 nlohmann_json::nlohmann_json absl::strings)
+                                                 CLI11::CLI11 nlohmann_json::nlohmann_json tether_absl_strings)
 tether_target_warnings(tether_reconstruct)
 # Whoever builds tether gets the tools it executes.
 add_dependencies(tether_cli tether_remote tether_reconstruct)
@@ -53,7 +55,7 @@ add_library(tether_ros2_messages STATIC)
 target_link_libraries(tether_ros2_messages PRIVATE tether_ros2_idl PUBLIC CycloneDDS::ddsc)
 target_include_directories(tether_ros2_messages PUBLIC ${CMAKE_CURRENT_BINARY_DIR})
 add_library(tether_dds STATIC dds/ros2_convert.cc dds/dds_bridge.cc)
-target_link_libraries(tether_dds PUBLIC tether_ros2_messages tether_client absl::strings PRIVATE spdlog::spdlog)
+target_link_libraries(tether_dds PUBLIC tether_ros2_messages tether_client tether_absl_strings PRIVATE spdlog::spdlog)
 tether_target_warnings(tether_dds)
 add_executable(tether_dds_bridge dds/main.cc)
 set_target_properties(tether_dds_bridge PROPERTIES OUTPUT_NAME tether-dds)

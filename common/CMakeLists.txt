@@ -7,15 +7,15 @@ tether_target_warnings(tether_common)
 # Dataset readers: TUM, KITTI, CARMEN (.clf/.clf.bz2), Freiburg relations.
 add_library(tether_io STATIC io/trajectory_io.cc io/ply_io.cc io/mesh_io.cc io/point_cloud_io.cc
                              io/bundle.cc io/zstd_codec.cc io/file_io.cc)
-target_link_libraries(tether_io PUBLIC tether_common absl::status absl::statusor absl::strings
-                                PRIVATE BZip2::BZip2 absl::str_format nlohmann_json::nlohmann_json
+target_link_libraries(tether_io PUBLIC tether_common tether_absl_status tether_absl_statusor tether_absl_strings
+                                PRIVATE BZip2::BZip2 tether_absl_str_format nlohmann_json::nlohmann_json
                                         PkgConfig::ZSTD)
 tether_target_warnings(tether_io)
 
 # Access policies: tokens, identities, per-map grants (no gRPC).
 add_library(tether_auth STATIC auth/access_policy.cc)
-target_link_libraries(tether_auth PUBLIC tether_common absl::status absl::statusor
-                                  PRIVATE tether_io absl::strings nlohmann_json::nlohmann_json)
+target_link_libraries(tether_auth PUBLIC tether_common tether_absl_status tether_absl_statusor
+                                  PRIVATE tether_io tether_absl_strings nlohmann_json::nlohmann_json)
 tether_target_warnings(tether_auth)
 
 # SLAM metrics (ATE, KITTI RPE, Freiburg relations) and top-view plots.
@@ -25,25 +25,25 @@ tether_target_warnings(tether_eval)
 
 # LiDAR simulator: procedural indoor worlds, ray casting, drifting odometry.
 add_library(tether_sim STATIC sim/world.cc sim/scenario.cc sim/simulator.cc)
-target_link_libraries(tether_sim PUBLIC tether_io absl::str_format Threads::Threads)
+target_link_libraries(tether_sim PUBLIC tether_io tether_absl_str_format Threads::Threads)
 tether_target_warnings(tether_sim)
 
 # SQLite helpers for the services' durable stores.
 add_library(tether_sqlite STATIC store/sqlite_db.cc)
-target_link_libraries(tether_sqlite PUBLIC tether_common absl::status absl::statusor
-                                    PRIVATE absl::strings SQLite::SQLite3)
+target_link_libraries(tether_sqlite PUBLIC tether_common tether_absl_status tether_absl_statusor
+                                    PRIVATE tether_absl_strings SQLite::SQLite3)
 tether_target_warnings(tether_sqlite)
 
 # Maps from optimised poses and scans: marching cubes, occupancy grids.
 add_library(tether_mapping STATIC mapping/marching_cubes.cc mapping/occupancy_grid.cc)
-target_link_libraries(tether_mapping PUBLIC tether_io PRIVATE absl::str_format)
+target_link_libraries(tether_mapping PUBLIC tether_io PRIVATE tether_absl_str_format)
 tether_target_warnings(tether_mapping)
 
 # TSDF volumes on OpenVDB, apart: whatever links OpenVDB's shared library pays ~34 ms of
 # relocations at every start, so only tether-reconstruct, its tests and benchmark link it.
 # OpenVDB's headers stay in tsdf_volume.cc.
 add_library(tether_tsdf STATIC mapping/tsdf_volume.cc)
-target_link_libraries(tether_tsdf PUBLIC tether_mapping PRIVATE OpenVDB::openvdb absl::str_format)
+target_link_libraries(tether_tsdf PUBLIC tether_mapping PRIVATE OpenVDB::openvdb tether_absl_str_format)
 tether_target_warnings(tether_tsdf)
 
 # 3D occupancy octrees with the OctoMap library (its headers stay in octree_map.cc).
@@ -55,5 +55,5 @@ tether_target_warnings(tether_octree)
 # Which server or frontend holds a map when there are several (no gRPC).
 add_library(tether_routing STATIC routing/map_shards.cc)
 target_include_directories(tether_routing PUBLIC ${PROJECT_SOURCE_DIR})
-target_link_libraries(tether_routing PUBLIC absl::status absl::statusor PRIVATE absl::strings)
+target_link_libraries(tether_routing PUBLIC tether_absl_status tether_absl_statusor PRIVATE tether_absl_strings)
 tether_target_warnings(tether_routing)

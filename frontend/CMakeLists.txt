@@ -27,7 +27,7 @@ tether_target_warnings(tether_frontend_engine)
 # gRPC layer: tether.v1.Frontend handlers and the backend client.
 # Scan decoding on its own: the service's and the fuzzer's.
 add_library(tether_scan_decode STATIC service/scan_decode.cc)
-target_link_libraries(tether_scan_decode PUBLIC tether_wire tether_proto PRIVATE tether_io absl::strings)
+target_link_libraries(tether_scan_decode PUBLIC tether_wire tether_proto PRIVATE tether_io tether_absl_strings)
 tether_target_warnings(tether_scan_decode)
 
 add_library(tether_frontend_service STATIC service/frontend_service.cc service/backend_client.cc)
@@ -43,5 +43,5 @@ tether_target_warnings(tether_frontend)
 
 # Loop-closure candidates (S, E, O) and their verification by registration.
 add_library(tether_loops STATIC loops/loop_closer.cc loops/place_recognition.cc loops/correlative_matcher.cc)
-target_link_libraries(tether_loops PUBLIC tether_odometry PRIVATE absl::str_format)
+target_link_libraries(tether_loops PUBLIC tether_odometry PRIVATE tether_absl_str_format)
 tether_target_warnings(tether_loops)

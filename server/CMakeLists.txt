@@ -5,8 +5,8 @@ add_library(tether_graph STATIC
   graph/g2o_io.cc
   graph/synthetic_graph.cc
   graph/trajectory_error.cc)
-target_link_libraries(tether_graph PUBLIC tether_common absl::status absl::statusor absl::strings
-                                          absl::str_format PRIVATE tether_io)
+target_link_libraries(tether_graph PUBLIC tether_common tether_absl_status tether_absl_statusor tether_absl_strings
+                                          tether_absl_str_format PRIVATE tether_io)
 tether_target_warnings(tether_graph)
 
 # Solver: Ceres factors, gauge, chordal and odometry initialisation, relaxation.
@@ -25,7 +25,7 @@ tether_target_warnings(tether_solver)
 
 # Edges as SQLite rows, for the backend's and the frontend's stores.
 add_library(tether_edge_row STATIC store/edge_row.cc)
-target_link_libraries(tether_edge_row PUBLIC tether_graph tether_sqlite PRIVATE absl::strings)
+target_link_libraries(tether_edge_row PUBLIC tether_graph tether_sqlite PRIVATE tether_absl_strings)
 tether_target_warnings(tether_edge_row)
 
 # Durable store: SQLite, WAL journal.
