@@ -235,6 +235,8 @@ std::vector<graph::Edge> FrontendEngine::RecognisePlace(const Trajectory& t, con
                                           t.registration.num_threads, t.registration.planar);
   loops::LoopClosureConfig check = t.record.loop_closure;
   check.min_verified_overlap = std::max(check.min_verified_overlap, options_.places.min_verified_overlap);
+  // The guess below has no translation: along a degenerate direction it knows nothing.
+  check.accept_degenerate = false;
   for (size_t k = 0; k < matches.size(); ++k) {
     const loops::PlaceMatch& m = matches[k];
     // Within one trajectory a recognised place is a loop closure the backend's robust stage

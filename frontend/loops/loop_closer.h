@@ -44,9 +44,20 @@ struct LoopClosureConfig {
   // 90 % (seed 3) and 66 -> 70 % (seed 5), ATE unchanged (0.011 / 0.0085 m). 3D trajectories
   // try max_verified only: there the 3D office demo run's ATE went 0.025 -> 0.040 m.
   int planar_max_attempts = 6;
-  // Verification: the fine registration must converge, see this much of the query keyframe
-  // within its correspondence distance, and be well conditioned.
+  // Verification: the fine registration must converge and see this much of the query
+  // keyframe within its correspondence distance.
   double min_verified_overlap = 0.7;
+  // A degenerate registration (alignability below the registration's degenerate_ratio: a
+  // corridor's axis, or the height where a 3D scan sees walls only) is accepted with its
+  // translation along the unobserved direction taken from the guess and its information there
+  // replaced by the guess's, sigma = the search radius; refused when false. Simulated office
+  // runs (bench/loop_recall --run, recall of verifiable revisits; ATE): 3D seeds 3 / 5 / 7
+  // 98 / 74 / 48 % -> 98 / 89 / 97 %, 0.025 / 0.033 / 0.015 -> 0.042 / 0.017 / 0.014 m (seed 3's
+  // start region registers 0.17 m off from the truth, degenerate or not, and now has more
+  // closures); 2D seeds 3 / 5 any-partner recall 90 / 80 -> 91 / 82 %, ATE unchanged; ACES
+  // 0.049 -> 0.048 m. A higher overlap bar for degenerate closures (0.8) lost most of the gain
+  // and on 3D seed 7 let a look-alike room's closures outnumber the true ones (ATE 1.7 m).
+  bool accept_degenerate = true;
   double coarse_correspondence_m = 2.0;  // first pass, from the estimates' relative pose
   // Beyond E, place recognition and the drift search may still close a loop within the
   // trajectory, but only with keyframes the drift could have moved that far: within
@@ -94,9 +105,9 @@ uint64_t LoopEdgeId(uint64_t from_id, uint64_t to_id);
 
 // The check every closure passes, proximity-found or recognised: the query keyframe registered
 // to the candidate's cloud from a guess, coarse then fine; verified when it converges, sees
-// config.min_verified_overlap of the query, is well conditioned and moves the guess by at
-// most `max_correction_m`. When verified, `edge` (from = candidate, to = query, of `kind`) carries
-// the registration with its information.
+// config.min_verified_overlap of the query and moves the guess by at most `max_correction_m`
+// (a degenerate one: see LoopClosureConfig::accept_degenerate). When verified, `edge` (from =
+// candidate, to = query, of `kind`) carries the registration with its information.
 struct Verification {
   bool verified = false;
   std::string reason;

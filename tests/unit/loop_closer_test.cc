@@ -157,5 +157,56 @@ TEST(LoopCloser, TheProximityFiltersDecideWhatIsVerified) {
   EXPECT_TRUE(closer.Search({}).empty());
 }
 
+// A corridor 30 m long and 3 m wide: nothing fixes the motion along its axis (x).
+std::vector<Eigen::Vector3d> CorridorFrom(const Pose3& T_world_base) {
+  const Pose3 T_base_world = T_world_base.Inverse();
+  std::vector<Eigen::Vector3d> base;
+  for (double a = -15; a <= 15; a += 0.05) {
+    base.push_back(T_base_world * Eigen::Vector3d(a, -1.5, 0));
+    base.push_back(T_base_world * Eigen::Vector3d(a, 1.5, 0));
+  }
+  return base;
+}
+
+TEST(LoopCloser, ADegenerateClosureKeepsTheGuessAlongTheUnobservedAxisWithItsUncertainty) {
+  const Pose3 T_world_candidate = PoseFromPlanar(0.0, 0.0, 0.0);
+  const Pose3 T_world_query = PoseFromPlanar(0.6, 0.25, 0.04);
+  const Pose3 truth = T_world_candidate.Inverse() * T_world_query;
+  // The estimates put the query 0.8 m further along the corridor, 0.1 m to the side, turned.
+  const Pose3 guess = truth * PoseFromPlanar(0.8, -0.1, 0.02);
+  const registration::PreparedCloud query(CorridorFrom(T_world_query), Planar().covariance_neighbors, 1, true);
+  const double max_correction_m = 5.0;
+  LoopClosureConfig config;
+  const Verification v = VerifyClosure(query, 7, CorridorFrom(T_world_candidate), 3, guess, max_correction_m,
+                                       graph::EdgeKind::kLoop, config, Planar());
+  ASSERT_TRUE(v.verified) << v.reason;
+  EXPECT_TRUE(v.registration.degenerate);
+  EXPECT_TRUE(graph::ValidateEdgeContent(v.edge).ok());
+  // Across the corridor and in yaw the registration measures the truth; along it the guess stands.
+  const Pose3 error = truth.Inverse() * v.edge.T_from_to;
+  const Eigen::Vector3d e = PlanarFromPose(error);
+  const Eigen::Vector3d guess_error = PlanarFromPose(truth.Inverse() * guess);
+  EXPECT_NEAR(e.z(), 0.0, 0.2 * M_PI / 180);
+  const Eigen::Vector2d axis(1.0, 0.0);  // the corridor's axis, in the candidate's frame
+  const Eigen::Vector2d offset = (v.edge.T_from_to.translation - truth.translation).head<2>();
+  EXPECT_NEAR(offset.dot(Eigen::Vector2d(-axis.y(), axis.x())), 0.0, 0.02);
+  EXPECT_NEAR(offset.dot(axis), (guess.translation - truth.translation).head<2>().dot(axis), 0.05)
+      << "guess off by " << guess_error.transpose();
+  // The information along the axis (in the query's frame, the perturbation's) is the guess's.
+  const Eigen::Matrix3d& info = v.edge.information;
+  const Eigen::Vector2d axis_query = (T_world_query.rotation.inverse() * Eigen::Vector3d(1, 0, 0)).head<2>();
+  const double along = axis_query.dot(info.topLeftCorner<2, 2>() * axis_query);
+  EXPECT_NEAR(along, 1.0 / (max_correction_m * max_correction_m), 1e-3);
+  const Eigen::Vector2d across(-axis_query.y(), axis_query.x());
+  EXPECT_GT(across.dot(info.topLeftCorner<2, 2>() * across), 1e4);
+
+  // Refused when asked to (place recognition, whose guess has no translation, does).
+  config.accept_degenerate = false;
+  const Verification refused = VerifyClosure(query, 7, CorridorFrom(T_world_candidate), 3, guess,
+                                             max_correction_m, graph::EdgeKind::kLoop, config, Planar());
+  EXPECT_FALSE(refused.verified);
+  EXPECT_EQ(refused.reason, "registration is degenerate");
+}
+
 }  // namespace
 }  // namespace tether::loops
