@@ -82,9 +82,7 @@ double OutlierChi2(const Edge& e, double configured) {
 // The chi-squared bound that N tests of d-dimensional errors exceed with probability 0.1 % in
 // all (Bonferroni: each at 0.001 / N), by Wilson and Hilferty's cube-root normal
 // approximation, chi2_p(d) ~ d (1 - 2/(9d) + z_p sqrt(2/(9d)))^3, accurate to ~1 % here.
-double FamilyChi2Bound(bool planar, size_t tests) {
-  const double d = planar ? 3.0 : 6.0;
-  const double tail = 0.001 / static_cast<double>(std::max<size_t>(1, tests));
+double Chi2UpperQuantile(double d, double tail) {
   // z with P(Z > z) = tail: bisection on erfc.
   double lo = 0.0, hi = 40.0;
   for (int i = 0; i < 100; ++i) {
@@ -96,7 +94,23 @@ double FamilyChi2Bound(bool planar, size_t tests) {
   return d * std::pow(1.0 - c + z * std::sqrt(c), 3.0);
 }
 
-// Chi-squared medians and 90 % quantiles for 3 and 6 degrees of freedom.
+double FamilyChi2Bound(bool planar, size_t tests) {
+  return Chi2UpperQuantile(planar ? 3.0 : 6.0, 0.001 / static_cast<double>(std::max<size_t>(1, tests)));
+}
+
+// Residual dimensions of the graph's edges minus the free nodes' parameters: the degrees of
+// freedom of its optimal chi2.
+double DegreesOfFreedom(const PoseGraph& graph, const Gauge& gauge) {
+  double dof = 0.0;
+  for (const Edge& e : graph.edges) dof += e.planar ? 3.0 : 6.0;
+  for (size_t i = 0; i < graph.nodes.size(); ++i) {
+    if (!gauge.is_constant[i]) dof -= graph.nodes[i].planar ? 3.0 : 6.0;
+  }
+  return dof;
+}
+
+// Chi-squared lower quartiles, medians and 90 % quantiles for 3 and 6 degrees of freedom.
+double Chi2LowerQuartile(bool planar) { return planar ? 1.213 : 3.455; }
 double Chi2Median(bool planar) { return planar ? 2.366 : 5.348; }
 double Chi2Quantile90(bool planar) { return planar ? 6.251 : 10.645; }
 
@@ -144,6 +158,9 @@ ceres::SparseLinearAlgebraLibraryType SparseLibraryFor(const PoseGraph& graph) {
 
 // At most this many kept loop closures are left out per round (one relaxation each).
 constexpr size_t kMaxLeftOutPerRound = 16;
+// Graphs with at most this many kept loop closures have each left out when their optimum fails
+// the global chi-squared test (one relaxation each per round).
+constexpr size_t kMaxExhaustiveLeftOut = 64;
 
 // Kept loop closures (indices into graph.edges) whose chi2 over the variance factor of all of
 // them exceeds the family-wise bound, largest first, not yet tested.
@@ -575,11 +592,53 @@ absl::StatusOr<OptimizeSummary> Optimize(PoseGraph* graph, const OptimizerOption
         // statistic. It catches what the linearised tests cannot: a false loop closure that a
         // weakly constrained region bends to fit (intel, 10 % false loops: its own chi2 1.0,
         // the rise 226, and the map metres off).
+        bool left_out = false;
         for (const size_t k : LeaveOneOutCandidates(*graph, kept_loops, loo_tested)) {
           const Edge& e = graph->edges[k];
           loo_tested.insert(e.id);
           auto rise = LeaveOneOutChi2Rise(inliers, e.id, plain);
-          if (rise.ok() && *rise > FamilyChi2Bound(e.planar, kept_loops.size())) snooped_out.insert(e.id);
+          if (rise.ok() && *rise > FamilyChi2Bound(e.planar, kept_loops.size())) {
+            snooped_out.insert(e.id);
+            left_out = true;
+          }
+        }
+        // A graph with few loop closures (MIT: 20 for 808 poses) bends its long odometry chains
+        // to fit a false one at little cost to that loop closure's own chi2, so that neither it
+        // nor the linearised tests single it out; the optimum as a whole fails the chi-squared
+        // test of its degrees of freedom (MIT with 10 % false loops: 3e5 against 57 clean).
+        // Then every kept loop closure is left out in turn, and the one whose absence lowers
+        // the optimal chi2 most is dropped when that rise, over the others' spread (their lower
+        // quartile against chi-squared's: with half the kept ones false a median is theirs; at
+        // least the stated spread), exceeds the family-wise bound. One per round: leaving out
+        // a true loop closure that contends with a false one lowers the cost too, but less
+        // than the false one while the true ones agree. MIT with false loop closures among its
+        // loop closures (bench/loops --fraction-of loop-closures): 30 %: gap 738 -> 4e-7; 50 %:
+        // 6 -> 3 false kept (the rest and 7 true rejected still pass the global test).
+        if (!left_out && kept_loops.size() <= kMaxExhaustiveLeftOut) {
+          const double dof = DegreesOfFreedom(inliers, inlier_gauge);
+          if (dof > 0.0 && Chi2(inliers) > Chi2UpperQuantile(dof, 0.001)) {
+            std::vector<std::pair<double, size_t>> rises;  // (rise, edge index)
+            std::vector<double> scaled;
+            for (const size_t k : kept_loops) {
+              const Edge& e = graph->edges[k];
+              auto rise = LeaveOneOutChi2Rise(inliers, e.id, plain);
+              if (!rise.ok()) continue;
+              rises.emplace_back(*rise, k);
+              scaled.push_back(*rise / Chi2LowerQuartile(e.planar));
+            }
+            double variance_factor = 1.0;
+            if (scaled.size() >= 10) {
+              std::nth_element(scaled.begin(), scaled.begin() + scaled.size() / 4, scaled.end());
+              variance_factor = std::max(1.0, scaled[scaled.size() / 4]);
+            }
+            const auto worst = std::max_element(rises.begin(), rises.end());
+            if (worst != rises.end()) {
+              const Edge& e = graph->edges[worst->second];
+              if (worst->first / variance_factor > FamilyChi2Bound(e.planar, kept_loops.size())) {
+                snooped_out.insert(e.id);
+              }
+            }
+          }
         }
         auto d2 = tested.empty() ? absl::StatusOr<std::vector<double>>(std::vector<double>())
                                  : PredictedEdgeChi2(*graph, in_problem, inlier_gauge.constant_nodes, tested,

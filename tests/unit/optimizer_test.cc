@@ -234,5 +234,38 @@ TEST(RobustOptimize, IntelWithTenPercentFalseLoopsEndsAtTheCleanOptimum) {
   EXPECT_LT(gap, 1e-3);
 }
 
+// MIT's 20 loop closures for 808 poses, with 9 false ones added (an outlier ratio of 30 % among
+// its loop closures): the long odometry chains bend to the false ones at little cost to their
+// own chi2, and three true ones are rejected; the optimum fails the global chi-squared test, and
+// leaving each kept loop closure out in turn finds the false ones.
+TEST(RobustOptimize, MitWithThirtyPercentOfItsLoopClosuresFalseEndsAtTheCleanOptimum) {
+  REQUIRE_SHARED_DATA(data);
+  auto g2o = graph::ReadG2oFile(data + "/posegraph/MIT.g2o", {});
+  ASSERT_TRUE(g2o.ok()) << g2o.status();
+  OptimizerOptions options;
+  options.initialization = Initialization::kChordal;
+  graph::PoseGraph clean = g2o->graph;
+  auto clean_summary = Optimize(&clean, options);
+  ASSERT_TRUE(clean_summary.ok()) << clean_summary.status();
+
+  graph::PoseGraph corrupted = g2o->graph;
+  size_t true_loops = 0;
+  for (const graph::Edge& e : corrupted.edges) true_loops += e.kind == graph::EdgeKind::kLoop;
+  ASSERT_EQ(true_loops, 20u);
+  const uint64_t first_false = corrupted.edges.size();
+  const auto false_ids = graph::AddFalseLoopClosures(&corrupted, 9, 1, first_false);
+  options.robust = RobustMode::kPcmGnc;
+  auto summary = Optimize(&corrupted, options);
+  ASSERT_TRUE(summary.ok()) << summary.status();
+  size_t false_rejected = 0;
+  for (uint64_t id : summary->rejected_edge_ids) false_rejected += id >= first_false ? 1 : 0;
+  EXPECT_EQ(false_rejected, false_ids.size());
+  EXPECT_EQ(summary->rejected_edge_ids.size(), false_rejected) << "true loop closures rejected";
+  graph::PoseGraph own = corrupted;
+  own.edges.resize(first_false);
+  const double gap = (Chi2(own) - clean_summary->final_chi2) / clean_summary->final_chi2;
+  EXPECT_LT(gap, 1e-3);
+}
+
 }  // namespace
 }  // namespace tether::solver
