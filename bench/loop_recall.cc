@@ -8,7 +8,9 @@
 //  - recall_any_partner: the same with the correct loop closure's partner anywhere at least
 //    --separation metres of true path back (a revisit closed to a keyframe 3 m off in the
 //    same room is closed too; E lets the loop closer pair keyframes up to 5 m apart);
-//  - precision: correct ones among the loop closures the backend kept.
+//  - precision: correct ones among the loop closures the backend kept;
+//  - missed_revisits: the scan indices of the true revisits without a correct closure to any
+//    partner.
 // With --run (the robot folder `tether simulate` wrote: meta.json, scans/), a true revisit
 // must also be one the sensor could verify: the two keyframes' scans, placed by their true
 // relative pose, share --min-overlap of the query scan (points within --overlap-distance of
@@ -219,6 +221,10 @@ int main(int argc, char** argv) {
   for (uint64_t r : recalled) recalled_revisits += revisits.count(r);
   size_t recalled_any = 0;
   for (uint64_t r : recalled_any_partner) recalled_any += revisits.count(r);
+  std::vector<uint64_t> missed;  // scan indices of the revisits no correct closure reached
+  for (uint64_t r : revisits) {
+    if (!recalled_any_partner.count(r)) missed.push_back(r);
+  }
   nlohmann::json line = {{"bench", "loop_recall"},
                          {"keyframes", node_of_scan.size()},
                          {"true_revisits", revisits.size()},
@@ -232,7 +238,8 @@ int main(int argc, char** argv) {
                          {"correct_kept", correct},
                          {"precision", kept ? double(correct) / kept : 1.0},
                          {"radius_m", radius_m},
-                         {"separation_m", separation_m}};
+                         {"separation_m", separation_m},
+                         {"missed_revisits", missed}};
   std::printf("%s\n", line.dump().c_str());
   return 0;
 }

@@ -143,12 +143,14 @@ std::vector<LoopCandidate> LoopCloser::Search(
 
   const registration::PreparedCloud query_cloud(q.points_base, registration_.covariance_neighbors,
                                                 registration_.num_threads, registration_.planar);
+  LoopClosureConfig proximity = config_;
+  if (!registration_.planar) proximity.min_verified_overlap = config_.min_verified_overlap_3d;
   int accepted = 0;
   for (const Proximate& p : proximate) {
     if (accepted >= config_.max_verified) break;
     const LoopKeyframe& c = keyframes_[p.index];
     const Verification v = VerifyClosure(query_cloud, q.id, c.points_base, c.id, p.T_candidate_query,
-                                         config_.max_distance_m, graph::EdgeKind::kLoop, config_,
+                                         config_.max_distance_m, graph::EdgeKind::kLoop, proximity,
                                          registration_);
     LoopCandidate candidate;
     candidate.from_id = c.id;
