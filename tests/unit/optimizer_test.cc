@@ -205,6 +205,37 @@ TEST(RobustOptimize, PairwiseConsistencyFilterOnIntelWithHalfTheLoopClosuresFals
 }
 
 
+// `graph` relaxed clean and with `false_count` seeded false loop closures added (pcm+gnc, both
+// from a chordal start): what the robust solve rejected, and the relative gap between the chi2
+// of the graph's own edges at its solution and the clean optimum.
+struct FalseLoopOutcome {
+  size_t false_added = 0;
+  size_t false_rejected = 0;
+  size_t true_rejected = 0;
+  double gap = 0.0;
+};
+FalseLoopOutcome RelaxWithFalseLoops(const graph::PoseGraph& graph, size_t false_count) {
+  FalseLoopOutcome out;
+  OptimizerOptions options;
+  options.initialization = Initialization::kChordal;
+  graph::PoseGraph clean = graph;
+  auto clean_summary = Optimize(&clean, options);
+  EXPECT_TRUE(clean_summary.ok()) << clean_summary.status();
+  if (!clean_summary.ok()) return out;
+  graph::PoseGraph corrupted = graph;
+  const uint64_t first_false = corrupted.edges.size();
+  out.false_added = graph::AddFalseLoopClosures(&corrupted, false_count, 1, first_false).size();
+  options.robust = RobustMode::kPcmGnc;
+  auto summary = Optimize(&corrupted, options);
+  EXPECT_TRUE(summary.ok()) << summary.status();
+  if (!summary.ok()) return out;
+  for (uint64_t id : summary->rejected_edge_ids) (id >= first_false ? out.false_rejected : out.true_rejected) += 1;
+  graph::PoseGraph own = corrupted;
+  own.edges.resize(first_false);
+  out.gap = (Chi2(own) - clean_summary->final_chi2) / clean_summary->final_chi2;
+  return out;
+}
+
 // intel with a tenth of its edge count in false loop closures (251): one of them fits where it
 // is once the weak odometry has bent to it (chi2 1.0, the map metres off). Left out, the optimal
 // chi2 falls by 226: the likelihood-ratio test drops it, and the relaxed graph ends at the
@@ -213,25 +244,9 @@ TEST(RobustOptimize, IntelWithTenPercentFalseLoopsEndsAtTheCleanOptimum) {
   REQUIRE_SHARED_DATA(data);
   auto g2o = ReadIntel(data);
   ASSERT_TRUE(g2o.ok()) << g2o.status();
-  OptimizerOptions options;
-  options.initialization = Initialization::kChordal;
-  graph::PoseGraph clean = g2o->graph;
-  auto clean_summary = Optimize(&clean, options);
-  ASSERT_TRUE(clean_summary.ok()) << clean_summary.status();
-
-  graph::PoseGraph corrupted = g2o->graph;
-  const uint64_t first_false = corrupted.edges.size();
-  const auto false_ids = graph::AddFalseLoopClosures(&corrupted, corrupted.edges.size() / 10, 1, first_false);
-  options.robust = RobustMode::kPcmGnc;
-  auto summary = Optimize(&corrupted, options);
-  ASSERT_TRUE(summary.ok()) << summary.status();
-  size_t false_rejected = 0;
-  for (uint64_t id : summary->rejected_edge_ids) false_rejected += id >= first_false ? 1 : 0;
-  EXPECT_EQ(false_rejected, false_ids.size());
-  graph::PoseGraph own = corrupted;
-  own.edges.resize(first_false);
-  const double gap = (Chi2(own) - clean_summary->final_chi2) / clean_summary->final_chi2;
-  EXPECT_LT(gap, 1e-3);
+  const FalseLoopOutcome outcome = RelaxWithFalseLoops(g2o->graph, g2o->graph.edges.size() / 10);
+  EXPECT_EQ(outcome.false_rejected, outcome.false_added);
+  EXPECT_LT(outcome.gap, 1e-3);
 }
 
 // MIT's 20 loop closures for 808 poses, with 9 false ones added (an outlier ratio of 30 % among
@@ -242,29 +257,13 @@ TEST(RobustOptimize, MitWithThirtyPercentOfItsLoopClosuresFalseEndsAtTheCleanOpt
   REQUIRE_SHARED_DATA(data);
   auto g2o = graph::ReadG2oFile(data + "/posegraph/MIT.g2o", {});
   ASSERT_TRUE(g2o.ok()) << g2o.status();
-  OptimizerOptions options;
-  options.initialization = Initialization::kChordal;
-  graph::PoseGraph clean = g2o->graph;
-  auto clean_summary = Optimize(&clean, options);
-  ASSERT_TRUE(clean_summary.ok()) << clean_summary.status();
-
-  graph::PoseGraph corrupted = g2o->graph;
   size_t true_loops = 0;
-  for (const graph::Edge& e : corrupted.edges) true_loops += e.kind == graph::EdgeKind::kLoop;
+  for (const graph::Edge& e : g2o->graph.edges) true_loops += e.kind == graph::EdgeKind::kLoop;
   ASSERT_EQ(true_loops, 20u);
-  const uint64_t first_false = corrupted.edges.size();
-  const auto false_ids = graph::AddFalseLoopClosures(&corrupted, 9, 1, first_false);
-  options.robust = RobustMode::kPcmGnc;
-  auto summary = Optimize(&corrupted, options);
-  ASSERT_TRUE(summary.ok()) << summary.status();
-  size_t false_rejected = 0;
-  for (uint64_t id : summary->rejected_edge_ids) false_rejected += id >= first_false ? 1 : 0;
-  EXPECT_EQ(false_rejected, false_ids.size());
-  EXPECT_EQ(summary->rejected_edge_ids.size(), false_rejected) << "true loop closures rejected";
-  graph::PoseGraph own = corrupted;
-  own.edges.resize(first_false);
-  const double gap = (Chi2(own) - clean_summary->final_chi2) / clean_summary->final_chi2;
-  EXPECT_LT(gap, 1e-3);
+  const FalseLoopOutcome outcome = RelaxWithFalseLoops(g2o->graph, 9);
+  EXPECT_EQ(outcome.false_rejected, outcome.false_added);
+  EXPECT_EQ(outcome.true_rejected, 0u);
+  EXPECT_LT(outcome.gap, 1e-3);
 }
 
 }  // namespace
