@@ -473,7 +473,9 @@ absl::StatusOr<OptimizeSummary> Optimize(PoseGraph* graph, const OptimizerOption
         robust_losses[r].second->Reset(new ceres::ScaledLoss(nullptr, weights[r], ceres::TAKE_OWNERSHIP),
                                        ceres::TAKE_OWNERSHIP);
       }
-      ceres::Solve(solver_options, &problem, &ceres_summary);
+      ceres::Solver::Options step_options = solver_options;
+      if (mu > 1.0) step_options.function_tolerance = options.gnc_step_function_tolerance;
+      ceres::Solve(step_options, &problem, &ceres_summary);
       total_iterations += static_cast<int>(ceres_summary.iterations.size()) - 1;
       write_back();
       ++summary.gnc_steps;
