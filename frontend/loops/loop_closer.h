@@ -49,10 +49,9 @@ struct LoopClosureConfig {
   double min_verified_overlap = 0.7;
   // The proximity candidates' bar on 3D trajectories. Simulated 3D office runs, seeds 3 / 5 / 7
   // (bench/loop_recall --run), at 0.7 -> 0.65: recall 98 / 89 / 98 -> 98 / 95 / 98.5 %, ATE
-  // 0.042 / 0.017 / 0.014 -> 0.042 / 0.018 / 0.014 m, precision 98.5 / 100 / 99.5 -> 100 / 100
-  // / 99.5 %. The
-  // same on the 2D runs kept wrong closures (precision 99.8 / 99.4 %) and raised seed 5's ATE
-  // 0.0067 -> 0.030 m: planar ones keep 0.7.
+  // 0.042 / 0.017 / 0.014 -> 0.042 / 0.018 / 0.014 m, precision 98.5 / 100 / 99.5 -> 100 /
+  // 100 / 99.5 %. The same on the 2D runs kept wrong closures (precision 99.8 / 99.4 %) and
+  // raised seed 5's ATE 0.0067 -> 0.030 m: planar ones keep 0.7.
   double min_verified_overlap_3d = 0.65;
   // A degenerate registration (alignability below the registration's degenerate_ratio: a
   // corridor's axis, or the height where a 3D scan sees walls only) is accepted with its

@@ -79,9 +79,9 @@ double OutlierChi2(const Edge& e, double configured) {
   return e.planar ? 16.2662 : 22.4577;  // chi-squared 99.9 % quantiles, 3 and 6 dof
 }
 
-// The chi-squared bound that N tests of d-dimensional errors exceed with probability 0.1 % in
-// all (Bonferroni: each at 0.001 / N), by Wilson and Hilferty's cube-root normal
-// approximation, chi2_p(d) ~ d (1 - 2/(9d) + z_p sqrt(2/(9d)))^3, accurate to ~1 % here.
+// The value chi-squared with d degrees of freedom exceeds with probability `tail`, by Wilson
+// and Hilferty's cube-root normal approximation, chi2_p(d) ~ d (1 - 2/(9d) + z_p
+// sqrt(2/(9d)))^3, accurate to ~1 % here.
 double Chi2UpperQuantile(double d, double tail) {
   // z with P(Z > z) = tail: bisection on erfc.
   double lo = 0.0, hi = 40.0;
@@ -94,6 +94,8 @@ double Chi2UpperQuantile(double d, double tail) {
   return d * std::pow(1.0 - c + z * std::sqrt(c), 3.0);
 }
 
+// The chi-squared bound that N tests of an edge's errors exceed with probability 0.1 % in all
+// (Bonferroni: each at 0.001 / N).
 double FamilyChi2Bound(bool planar, size_t tests) {
   return Chi2UpperQuantile(planar ? 3.0 : 6.0, 0.001 / static_cast<double>(std::max<size_t>(1, tests)));
 }
@@ -607,7 +609,8 @@ absl::StatusOr<OptimizeSummary> Optimize(PoseGraph* graph, const OptimizerOption
         // A graph with few loop closures (MIT: 20 for 808 poses) bends its long odometry chains
         // to fit a false one at little cost to that loop closure's own chi2, so that neither it
         // nor the linearised tests single it out; the optimum as a whole fails the chi-squared
-        // test of its degrees of freedom (MIT with 10 % false loops: 3e5 against 57 clean).
+        // test of its degrees of freedom (MIT with 9 false among its 29 loop closures: chi2 262
+        // for 45 degrees of freedom in the first round, rises up to 78).
         // Then every kept loop closure is left out in turn, and the one whose absence lowers
         // the optimal chi2 most is dropped when that rise, over the others' spread (their lower
         // quartile against chi-squared's: with half the kept ones false a median is theirs; at
@@ -615,7 +618,7 @@ absl::StatusOr<OptimizeSummary> Optimize(PoseGraph* graph, const OptimizerOption
         // a true loop closure that contends with a false one lowers the cost too, but less
         // than the false one while the true ones agree. MIT with false loop closures among its
         // loop closures (bench/loops --fraction-of loop-closures): 30 %: gap 738 -> 4e-7; 50 %:
-        // 6 -> 3 false kept (the rest and 7 true rejected still pass the global test).
+        // 6 -> 3 false kept (the rest, without 7 true ones, passes the global test).
         if (!left_out && kept_loops.size() <= kMaxExhaustiveLeftOut) {
           const double dof = DegreesOfFreedom(inliers, inlier_gauge);
           if (dof > 0.0 && Chi2(inliers) > Chi2UpperQuantile(dof, 0.001)) {
