@@ -319,16 +319,10 @@ Verification VerifyClosure(const registration::PreparedCloud& query, uint64_t qu
   v.registration = registration::Align(query, target, first.T_target_source, registration);
   registration::RegistrationResult& r = v.registration;
   if (r.degenerate && r.converged && config.accept_degenerate) {
-    // Along the unobserved direction the registration only slid with the guess or the noise:
-    // keep the guess's translation there and its uncertainty, the search radius. With u the
-    // direction in the perturbation's coordinates (the query's frame) and Q = I - u u^T,
-    // Omega' = Q Omega Q + u u^T / max_correction^2.
-    const Eigen::Vector3d d = r.T_target_source.rotation * r.degenerate_direction;
-    r.T_target_source.translation += d * d.dot(T_candidate_query.translation - r.T_target_source.translation);
-    Vector6d u = Vector6d::Zero();
-    u.head<3>() = r.degenerate_direction.normalized();
-    const Matrix6d Q = Matrix6d::Identity() - u * u.transpose();
-    r.information = Q * r.information * Q + u * u.transpose() / (max_correction_m * max_correction_m);
+    // Along the unobserved direction keep the guess's translation and its uncertainty, the
+    // search radius.
+    r.T_target_source = registration::GuessAlongDirection(r.T_target_source, r.degenerate_direction, T_candidate_query);
+    r.information = registration::InformationWithPriorAlong(r.information, r.degenerate_direction, max_correction_m);
   }
   const double correction = (r.T_target_source.translation - T_candidate_query.translation).norm();
   if (!r.converged) {

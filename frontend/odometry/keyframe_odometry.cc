@@ -149,19 +149,13 @@ ScanOutput KeyframeOdometry::Process(const ScanInput& scan) {
     // Along the unobserved direction (e.g. a corridor's axis) the registration only follows
     // the initial guess or noise; keep the wheel odometry's translation there (AICP). Without
     // wheel odometry the constant-velocity guess is no better than the registration.
-    // The Hessian's translation is that of the right perturbation: in the scan's frame.
-    const Eigen::Vector3d d = T_reference_base.rotation * out.registration.degenerate_direction;
-    T_reference_base.translation += d * d.dot(guess.translation - T_reference_base.translation);
     // The information along that direction is then the wheel odometry's, not the
-    // registration's: with u the direction in the perturbation's coordinates and Q = I - u u^T,
-    // Omega' = Q Omega Q + u u^T / sigma^2, sigma growing with the distance from the keyframe.
-    Vector6d u = Vector6d::Zero();
-    u.head<3>() = out.registration.degenerate_direction.normalized();
-    const Matrix6d Q = Matrix6d::Identity() - u * u.transpose();
+    // registration's, sigma growing with the distance from the keyframe.
+    T_reference_base = registration::GuessAlongDirection(T_reference_base, out.registration.degenerate_direction, guess);
     const double sigma = config_.wheel_sigma_floor_m +
                          config_.wheel_sigma_fraction * T_reference_base.translation.norm();
-    out.registration.information =
-        Q * out.registration.information * Q + u * u.transpose() / (sigma * sigma);
+    out.registration.information = registration::InformationWithPriorAlong(
+        out.registration.information, out.registration.degenerate_direction, sigma);
   }
   if (!out.registration_accepted) {
     // The prediction stands in: so does its uncertainty. Wheel odometry's, growing with the

@@ -466,6 +466,22 @@ RegistrationResult Align(const VoxelizedCloud& source, const VoxelizedCloud& tar
                  source.points(), guess, voxel_config);
 }
 
+Pose3 GuessAlongDirection(const Pose3& T_target_source, const Eigen::Vector3d& direction_source,
+                          const Pose3& guess) {
+  const Eigen::Vector3d d = T_target_source.rotation * direction_source;  // in the target's frame
+  Pose3 out = T_target_source;
+  out.translation += d * d.dot(guess.translation - T_target_source.translation);
+  return out;
+}
+
+Matrix6d InformationWithPriorAlong(const Matrix6d& information, const Eigen::Vector3d& direction_source,
+                                   double sigma_m) {
+  Vector6d u = Vector6d::Zero();
+  u.head<3>() = direction_source.normalized();
+  const Matrix6d Q = Matrix6d::Identity() - u * u.transpose();
+  return Q * information * Q + u * u.transpose() / (sigma_m * sigma_m);
+}
+
 Eigen::Matrix3d PlanarInformation(const RegistrationResult& result) {
   const int index[3] = {0, 1, 5};
   Eigen::Matrix3d info;

@@ -126,6 +126,17 @@ struct RegistrationResult {
 // The (x, y, yaw) block of a planar result's information.
 Eigen::Matrix3d PlanarInformation(const RegistrationResult& result);
 
+// Along a degenerate result's unobserved direction (degenerate_direction: in the source's
+// frame, the right perturbation's) the registration only followed its guess or the noise (AICP).
+// GuessAlongDirection moves T_target_source's translation there to the guess's;
+// InformationWithPriorAlong replaces the information there by a prior of sigma_m: with u the
+// direction in the perturbation's coordinates and Q = I - u u^T, Omega' = Q Omega Q + u u^T /
+// sigma^2.
+Pose3 GuessAlongDirection(const Pose3& T_target_source, const Eigen::Vector3d& direction_source,
+                          const Pose3& guess);
+Matrix6d InformationWithPriorAlong(const Matrix6d& information, const Eigen::Vector3d& direction_source,
+                                   double sigma_m);
+
 RegistrationResult Align(const PreparedCloud& source, const PreparedCloud& target,
                          const Pose3& T_target_source_guess, const RegistrationConfig& config);
 
