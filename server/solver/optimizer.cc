@@ -1,6 +1,7 @@
 #include "server/solver/optimizer.h"
 
 #include <algorithm>
+#include <optional>
 #include <set>
 #include <limits>
 #include <functional>
@@ -111,6 +112,13 @@ double DegreesOfFreedom(const PoseGraph& graph, const Gauge& gauge) {
   return dof;
 }
 
+// The q-quantile of x (reordered in place; x not empty).
+double QuantileInPlace(std::vector<double>& x, double q) {
+  const size_t k = std::min(x.size() - 1, static_cast<size_t>(q * static_cast<double>(x.size())));
+  std::nth_element(x.begin(), x.begin() + static_cast<std::ptrdiff_t>(k), x.end());
+  return x[k];
+}
+
 // Chi-squared lower quartiles, medians and 90 % quantiles for 3 and 6 degrees of freedom.
 double Chi2LowerQuartile(bool planar) { return planar ? 1.213 : 3.455; }
 double Chi2Median(bool planar) { return planar ? 2.366 : 5.348; }
@@ -131,12 +139,7 @@ double VarianceFactor(const std::vector<std::pair<double, bool>>& values_planar)
     at_median.push_back(v / Chi2Median(planar));
     at_90.push_back(v / Chi2Quantile90(planar));
   }
-  const auto quantile = [](std::vector<double>& x, double q) {
-    const size_t k = std::min(x.size() - 1, static_cast<size_t>(q * static_cast<double>(x.size())));
-    std::nth_element(x.begin(), x.begin() + static_cast<std::ptrdiff_t>(k), x.end());
-    return x[k];
-  };
-  return std::max(quantile(at_median, 0.5), quantile(at_90, 0.9));
+  return std::max(QuantileInPlace(at_median, 0.5), QuantileInPlace(at_90, 0.9));
 }
 
 // Supernodal CHOLMOD for factors with large dense column blocks, CXSparse's simplicial
@@ -200,6 +203,46 @@ absl::StatusOr<double> LeaveOneOutChi2Rise(const PoseGraph& solved, uint64_t edg
   if (!summary.ok()) return summary.status();
   return Chi2(solved) - Chi2(without);
 }
+
+namespace {
+
+// A graph with few loop closures (MIT: 20 for 808 poses) bends its long odometry chains
+// to fit a false one at little cost to that loop closure's own chi2, so that neither it
+// nor the linearised tests single it out; the optimum as a whole fails the chi-squared
+// test of its degrees of freedom (MIT with 9 false among its 29 loop closures: chi2 262
+// for 45 degrees of freedom in the first round, rises up to 78).
+// Then every kept loop closure is left out in turn, and the one whose absence lowers
+// the optimal chi2 most is dropped when that rise, over the others' spread (their lower
+// quartile against chi-squared's: with half the kept ones false a median is theirs; at
+// least the stated spread), exceeds the family-wise bound. One per round: leaving out
+// a true loop closure that contends with a false one lowers the cost too, but less
+// than the false one while the true ones agree. MIT with false loop closures among its
+// loop closures (bench/loops --fraction-of loop-closures): 30 %: gap 738 -> 4e-7; 50 %:
+// 6 -> 3 false kept (the rest, without 7 true ones, passes the global test).
+// `graph` holds every edge, `inliers` the solved graph without the outliers, `kept_loops` the
+// kept loop closures' indices into graph.edges; the id of the loop closure to drop, if any.
+std::optional<uint64_t> WorstLeftOutLoop(const PoseGraph& graph, const PoseGraph& inliers, const Gauge& inlier_gauge,
+                                         const std::vector<size_t>& kept_loops, const OptimizerOptions& plain) {
+  const double dof = DegreesOfFreedom(inliers, inlier_gauge);
+  if (!(dof > 0.0) || Chi2(inliers) <= Chi2UpperQuantile(dof, 0.001)) return std::nullopt;
+  std::vector<std::pair<double, size_t>> rises;  // (rise, edge index)
+  std::vector<double> scaled;
+  for (const size_t k : kept_loops) {
+    const Edge& e = graph.edges[k];
+    auto rise = LeaveOneOutChi2Rise(inliers, e.id, plain);
+    if (!rise.ok()) continue;
+    rises.emplace_back(*rise, k);
+    scaled.push_back(*rise / Chi2LowerQuartile(e.planar));
+  }
+  const double variance_factor = scaled.size() >= 10 ? std::max(1.0, QuantileInPlace(scaled, 0.25)) : 1.0;
+  const auto worst = std::max_element(rises.begin(), rises.end());
+  if (worst == rises.end()) return std::nullopt;
+  const Edge& e = graph.edges[worst->second];
+  if (worst->first / variance_factor <= FamilyChi2Bound(e.planar, kept_loops.size())) return std::nullopt;
+  return e.id;
+}
+
+}  // namespace
 
 absl::Status ValidateForSolve(const PoseGraph& graph) {
   for (const Edge& e : graph.edges) {
@@ -606,44 +649,9 @@ absl::StatusOr<OptimizeSummary> Optimize(PoseGraph* graph, const OptimizerOption
             left_out = true;
           }
         }
-        // A graph with few loop closures (MIT: 20 for 808 poses) bends its long odometry chains
-        // to fit a false one at little cost to that loop closure's own chi2, so that neither it
-        // nor the linearised tests single it out; the optimum as a whole fails the chi-squared
-        // test of its degrees of freedom (MIT with 9 false among its 29 loop closures: chi2 262
-        // for 45 degrees of freedom in the first round, rises up to 78).
-        // Then every kept loop closure is left out in turn, and the one whose absence lowers
-        // the optimal chi2 most is dropped when that rise, over the others' spread (their lower
-        // quartile against chi-squared's: with half the kept ones false a median is theirs; at
-        // least the stated spread), exceeds the family-wise bound. One per round: leaving out
-        // a true loop closure that contends with a false one lowers the cost too, but less
-        // than the false one while the true ones agree. MIT with false loop closures among its
-        // loop closures (bench/loops --fraction-of loop-closures): 30 %: gap 738 -> 4e-7; 50 %:
-        // 6 -> 3 false kept (the rest, without 7 true ones, passes the global test).
+        // A graph with few loop closures whose optimum fails the global test (WorstLeftOutLoop).
         if (!left_out && kept_loops.size() <= kMaxExhaustiveLeftOut) {
-          const double dof = DegreesOfFreedom(inliers, inlier_gauge);
-          if (dof > 0.0 && Chi2(inliers) > Chi2UpperQuantile(dof, 0.001)) {
-            std::vector<std::pair<double, size_t>> rises;  // (rise, edge index)
-            std::vector<double> scaled;
-            for (const size_t k : kept_loops) {
-              const Edge& e = graph->edges[k];
-              auto rise = LeaveOneOutChi2Rise(inliers, e.id, plain);
-              if (!rise.ok()) continue;
-              rises.emplace_back(*rise, k);
-              scaled.push_back(*rise / Chi2LowerQuartile(e.planar));
-            }
-            double variance_factor = 1.0;
-            if (scaled.size() >= 10) {
-              std::nth_element(scaled.begin(), scaled.begin() + scaled.size() / 4, scaled.end());
-              variance_factor = std::max(1.0, scaled[scaled.size() / 4]);
-            }
-            const auto worst = std::max_element(rises.begin(), rises.end());
-            if (worst != rises.end()) {
-              const Edge& e = graph->edges[worst->second];
-              if (worst->first / variance_factor > FamilyChi2Bound(e.planar, kept_loops.size())) {
-                snooped_out.insert(e.id);
-              }
-            }
-          }
+          if (auto worst = WorstLeftOutLoop(*graph, inliers, inlier_gauge, kept_loops, plain)) snooped_out.insert(*worst);
         }
         auto d2 = tested.empty() ? absl::StatusOr<std::vector<double>>(std::vector<double>())
                                  : PredictedEdgeChi2(*graph, in_problem, inlier_gauge.constant_nodes, tested,
