@@ -35,7 +35,7 @@ tether_target_warnings(loops_bench)
 
 add_executable(loop_recall_bench loop_recall.cc)
 set_target_properties(loop_recall_bench PROPERTIES OUTPUT_NAME loop_recall)
-target_link_libraries(loop_recall_bench PRIVATE tether_graph tether_io tether_loops
+target_link_libraries(loop_recall_bench PRIVATE tether_graph tether_io tether_loops tether_scan_source
                                         nlohmann_json::nlohmann_json)
 tether_target_warnings(loop_recall_bench)
 

@@ -28,6 +28,7 @@
 #include <cstdio>
 #include <fstream>
 #include <map>
+#include <memory>
 #include <optional>
 #include <set>
 #include <string>
@@ -36,86 +37,55 @@
 
 #include <nlohmann/json.hpp>
 
-#include "common/io/ply_io.h"
+#include "client/scan_source.h"
 #include "common/io/trajectory_io.h"
-#include "common/voxel_key.h"
 #include "frontend/loops/loop_closer.h"
+#include "frontend/registration/point_index.h"
 #include "server/graph/g2o_io.h"
 
 using namespace tether;
 
 namespace {
 
-// The scans of a simulated robot folder, read on demand, in the base frame.
+// The scans of a simulated robot folder in the base frame, each with a nearest-neighbour
+// index, read on demand.
 class RunScans {
  public:
-  static absl::StatusOr<RunScans> Open(const std::string& dir) {
-    RunScans run;
-    run.dir_ = dir;
-    std::ifstream meta_file(dir + "/meta.json");
-    if (!meta_file) return absl::NotFoundError("no meta.json in " + dir);
-    const nlohmann::json meta = nlohmann::json::parse(meta_file, nullptr, false);
-    if (meta.is_discarded() || !meta.contains("T_base_sensor")) {
-      return absl::InvalidArgumentError(dir + "/meta.json: no T_base_sensor");
-    }
-    const auto& t = meta["T_base_sensor"];
-    run.T_base_sensor_ = Pose3{Eigen::Quaterniond(t.value("qw", 1.0), t.value("qx", 0.0), t.value("qy", 0.0),
-                                                  t.value("qz", 0.0)).normalized(),
-                               Eigen::Vector3d(t.value("x", 0.0), t.value("y", 0.0), t.value("z", 0.0))};
-    return run;
-  }
-  const std::vector<Eigen::Vector3d>* Points(uint64_t scan) {
-    auto it = cache_.find(scan);
-    if (it != cache_.end()) return &it->second;
-    char name[32];
-    std::snprintf(name, sizeof(name), "/scans/%06llu.ply", static_cast<unsigned long long>(scan));
-    auto cloud = io::ReadPly(dir_ + name);
-    if (!cloud.ok()) return nullptr;
+  struct Scan {
     std::vector<Eigen::Vector3d> points;
-    points.reserve(cloud->points.size());
-    for (const Eigen::Vector3f& p : cloud->points) points.push_back(T_base_sensor_ * p.cast<double>());
-    return &cache_.emplace(scan, std::move(points)).first->second;
+    std::unique_ptr<registration::PointIndex> index;
+  };
+  explicit RunScans(std::unique_ptr<cli::ScanSource> source) : source_(std::move(source)) {}
+  const Scan* Get(uint64_t k) {
+    auto it = cache_.find(k);
+    if (it != cache_.end()) return &it->second;
+    if (k >= source_->size()) return nullptr;
+    auto scan = source_->Read(k);
+    if (!scan.ok()) return nullptr;
+    Scan out;
+    out.points.reserve(scan->points.size());
+    for (const Eigen::Vector3f& p : scan->points) out.points.push_back(source_->T_base_sensor() * p.cast<double>());
+    out.index = std::make_unique<registration::PointIndex>(out.points);
+    return &cache_.emplace(k, std::move(out)).first->second;
   }
 
  private:
-  std::string dir_;
-  Pose3 T_base_sensor_;
-  std::unordered_map<uint64_t, std::vector<Eigen::Vector3d>> cache_;
+  std::unique_ptr<cli::ScanSource> source_;
+  std::unordered_map<uint64_t, Scan> cache_;
 };
 
 // Fraction of `query`'s points that lie, placed by T_earlier_query, within `distance` of one
-// of `earlier`'s (a hash of `distance` cells, searched over the 27 around each point).
-double TrueOverlap(const std::vector<Eigen::Vector3d>& query, const std::vector<Eigen::Vector3d>& earlier,
-                   const Pose3& T_earlier_query, double distance) {
-  if (query.empty() || earlier.empty()) return 0.0;
-  std::unordered_map<uint64_t, std::vector<Eigen::Vector3d>> cells;
-  const auto cell_of = [&](const Eigen::Vector3d& p) {
-    return Eigen::Vector3i(static_cast<int>(std::floor(p.x() / distance)), static_cast<int>(std::floor(p.y() / distance)),
-                           static_cast<int>(std::floor(p.z() / distance)));
-  };
-  for (const Eigen::Vector3d& e : earlier) {
-    const Eigen::Vector3i cell = cell_of(e);
-    cells[PackVoxelKey(cell.x(), cell.y(), cell.z())].push_back(e);
-  }
+// of `earlier`'s.
+double TrueOverlap(const RunScans::Scan& query, const RunScans::Scan& earlier, const Pose3& T_earlier_query,
+                   double distance) {
+  if (query.points.empty() || earlier.points.empty()) return 0.0;
   size_t seen = 0;
-  for (const Eigen::Vector3d& q : query) {
-    const Eigen::Vector3d p = T_earlier_query * q;
-    const Eigen::Vector3i c = cell_of(p);
-    bool found = false;
-    for (int dx = -1; dx <= 1 && !found; ++dx)
-      for (int dy = -1; dy <= 1 && !found; ++dy)
-        for (int dz = -1; dz <= 1 && !found; ++dz) {
-          auto it = cells.find(PackVoxelKey(c.x() + dx, c.y() + dy, c.z() + dz));
-          if (it == cells.end()) continue;
-          for (const Eigen::Vector3d& e : it->second)
-            if ((e - p).squaredNorm() <= distance * distance) {
-              found = true;
-              break;
-            }
-        }
-    seen += found ? 1 : 0;
+  for (const Eigen::Vector3d& q : query.points) {
+    size_t nearest = 0;
+    double squared = 0.0;
+    if (earlier.index->Nearest(T_earlier_query * q, &nearest, &squared) && squared <= distance * distance) ++seen;
   }
-  return static_cast<double>(seen) / static_cast<double>(query.size());
+  return static_cast<double>(seen) / static_cast<double>(query.points.size());
 }
 
 }  // namespace
@@ -168,12 +138,14 @@ int main(int argc, char** argv) {
   const auto pose = [&](uint64_t scan) { return (*truth)[scan].T_world_body; };
   std::optional<RunScans> scans;
   if (!run_dir.empty()) {
-    auto opened = RunScans::Open(run_dir);
+    cli::ScanSourceOptions source_options;
+    source_options.use_wheel_odometry = false;
+    auto opened = cli::ScanSource::Open(run_dir, source_options);
     if (!opened.ok()) {
       std::fprintf(stderr, "loop_recall: %s\n", std::string(opened.status().message()).c_str());
       return 1;
     }
-    scans = std::move(*opened);
+    scans.emplace(std::move(*opened));
   }
   std::set<uint64_t> revisits;  // scan indices of keyframes with a true revisit
   size_t revisits_by_position = 0;
@@ -187,8 +159,8 @@ int main(int argc, char** argv) {
         verifiable = true;
         break;
       }
-      const std::vector<Eigen::Vector3d>* query = scans->Points(it->first);
-      const std::vector<Eigen::Vector3d>* earlier = scans->Points(jt->first);
+      const RunScans::Scan* query = scans->Get(it->first);
+      const RunScans::Scan* earlier = scans->Get(jt->first);
       if (!query || !earlier) {
         std::fprintf(stderr, "loop_recall: cannot read the scans of keyframes %llu and %llu in %s\n",
                      static_cast<unsigned long long>(it->first), static_cast<unsigned long long>(jt->first),
