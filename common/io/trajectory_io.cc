@@ -219,7 +219,8 @@ absl::StatusOr<CarmenLog> ReadCarmen(std::string_view text, std::string_view sou
       if (auto s = reader.Numbers(tokens, 9, n, ranges.data()); !s.ok()) return s;
       double nr_value;
       if (auto s = reader.Numbers(tokens, 9 + n, 1, &nr_value); !s.ok()) return s;
-      const size_t nr = static_cast<size_t>(std::max(0.0, nr_value));
+      if (nr_value < 0 || nr_value > 100000) return reader.Error("bad ROBOTLASER1 remission count");
+      const size_t nr = static_cast<size_t>(nr_value);
       double tail[12];
       if (auto s = reader.Numbers(tokens, 10 + n + nr, 12, tail); !s.ok()) return s;
       LaserScan scan;

@@ -79,6 +79,19 @@ TEST(ReadCarmen, MalformedFlaserIsAnErrorWithItsLine) {
   EXPECT_FALSE(ReadCarmen("FLASER -3 1 2\n", "log.clf").ok());
 }
 
+// A remission count beyond any laser's (here 6.7e25, found by the CARMEN fuzzer) or below zero
+// is refused with its line, like a bad reading count.
+TEST(ReadCarmen, ABadRobotlaserRemissionCountIsAnErrorWithItsLine) {
+  const std::string head = "ODOM 0 0 0 0 0 0 1 h 0\nROBOTLASER1 0 -1.57 3.14 0.01 81.9 0.1 0 3 1.2 0.3 0.1 ";
+  const std::string tail = " 0.1 0.2 0.3 0.1 0.2 0.3 0 0 0 0 0 2.0 host 2.0\n";
+  EXPECT_TRUE(ReadCarmen(head + "0" + tail, "log.clf").ok());
+  for (const char* count : {"066666666666666666666666666.2", "-1", "100001"}) {
+    auto log = ReadCarmen(head + count + tail, "log.clf");
+    ASSERT_FALSE(log.ok()) << count;
+    EXPECT_THAT(std::string(log.status().message()), HasSubstr("log.clf:2: bad ROBOTLASER1 remission count"));
+  }
+}
+
 TEST(ReadFileMaybeCompressed, ReadsBzip2AndRefusesTruncatedStreams) {
   testing::TempDir dir;
   std::string compressed(4096, '\0');
