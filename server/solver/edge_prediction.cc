@@ -89,9 +89,12 @@ absl::StatusOr<std::vector<double>> EdgeMahalanobis(const PoseGraph& graph, cons
     const Eigen::MatrixXd S = Eigen::MatrixXd::Identity(dims, dims) + sign * J * P * J.transpose();
     if (sign < 0) {
       // Redundancy numbers (the eigenvalues of S, in [0, 1]) near 0: the edge is hardly
-      // checked by the rest, and w would only amplify noise.
+      // checked by the rest there, and its error along them is amplified at most 1000 times
+      // (a bridge, which nothing checks, has no error left to amplify).
       Eigen::SelfAdjointEigenSolver<Eigen::MatrixXd> eig(S);
-      if (eig.eigenvalues().minCoeff() < 1e-3) continue;
+      const Eigen::VectorXd along = eig.eigenvectors().transpose() * r;
+      d2[t] = (along.array().square() / eig.eigenvalues().array().max(1e-3)).sum();
+      continue;
     }
     d2[t] = r.dot(S.ldlt().solve(r));
   }

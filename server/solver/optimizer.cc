@@ -119,28 +119,74 @@ double QuantileInPlace(std::vector<double>& x, double q) {
   return x[k];
 }
 
-// Chi-squared lower quartiles, medians and 90 % quantiles for 3 and 6 degrees of freedom.
+// Chi-squared lower quartiles, medians, 90 % and 99 % quantiles for 3 and 6 degrees of freedom.
 double Chi2LowerQuartile(bool planar) { return planar ? 1.213 : 3.455; }
 double Chi2Median(bool planar) { return planar ? 2.366 : 5.348; }
 double Chi2Quantile90(bool planar) { return planar ? 6.251 : 10.645; }
+double Chi2Quantile99(bool planar) { return planar ? 11.345 : 16.812; }
 
 // How far the information matrices misstate the spread of the loop closures' errors, from
 // values v_k that follow chi-squared with the edges' dimension when they are right: > 1 when
-// the errors are larger than stated, < 1 when smaller (intel's: 0.02, manhattan's: 0.4). The
-// larger of the estimates at the median and at the 90th percentile: the benchmarks' true loop
-// closures have heavier tails than a Gaussian (manhattan: the 90th percentile says 0.75 where
-// the median says 0.39), and a factor fitted to the median alone calls that tail outliers.
-// False values beyond a tenth push the 90th percentile up: the factor grows and the tests it
-// scales reject less, never more. 1 with fewer than 10 values.
-double VarianceFactor(const std::vector<std::pair<double, bool>>& values_planar) {
-  if (values_planar.size() < 10) return 1.0;
-  std::vector<double> at_median, at_90;
-  for (const auto& [v, planar] : values_planar) {
-    at_median.push_back(v / Chi2Median(planar));
-    at_90.push_back(v / Chi2Quantile90(planar));
+// the errors are larger than stated, < 1 when smaller (intel's: 0.02-0.06, manhattan's: 0.4).
+// The largest of the estimates at the median, the 90th and (from 100 values) the 99th
+// percentile: the benchmarks' true loop closures have heavier tails than a Gaussian
+// (manhattan: the 90th percentile says 0.75 where the median says 0.39; intel: the 99th says
+// 0.058 where the 90th says 0.025, and its largest true loop closure's w is 57 times the
+// latter), and a factor fitted to the bulk alone calls that tail outliers. A test of value i
+// takes the factor of the others (Without(i)): a large value does not raise its own bar, and
+// among smallGrid3D's 173 loop closures with two false ones kept, the 99th percentile of all is
+// the smaller false one. False values beyond a tenth (a hundredth) push the percentiles up:
+// the factor grows and the tests it scales reject less, never more. 1 with fewer than 10 values.
+class SpreadScale {
+ public:
+  explicit SpreadScale(const std::vector<std::pair<double, bool>>& values_planar) : n_(values_planar.size()) {
+    std::vector<double> at_median, at_90, at_99;
+    for (const auto& [v, planar] : values_planar) {
+      at_median.push_back(v / Chi2Median(planar));
+      at_90.push_back(v / Chi2Quantile90(planar));
+      at_99.push_back(v / Chi2Quantile99(planar));
+    }
+    median_ = Order(std::move(at_median));
+    q90_ = Order(std::move(at_90));
+    q99_ = Order(std::move(at_99));
   }
-  return std::max(QuantileInPlace(at_median, 0.5), QuantileInPlace(at_90, 0.9));
-}
+  double Factor() const { return Without(SIZE_MAX); }
+  // The factor of every value but the i-th (i >= the count: of all).
+  double Without(size_t i) const {
+    const size_t m = n_ - (i < n_ ? 1 : 0);
+    if (m < 10) return 1.0;
+    double factor = std::max(median_.Quantile(0.5, i), q90_.Quantile(0.9, i));
+    if (m >= 100) factor = std::max(factor, q99_.Quantile(0.99, i));
+    return std::max(factor, 1e-300);
+  }
+
+ private:
+  struct Sorted {
+    Sorted() = default;
+    explicit Sorted(std::vector<double> values) : rank(values.size()) {
+      std::vector<size_t> order(values.size());
+      for (size_t i = 0; i < order.size(); ++i) order[i] = i;
+      std::sort(order.begin(), order.end(), [&](size_t a, size_t b) { return values[a] < values[b]; });
+      for (size_t r = 0; r < order.size(); ++r) {
+        rank[order[r]] = r;
+        ascending.push_back(values[order[r]]);
+      }
+    }
+    // The q-quantile (as QuantileInPlace) of the values without the skip-th.
+    double Quantile(double q, size_t skip) const {
+      const bool skipping = skip < rank.size();
+      const size_t m = rank.size() - (skipping ? 1 : 0);
+      size_t k = std::min(m - 1, static_cast<size_t>(q * static_cast<double>(m)));
+      if (skipping && rank[skip] <= k) ++k;
+      return ascending[k];
+    }
+    std::vector<double> ascending;
+    std::vector<size_t> rank;  // of each value in `ascending`
+  };
+  static Sorted Order(std::vector<double> values) { return Sorted(std::move(values)); }
+  size_t n_;
+  Sorted median_, q90_, q99_;
+};
 
 // Supernodal CHOLMOD for factors with large dense column blocks, CXSparse's simplicial
 // factorisation otherwise (factor_density.h). The cut, 120 flops per factor entry, lies between
@@ -167,21 +213,26 @@ constexpr size_t kMaxLeftOutPerRound = 16;
 // the global chi-squared test (one relaxation each per round).
 constexpr size_t kMaxExhaustiveLeftOut = 64;
 
-// Kept loop closures (indices into graph.edges) whose chi2 over the variance factor of all of
-// them exceeds the family-wise bound, largest first, not yet tested.
+// The kept loop closures not yet tested that stand out from the others, as positions in
+// kept_loops (indices into graph.edges), largest first: their own chi2 over the variance
+// factor of the others' chi2, or their standardised chi2 w (Baarda's, parallel to kept_loops;
+// empty when it could not be computed) over `w_factor` (the others' factor of w, parallel
+// too), beyond the family-wise bound. w is the linearised rise in the optimal cost the edge
+// causes: it singles out a false loop closure the graph bent to absorb, whose own chi2 is
+// small (intel with 50 % false loop closures: own chi2 0.14, w 14.0, the exact rise 14.0; the
+// largest true one's w 1.4).
 std::vector<size_t> LeaveOneOutCandidates(const PoseGraph& graph, const std::vector<size_t>& kept_loops,
+                                          const std::vector<double>& w, const std::vector<double>& w_factor,
                                           const std::unordered_set<uint64_t>& tested) {
+  if (kept_loops.size() < 10) return {};
   std::vector<std::pair<double, bool>> chi2s;
-  for (size_t k : kept_loops) chi2s.emplace_back(EdgeChi2(graph, graph.edges[k]), graph.edges[k].planar);
-  if (chi2s.size() < 10) return {};
-  const double variance_factor = std::max(1e-300, VarianceFactor(chi2s));
+  for (const size_t k : kept_loops) chi2s.emplace_back(EdgeChi2(graph, graph.edges[k]), graph.edges[k].planar);
+  const SpreadScale chi2_scale(chi2s);
   std::vector<std::pair<double, size_t>> standing_out;
   for (size_t t = 0; t < kept_loops.size(); ++t) {
     const Edge& e = graph.edges[kept_loops[t]];
-    const double scaled = chi2s[t].first / variance_factor;
-    if (!tested.count(e.id) && scaled > FamilyChi2Bound(e.planar, kept_loops.size())) {
-      standing_out.emplace_back(scaled, kept_loops[t]);
-    }
+    const double scaled = std::max(chi2s[t].first / chi2_scale.Without(t), w.empty() ? 0.0 : w[t] / w_factor[t]);
+    if (!tested.count(e.id) && scaled > FamilyChi2Bound(e.planar, kept_loops.size())) standing_out.emplace_back(scaled, t);
   }
   std::sort(standing_out.begin(), standing_out.end(), std::greater<>());
   std::vector<size_t> out;
@@ -554,23 +605,28 @@ absl::StatusOr<OptimizeSummary> Optimize(PoseGraph* graph, const OptimizerOption
     // off). The inliers, chordally initialised with their loop closures, relax to that optimum.
     // Rejected edges that fit that optimum within the bound (true loop closures GNC or the
     // pairwise filter were unsure of) are then taken back, kept ones that do not fit are
-    // dropped, and the graph relaxed again, until nothing changes (at most twelve rounds).
+    // dropped, and the graph relaxed again, until nothing changes (at most sixteen rounds).
     // Each rejected edge is also tested once against the inliers' prediction, and taken back
     // when they predict it within the family-wise bound given their own uncertainty
     // (edge_prediction.h: true loop closures in a region that drifted without them; manhattan
     // with 50 % false loops lost 175 true ones without it, 4 with it); what was taken back so
-    // is data-snooped at every later optimum and dropped for good when its standardised error
-    // exceeds the family-wise bound (intel: the false loops a weakly constrained graph
-    // predicts within the bound, 50 times it). Kept loop closures that stand out from the
-    // data's spread are left out one at a time and dropped when the rise in chi2 says so.
+    // is data-snooped at every later optimum and dropped when its standardised error exceeds
+    // the family-wise bound (intel: the false loops a weakly constrained graph predicts within
+    // the bound, 50 times it). Kept loop closures that stand out from the data's spread are
+    // left out one at a time and dropped when the rise in chi2 says so. When a round changes
+    // nothing, every rejected loop closure gets one second chance on prediction at that
+    // optimum: true ones dropped while false ones bent the graph (MIT and smallGrid3D with as
+    // many false loop closures as true ones: 4 and 5 true ones lost without it).
     std::unordered_set<uint64_t> outliers(summary.rejected_edge_ids.begin(),
                                           summary.rejected_edge_ids.end());
     OptimizerOptions plain = options;
     plain.robust = RobustMode::kNone;
-    std::unordered_set<uint64_t> snooped_out;  // dropped by data snooping: not taken back
-    std::unordered_set<uint64_t> tried;        // taken back once on prediction
+    std::unordered_set<uint64_t> snooped_out;  // dropped by data snooping: out but for a second chance
+    std::unordered_set<uint64_t> tried;        // tested on prediction once
     std::unordered_set<uint64_t> loo_tested;   // left out once to measure the rise in chi2
-    for (int round = 0; round < 12; ++round) {
+    std::unordered_set<uint64_t> readmitted;   // taken back on a second chance (one each)
+    bool final_check = false;                  // the last round changed nothing: second chances
+    for (int round = 0; round < 16; ++round) {
       PoseGraph inliers = *graph;
       inliers.edges.erase(std::remove_if(inliers.edges.begin(), inliers.edges.end(),
                                          [&](const Edge& e) { return outliers.count(e.id) > 0; }),
@@ -596,7 +652,7 @@ absl::StatusOr<OptimizeSummary> Optimize(PoseGraph* graph, const OptimizerOption
           if (!outliers.count(e.id)) {
             in_problem.push_back(k);
             if (testable) kept_loops.push_back(k);
-          } else if (testable && !tried.count(e.id)) {
+          } else if (testable && (!tried.count(e.id) || (final_check && !readmitted.count(e.id)))) {
             tested.push_back(k);
           }
         }
@@ -612,39 +668,49 @@ absl::StatusOr<OptimizeSummary> Optimize(PoseGraph* graph, const OptimizerOption
           tested.resize(kMaxPredicted);
         }
         const Gauge inlier_gauge = ChooseGauge(inliers, options.fixed_ids);
-        auto w = tried.empty() ? absl::StatusOr<std::vector<double>>(std::vector<double>())
-                               : StandardisedEdgeChi2(*graph, in_problem, inlier_gauge.constant_nodes, kept_loops,
-                                                      options.num_threads);
-        if (!tried.empty() && w.ok()) {
-          // Pope's tau test: the standardised errors w over the variance factor (how far the
-          // information misstates the loop closures' spread, from the same w) against the
+        auto w = kept_loops.empty() ? absl::StatusOr<std::vector<double>>(std::vector<double>())
+                                    : StandardisedEdgeChi2(*graph, in_problem, inlier_gauge.constant_nodes, kept_loops,
+                                                           options.num_threads);
+        if (!w.ok()) w = std::vector<double>();
+        // How far the information misstates the kept loop closures' spread, from their w: the
+        // scale of the tests below, whose statistics are w or the exact rise w linearises. Edges
+        // no other checks (w = 0) take no part in it.
+        std::vector<std::pair<double, bool>> positive;
+        std::vector<size_t> positive_of(w->size(), SIZE_MAX);
+        for (size_t t = 0; t < w->size(); ++t) {
+          if ((*w)[t] <= 0.0) continue;
+          positive_of[t] = positive.size();
+          positive.emplace_back((*w)[t], graph->edges[kept_loops[t]].planar);
+        }
+        const SpreadScale w_scale(positive);
+        const double variance_factor = w_scale.Factor();
+        std::vector<double> w_factor(w->size());
+        for (size_t t = 0; t < w->size(); ++t) w_factor[t] = w_scale.Without(positive_of[t]);
+        if (!tried.empty() && !w->empty()) {
+          // Pope's tau test: the standardised errors w over the variance factor against the
           // family-wise bound. A factor fitted to all kept loops does not shrink as the largest
           // are dropped.
-          std::vector<std::pair<double, bool>> positive;
-          for (size_t t = 0; t < kept_loops.size(); ++t) {
-            if ((*w)[t] > 0.0) positive.emplace_back((*w)[t], graph->edges[kept_loops[t]].planar);
-          }
-          const double variance_factor = VarianceFactor(positive);
           const double bound_planar = FamilyChi2Bound(true, tried.size());
           const double bound_3d = FamilyChi2Bound(false, tried.size());
           for (size_t t = 0; t < kept_loops.size(); ++t) {
             const Edge& e = graph->edges[kept_loops[t]];
             if (!tried.count(e.id)) continue;  // only what prediction took back is snooped
-            if ((*w)[t] / variance_factor > (e.planar ? bound_planar : bound_3d)) snooped_out.insert(e.id);
+            if ((*w)[t] / w_factor[t] > (e.planar ? bound_planar : bound_3d)) snooped_out.insert(e.id);
           }
         }
-        // Kept loop closures that stand out from the data's own spread (chi2 over the variance
-        // factor beyond the family-wise bound) are tested exactly: the rise in the optimal cost
-        // they cause, chi2 with them minus chi2 relaxed without them, is their likelihood-ratio
-        // statistic. It catches what the linearised tests cannot: a false loop closure that a
-        // weakly constrained region bends to fit (intel, 10 % false loops: its own chi2 1.0,
-        // the rise 226, and the map metres off).
+        // Kept loop closures that stand out from the data's own spread are tested exactly:
+        // the rise in the optimal cost they cause, chi2 with them minus chi2 relaxed without
+        // them, is their likelihood-ratio statistic, over the same variance factor. It catches
+        // what the linearised tests cannot: a false loop closure that a weakly constrained
+        // region bends to fit (intel, 10 % false loops: its own chi2 1.0, the rise 226, and
+        // the map metres off).
         bool left_out = false;
-        for (const size_t k : LeaveOneOutCandidates(*graph, kept_loops, loo_tested)) {
-          const Edge& e = graph->edges[k];
+        for (const size_t t : LeaveOneOutCandidates(*graph, kept_loops, *w, w_factor, loo_tested)) {
+          const Edge& e = graph->edges[kept_loops[t]];
           loo_tested.insert(e.id);
           auto rise = LeaveOneOutChi2Rise(inliers, e.id, plain);
-          if (rise.ok() && *rise > FamilyChi2Bound(e.planar, kept_loops.size())) {
+          const double factor = w->empty() ? 1.0 : w_factor[t];
+          if (rise.ok() && *rise / factor > FamilyChi2Bound(e.planar, kept_loops.size())) {
             snooped_out.insert(e.id);
             left_out = true;
           }
@@ -665,9 +731,19 @@ absl::StatusOr<OptimizeSummary> Optimize(PoseGraph* graph, const OptimizerOption
           const double admit_3d = FamilyChi2Bound(false, tested.size());
           for (size_t t = 0; t < tested.size(); ++t) {
             const Edge& e = graph->edges[tested[t]];
-            if ((*d2)[t] <= (e.planar ? admit_planar : admit_3d)) {
+            // A second chance (at the optimum the rounds settled on) is judged on the data's
+            // own spread where it is narrower than stated: intel's information understates
+            // its precision 15-40 times, and false loop closures fit those bounds.
+            const bool second_chance = tried.count(e.id) > 0;
+            const double scale = second_chance ? std::min(1.0, variance_factor) : 1.0;
+            if ((*d2)[t] / scale <= (e.planar ? admit_planar : admit_3d)) {
               predicted.insert(e.id);
               tried.insert(e.id);
+              if (second_chance) {
+                snooped_out.erase(e.id);
+                readmitted.insert(e.id);
+                loo_tested.erase(e.id);
+              }
             }
           }
         }
@@ -687,7 +763,8 @@ absl::StatusOr<OptimizeSummary> Optimize(PoseGraph* graph, const OptimizerOption
           ++changed;
         }
       }
-      if (changed == 0) break;
+      if (changed == 0 && final_check) break;
+      final_check = changed == 0;
     }
     summary.rejected_edge_ids.assign(outliers.begin(), outliers.end());
   }
