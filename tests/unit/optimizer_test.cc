@@ -266,14 +266,26 @@ TEST(RobustOptimize, MitWithThirtyPercentOfItsLoopClosuresFalseEndsAtTheCleanOpt
   EXPECT_LT(outcome.gap, 1e-3);
 }
 
-// As many false loop closures as true ones (785): GNC and the pairwise filter keep one that
-// intel's weak odometry bends to fit (own chi2 0.14, the map 2.5 m off). Its standardised error
-// w (14.0, the exact rise 14.0) stands out from the others' spread (the largest true one 1.4)
-// though intel's information understates that spread ~20-fold, so the rise is judged on the
-// others' variance factor.
-TEST(RobustOptimize, IntelWithHalfItsLoopClosuresFalseEndsAtTheCleanOptimum) {
+// As many false loop closures as true ones (the outlier ratio of 50 % the robust pose-graph
+// literature reports), each file's own loop closures judged as in bench/loops:
+//  - intel (785): GNC and the pairwise filter keep one false loop closure that intel's weak
+//    odometry bends to fit (own chi2 0.14, the map 2.5 m off). Its standardised error w (14.0,
+//    the exact rise 14.0) stands out from the others' spread (the largest true one 1.4) though
+//    intel's information understates that spread ~20-fold: the rise is judged on the others'
+//    variance factor.
+//  - MIT (20): the first rounds keep false ones and drop a cluster of true ones that contend
+//    with them; once the false ones are left out, the true ones get their second chance at the
+//    settled optimum.
+//  - smallGrid3D (173): two false ones survive the first rounds, and the 99th percentile of all
+//    kept loop closures' w is the smaller of them; each judged on the others' spread, both go,
+//    and the true ones they had pushed out come back.
+class HalfTheLoopClosuresFalse : public ::testing::TestWithParam<const char*> {};
+
+TEST_P(HalfTheLoopClosuresFalse, EndsAtTheCleanOptimum) {
   REQUIRE_SHARED_DATA(data);
-  auto g2o = ReadIntel(data);
+  graph::G2oReadOptions read;
+  read.information_policy = graph::InformationPolicy::kRepair;
+  auto g2o = graph::ReadG2oFile(data + "/posegraph/" + GetParam() + ".g2o", read);
   ASSERT_TRUE(g2o.ok()) << g2o.status();
   size_t true_loops = 0;
   for (const graph::Edge& e : g2o->graph.edges) true_loops += e.kind == graph::EdgeKind::kLoop;
@@ -283,31 +295,7 @@ TEST(RobustOptimize, IntelWithHalfItsLoopClosuresFalseEndsAtTheCleanOptimum) {
   EXPECT_LT(outcome.gap, 1e-3);
 }
 
-// MIT with 20 false loop closures beside its 20 true ones: the first rounds keep false ones and
-// drop a cluster of true ones that contend with them; once the false ones are left out, the
-// true ones get their second chance at the settled optimum.
-TEST(RobustOptimize, MitWithHalfItsLoopClosuresFalseEndsAtTheCleanOptimum) {
-  REQUIRE_SHARED_DATA(data);
-  auto g2o = graph::ReadG2oFile(data + "/posegraph/MIT.g2o", {});
-  ASSERT_TRUE(g2o.ok()) << g2o.status();
-  const FalseLoopOutcome outcome = RelaxWithFalseLoops(g2o->graph, 20);
-  EXPECT_EQ(outcome.false_rejected, outcome.false_added);
-  EXPECT_EQ(outcome.true_rejected, 0u);
-  EXPECT_LT(outcome.gap, 1e-3);
-}
-
-// smallGrid3D (125 poses, 173 loop closures) with 173 false ones: two false ones survive the
-// first rounds, and the 99th percentile of all kept loop closures' w is the smaller of them; each
-// judged on the others' spread, both go, and the true ones they had pushed out come back.
-TEST(RobustOptimize, SmallGrid3dWithHalfItsLoopClosuresFalseEndsAtTheCleanOptimum) {
-  REQUIRE_SHARED_DATA(data);
-  auto g2o = graph::ReadG2oFile(data + "/posegraph/smallGrid3D.g2o", {});
-  ASSERT_TRUE(g2o.ok()) << g2o.status();
-  const FalseLoopOutcome outcome = RelaxWithFalseLoops(g2o->graph, 173);
-  EXPECT_EQ(outcome.false_rejected, outcome.false_added);
-  EXPECT_EQ(outcome.true_rejected, 0u);
-  EXPECT_LT(outcome.gap, 1e-3);
-}
+INSTANTIATE_TEST_SUITE_P(RobustOptimize, HalfTheLoopClosuresFalse, ::testing::Values("intel", "MIT", "smallGrid3D"));
 
 }  // namespace
 }  // namespace tether::solver
