@@ -146,9 +146,9 @@ class SpreadScale {
       at_90.push_back(v / Chi2Quantile90(planar));
       at_99.push_back(v / Chi2Quantile99(planar));
     }
-    median_ = Order(std::move(at_median));
-    q90_ = Order(std::move(at_90));
-    q99_ = Order(std::move(at_99));
+    median_ = Sorted(std::move(at_median));
+    q90_ = Sorted(std::move(at_90));
+    q99_ = Sorted(std::move(at_99));
   }
   double Factor() const { return Without(SIZE_MAX); }
   // The factor of every value but the i-th (i >= the count: of all).
@@ -183,7 +183,6 @@ class SpreadScale {
     std::vector<double> ascending;
     std::vector<size_t> rank;  // of each value in `ascending`
   };
-  static Sorted Order(std::vector<double> values) { return Sorted(std::move(values)); }
   size_t n_;
   Sorted median_, q90_, q99_;
 };
