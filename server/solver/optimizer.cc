@@ -614,8 +614,9 @@ absl::StatusOr<OptimizeSummary> Optimize(PoseGraph* graph, const OptimizerOption
     // the bound, 50 times it). Kept loop closures that stand out from the data's spread are
     // left out one at a time and dropped when the rise in chi2 says so. When a round changes
     // nothing, every rejected loop closure gets one second chance on prediction at that
-    // optimum: true ones dropped while false ones bent the graph (MIT and smallGrid3D with as
-    // many false loop closures as true ones: 4 and 5 true ones lost without it).
+    // optimum: true ones dropped while false ones bent the graph (MIT with as many false loop
+    // closures as true ones ended with 2 false kept and 4 true lost before it and the capped
+    // redundancy in edge_prediction.cc).
     std::unordered_set<uint64_t> outliers(summary.rejected_edge_ids.begin(),
                                           summary.rejected_edge_ids.end());
     OptimizerOptions plain = options;
