@@ -67,6 +67,9 @@ bool IsRobustKind(const Edge& e) {
   return e.kind == EdgeKind::kLoop || e.kind == EdgeKind::kInterRobot;
 }
 
+// The robust edges the final rounds test one by one: between two distinct nodes.
+bool IsTestableLoop(const Edge& e) { return IsRobustKind(e) && e.kind != EdgeKind::kPrior && e.from_id != e.to_id; }
+
 double Chi2Threshold(const Edge& e, double configured) {
   if (configured > 0.0) return configured;
   return e.planar ? 7.8147 : 12.5916;  // chi-squared 95 % quantiles, 3 and 6 degrees of freedom
@@ -648,7 +651,7 @@ absl::StatusOr<OptimizeSummary> Optimize(PoseGraph* graph, const OptimizerOption
         std::vector<size_t> in_problem, tested, kept_loops;
         for (size_t k = 0; k < graph->edges.size(); ++k) {
           const Edge& e = graph->edges[k];
-          const bool testable = IsRobustKind(e) && e.kind != EdgeKind::kPrior && e.from_id != e.to_id;
+          const bool testable = IsTestableLoop(e);
           if (!outliers.count(e.id)) {
             in_problem.push_back(k);
             if (testable) kept_loops.push_back(k);
@@ -765,6 +768,12 @@ absl::StatusOr<OptimizeSummary> Optimize(PoseGraph* graph, const OptimizerOption
       }
       if (changed == 0 && final_check) break;
       final_check = changed == 0;
+      // A round at the same optimum with nothing to give a second chance to repeats this one.
+      if (final_check && std::none_of(graph->edges.begin(), graph->edges.end(), [&](const Edge& e) {
+            return outliers.count(e.id) && IsTestableLoop(e) && !readmitted.count(e.id);
+          })) {
+        break;
+      }
     }
     summary.rejected_edge_ids.assign(outliers.begin(), outliers.end());
   }

@@ -1,7 +1,8 @@
 #include "server/solver/optimizer.h"
 
-#include <gtest/gtest.h>
+#include <algorithm>
 
+#include <gtest/gtest.h>
 
 #include "server/graph/g2o_io.h"
 #include "server/graph/information.h"
@@ -178,19 +179,25 @@ INSTANTIATE_TEST_SUITE_P(Benchmarks, CertifiedOptimum,
 namespace tether::solver {
 namespace {
 
-// intel.g2o from the shared data, its information matrices repaired where not positive definite.
-absl::StatusOr<graph::G2oGraph> ReadIntel(const std::string& data) {
+// A shared benchmark by name, its information matrices repaired where not positive definite
+// (as bench/loops reads them).
+absl::StatusOr<graph::G2oGraph> ReadPoseGraphBenchmark(const std::string& data, const std::string& name) {
   graph::G2oReadOptions read;
   read.information_policy = graph::InformationPolicy::kRepair;
-  return graph::ReadG2oFile(data + "/posegraph/intel.g2o", read);
+  return graph::ReadG2oFile(data + "/posegraph/" + name + ".g2o", read);
+}
+absl::StatusOr<graph::G2oGraph> ReadIntel(const std::string& data) { return ReadPoseGraphBenchmark(data, "intel"); }
+
+size_t LoopClosureCount(const graph::PoseGraph& graph) {
+  return static_cast<size_t>(std::count_if(graph.edges.begin(), graph.edges.end(),
+                                           [](const graph::Edge& e) { return e.kind == graph::EdgeKind::kLoop; }));
 }
 
 TEST(RobustOptimize, PairwiseConsistencyFilterOnIntelWithHalfTheLoopClosuresFalse) {
   REQUIRE_SHARED_DATA(data);
   auto g2o = ReadIntel(data);
   ASSERT_TRUE(g2o.ok()) << g2o.status();
-  size_t true_loops = 0;
-  for (const graph::Edge& e : g2o->graph.edges) true_loops += e.kind == graph::EdgeKind::kLoop;
+  const size_t true_loops = LoopClosureCount(g2o->graph);
   graph::PoseGraph corrupted = g2o->graph;
   const uint64_t first_false = corrupted.edges.size();
   const auto false_ids =
@@ -257,9 +264,7 @@ TEST(RobustOptimize, MitWithThirtyPercentOfItsLoopClosuresFalseEndsAtTheCleanOpt
   REQUIRE_SHARED_DATA(data);
   auto g2o = graph::ReadG2oFile(data + "/posegraph/MIT.g2o", {});
   ASSERT_TRUE(g2o.ok()) << g2o.status();
-  size_t true_loops = 0;
-  for (const graph::Edge& e : g2o->graph.edges) true_loops += e.kind == graph::EdgeKind::kLoop;
-  ASSERT_EQ(true_loops, 20u);
+  ASSERT_EQ(LoopClosureCount(g2o->graph), 20u);
   const FalseLoopOutcome outcome = RelaxWithFalseLoops(g2o->graph, 9);
   EXPECT_EQ(outcome.false_rejected, outcome.false_added);
   EXPECT_EQ(outcome.true_rejected, 0u);
@@ -283,13 +288,9 @@ class HalfTheLoopClosuresFalse : public ::testing::TestWithParam<const char*> {}
 
 TEST_P(HalfTheLoopClosuresFalse, EndsAtTheCleanOptimum) {
   REQUIRE_SHARED_DATA(data);
-  graph::G2oReadOptions read;
-  read.information_policy = graph::InformationPolicy::kRepair;
-  auto g2o = graph::ReadG2oFile(data + "/posegraph/" + GetParam() + ".g2o", read);
+  auto g2o = ReadPoseGraphBenchmark(data, GetParam());
   ASSERT_TRUE(g2o.ok()) << g2o.status();
-  size_t true_loops = 0;
-  for (const graph::Edge& e : g2o->graph.edges) true_loops += e.kind == graph::EdgeKind::kLoop;
-  const FalseLoopOutcome outcome = RelaxWithFalseLoops(g2o->graph, true_loops);
+  const FalseLoopOutcome outcome = RelaxWithFalseLoops(g2o->graph, LoopClosureCount(g2o->graph));
   EXPECT_EQ(outcome.false_rejected, outcome.false_added);
   EXPECT_EQ(outcome.true_rejected, 0u);
   EXPECT_LT(outcome.gap, 1e-3);
