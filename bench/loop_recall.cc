@@ -14,15 +14,17 @@
 // With --run (the robot folder `tether simulate` wrote: meta.json, scans/), a true revisit
 // must also be one the sensor could verify: the two keyframes' scans, placed by their true
 // relative pose, share --min-overlap of the query scan (points within --overlap-distance of
-// the earlier scan's; 0.7 and 0.5 m, the verification's bar and the keyframe registration's
-// correspondence distance). Passing the other way along a corridor with a 270-degree laser
-// leaves about half of the view in common, which no registration checks to that bar.
+// the earlier scan's; by default the loop closer's verification bar for the run's sensor, 0.6
+// planar and 0.65 in 3D, and 0.5 m, the keyframe registration's correspondence distance). The
+// raw scans' overlap runs above the registered one over 5 cm voxels, so the count errs towards
+// more revisits. Passing the other way along a corridor with a 270-degree laser leaves about
+// half of the view in common, which no registration checks to that bar.
 // "true_revisits_by_position" keeps the count without the check.
 // One JSON line.
 //
 // Usage: loop_recall --graph G.g2o --report replay.json --truth groundtruth.tum
 //                    [--radius 1.5] [--separation 10]
-//                    [--run ROBOT_DIR [--min-overlap 0.7] [--overlap-distance 0.5]]
+//                    [--run ROBOT_DIR [--min-overlap BAR] [--overlap-distance 0.5]]
 
 #include <cmath>
 #include <cstdio>
@@ -92,7 +94,8 @@ double TrueOverlap(const RunScans::Scan& query, const RunScans::Scan& earlier, c
 
 int main(int argc, char** argv) {
   std::string graph_path, report_path, truth_path, run_dir;
-  double radius_m = 1.5, separation_m = 10.0, min_overlap = 0.7, overlap_distance_m = 0.5;
+  double radius_m = 1.5, separation_m = 10.0, overlap_distance_m = 0.5;
+  std::optional<double> min_overlap;  // default: the loop closer's bar for the run's sensor
   for (int i = 1; i + 1 < argc; i += 2) {
     const std::string arg = argv[i], value = argv[i + 1];
     if (arg == "--graph") graph_path = value;
@@ -145,6 +148,10 @@ int main(int argc, char** argv) {
       std::fprintf(stderr, "loop_recall: %s\n", std::string(opened.status().message()).c_str());
       return 1;
     }
+    const loops::LoopClosureConfig defaults;
+    if (!min_overlap) {
+      min_overlap = (*opened)->planar() ? defaults.min_verified_overlap : defaults.min_verified_overlap_3d;
+    }
     scans.emplace(std::move(*opened));
   }
   std::set<uint64_t> revisits;  // scan indices of keyframes with a true revisit
@@ -168,7 +175,7 @@ int main(int argc, char** argv) {
         return 1;
       }
       const Pose3 T_earlier_query = pose(jt->first).Inverse() * pose(it->first);
-      verifiable = TrueOverlap(*query, *earlier, T_earlier_query, overlap_distance_m) >= min_overlap;
+      verifiable = TrueOverlap(*query, *earlier, T_earlier_query, overlap_distance_m) >= *min_overlap;
     }
     revisits_by_position += by_position ? 1 : 0;
     if (verifiable) revisits.insert(it->first);
@@ -202,6 +209,7 @@ int main(int argc, char** argv) {
                          {"true_revisits", revisits.size()},
                          {"true_revisits_by_position", revisits_by_position},
                          {"verifiable_by_scans", scans.has_value()},
+                         {"min_overlap", min_overlap.value_or(0.0)},
                          {"recalled_revisits", recalled_revisits},
                          {"recall", revisits.empty() ? 1.0 : double(recalled_revisits) / revisits.size()},
                          {"recall_any_partner", revisits.empty() ? 1.0 : double(recalled_any) / revisits.size()},

@@ -318,14 +318,15 @@ Verification VerifyClosure(const registration::PreparedCloud& query, uint64_t qu
   Verification v;
   v.registration = registration::Align(query, target, first.T_target_source, registration);
   registration::RegistrationResult& r = v.registration;
-  if (r.degenerate && r.converged && config.accept_degenerate) {
+  const bool settled = r.converged || (registration.planar && config.accept_unconverged_planar);
+  if (r.degenerate && settled && config.accept_degenerate) {
     // Along the unobserved direction keep the guess's translation and its uncertainty, the
     // search radius.
     r.T_target_source = registration::GuessAlongDirection(r.T_target_source, r.degenerate_direction, T_candidate_query);
     r.information = registration::InformationWithPriorAlong(r.information, r.degenerate_direction, max_correction_m);
   }
   const double correction = (r.T_target_source.translation - T_candidate_query.translation).norm();
-  if (!r.converged) {
+  if (!settled) {
     v.reason = "registration did not converge";
   } else if (r.overlap < config.min_verified_overlap) {
     v.reason = absl::StrFormat("registered overlap %.2f below %.2f", r.overlap, config.min_verified_overlap);

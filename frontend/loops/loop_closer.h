@@ -45,13 +45,25 @@ struct LoopClosureConfig {
   // try max_verified only: there the 3D office demo run's ATE went 0.025 -> 0.040 m.
   int planar_max_attempts = 6;
   // Verification: the fine registration must converge and see this much of the query
-  // keyframe within its correspondence distance.
-  double min_verified_overlap = 0.7;
+  // keyframe (its 5 cm voxels: less than of the raw scan, whose near walls are denser) within
+  // its correspondence distance. This is the planar bar. 2D office runs (bench/loop_recall,
+  // any-partner recall, precision, ATE), seeds 3 / 5 / 7 / 9 / 11 at 0.7 -> 0.6: 94.6 / 94.1 /
+  // 92.0 / 86.3 / 88.5 -> 100 / 98.8 / 99.0 / 97.1 / 96.2 %, precision 100 % throughout, ATE
+  // 0.0084 / 0.0065 / 0.0070 / 0.0047 / 0.0074 -> 0.0052 / 0.0059 / 0.0055 / 0.0045 / 0.0055
+  // m; ACES 0.0485 -> 0.0484 m (0.65: 0.0489). The misses at 0.7 were partners 1-4 m off
+  // registered at 0.50-0.69. (Before live solves ran the solver's final rounds, 0.65 kept wrong
+  // closures: precision 99.8 / 99.4 %.)
+  double min_verified_overlap = 0.6;
+  // Planar loop registrations that end without converging are judged like the rest (overlap,
+  // correction, then the backend). Point-to-line ICP on laser scans often ends in a creep or
+  // a 2-4 step cycle of 1e-4 m and 5e-5 rad steps that 300 iterations do not leave; refusing
+  // them lost revisits (2D seeds 3 / 5 any-partner recall 94.6 / 88.2 -> 94.6 / 94.1 % when
+  // accepted, precision 100 %, ATE unchanged; ACES unchanged). 3D ones must converge.
+  bool accept_unconverged_planar = true;
   // The proximity candidates' bar on 3D trajectories. Simulated 3D office runs, seeds 3 / 5 / 7
   // (bench/loop_recall --run), at 0.7 -> 0.65: recall 98 / 89 / 98 -> 98 / 95 / 98.5 %, ATE
   // 0.042 / 0.017 / 0.014 -> 0.042 / 0.018 / 0.014 m, precision 98.5 / 100 / 99.5 -> 100 /
-  // 100 / 99.5 %. The same on the 2D runs kept wrong closures (precision 99.8 / 99.4 %) and
-  // raised seed 5's ATE 0.0067 -> 0.030 m: planar ones keep 0.7.
+  // 100 / 99.5 %. At 0.6 (with the live final rounds): seed 9's ATE 0.017 -> 0.023 m.
   double min_verified_overlap_3d = 0.65;
   // A degenerate registration (alignability below the registration's degenerate_ratio: a
   // corridor's axis, or the height where a 3D scan sees walls only) is accepted with its
@@ -110,7 +122,8 @@ struct LoopCandidate {
 uint64_t LoopEdgeId(uint64_t from_id, uint64_t to_id);
 
 // The check every closure passes, proximity-found or recognised: the query keyframe registered
-// to the candidate's cloud from a guess, coarse then fine; verified when it converges, sees
+// to the candidate's cloud from a guess, coarse then fine; verified when it converges (planar:
+// see LoopClosureConfig::accept_unconverged_planar), sees
 // config.min_verified_overlap of the query and moves the guess by at most `max_correction_m`
 // (a degenerate one: see LoopClosureConfig::accept_degenerate). When verified, `edge` (from =
 // candidate, to = query, of `kind`) carries the registration with its information.

@@ -208,5 +208,32 @@ TEST(LoopCloser, ADegenerateClosureKeepsTheGuessAlongTheUnobservedAxisWithItsUnc
   EXPECT_EQ(refused.reason, "registration is degenerate");
 }
 
+// Point-to-line ICP on laser scans often ends creeping or cycling in sub-millimetre steps
+// short of its tolerance; a planar closure is judged on where it ended (here: cut short at a
+// single iteration a pass, already within 1 cm), a refusal for that alone only when asked.
+TEST(LoopCloser, APlanarRegistrationThatRanOutOfIterationsIsJudgedOnItsResult) {
+  const Pose3 T_world_candidate = PoseFromPlanar(0.0, 0.0, 0.0);
+  const Pose3 T_world_query = PoseFromPlanar(0.7, -0.4, 0.1);
+  const Pose3 truth = T_world_candidate.Inverse() * T_world_query;
+  const Pose3 guess = truth * PoseFromPlanar(0.15, -0.1, 0.02);
+  registration::RegistrationConfig few_iterations = Planar();
+  few_iterations.max_iterations = 1;
+  const registration::PreparedCloud query(RoomFrom(T_world_query), few_iterations.covariance_neighbors, 1, true);
+  LoopClosureConfig config;
+  const Verification v = VerifyClosure(query, 7, RoomFrom(T_world_candidate), 3, guess, 5.0, graph::EdgeKind::kLoop,
+                                       config, few_iterations);
+  EXPECT_FALSE(v.registration.converged);
+  ASSERT_TRUE(v.verified) << v.reason;
+  const Eigen::Vector3d error = PlanarFromPose(truth.Inverse() * v.edge.T_from_to);
+  EXPECT_LT(error.head<2>().norm(), 0.01) << error.transpose();
+  EXPECT_LT(std::abs(error.z()), 0.2 * M_PI / 180);
+
+  config.accept_unconverged_planar = false;
+  const Verification refused = VerifyClosure(query, 7, RoomFrom(T_world_candidate), 3, guess, 5.0,
+                                             graph::EdgeKind::kLoop, config, few_iterations);
+  EXPECT_FALSE(refused.verified);
+  EXPECT_EQ(refused.reason, "registration did not converge");
+}
+
 }  // namespace
 }  // namespace tether::loops

@@ -212,6 +212,37 @@ TEST(RobustOptimize, PairwiseConsistencyFilterOnIntelWithHalfTheLoopClosuresFals
 }
 
 
+// A live map's solve starts from the poses it has (here the drifting odometry chain), not a
+// chordal initialisation. GNC's own verdict, the 95 % bound at its weighted solution, drops
+// about one true loop closure in twenty whose noise is as stated; the final rounds judge at the
+// inliers' optimum on the 99.9 % bound and take them back.
+TEST(RobustOptimize, AWarmStartedSolveKeepsTheTrueLoopClosuresAndRejectsTheFalse) {
+  SyntheticGraphOptions o;
+  o.shape = SyntheticGraphOptions::Shape::kManhattan;
+  o.nodes = 1000;
+  o.seed = 7;
+  const graph::SyntheticGraph s = graph::MakeSyntheticGraph(o);
+  const size_t true_loops = LoopClosureCount(s.graph);
+  graph::PoseGraph clean = s.graph;
+  OptimizerOptions options;
+  options.initialization = Initialization::kChordal;
+  ASSERT_TRUE(Optimize(&clean, options).ok());
+
+  graph::PoseGraph corrupted = s.graph;
+  const size_t false_loops = true_loops / 10;
+  graph::AddFalseLoopClosures(&corrupted, false_loops, 11, 1'000'000);
+  options.initialization = Initialization::kNone;
+  options.robust = RobustMode::kPcmGnc;
+  auto summary = Optimize(&corrupted, options);
+  ASSERT_TRUE(summary.ok()) << summary.status();
+  size_t false_rejected = 0;
+  for (uint64_t id : summary->rejected_edge_ids) false_rejected += id >= 1'000'000 ? 1 : 0;
+  EXPECT_EQ(false_rejected, false_loops);
+  // Chi-squared's 99.9 % tail: one in a thousand; allow one in a hundred.
+  EXPECT_LE(summary->rejected_edge_ids.size() - false_rejected, true_loops / 100);
+  EXPECT_LT(MaxTranslationError(corrupted, s.truth), MaxTranslationError(clean, s.truth) + 0.01);
+}
+
 // `graph` relaxed clean and with `false_count` seeded false loop closures added (pcm+gnc, both
 // from a chordal start): what the robust solve rejected, and the relative gap between the chi2
 // of the graph's own edges at its solution and the clean optimum.
