@@ -604,12 +604,15 @@ absl::StatusOr<OptimizeSummary> Optimize(PoseGraph* graph, const OptimizerOption
   if (gnc && !robust_losses.empty()) {
     // GNC decides which edges are outliers; its poses can still sit in a poorer basin than the
     // inliers' optimum (seen on intel with 10 % false loops: every outlier found, poses metres
-    // off). The inliers, chordally initialised with their loop closures, relax to that optimum;
-    // a warm-started (live) solve relaxes them from GNC's poses. Live solves need the rounds as
-    // much: GNC's verdict is at the 95 % bound, one true closure in twenty, and at the poses of
-    // a graph still missing the closures it rejected (simulated office runs, bench/loop_recall:
-    // 3D seed 9 recall 67 -> 91 %, precision 80 -> 99.5 %, the kept imprecise closures 0.2-0.3
-    // m off in height along a degenerate direction; 2D seed 5 any-partner 82 -> 88 %).
+    // off). The inliers, chordally initialised with their loop closures, relax to that optimum,
+    // in warm-started (live) solves too: relaxed from GNC's poses, a live 3D map could stay in a
+    // wrong basin (simulated office seed 9: in 2 of 4 runs an ATE of 2.5-3.5 m with every kept
+    // edge within 0.2 m and 0.3 deg of the truth, the inliers' chi2 1.1e7 at that optimum).
+    // Live solves need the rounds as much: GNC's verdict is at the 95 % bound, one true closure
+    // in twenty, at the poses of a graph still missing the closures it rejected (simulated
+    // office runs, bench/loop_recall: 3D seed 9 recall 67 -> 91 %, precision 80 -> 99.5 %, the
+    // kept imprecise closures 0.2-0.3 m off in height along a degenerate direction; 2D seed 5
+    // any-partner recall 82 -> 88 %).
     // Rejected edges that fit that optimum within the bound (true loop closures GNC or the
     // pairwise filter were unsure of) are then taken back, kept ones that do not fit are
     // dropped, and the graph relaxed again, until nothing changes (at most sixteen rounds).
@@ -629,7 +632,7 @@ absl::StatusOr<OptimizeSummary> Optimize(PoseGraph* graph, const OptimizerOption
                                           summary.rejected_edge_ids.end());
     OptimizerOptions plain = options;
     plain.robust = RobustMode::kNone;
-    if (plain.initialization != Initialization::kChordal) plain.initialization = Initialization::kNone;
+    plain.initialization = Initialization::kChordal;
     std::unordered_set<uint64_t> snooped_out;  // dropped by data snooping: out but for a second chance
     std::unordered_set<uint64_t> tried;        // tested on prediction once
     std::unordered_set<uint64_t> loo_tested;   // left out once to measure the rise in chi2
