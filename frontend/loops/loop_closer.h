@@ -48,11 +48,11 @@ struct LoopClosureConfig {
   // keyframe (its 5 cm voxels: less than of the raw scan, whose near walls are denser) within
   // its correspondence distance. This is the planar bar. 2D office runs (bench/loop_recall,
   // any-partner recall, precision, ATE), seeds 3 / 5 / 7 / 9 / 11 at 0.7 -> 0.6: 94.6 / 94.1 /
-  // 92.0 / 86.3 / 88.5 -> 100 / 98.8 / 99.0 / 97.1 / 96.2 %, precision 100 % throughout, ATE
-  // 0.0084 / 0.0065 / 0.0070 / 0.0047 / 0.0074 -> 0.0052 / 0.0059 / 0.0055 / 0.0045 / 0.0055
-  // m; ACES 0.0485 -> 0.0484 m (0.65: 0.0489). The misses at 0.7 were partners 1-4 m off
-  // registered at 0.50-0.69. (Before live solves ran the solver's final rounds, 0.65 kept wrong
-  // closures: precision 99.8 / 99.4 %.)
+  // 92.0 / 86.3 / 88.5 -> 98.9 / 97.7 / 98.1 / 96.2 / 96.2 % (the bench's bar following),
+  // precision 100 % throughout, ATE 0.0084 / 0.0065 / 0.0070 / 0.0047 / 0.0074 -> 0.0052 /
+  // 0.0060 / 0.0052 / 0.0044 / 0.0055 m; ACES 0.0485 -> 0.0486 m (0.65: 0.0489). The misses at
+  // 0.7 were partners 1-4 m off registered at 0.50-0.69. (Before live solves ran the solver's
+  // final rounds, 0.65 kept wrong closures: precision 99.8 / 99.4 %.)
   double min_verified_overlap = 0.6;
   // Planar loop registrations that end without converging are judged like the rest (overlap,
   // correction, then the backend). Point-to-line ICP on laser scans often ends in a creep or
