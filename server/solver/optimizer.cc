@@ -612,7 +612,7 @@ absl::StatusOr<OptimizeSummary> Optimize(PoseGraph* graph, const OptimizerOption
     // in twenty, at the poses of a graph still missing the closures it rejected (simulated
     // office runs, bench/loop_recall: 3D seed 9 recall 67 -> 91 %, precision 80 -> 99.5 %, the
     // kept imprecise closures 0.2-0.3 m off in height along a degenerate direction; 2D seed 5
-    // any-partner recall 82 -> 88 %).
+    // any-partner recall 82 -> 88 % with the loop closer's earlier 70 % bar).
     // Rejected edges that fit that optimum within the bound (true loop closures GNC or the
     // pairwise filter were unsure of) are then taken back, kept ones that do not fit are
     // dropped, and the graph relaxed again, until nothing changes (at most sixteen rounds).

@@ -1,6 +1,7 @@
 #include "server/solver/optimizer.h"
 
 #include <algorithm>
+#include <optional>
 
 #include <gtest/gtest.h>
 
@@ -115,16 +116,34 @@ TEST(Optimize, RefusesEmptyGraphsAndDanglingEdges) {
   EXPECT_NE(std::string(result.status().message()).find("node 2"), std::string::npos);
 }
 
-TEST(RobustOptimize, GncRejectsThirtyPercentFalseLoopsAndMatchesTheCleanSolution) {
+// The synthetic Manhattan world the robust tests corrupt, with its clean optimum from a
+// chordal start (nullopt when that solve fails).
+struct ManhattanWorld {
+  graph::SyntheticGraph synthetic;
+  graph::PoseGraph clean;
+};
+std::optional<ManhattanWorld> SolvedManhattanWorld() {
   SyntheticGraphOptions o;
   o.shape = SyntheticGraphOptions::Shape::kManhattan;
   o.nodes = 1000;
   o.seed = 7;
-  const graph::SyntheticGraph s = graph::MakeSyntheticGraph(o);
-  graph::PoseGraph clean = s.graph;
+  ManhattanWorld world{graph::MakeSyntheticGraph(o), {}};
+  world.clean = world.synthetic.graph;
   OptimizerOptions options;
   options.initialization = Initialization::kChordal;
-  ASSERT_TRUE(Optimize(&clean, options).ok());
+  auto solved = Optimize(&world.clean, options);
+  EXPECT_TRUE(solved.ok()) << solved.status();
+  if (!solved.ok()) return std::nullopt;
+  return world;
+}
+
+TEST(RobustOptimize, GncRejectsThirtyPercentFalseLoopsAndMatchesTheCleanSolution) {
+  const std::optional<ManhattanWorld> world = SolvedManhattanWorld();
+  ASSERT_TRUE(world.has_value());
+  const graph::SyntheticGraph& s = world->synthetic;
+  const graph::PoseGraph& clean = world->clean;
+  OptimizerOptions options;
+  options.initialization = Initialization::kChordal;
 
   graph::PoseGraph corrupted = s.graph;
   const size_t false_loops = corrupted.edges.size() * 3 / 10;
@@ -217,20 +236,16 @@ TEST(RobustOptimize, PairwiseConsistencyFilterOnIntelWithHalfTheLoopClosuresFals
 // about one true loop closure in twenty whose noise is as stated; the final rounds judge at the
 // inliers' optimum on the 99.9 % bound and take them back.
 TEST(RobustOptimize, AWarmStartedSolveKeepsTheTrueLoopClosuresAndRejectsTheFalse) {
-  SyntheticGraphOptions o;
-  o.shape = SyntheticGraphOptions::Shape::kManhattan;
-  o.nodes = 1000;
-  o.seed = 7;
-  const graph::SyntheticGraph s = graph::MakeSyntheticGraph(o);
+  const std::optional<ManhattanWorld> world = SolvedManhattanWorld();
+  ASSERT_TRUE(world.has_value());
+  const graph::SyntheticGraph& s = world->synthetic;
+  const graph::PoseGraph& clean = world->clean;
   const size_t true_loops = LoopClosureCount(s.graph);
-  graph::PoseGraph clean = s.graph;
-  OptimizerOptions options;
-  options.initialization = Initialization::kChordal;
-  ASSERT_TRUE(Optimize(&clean, options).ok());
 
   graph::PoseGraph corrupted = s.graph;
   const size_t false_loops = true_loops / 10;
   graph::AddFalseLoopClosures(&corrupted, false_loops, 11, 1'000'000);
+  OptimizerOptions options;
   options.initialization = Initialization::kNone;
   options.robust = RobustMode::kPcmGnc;
   auto summary = Optimize(&corrupted, options);
