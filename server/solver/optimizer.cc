@@ -68,7 +68,7 @@ bool IsRobustKind(const Edge& e) {
 }
 
 // The robust edges the final rounds test one by one: between two distinct nodes.
-bool IsTestableLoop(const Edge& e) { return IsRobustKind(e) && e.kind != EdgeKind::kPrior && e.from_id != e.to_id; }
+bool IsTestableLoop(const Edge& e) { return IsRobustKind(e) && e.from_id != e.to_id; }
 
 double Chi2Threshold(const Edge& e, double configured) {
   if (configured > 0.0) return configured;

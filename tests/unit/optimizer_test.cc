@@ -205,7 +205,6 @@ absl::StatusOr<graph::G2oGraph> ReadPoseGraphBenchmark(const std::string& data, 
   read.information_policy = graph::InformationPolicy::kRepair;
   return graph::ReadG2oFile(data + "/posegraph/" + name + ".g2o", read);
 }
-absl::StatusOr<graph::G2oGraph> ReadIntel(const std::string& data) { return ReadPoseGraphBenchmark(data, "intel"); }
 
 size_t LoopClosureCount(const graph::PoseGraph& graph) {
   return static_cast<size_t>(std::count_if(graph.edges.begin(), graph.edges.end(),
@@ -214,7 +213,7 @@ size_t LoopClosureCount(const graph::PoseGraph& graph) {
 
 TEST(RobustOptimize, PairwiseConsistencyFilterOnIntelWithHalfTheLoopClosuresFalse) {
   REQUIRE_SHARED_DATA(data);
-  auto g2o = ReadIntel(data);
+  auto g2o = ReadPoseGraphBenchmark(data, "intel");
   ASSERT_TRUE(g2o.ok()) << g2o.status();
   const size_t true_loops = LoopClosureCount(g2o->graph);
   graph::PoseGraph corrupted = g2o->graph;
@@ -295,7 +294,7 @@ FalseLoopOutcome RelaxWithFalseLoops(const graph::PoseGraph& graph, size_t false
 // clean optimum.
 TEST(RobustOptimize, IntelWithTenPercentFalseLoopsEndsAtTheCleanOptimum) {
   REQUIRE_SHARED_DATA(data);
-  auto g2o = ReadIntel(data);
+  auto g2o = ReadPoseGraphBenchmark(data, "intel");
   ASSERT_TRUE(g2o.ok()) << g2o.status();
   const FalseLoopOutcome outcome = RelaxWithFalseLoops(g2o->graph, g2o->graph.edges.size() / 10);
   EXPECT_EQ(outcome.false_rejected, outcome.false_added);
