@@ -8,7 +8,8 @@
 //  - recall_any_partner: the same with the correct loop closure's partner anywhere at least
 //    --separation metres of true path back (a revisit closed to a keyframe 3 m off in the
 //    same room is closed too; E lets the loop closer pair keyframes up to 5 m apart);
-//  - precision: correct ones among the loop closures the backend kept;
+//  - precision: correct ones among the loop closures the backend kept ("wrong_kept" lists the
+//    others: scan indices and errors);
 //  - missed_revisits: the scan indices of the true revisits without a correct closure to any
 //    partner.
 // With --run (the robot folder `tether simulate` wrote: meta.json, scans/), a true revisit
@@ -182,6 +183,7 @@ int main(int argc, char** argv) {
   }
   size_t loops = 0, kept = 0, correct = 0;
   std::set<uint64_t> recalled, recalled_any_partner;
+  nlohmann::json wrong_kept = nlohmann::json::array();  // the kept loop closures beyond the bar
   for (const graph::Edge& e : g2o->graph.edges) {
     if (e.kind != graph::EdgeKind::kLoop) continue;
     ++loops;
@@ -192,6 +194,13 @@ int main(int argc, char** argv) {
     const bool ok = error.translation.norm() <= 0.2 &&
                     error.rotation.angularDistance(Eigen::Quaterniond::Identity()) <= 2 * M_PI / 180;
     correct += ok ? 1 : 0;
+    if (!ok) {
+      wrong_kept.push_back({{"from_scan", from},
+                            {"to_scan", to},
+                            {"translation_error_m", error.translation.norm()},
+                            {"rotation_error_deg",
+                             error.rotation.angularDistance(Eigen::Quaterniond::Identity()) * 180 / M_PI}});
+    }
     const bool near = (pose(from).translation - pose(to).translation).norm() <= radius_m;
     if (ok && near) recalled.insert(std::max(from, to));
     if (ok && std::abs(path[to] - path[from]) >= separation_m) recalled_any_partner.insert(std::max(from, to));
@@ -216,6 +225,7 @@ int main(int argc, char** argv) {
                          {"loop_edges", loops},
                          {"kept", kept},
                          {"correct_kept", correct},
+                         {"wrong_kept", wrong_kept},
                          {"precision", kept ? double(correct) / kept : 1.0},
                          {"radius_m", radius_m},
                          {"separation_m", separation_m},

@@ -236,7 +236,7 @@ std::vector<graph::Edge> FrontendEngine::RecognisePlace(const Trajectory& t, con
   loops::LoopClosureConfig check = t.record.loop_closure;
   check.min_verified_overlap = std::max(check.min_verified_overlap, options_.places.min_verified_overlap);
   // The guess below has no translation: along a degenerate direction it knows nothing.
-  check.accept_degenerate = false;
+  check.accept_degenerate = check.accept_degenerate_planar = false;
   for (size_t k = 0; k < matches.size(); ++k) {
     const loops::PlaceMatch& m = matches[k];
     // Within one trajectory a recognised place is a loop closure the backend's robust stage

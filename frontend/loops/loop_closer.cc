@@ -319,7 +319,8 @@ Verification VerifyClosure(const registration::PreparedCloud& query, uint64_t qu
   v.registration = registration::Align(query, target, first.T_target_source, registration);
   registration::RegistrationResult& r = v.registration;
   const bool settled = r.converged || (registration.planar && config.accept_unconverged_planar);
-  if (r.degenerate && settled && config.accept_degenerate) {
+  const bool accept_degenerate = registration.planar ? config.accept_degenerate_planar : config.accept_degenerate;
+  if (r.degenerate && settled && accept_degenerate) {
     // Along the unobserved direction keep the guess's translation and its uncertainty, the
     // search radius.
     r.T_target_source = registration::GuessAlongDirection(r.T_target_source, r.degenerate_direction, T_candidate_query);
@@ -330,7 +331,7 @@ Verification VerifyClosure(const registration::PreparedCloud& query, uint64_t qu
     v.reason = "registration did not converge";
   } else if (r.overlap < config.min_verified_overlap) {
     v.reason = absl::StrFormat("registered overlap %.2f below %.2f", r.overlap, config.min_verified_overlap);
-  } else if (r.degenerate && !config.accept_degenerate) {
+  } else if (r.degenerate && !accept_degenerate) {
     v.reason = "registration is degenerate";
   } else if (correction > max_correction_m) {
     // The guess was off by more than the search allows: the match is more likely a look-alike

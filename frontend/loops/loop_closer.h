@@ -76,6 +76,16 @@ struct LoopClosureConfig {
   // 0.049 -> 0.048 m. A higher overlap bar for degenerate closures (0.8) lost most of the gain
   // and on 3D seed 7 let a look-alike room's closures outnumber the true ones (ATE 1.7 m).
   bool accept_degenerate = true;
+  // The same for planar scans: refused. A degenerate planar closure (a laser corridor) keeps
+  // the estimates' drift along the axis, within its stated 5 m there but beyond any bar on the
+  // whole relative pose (simulated 2D office seed 3: one kept 0.22 m off along it, 2 of 4 runs
+  // with the odometry's wheel fusion), and the graph gains little from it. With the wheel fusion
+  // (odometry/keyframe_odometry.h), accepted -> refused: ACES mean relation error 0.0442 /
+  // 0.0447 -> 0.0416 / 0.0412 m (two runs each; the start's revisit 780-850 s later closed);
+  // 2D office seeds 3 / 5 / 7 any-partner recall 98.9 / 98.9 / - -> 95.7 / 93.1 / 95.1 %,
+  // precision 99.8 / 100 / - -> 100 / 100 / 100 %, ATE 0.0049-0.0052 / 0.0066-0.0068 / - ->
+  // 0.0064 / 0.0072 / 0.0057 m.
+  bool accept_degenerate_planar = false;
   double coarse_correspondence_m = 2.0;  // first pass, from the estimates' relative pose
   // Beyond E, place recognition and the drift search may still close a loop within the
   // trajectory, but only with keyframes the drift could have moved that far: within

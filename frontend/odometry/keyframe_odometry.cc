@@ -34,6 +34,18 @@ KeyframeConfig DefaultConfigPlanar() {
   // 7374 scans then degenerate); simulated 2D office ATE 0.011 / - / 0.0078 / 0.0067 m (seed 3)
   // and 0.0084 / - / 0.0063 / 0.0070 m (seed 5), recall unchanged or better.
   c.degenerate_ratio = 0.05;
+  // The laser's registration alone stalls or slides where a corridor or clutter leaves it
+  // little (ACES, 341-343 s: 0.8 m of wheel travel registered as standing still, the result's
+  // stated sigma 2 cm), and the wheels are good over the half metre to a keyframe. ACES,
+  // `tether odometry` alone, mean error of the 1160 relations under 2 s apart: 0.0454 m ->
+  // 0.0404 m fused without a gate, 0.0406 / 0.0403 / 0.0400 / 0.0391 m gated at chi2 16.3 /
+  // 25 / 30.7 / 34.5. The whole pipeline, mean relation error (two runs each; 0.0484 m
+  // before): 0.0449 / 0.0450 ungated, 0.0450 / 0.0457 at 25, 0.0442 / 0.0447 at 34.5, and
+  // 0.0416 / 0.0412 at 34.5 with the loop closer refusing degenerate planar closures
+  // (loops/loop_closer.h). 34.5 is chi-squared's 1 - 1.6e-7 quantile: 0.1 % over the ~6400
+  // registrations of an hour's log (Bonferroni, as the backend's bounds).
+  c.fuse_wheel_odometry = true;
+  c.wheel_gate_chi2 = 34.5;
   return c;
 }
 
@@ -50,6 +62,7 @@ OdometryState KeyframeOdometry::State(bool with_points) const {
   state.T_map_last = T_map_last_;
   state.T_map_before_last = T_map_before_last_;
   state.T_odom_last = T_odom_last_;
+  state.T_odom_reference = T_odom_reference_;
   state.next_is_keyframe = next_is_keyframe_;
   state.last_stamp_ns = last_stamp_ns_;
   return state;
@@ -69,6 +82,7 @@ void KeyframeOdometry::Restore(const OdometryState& state) {
   T_map_last_ = state.T_map_last;
   T_map_before_last_ = state.T_map_before_last;
   T_odom_last_ = state.T_odom_last;
+  T_odom_reference_ = state.T_odom_reference;
   next_is_keyframe_ = state.next_is_keyframe;
   last_stamp_ns_ = state.last_stamp_ns;
 }
@@ -85,6 +99,46 @@ void KeyframeOdometry::AddKeyframe(uint64_t id, int64_t stamp_ns, const Pose3& T
   reference_ = std::move(cloud);
   T_map_reference_ = T_map_base;
   reference_id_ = node.id;
+}
+
+std::pair<double, double> KeyframeOdometry::WheelSigmas(double distance_m, double turn_rad) const {
+  return {config_.wheel_sigma_floor_m + config_.wheel_sigma_fraction * distance_m,
+          0.01 + config_.wheel_sigma_fraction * turn_rad};
+}
+
+Pose3 KeyframeOdometry::FuseWithWheels(const Pose3& T_reference_wheels, ScanOutput* out) const {
+  const Eigen::Vector3d wheels = PlanarFromPose(T_reference_wheels);
+  const Pose3 T_wheels = PoseFromPlanar(wheels[0], wheels[1], wheels[2]);
+  if (!out->registration_accepted) return T_wheels;
+  const auto [sigma_t, sigma_r] = WheelSigmas(wheels.head<2>().norm(), std::abs(wheels[2]));
+  const Eigen::Matrix3d H_wheels =
+      Eigen::Vector3d(1.0 / (sigma_t * sigma_t), 1.0 / (sigma_t * sigma_t), 1.0 / (sigma_r * sigma_r)).asDiagonal();
+  Eigen::Matrix3d H_registration = registration::PlanarInformation(out->registration);
+  if (out->registration.degenerate) {
+    // Along the unobserved direction the registration knows nothing: the wheels decide there.
+    const Eigen::Vector3d u =
+        Eigen::Vector3d(out->registration.degenerate_direction.x(), out->registration.degenerate_direction.y(), 0.0)
+            .normalized();
+    const Eigen::Matrix3d Q = Eigen::Matrix3d::Identity() - u * u.transpose();
+    H_registration = Q * H_registration * Q;
+  }
+  // delta: the wheels' pose in the registration's perturbation coordinates ([t; yaw], right).
+  // The innovation test: delta^T (Sigma_r + Sigma_w)^-1 delta, with (Sigma_r + Sigma_w)^-1 =
+  // H_r (H_r + H_w)^-1 H_w, well defined where H_r is singular. The fused pose is the
+  // information-weighted mean, T_r * exp((H_r + H_w)^-1 H_w delta), its information H_r + H_w.
+  const Pose3& T_registration = out->registration.T_target_source;
+  const Eigen::Vector3d delta = PlanarFromPose(T_registration.Inverse() * T_wheels);
+  const Eigen::Matrix3d H_fused = H_registration + H_wheels;
+  const Eigen::LDLT<Eigen::Matrix3d> solver(H_fused);
+  const Eigen::Vector3d step = solver.solve(H_wheels * delta);
+  if (delta.dot(H_registration * step) > config_.wheel_gate_chi2) {
+    out->registration_accepted = false;
+    return T_wheels;
+  }
+  const int index[3] = {0, 1, 5};  // x, y, yaw in the [t; r] information
+  for (int r = 0; r < 3; ++r)
+    for (int c = 0; c < 3; ++c) out->registration.information(index[r], index[c]) = H_fused(r, c);
+  return T_registration * PoseFromPlanar(step[0], step[1], step[2]);
 }
 
 ScanOutput KeyframeOdometry::Process(const ScanInput& scan) {
@@ -134,7 +188,7 @@ ScanOutput KeyframeOdometry::Process(const ScanInput& scan) {
     out.new_keyframe = true;
     out.keyframe_id = reference_id_;
     T_map_last_ = T_map_before_last_ = Pose3::Identity();
-    T_odom_last_ = scan.T_odom_base;
+    T_odom_last_ = T_odom_reference_ = scan.T_odom_base;
     last_stamp_ns_ = scan.stamp_ns;
     have_last_ = true;
     return out;
@@ -145,27 +199,28 @@ ScanOutput KeyframeOdometry::Process(const ScanInput& scan) {
   Pose3 T_reference_base = out.registration_accepted ? out.registration.T_target_source : guess;
   const bool wheel_prediction = scan.T_odom_base.has_value() && T_odom_last_.has_value();
   out.registration.degenerate = out.registration.alignability < config_.degenerate_ratio;
-  if (out.registration_accepted && out.registration.degenerate && wheel_prediction) {
+  const bool fuse = planar && config_.fuse_wheel_odometry && scan.T_odom_base && T_odom_reference_;
+  if (fuse) {
+    T_reference_base = FuseWithWheels(T_odom_reference_->Inverse() * *scan.T_odom_base, &out);
+  } else if (out.registration_accepted && out.registration.degenerate && wheel_prediction) {
     // Along the unobserved direction (e.g. a corridor's axis) the registration only follows
     // the initial guess or noise; keep the wheel odometry's translation there (AICP). Without
     // wheel odometry the constant-velocity guess is no better than the registration.
     // The information along that direction is then the wheel odometry's, not the
     // registration's, sigma growing with the distance from the keyframe.
     T_reference_base = registration::GuessAlongDirection(T_reference_base, out.registration.degenerate_direction, guess);
-    const double sigma = config_.wheel_sigma_floor_m +
-                         config_.wheel_sigma_fraction * T_reference_base.translation.norm();
+    const double sigma = WheelSigmas(T_reference_base.translation.norm(), 0.0).first;
     out.registration.information = registration::InformationWithPriorAlong(
         out.registration.information, out.registration.degenerate_direction, sigma);
   }
   if (!out.registration_accepted) {
     // The prediction stands in: so does its uncertainty. Wheel odometry's, growing with the
     // distance and turn from the keyframe; a constant-velocity guess knows next to nothing.
-    const double distance = T_reference_base.translation.norm();
-    const double turn = T_reference_base.rotation.angularDistance(Eigen::Quaterniond::Identity());
-    const double sigma_t = wheel_prediction
-                               ? config_.wheel_sigma_floor_m + config_.wheel_sigma_fraction * distance
-                               : 1.0;
-    const double sigma_r = wheel_prediction ? 0.01 + config_.wheel_sigma_fraction * turn : 0.5;
+    const auto [wheel_sigma_t, wheel_sigma_r] =
+        WheelSigmas(T_reference_base.translation.norm(),
+                    T_reference_base.rotation.angularDistance(Eigen::Quaterniond::Identity()));
+    const double sigma_t = wheel_prediction ? wheel_sigma_t : 1.0;
+    const double sigma_r = wheel_prediction ? wheel_sigma_r : 0.5;
     Vector6d diagonal;
     diagonal << Eigen::Vector3d::Constant(1.0 / (sigma_t * sigma_t)),
         Eigen::Vector3d::Constant(1.0 / (sigma_r * sigma_r));
@@ -198,6 +253,7 @@ ScanOutput KeyframeOdometry::Process(const ScanInput& scan) {
     out.keyframe_id = reference_id_;
     out.T_keyframe_base = Pose3::Identity();
     next_is_keyframe_ = false;
+    T_odom_reference_ = scan.T_odom_base;
   } else if (unreliable) {
     // The overlap is falling: make the next scan a keyframe before tracking is lost.
     next_is_keyframe_ = true;

@@ -9,6 +9,7 @@
 #include <cstdint>
 #include <memory>
 #include <optional>
+#include <utility>
 #include <vector>
 
 #include "common/geometry.h"
@@ -43,6 +44,13 @@ struct KeyframeConfig {
   // direction replaces the registration's. 0.02 as the registration's in 3D. Planar: 0.05 (see
   // DefaultConfigPlanar).
   double degenerate_ratio = 0.02;
+  // Planar scans with wheel odometry: the registration is fused with the wheels' motion since
+  // the keyframe (information form, the wheel sigmas above; 0.01 rad + the fraction of the turn
+  // for the heading), after an innovation test: a registration that disagrees with the wheels
+  // beyond `wheel_gate_chi2` (chi-squared, 3 degrees of freedom, on the two covariances summed)
+  // is replaced by the wheels. See DefaultConfigPlanar for the study. Off in 3D (not measured).
+  bool fuse_wheel_odometry = false;
+  double wheel_gate_chi2 = 34.5;
   std::string trajectory = "lidar";
 };
 
@@ -89,6 +97,7 @@ struct OdometryState {
   std::vector<Eigen::Vector3d> reference_points;  // the keyframe's cloud, base frame, downsampled
   Pose3 T_map_last, T_map_before_last;
   std::optional<Pose3> T_odom_last;
+  std::optional<Pose3> T_odom_reference;  // wheel odometry at the keyframe
   bool next_is_keyframe = false;
   int64_t last_stamp_ns = 0;
 };
@@ -117,6 +126,13 @@ class KeyframeOdometry {
  private:
   void AddKeyframe(uint64_t id, int64_t stamp_ns, const Pose3& T_map_base,
                    std::unique_ptr<registration::PreparedCloud> cloud);
+  // Wheel odometry's standard deviations (translation per axis, heading) for a motion of
+  // `distance_m` and `turn_rad` from the keyframe.
+  std::pair<double, double> WheelSigmas(double distance_m, double turn_rad) const;
+  // Planar: the scan's pose in the keyframe from the registration in `out` and the wheels'
+  // motion since the keyframe (KeyframeConfig::fuse_wheel_odometry); sets out's information
+  // to the fused one, or clears registration_accepted when the wheels overrule it.
+  Pose3 FuseWithWheels(const Pose3& T_reference_wheels, ScanOutput* out) const;
 
   KeyframeConfig config_;
   Pose3 T_base_sensor_;
@@ -127,6 +143,7 @@ class KeyframeOdometry {
   bool have_last_ = false;
   Pose3 T_map_last_, T_map_before_last_;
   std::optional<Pose3> T_odom_last_;
+  std::optional<Pose3> T_odom_reference_;
   bool next_is_keyframe_ = false;
   int64_t last_stamp_ns_ = 0;
 };

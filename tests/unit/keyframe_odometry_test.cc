@@ -148,6 +148,74 @@ TEST(KeyframeOdometry, ACorridorIsFlaggedDegenerateAndTheWheelsCarryItsAxis) {
   EXPECT_GT(lidar_only.degenerate, lidar_only.scans / 2);
 }
 
+// A planar room, 8 x 6 m with a pillar, in the base frame of a robot at T_world_base.
+std::vector<Eigen::Vector3d> PlanarRoomFrom(const Pose3& T_world_base) {
+  const Pose3 T_base_world = T_world_base.Inverse();
+  std::vector<Eigen::Vector3d> base;
+  for (double a = -4; a <= 4; a += 0.02) {
+    base.push_back(T_base_world * Eigen::Vector3d(a, -3, 0));
+    base.push_back(T_base_world * Eigen::Vector3d(a, 3, 0));
+  }
+  for (double a = -3; a <= 3; a += 0.02) {
+    base.push_back(T_base_world * Eigen::Vector3d(-4, a, 0));
+    base.push_back(T_base_world * Eigen::Vector3d(4, a, 0));
+  }
+  for (double a = 0; a < 2 * M_PI; a += 0.05) {
+    base.push_back(T_base_world * Eigen::Vector3d(1.5 + 0.3 * std::cos(a), 1.0 + 0.3 * std::sin(a), 0));
+  }
+  return base;
+}
+
+ScanInput PlanarScan(int k, const std::vector<Eigen::Vector3d>& points, const Pose3& T_odom_base) {
+  ScanInput input;
+  input.stamp_ns = int64_t{100'000'000} * k;
+  input.points_sensor = points;
+  input.T_odom_base = T_odom_base;
+  return input;
+}
+
+// Where the laser sees nothing move (here: everything it sees travels with the robot, as a
+// crowd walking alongside or a featureless stretch that registers as standing still), the
+// registration is confident and wrong; the wheels, 2 m of travel, overrule it.
+TEST(KeyframeOdometry, PlanarWheelsOverruleARegistrationThatContradictsThem) {
+  const std::vector<Eigen::Vector3d> frozen = PlanarRoomFrom(Pose3::Identity());
+  KeyframeOdometry odometry(DefaultConfigPlanar(), Pose3::Identity());
+  ScanOutput last;
+  size_t overruled = 0;
+  for (int k = 0; k <= 20; ++k) {
+    last = odometry.Process(PlanarScan(k, frozen, PoseFromPlanar(0.1 * k, 0.0, 0.0)));
+    if (k > 0 && !last.registration_accepted) ++overruled;
+  }
+  EXPECT_NEAR(last.T_map_base.translation.x(), 2.0, 0.05);
+  EXPECT_GT(overruled, 10u);
+  // Without the fusion the registration's standstill stands.
+  KeyframeConfig unfused = DefaultConfigPlanar();
+  unfused.fuse_wheel_odometry = false;
+  KeyframeOdometry lidar_first(unfused, Pose3::Identity());
+  for (int k = 0; k <= 20; ++k) last = lidar_first.Process(PlanarScan(k, frozen, PoseFromPlanar(0.1 * k, 0.0, 0.0)));
+  EXPECT_LT(std::abs(last.T_map_base.translation.x()), 0.05);
+}
+
+// In a room the registration fixes the pose to millimetres: wheels that over-count by 10 %
+// pass the innovation test but barely move the fused pose, and the fused information is the
+// registration's plus the wheels'.
+TEST(KeyframeOdometry, PlanarFusionWeighsTheWheelsByTheirUncertainty) {
+  KeyframeOdometry odometry(DefaultConfigPlanar(), Pose3::Identity());
+  ScanOutput out;
+  for (int k = 0; k <= 12; ++k) {
+    const Pose3 truth = PoseFromPlanar(0.04 * k, 0.01 * k, 0.005 * k);
+    out = odometry.Process(PlanarScan(k, PlanarRoomFrom(truth), PoseFromPlanar(0.044 * k, 0.011 * k, 0.005 * k)));
+    if (k == 0) continue;
+    EXPECT_TRUE(out.registration_accepted) << "scan " << k;
+    const Eigen::Vector3d error = PlanarFromPose(truth.Inverse() * out.T_map_base);
+    EXPECT_LT(error.head<2>().norm(), 0.01) << "scan " << k << ": " << error.transpose();
+    // The wheels' information (sigma 1 cm + 5 % of the distance per axis) is part of it.
+    const Eigen::Matrix3d info = registration::PlanarInformation(out.registration);
+    const double sigma_t = 0.01 + 0.05 * out.T_keyframe_base.translation.norm();
+    EXPECT_GT(info(0, 0), 1.0 / (sigma_t * sigma_t));
+  }
+}
+
 // ATE of the odometry over a 3D run whose points are at their capture time.
 double RawRunAte(const fs::path& robot, const sim::SimulationConfig& config, bool deskew) {
   auto truth = io::LoadTrajectory((robot / "groundtruth.tum").string());

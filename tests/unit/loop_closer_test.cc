@@ -177,6 +177,12 @@ TEST(LoopCloser, ADegenerateClosureKeepsTheGuessAlongTheUnobservedAxisWithItsUnc
   const registration::PreparedCloud query(CorridorFrom(T_world_query), Planar().covariance_neighbors, 1, true);
   const double max_correction_m = 5.0;
   LoopClosureConfig config;
+  // Planar degenerate closures are refused by default (LoopClosureConfig::accept_degenerate_planar).
+  const Verification by_default = VerifyClosure(query, 7, CorridorFrom(T_world_candidate), 3, guess,
+                                                max_correction_m, graph::EdgeKind::kLoop, config, Planar());
+  EXPECT_FALSE(by_default.verified);
+  EXPECT_EQ(by_default.reason, "registration is degenerate");
+  config.accept_degenerate_planar = true;
   const Verification v = VerifyClosure(query, 7, CorridorFrom(T_world_candidate), 3, guess, max_correction_m,
                                        graph::EdgeKind::kLoop, config, Planar());
   ASSERT_TRUE(v.verified) << v.reason;
@@ -201,7 +207,7 @@ TEST(LoopCloser, ADegenerateClosureKeepsTheGuessAlongTheUnobservedAxisWithItsUnc
   EXPECT_GT(across.dot(info.topLeftCorner<2, 2>() * across), 1e4);
 
   // Refused when asked to (place recognition, whose guess has no translation, does).
-  config.accept_degenerate = false;
+  config.accept_degenerate_planar = false;
   const Verification refused = VerifyClosure(query, 7, CorridorFrom(T_world_candidate), 3, guess,
                                              max_correction_m, graph::EdgeKind::kLoop, config, Planar());
   EXPECT_FALSE(refused.verified);
