@@ -6,6 +6,7 @@
 #include <cstdlib>
 #include <filesystem>
 #include <string>
+#include <vector>
 
 #include "common/geometry.h"
 
@@ -23,6 +24,28 @@ inline ::testing::AssertionResult PoseNear(const Pose3& actual, const Pose3& exp
 }
 #define EXPECT_POSE_NEAR(actual, expected, tol_m, tol_deg) \
   EXPECT_TRUE(::tether::testing::PoseNear(actual, expected, tol_m, tol_deg))
+
+// A planar room, 12 x 8 m, with two pillars so that no direction is degenerate, as seen from
+// `T_world_base` (points in the base frame, every 5 cm along each wall).
+inline std::vector<Eigen::Vector3d> PlanarRoomFrom(const Pose3& T_world_base) {
+  std::vector<Eigen::Vector3d> world;
+  for (double a = -6; a <= 6; a += 0.05) {
+    world.emplace_back(a, -4, 0);
+    world.emplace_back(a, 4, 0);
+  }
+  for (double b = -4; b <= 4; b += 0.05) {
+    world.emplace_back(-6, b, 0);
+    world.emplace_back(6, b, 0);
+  }
+  for (double t = 0; t < 2 * M_PI; t += 0.05) {
+    world.emplace_back(-2 + 0.5 * std::cos(t), 1 + 0.5 * std::sin(t), 0);
+    world.emplace_back(3 + 0.3 * std::cos(t), -1.5 + 0.3 * std::sin(t), 0);
+  }
+  const Pose3 T_base_world = T_world_base.Inverse();
+  std::vector<Eigen::Vector3d> base;
+  for (const auto& p : world) base.push_back(T_base_world * p);
+  return base;
+}
 
 // ../shared/data beside the source tree; empty when absent (tests then skip, saying why).
 inline std::string SharedDataDir() {

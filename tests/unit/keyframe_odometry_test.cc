@@ -148,23 +148,7 @@ TEST(KeyframeOdometry, ACorridorIsFlaggedDegenerateAndTheWheelsCarryItsAxis) {
   EXPECT_GT(lidar_only.degenerate, lidar_only.scans / 2);
 }
 
-// A planar room, 8 x 6 m with a pillar, in the base frame of a robot at T_world_base.
-std::vector<Eigen::Vector3d> PlanarRoomFrom(const Pose3& T_world_base) {
-  const Pose3 T_base_world = T_world_base.Inverse();
-  std::vector<Eigen::Vector3d> base;
-  for (double a = -4; a <= 4; a += 0.02) {
-    base.push_back(T_base_world * Eigen::Vector3d(a, -3, 0));
-    base.push_back(T_base_world * Eigen::Vector3d(a, 3, 0));
-  }
-  for (double a = -3; a <= 3; a += 0.02) {
-    base.push_back(T_base_world * Eigen::Vector3d(-4, a, 0));
-    base.push_back(T_base_world * Eigen::Vector3d(4, a, 0));
-  }
-  for (double a = 0; a < 2 * M_PI; a += 0.05) {
-    base.push_back(T_base_world * Eigen::Vector3d(1.5 + 0.3 * std::cos(a), 1.0 + 0.3 * std::sin(a), 0));
-  }
-  return base;
-}
+using ::tether::testing::PlanarRoomFrom;
 
 ScanInput PlanarScan(int k, const std::vector<Eigen::Vector3d>& points, const Pose3& T_odom_base) {
   ScanInput input;

@@ -7,27 +7,7 @@
 namespace tether::loops {
 namespace {
 
-// A planar room, 12 x 8 m, with two pillars so that no direction is degenerate, as seen from
-// `T_world_base` (points in the base frame, every 5 cm along each wall).
-std::vector<Eigen::Vector3d> RoomFrom(const Pose3& T_world_base) {
-  std::vector<Eigen::Vector3d> world;
-  for (double a = -6; a <= 6; a += 0.05) {
-    world.emplace_back(a, -4, 0);
-    world.emplace_back(a, 4, 0);
-  }
-  for (double b = -4; b <= 4; b += 0.05) {
-    world.emplace_back(-6, b, 0);
-    world.emplace_back(6, b, 0);
-  }
-  for (double t = 0; t < 2 * M_PI; t += 0.05) {
-    world.emplace_back(-2 + 0.5 * std::cos(t), 1 + 0.5 * std::sin(t), 0);
-    world.emplace_back(3 + 0.3 * std::cos(t), -1.5 + 0.3 * std::sin(t), 0);
-  }
-  const Pose3 T_base_world = T_world_base.Inverse();
-  std::vector<Eigen::Vector3d> base;
-  for (const auto& p : world) base.push_back(T_base_world * p);
-  return base;
-}
+using ::tether::testing::PlanarRoomFrom;
 
 registration::RegistrationConfig Planar() {
   registration::RegistrationConfig c;
@@ -57,7 +37,7 @@ Loop MakeLoop(const Pose3& drift) {
     // Drift grows along the path: the last keyframe is off by all of it.
     kf.T_map_odometry = k + 1 == path.size() ? drift * truth : truth;
     kf.path_length_m = travelled;
-    kf.points_base = RoomFrom(truth);
+    kf.points_base = PlanarRoomFrom(truth);
     loop.keyframes.push_back(std::move(kf));
     loop.true_last = truth;
   }
@@ -224,9 +204,9 @@ TEST(LoopCloser, APlanarRegistrationThatRanOutOfIterationsIsJudgedOnItsResult) {
   const Pose3 guess = truth * PoseFromPlanar(0.15, -0.1, 0.02);
   registration::RegistrationConfig few_iterations = Planar();
   few_iterations.max_iterations = 1;
-  const registration::PreparedCloud query(RoomFrom(T_world_query), few_iterations.covariance_neighbors, 1, true);
+  const registration::PreparedCloud query(PlanarRoomFrom(T_world_query), few_iterations.covariance_neighbors, 1, true);
   LoopClosureConfig config;
-  const Verification v = VerifyClosure(query, 7, RoomFrom(T_world_candidate), 3, guess, 5.0, graph::EdgeKind::kLoop,
+  const Verification v = VerifyClosure(query, 7, PlanarRoomFrom(T_world_candidate), 3, guess, 5.0, graph::EdgeKind::kLoop,
                                        config, few_iterations);
   EXPECT_FALSE(v.registration.converged);
   ASSERT_TRUE(v.verified) << v.reason;
@@ -235,7 +215,7 @@ TEST(LoopCloser, APlanarRegistrationThatRanOutOfIterationsIsJudgedOnItsResult) {
   EXPECT_LT(std::abs(error.z()), 0.2 * M_PI / 180);
 
   config.accept_unconverged_planar = false;
-  const Verification refused = VerifyClosure(query, 7, RoomFrom(T_world_candidate), 3, guess, 5.0,
+  const Verification refused = VerifyClosure(query, 7, PlanarRoomFrom(T_world_candidate), 3, guess, 5.0,
                                              graph::EdgeKind::kLoop, config, few_iterations);
   EXPECT_FALSE(refused.verified);
   EXPECT_EQ(refused.reason, "registration did not converge");
