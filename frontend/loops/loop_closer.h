@@ -82,9 +82,9 @@ struct LoopClosureConfig {
   // with the odometry's wheel fusion), and the graph gains little from it. With the wheel fusion
   // (odometry/keyframe_odometry.h), accepted -> refused: ACES mean relation error 0.0442 /
   // 0.0447 -> 0.0416 / 0.0412 m (two runs each; the start's revisit 780-850 s later closed);
-  // 2D office seeds 3 / 5 / 7 any-partner recall 98.9 / 98.9 / - -> 95.7 / 93.1 / 95.1 %,
-  // precision 99.8 / 100 / - -> 100 / 100 / 100 %, ATE 0.0049-0.0052 / 0.0066-0.0068 / - ->
-  // 0.0064 / 0.0072 / 0.0057 m.
+  // 2D office seeds 3 / 5 any-partner recall 97.9-100 / 98.9 % (four runs each) -> 95.7 /
+  // 93.1 % (seed 7: 95.1 %), precision 99.8-100 / 100 -> 100 / 100 % (seed 7: 100 %), ATE
+  // 0.0049-0.0052 / 0.0066-0.0068 (two of the runs) -> 0.0064 / 0.0072 m (seed 7: 0.0057 m).
   bool accept_degenerate_planar = false;
   double coarse_correspondence_m = 2.0;  // first pass, from the estimates' relative pose
   // Beyond E, place recognition and the drift search may still close a loop within the
