@@ -180,6 +180,28 @@ TEST(KeyframeOdometry, PlanarWheelsOverruleARegistrationThatContradictsThem) {
   EXPECT_LT(std::abs(last.T_map_base.translation.x()), 0.05);
 }
 
+// A restarted frontend restores the odometry's state: the continued trajectory is the one an
+// uninterrupted odometry produces, wheel fusion included (the wheels' pose at the keyframe is
+// part of the state).
+TEST(KeyframeOdometry, ARestoredStateContinuesExactlyWhereTheOdometryStopped) {
+  const std::vector<Eigen::Vector3d> frozen = PlanarRoomFrom(Pose3::Identity());
+  const auto scan = [&](int k) { return PlanarScan(k, frozen, PoseFromPlanar(0.1 * k, 0.02 * k, 0.01 * k)); };
+  KeyframeOdometry uninterrupted(DefaultConfigPlanar(), Pose3::Identity());
+  KeyframeOdometry stopped(DefaultConfigPlanar(), Pose3::Identity());
+  for (int k = 0; k <= 13; ++k) {
+    uninterrupted.Process(scan(k));
+    stopped.Process(scan(k));
+  }
+  KeyframeOdometry restarted(DefaultConfigPlanar(), Pose3::Identity());
+  restarted.Restore(stopped.State());
+  for (int k = 14; k <= 20; ++k) {
+    const ScanOutput expected = uninterrupted.Process(scan(k));
+    const ScanOutput actual = restarted.Process(scan(k));
+    EXPECT_POSE_NEAR(actual.T_map_base, expected.T_map_base, 1e-9, 1e-7) << "scan " << k;
+    EXPECT_EQ(actual.registration_accepted, expected.registration_accepted) << "scan " << k;
+  }
+}
+
 // In a room the registration fixes the pose to millimetres: wheels that over-count by 10 %
 // pass the innovation test but barely move the fused pose, and the fused information is the
 // registration's plus the wheels'.
