@@ -14,8 +14,13 @@
 //  - "false_rejected" of "false_loops", "true_rejected" of the file's loop edges;
 //  - "seconds": the robust solve (initialisation included).
 //
+// With --filter-multiples M1,M2,..., only the pairwise-consistency filter runs, once per
+// spread multiple (PairwiseConsistencyOptions::spread_multiple; 0: the stated bound), one
+// "pairwise_filter" line each: the bound it used, false and true loop closures it removed.
+//
 // Usage: loops [--data DIR] [--only NAME] [--fractions 0.1,0.3,0.5] [--seed S]
 //              [--robust gnc|pcm+gnc] [--fraction-of edges|loop-closures]
+//              [--filter-multiples 0,5,10,20,40]
 
 #include <chrono>
 #include <cmath>
@@ -32,6 +37,7 @@
 #include "server/graph/g2o_io.h"
 #include "server/graph/synthetic_graph.h"
 #include "server/solver/optimizer.h"
+#include "server/solver/pairwise_consistency.h"
 
 namespace fs = std::filesystem;
 using namespace tether;
@@ -43,6 +49,7 @@ int main(int argc, char** argv) {
   uint64_t seed = 1;
   std::string robust_mode = "pcm+gnc";
   std::string fraction_of = "edges";
+  std::vector<double> filter_multiples;  // empty: the whole robust solve
   for (int i = 1; i < argc; ++i) {
     const std::string arg = argv[i];
     auto value = [&]() -> std::string {
@@ -70,10 +77,11 @@ int main(int argc, char** argv) {
       }
     } else if (arg == "--seed") {
       seed = std::stoull(value());
-    } else if (arg == "--fractions") {
-      fractions.clear();
+    } else if (arg == "--fractions" || arg == "--filter-multiples") {
+      std::vector<double>& out = arg == "--fractions" ? fractions : filter_multiples;
+      out.clear();
       std::stringstream list(value());
-      for (std::string f; std::getline(list, f, ',');) fractions.push_back(std::stod(f));
+      for (std::string f; std::getline(list, f, ',');) out.push_back(std::stod(f));
     } else {
       std::fprintf(stderr, "loops: unknown argument %s\n", arg.c_str());
       return 2;
@@ -119,6 +127,30 @@ int main(int argc, char** argv) {
       const auto count = static_cast<size_t>(std::llround(wanted));
       const std::vector<uint64_t> false_ids =
           graph::AddFalseLoopClosures(&corrupted, count, seed, first_false);
+      if (!filter_multiples.empty()) {
+        for (double multiple : filter_multiples) {
+          solver::PairwiseConsistencyOptions filter;
+          filter.spread_multiple = multiple;
+          const solver::PairwiseConsistencyResult r = solver::CheckPairwiseConsistency(corrupted, filter);
+          size_t false_removed = 0;
+          for (uint64_t id : r.rejected_edge_ids) false_removed += id >= first_false;
+          nlohmann::json line = {{"bench", "pairwise_filter"},
+                                 {"dataset", file.stem().string()},
+                                 {"outlier_fraction", fraction},
+                                 {"fraction_of", fraction_of},
+                                 {"seed", seed},
+                                 {"spread_multiple", multiple},
+                                 {"median_ratio", r.median_ratio},
+                                 {"bound", r.bound},
+                                 {"bound_from_data", r.bound_from_data},
+                                 {"file_loop_edges", file_loops},
+                                 {"false_loops", false_ids.size()},
+                                 {"false_removed", false_removed},
+                                 {"true_removed", r.rejected_edge_ids.size() - false_removed}};
+          std::printf("%s\n", line.dump().c_str());
+        }
+        continue;
+      }
       solver::OptimizerOptions robust = options;
       robust.robust = robust_mode == "gnc" ? solver::RobustMode::kGnc : solver::RobustMode::kPcmGnc;
       const auto start = std::chrono::steady_clock::now();

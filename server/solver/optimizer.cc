@@ -473,8 +473,12 @@ absl::StatusOr<OptimizeSummary> Optimize(PoseGraph* graph, const OptimizerOption
 
   // Pairwise-inconsistent loop closures never enter the problem.
   std::unordered_set<uint64_t> pairwise_rejected;
+  // The loop closures' pairwise spread says their information understates their precision
+  // (pairwise_consistency.h): the final rounds judge on the data's own spread too.
+  bool judge_on_data_spread = false;
   if (options.robust == RobustMode::kPcmGnc) {
     const PairwiseConsistencyResult pcm = CheckPairwiseConsistency(*graph, {});
+    judge_on_data_spread = pcm.bound_from_data;
     pairwise_rejected.insert(pcm.rejected_edge_ids.begin(), pcm.rejected_edge_ids.end());
     summary.rejected_edge_ids = pcm.rejected_edge_ids;
     summary.pairwise_rejected = pcm.rejected_edge_ids.size();
@@ -656,6 +660,16 @@ absl::StatusOr<OptimizeSummary> Optimize(PoseGraph* graph, const OptimizerOption
       // Loop closures are judged against this optimum: in when they fit the bound, out when
       // they exceed it (a false one that slipped through and still does not fit).
       std::unordered_set<uint64_t> predicted;
+      // The scale of the bounds each loop closure's fit and first prediction are judged on:
+      // the stated information's (1), or where the pairwise filter found the loop closures far
+      // more precise than stated, their own variance factor (below 1). Parking-garage states
+      // ~20000 times its spread, and with the stated bounds the rounds took back the false
+      // loop closures the filter had removed, the map bending to fit them (10 % false: 331 of
+      // 513 kept, chi2 gap 5531; on the data's spread: none kept, 51 of 4615 true lost, gap
+      // 0.57). On the stated bounds where the filter did not narrow: manhattan, whose
+      // information is about right (factor 0.4-0.75), lost a true loop closure and ended 2.4
+      // off the optimum on the data's spread with 10 % false ones.
+      double data_scale = 1.0;
       {
         std::vector<size_t> in_problem, tested, kept_loops;
         for (size_t k = 0; k < graph->edges.size(); ++k) {
@@ -696,6 +710,7 @@ absl::StatusOr<OptimizeSummary> Optimize(PoseGraph* graph, const OptimizerOption
         }
         const SpreadScale w_scale(positive);
         const double variance_factor = w_scale.Factor();
+        if (judge_on_data_spread) data_scale = std::min(1.0, variance_factor);
         std::vector<double> w_factor(w->size());
         for (size_t t = 0; t < w->size(); ++t) w_factor[t] = w_scale.Without(positive_of[t]);
         if (!tried.empty() && !w->empty()) {
@@ -745,9 +760,10 @@ absl::StatusOr<OptimizeSummary> Optimize(PoseGraph* graph, const OptimizerOption
             const Edge& e = graph->edges[tested[t]];
             // A second chance (at the optimum the rounds settled on) is judged on the data's
             // own spread where it is narrower than stated: intel's information understates
-            // its precision 15-40 times, and false loop closures fit those bounds.
+            // its precision 15-40 times, and false loop closures fit those bounds. A first
+            // chance on data_scale.
             const bool second_chance = tried.count(e.id) > 0;
-            const double scale = second_chance ? std::min(1.0, variance_factor) : 1.0;
+            const double scale = second_chance ? std::min(1.0, variance_factor) : data_scale;
             if ((*d2)[t] / scale <= (e.planar ? admit_planar : admit_3d)) {
               predicted.insert(e.id);
               tried.insert(e.id);
@@ -763,7 +779,7 @@ absl::StatusOr<OptimizeSummary> Optimize(PoseGraph* graph, const OptimizerOption
       size_t changed = 0;
       for (const Edge& e : graph->edges) {
         if (!IsRobustKind(e)) continue;
-        const bool fits = (EdgeChi2(*graph, e) <= OutlierChi2(e, options.outlier_chi2_threshold) ||
+        const bool fits = (EdgeChi2(*graph, e) <= OutlierChi2(e, options.outlier_chi2_threshold) * data_scale ||
                            predicted.count(e.id) > 0) &&
                           !snooped_out.count(e.id);
         if (fits == (outliers.count(e.id) > 0)) {

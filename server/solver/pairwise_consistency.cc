@@ -90,7 +90,13 @@ PairwiseConsistencyResult CheckPairwiseConsistency(const graph::PoseGraph& graph
     return dead_reckoned[a].Inverse() * dead_reckoned[b];
   };
   const size_t window = static_cast<size_t>(std::max(1, options.window));
-  std::vector<size_t> neighbours(loops.size(), 0), consistent(loops.size(), 0);
+  // Each pair's cycle error over its propagated bound (the larger of translation and rotation):
+  // consistent when at most sigma_bound.
+  struct Pair {
+    size_t x, y;
+    double ratio;
+  };
+  std::vector<Pair> pairs;
   for (size_t x = 0; x < loops.size(); ++x) {
     const Loop& a = loops[x];
     for (size_t y = x + 1; y < loops.size() && loops[y].from <= a.from + window; ++y) {
@@ -110,19 +116,39 @@ PairwiseConsistencyResult CheckPairwiseConsistency(const graph::PoseGraph& graph
       const double var_t = a.var_t + b.var_t + (n1 + n2) * var_t_step +
                            var_r_step * (n1 * l1 * l1 + n2 * l2 * l2) / 3.0 +
                            (a.var_r + b.var_r) * loop_lever2;
-      const double k = options.sigma_bound;
       const double dims = graph.nodes.front().planar ? 2.0 : 3.0;
-      const bool ok = cycle.translation.norm() <= k * std::sqrt(dims * var_t) &&
-                      cycle.rotation.angularDistance(Eigen::Quaterniond::Identity()) <=
-                          k * std::sqrt((dims == 2.0 ? 1.0 : 3.0) * var_r);
-      ++neighbours[x];
-      ++neighbours[y];
-      ++result.pairs_checked;
-      if (ok) {
-        ++consistent[x];
-        ++consistent[y];
-        ++result.pairs_consistent;
-      }
+      const double ratio = std::max(
+          cycle.translation.norm() / std::sqrt(dims * var_t),
+          cycle.rotation.angularDistance(Eigen::Quaterniond::Identity()) /
+              std::sqrt((dims == 2.0 ? 1.0 : 3.0) * var_r));
+      pairs.push_back({x, y, ratio});
+    }
+  }
+  // True pairs outnumber the pairs a false loop closure makes (its random ends have few loop
+  // closures near both), so the median ratio is theirs even at 50 % false loop closures
+  // (parking-garage: 2.7e-4 clean, 4.7e-4 at 50 %).
+  double bound = options.sigma_bound;
+  if (!pairs.empty()) {
+    std::vector<double> r;
+    for (const Pair& p : pairs) r.push_back(p.ratio);
+    auto mid = r.begin() + static_cast<std::ptrdiff_t>(r.size() / 2);
+    std::nth_element(r.begin(), mid, r.end());
+    result.median_ratio = *mid;
+    if (options.spread_multiple > 0.0 && options.spread_multiple * result.median_ratio < bound) {
+      bound = options.spread_multiple * result.median_ratio;
+      result.bound_from_data = true;
+    }
+  }
+  result.bound = bound;
+  std::vector<size_t> neighbours(loops.size(), 0), consistent(loops.size(), 0);
+  for (const Pair& p : pairs) {
+    ++neighbours[p.x];
+    ++neighbours[p.y];
+    ++result.pairs_checked;
+    if (p.ratio <= bound) {
+      ++consistent[p.x];
+      ++consistent[p.y];
+      ++result.pairs_consistent;
     }
   }
   for (size_t x = 0; x < loops.size(); ++x) {

@@ -10,7 +10,9 @@
 // one is consistent with few of its neighbours. A loop closure consistent with less than a
 // fraction of its neighbours is rejected; an isolated one is left to GNC. Loop closures that
 // come alone (one per revisit) have only false neighbours at high outlier rates and are lost
-// with them: the filter suits runs of loop closures, as scan matching produces.
+// with them: the filter suits runs of loop closures, as scan matching produces. Where the pairs'
+// own cycle errors say the information understates the precision by far (spread_multiple), the
+// bound narrows to that spread and the result says so (bound_from_data).
 
 #include <cstdint>
 #include <string>
@@ -30,6 +32,20 @@ struct PairwiseConsistencyOptions {
   double sigma_bound = 1.0;
   // A loop closure consistent with fewer than this fraction of its neighbours is rejected.
   double min_consistent_fraction = 0.3;
+  // The bound shrinks to this multiple of the pairs' median ratio (cycle error over its
+  // propagated bound) where that is smaller: information that understates the data's precision
+  // a thousandfold lets false loop closures pass any bound drawn from it. Median ratios with
+  // the benchmarks' true loop closures alone: parking-garage 2.7e-4, cubicle 0.013, intel 0.026,
+  // city10000 0.086, CSAIL 0.18, manhattan 0.67; their 99th percentiles 8, 15, 9, 3, 4 and 4
+  // times the median. Study (bench/loops' false loop closures, 10 / 30 / 50 %, multiples 5 / 10
+  // / 20 / 40): at 20 parking-garage loses 501 / 1967 / 4568 of its 513 / 1978 / 4615 false ones
+  // to the filter (none at the stated bound) and 0 / 2 / 98 of 4615 true ones; cubicle 44 / 389
+  // / 1659 false and 28 / 35 / 43 true of 8021 (2 / 7 / 16 at the stated bound); intel as
+  // before within 11 false; manhattan, city10000, CSAIL, kitti_00, MIT, smallGrid3D,
+  // sphere2500 and torus3D unchanged (their bound stays sigma_bound). At 10 parking-garage and
+  // cubicle lose 3-8 and 104-112 true ones; at 40 parking-garage keeps 17-113 more false ones.
+  // 0 keeps the stated bound.
+  double spread_multiple = 20.0;
 };
 
 struct PairwiseConsistencyResult {
@@ -38,6 +54,11 @@ struct PairwiseConsistencyResult {
   size_t pairs_checked = 0;
   size_t pairs_consistent = 0;
   size_t isolated = 0;  // loops without a neighbour to check against
+  double median_ratio = 0.0;  // of the pairs checked: cycle error over its propagated bound
+  double bound = 0.0;         // the ratio a consistent pair stays within
+  // The bound came from the pairs' spread, not the stated information: that information
+  // understates the loop closures' precision at least spread_multiple times.
+  bool bound_from_data = false;
 };
 
 PairwiseConsistencyResult CheckPairwiseConsistency(const graph::PoseGraph& graph,

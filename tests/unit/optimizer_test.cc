@@ -230,6 +230,42 @@ TEST(RobustOptimize, PairwiseConsistencyFilterOnIntelWithHalfTheLoopClosuresFals
 }
 
 
+// Information that understates the loop closures' precision a thousandfold (parking-garage's
+// ~20000-fold) lets a false loop closure pass any bound drawn from it: the filter narrows its
+// bound to the pairs' own spread.
+TEST(RobustOptimize, PairwiseConsistencyJudgesOnTheLoopClosuresOwnSpreadWhereTheInformationIsFarTooWeak) {
+  SyntheticGraphOptions o;
+  o.shape = SyntheticGraphOptions::Shape::kManhattan;
+  o.nodes = 2000;
+  o.seed = 5;
+  o.translation_sigma_m = 0.002;
+  o.rotation_sigma_rad = 0.0005;
+  graph::SyntheticGraph s = graph::MakeSyntheticGraph(o);
+  // Stated: 1 m and 0.2 rad, 500 and 400 times the noise the measurements carry.
+  Eigen::MatrixXd stated = Eigen::MatrixXd::Zero(3, 3);
+  stated.diagonal() << 1.0, 1.0, 1.0 / (0.2 * 0.2);
+  for (graph::Edge& e : s.graph.edges) e.information = stated;
+  const size_t true_loops = LoopClosureCount(s.graph);
+  const uint64_t first_false = s.graph.edges.size();
+  const auto false_ids = graph::AddFalseLoopClosures(&s.graph, true_loops, 3, first_false);
+  const auto removed = [&](const PairwiseConsistencyResult& r, bool false_ones) {
+    return static_cast<size_t>(std::count_if(r.rejected_edge_ids.begin(), r.rejected_edge_ids.end(),
+                                             [&](uint64_t id) { return (id >= first_false) == false_ones; }));
+  };
+  PairwiseConsistencyOptions stated_bound;
+  stated_bound.spread_multiple = 0.0;
+  const PairwiseConsistencyResult on_stated = CheckPairwiseConsistency(s.graph, stated_bound);
+  const PairwiseConsistencyResult on_spread = CheckPairwiseConsistency(s.graph, {});
+  EXPECT_FALSE(on_stated.bound_from_data);
+  EXPECT_TRUE(on_spread.bound_from_data) << "median ratio " << on_spread.median_ratio;
+  // Measured: the stated bound removes 139 of the 386 false ones, the data's 352 (and 9 of 387
+  // true ones, whose neighbours are mostly false: the final rounds take such ones back).
+  EXPECT_LT(removed(on_stated, true), false_ids.size() / 2) << "the stated bounds let most false ones pass";
+  EXPECT_GT(removed(on_spread, true), false_ids.size() * 9 / 10);
+  EXPECT_LT(removed(on_spread, false), true_loops / 20);
+}
+
+
 // A live map's solve starts from the poses it has (here the drifting odometry chain), not a
 // chordal initialisation. GNC's own verdict, the 95 % bound at its weighted solution, drops
 // about one true loop closure in twenty whose noise is as stated; the final rounds judge at the
