@@ -473,12 +473,22 @@ absl::StatusOr<OptimizeSummary> Optimize(PoseGraph* graph, const OptimizerOption
 
   // Pairwise-inconsistent loop closures never enter the problem.
   std::unordered_set<uint64_t> pairwise_rejected;
-  // The loop closures' pairwise spread says their information understates their precision
-  // (pairwise_consistency.h): the final rounds judge on the data's own spread too.
-  bool judge_on_data_spread = false;
+  // Where the loop closures' pairwise spread says their information understates their
+  // precision by far (pairwise_consistency.h), everything after the filter judges on the data's
+  // scale, not the stated one:
+  //  - GNC's bound and what the filter removed, on the filter's bound squared as a variance
+  //    factor (parking-garage: 3e-5 to 9e-5 with 10-50 % false loop closures). Scaling every
+  //    robust edge's bound by s is relaxing the graph with all its information divided by s:
+  //    on the stated bounds the weakly held map bends to the false loop closures the filter let
+  //    through until they fit (parking-garage, 30 %: 11 of 1978 passed the filter, 527 were kept
+  //    in the end, the map 148 m RMS off the clean optimum, chi2 gap 5220);
+  //  - the final rounds' fit and first prediction, on the kept loop closures' own variance
+  //    factor at each optimum (data_scale below).
+  double filter_scale = 1.0;  // < 1: on the data's scale
   if (options.robust == RobustMode::kPcmGnc) {
-    const PairwiseConsistencyResult pcm = CheckPairwiseConsistency(*graph, {});
-    judge_on_data_spread = pcm.bound_from_data;
+    const PairwiseConsistencyOptions filter;
+    const PairwiseConsistencyResult pcm = CheckPairwiseConsistency(*graph, filter);
+    if (pcm.bound_from_data) filter_scale = std::pow(pcm.bound / filter.sigma_bound, 2);
     pairwise_rejected.insert(pcm.rejected_edge_ids.begin(), pcm.rejected_edge_ids.end());
     summary.rejected_edge_ids = pcm.rejected_edge_ids;
     summary.pairwise_rejected = pcm.rejected_edge_ids.size();
@@ -564,12 +574,12 @@ absl::StatusOr<OptimizeSummary> Optimize(PoseGraph* graph, const OptimizerOption
     double mu = 1.0;
     for (size_t r = 0; r < robust_losses.size(); ++r) {
       const Edge& e = graph->edges[robust_losses[r].first];
-      mu = std::max(mu, 2.0 * EdgeChi2(*graph, e) / Chi2Threshold(e, options.robust_chi2_threshold));
+      mu = std::max(mu, 2.0 * EdgeChi2(*graph, e) / (Chi2Threshold(e, options.robust_chi2_threshold) * filter_scale));
     }
     for (;;) {
       for (size_t r = 0; r < robust_losses.size(); ++r) {
         const Edge& e = graph->edges[robust_losses[r].first];
-        const double c2 = Chi2Threshold(e, options.robust_chi2_threshold);
+        const double c2 = Chi2Threshold(e, options.robust_chi2_threshold) * filter_scale;
         const double r2 = EdgeChi2(*graph, e);
         weights[r] = std::pow(mu * c2 / (mu * c2 + r2), 2);
         robust_losses[r].second->Reset(new ceres::ScaledLoss(nullptr, weights[r], ceres::TAKE_OWNERSHIP),
@@ -586,7 +596,7 @@ absl::StatusOr<OptimizeSummary> Optimize(PoseGraph* graph, const OptimizerOption
     }
     for (size_t r = 0; r < robust_losses.size(); ++r) {
       const Edge& e = graph->edges[robust_losses[r].first];
-      const double c2 = Chi2Threshold(e, options.robust_chi2_threshold);
+      const double c2 = Chi2Threshold(e, options.robust_chi2_threshold) * filter_scale;
       // An outlier lies beyond the chi2 bound (Geman-McClure weight below 1/4), the same rule
       // as for Huber and Cauchy; a weight-1/2 cut would also drop inliers in the distribution's
       // tail (chi2 above 0.41 of the bound), which the benchmarks' true loops reach.
@@ -642,6 +652,9 @@ absl::StatusOr<OptimizeSummary> Optimize(PoseGraph* graph, const OptimizerOption
     std::unordered_set<uint64_t> loo_tested;   // left out once to measure the rise in chi2
     std::unordered_set<uint64_t> readmitted;   // taken back on a second chance (one each)
     bool final_check = false;                  // the last round changed nothing: second chances
+    const auto scale_for = [&](const Edge& e, double scale) {
+      return pairwise_rejected.count(e.id) ? std::min(scale, filter_scale) : scale;
+    };
     for (int round = 0; round < 16; ++round) {
       PoseGraph inliers = *graph;
       inliers.edges.erase(std::remove_if(inliers.edges.begin(), inliers.edges.end(),
@@ -710,7 +723,7 @@ absl::StatusOr<OptimizeSummary> Optimize(PoseGraph* graph, const OptimizerOption
         }
         const SpreadScale w_scale(positive);
         const double variance_factor = w_scale.Factor();
-        if (judge_on_data_spread) data_scale = std::min(1.0, variance_factor);
+        if (filter_scale < 1.0) data_scale = std::min(1.0, variance_factor);
         std::vector<double> w_factor(w->size());
         for (size_t t = 0; t < w->size(); ++t) w_factor[t] = w_scale.Without(positive_of[t]);
         if (!tried.empty() && !w->empty()) {
@@ -763,7 +776,7 @@ absl::StatusOr<OptimizeSummary> Optimize(PoseGraph* graph, const OptimizerOption
             // its precision 15-40 times, and false loop closures fit those bounds. A first
             // chance on data_scale.
             const bool second_chance = tried.count(e.id) > 0;
-            const double scale = second_chance ? std::min(1.0, variance_factor) : data_scale;
+            const double scale = scale_for(e, second_chance ? std::min(1.0, variance_factor) : data_scale);
             if ((*d2)[t] / scale <= (e.planar ? admit_planar : admit_3d)) {
               predicted.insert(e.id);
               tried.insert(e.id);
@@ -779,7 +792,7 @@ absl::StatusOr<OptimizeSummary> Optimize(PoseGraph* graph, const OptimizerOption
       size_t changed = 0;
       for (const Edge& e : graph->edges) {
         if (!IsRobustKind(e)) continue;
-        const bool fits = (EdgeChi2(*graph, e) <= OutlierChi2(e, options.outlier_chi2_threshold) * data_scale ||
+        const bool fits = (EdgeChi2(*graph, e) <= OutlierChi2(e, options.outlier_chi2_threshold) * scale_for(e, data_scale) ||
                            predicted.count(e.id) > 0) &&
                           !snooped_out.count(e.id);
         if (fits == (outliers.count(e.id) > 0)) {

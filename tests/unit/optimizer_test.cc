@@ -230,10 +230,9 @@ TEST(RobustOptimize, PairwiseConsistencyFilterOnIntelWithHalfTheLoopClosuresFals
 }
 
 
-// Information that understates the loop closures' precision a thousandfold (parking-garage's
-// ~20000-fold) lets a false loop closure pass any bound drawn from it: the filter narrows its
-// bound to the pairs' own spread.
-TEST(RobustOptimize, PairwiseConsistencyJudgesOnTheLoopClosuresOwnSpreadWhereTheInformationIsFarTooWeak) {
+// A 2000-pose Manhattan walk whose measurements carry 2 mm and 0.5 mrad of noise but whose
+// information states 1 m and 0.2 rad, 500 and 400 times more.
+graph::PoseGraph ManhattanWithFarTooWeakInformation() {
   SyntheticGraphOptions o;
   o.shape = SyntheticGraphOptions::Shape::kManhattan;
   o.nodes = 2000;
@@ -241,21 +240,28 @@ TEST(RobustOptimize, PairwiseConsistencyJudgesOnTheLoopClosuresOwnSpreadWhereThe
   o.translation_sigma_m = 0.002;
   o.rotation_sigma_rad = 0.0005;
   graph::SyntheticGraph s = graph::MakeSyntheticGraph(o);
-  // Stated: 1 m and 0.2 rad, 500 and 400 times the noise the measurements carry.
   Eigen::MatrixXd stated = Eigen::MatrixXd::Zero(3, 3);
   stated.diagonal() << 1.0, 1.0, 1.0 / (0.2 * 0.2);
   for (graph::Edge& e : s.graph.edges) e.information = stated;
-  const size_t true_loops = LoopClosureCount(s.graph);
-  const uint64_t first_false = s.graph.edges.size();
-  const auto false_ids = graph::AddFalseLoopClosures(&s.graph, true_loops, 3, first_false);
+  return s.graph;
+}
+
+// Information that understates the loop closures' precision a thousandfold (parking-garage's
+// ~20000-fold) lets a false loop closure pass any bound drawn from it: the filter narrows its
+// bound to the pairs' own spread.
+TEST(RobustOptimize, PairwiseConsistencyJudgesOnTheLoopClosuresOwnSpreadWhereTheInformationIsFarTooWeak) {
+  graph::PoseGraph graph = ManhattanWithFarTooWeakInformation();
+  const size_t true_loops = LoopClosureCount(graph);
+  const uint64_t first_false = graph.edges.size();
+  const auto false_ids = graph::AddFalseLoopClosures(&graph, true_loops, 3, first_false);
   const auto removed = [&](const PairwiseConsistencyResult& r, bool false_ones) {
     return static_cast<size_t>(std::count_if(r.rejected_edge_ids.begin(), r.rejected_edge_ids.end(),
                                              [&](uint64_t id) { return (id >= first_false) == false_ones; }));
   };
   PairwiseConsistencyOptions stated_bound;
   stated_bound.spread_multiple = 0.0;
-  const PairwiseConsistencyResult on_stated = CheckPairwiseConsistency(s.graph, stated_bound);
-  const PairwiseConsistencyResult on_spread = CheckPairwiseConsistency(s.graph, {});
+  const PairwiseConsistencyResult on_stated = CheckPairwiseConsistency(graph, stated_bound);
+  const PairwiseConsistencyResult on_spread = CheckPairwiseConsistency(graph, {});
   EXPECT_FALSE(on_stated.bound_from_data);
   EXPECT_TRUE(on_spread.bound_from_data) << "median ratio " << on_spread.median_ratio;
   // Measured: the stated bound removes 139 of the 386 false ones, the data's 352 (and 9 of 387
@@ -322,6 +328,19 @@ FalseLoopOutcome RelaxWithFalseLoops(const graph::PoseGraph& graph, size_t false
   own.edges.resize(first_false);
   out.gap = (Chi2(own) - clean_summary->final_chi2) / clean_summary->final_chi2;
   return out;
+}
+
+// Such a graph relaxed with pcm+gnc, 30 % of its loop closures false: GNC's bound on the stated
+// information let the map bend to the false ones the filter let through (29 of 165 kept, the
+// chi2 gap 9e4); on the filter's scale every one is rejected and the graph ends at the clean
+// optimum.
+TEST(RobustOptimize, FarTooWeakInformationStillRejectsEveryFalseLoopClosure) {
+  const graph::PoseGraph graph = ManhattanWithFarTooWeakInformation();
+  const size_t true_loops = LoopClosureCount(graph);
+  const FalseLoopOutcome outcome = RelaxWithFalseLoops(graph, true_loops * 3 / 7);
+  EXPECT_EQ(outcome.false_rejected, outcome.false_added);
+  EXPECT_LE(outcome.true_rejected, true_loops / 100);
+  EXPECT_LT(outcome.gap, 1e-3);
 }
 
 // intel with a tenth of its edge count in false loop closures (251): one of them fits where it
