@@ -127,6 +127,7 @@ double Chi2LowerQuartile(bool planar) { return planar ? 1.213 : 3.455; }
 double Chi2Median(bool planar) { return planar ? 2.366 : 5.348; }
 double Chi2Quantile90(bool planar) { return planar ? 6.251 : 10.645; }
 double Chi2Quantile99(bool planar) { return planar ? 11.345 : 16.812; }
+double Chi2Quantile999(bool planar) { return planar ? 16.266 : 22.458; }
 
 // How far the information matrices misstate the spread of the loop closures' errors, from
 // values v_k that follow chi-squared with the edges' dimension when they are right: > 1 when
@@ -143,17 +144,24 @@ double Chi2Quantile99(bool planar) { return planar ? 11.345 : 16.812; }
 class SpreadScale {
  public:
   explicit SpreadScale(const std::vector<std::pair<double, bool>>& values_planar) : n_(values_planar.size()) {
-    std::vector<double> at_median, at_90, at_99;
+    std::vector<double> at_median, at_90, at_99, at_999;
     for (const auto& [v, planar] : values_planar) {
       at_median.push_back(v / Chi2Median(planar));
       at_90.push_back(v / Chi2Quantile90(planar));
       at_99.push_back(v / Chi2Quantile99(planar));
+      at_999.push_back(v / Chi2Quantile999(planar));
     }
     median_ = Sorted(std::move(at_median));
     q90_ = Sorted(std::move(at_90));
     q99_ = Sorted(std::move(at_99));
+    q999_ = Sorted(std::move(at_999));
   }
   double Factor() const { return Without(SIZE_MAX); }
+  // With (from 1000 values) the estimate at the 99.9th percentile as well.
+  double FactorWithTail() const {
+    const double factor = Factor();
+    return n_ >= 1000 ? std::max(factor, q999_.Quantile(0.999, SIZE_MAX)) : factor;
+  }
   // The factor of every value but the i-th (i >= the count: of all).
   double Without(size_t i) const {
     const size_t m = n_ - (i < n_ ? 1 : 0);
@@ -187,7 +195,7 @@ class SpreadScale {
     std::vector<size_t> rank;  // of each value in `ascending`
   };
   size_t n_;
-  Sorted median_, q90_, q99_;
+  Sorted median_, q90_, q99_, q999_;
 };
 
 // Supernodal CHOLMOD for factors with large dense column blocks, CXSparse's simplicial
@@ -675,13 +683,17 @@ absl::StatusOr<OptimizeSummary> Optimize(PoseGraph* graph, const OptimizerOption
       std::unordered_set<uint64_t> predicted;
       // The scale of the bounds each loop closure's fit and first prediction are judged on:
       // the stated information's (1), or where the pairwise filter found the loop closures far
-      // more precise than stated, their own variance factor (below 1). Parking-garage states
-      // ~20000 times its spread, and with the stated bounds the rounds took back the false
-      // loop closures the filter had removed, the map bending to fit them (10 % false: 331 of
-      // 513 kept, chi2 gap 5531; on the data's spread: none kept, 51 of 4615 true lost, gap
-      // 0.57). On the stated bounds where the filter did not narrow: manhattan, whose
-      // information is about right (factor 0.4-0.75), lost a true loop closure and ended 2.4
-      // off the optimum on the data's spread with 10 % false ones.
+      // more precise than stated, their own variance factor (below 1), from 1000 of them with
+      // the 99.9th percentile's estimate too. Parking-garage states ~20000 times its spread,
+      // and with the stated bounds the rounds took back the false loop closures the filter had
+      // removed, the map bending to fit them (10 % false: 331 of 513 kept, chi2 gap 5531; on
+      // the data's spread: none kept, 51 of 4615 true lost, gap 0.57; with GNC on the filter's
+      // scale as well, 55 lost, gap 0.118, and with the 99.9th percentile's estimate 30, gap
+      // 0.076: the file's true loop closures are heavy-tailed, their largest chi2 at the clean
+      // optimum 2.4 times the 99.9th percentile, which is 3.2 times the 99th). On the stated
+      // bounds where the filter did not narrow: manhattan, whose information is about right
+      // (factor 0.4-0.75), lost a true loop closure and ended 2.4 off the optimum on the
+      // data's spread with 10 % false ones.
       double data_scale = 1.0;
       {
         std::vector<size_t> in_problem, tested, kept_loops;
@@ -723,7 +735,7 @@ absl::StatusOr<OptimizeSummary> Optimize(PoseGraph* graph, const OptimizerOption
         }
         const SpreadScale w_scale(positive);
         const double variance_factor = w_scale.Factor();
-        if (filter_scale < 1.0) data_scale = std::min(1.0, variance_factor);
+        if (filter_scale < 1.0) data_scale = std::min(1.0, w_scale.FactorWithTail());
         std::vector<double> w_factor(w->size());
         for (size_t t = 0; t < w->size(); ++t) w_factor[t] = w_scale.Without(positive_of[t]);
         if (!tried.empty() && !w->empty()) {
