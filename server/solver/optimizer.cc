@@ -692,8 +692,8 @@ absl::StatusOr<OptimizeSummary> Optimize(PoseGraph* graph, const OptimizerOption
       // 0.076: the file's true loop closures are heavy-tailed, their largest chi2 at the clean
       // optimum 2.4 times the 99.9th percentile, which is 3.2 times the 99th). On the stated
       // bounds where the filter did not narrow: manhattan, whose information is about right
-      // (factor 0.4-0.75), lost a true loop closure and ended 2.4 off the optimum on the
-      // data's spread with 10 % false ones.
+      // (factor 0.4-0.75), lost a true loop closure on the data's spread with 10 % false ones
+      // (chi2 gap 2.4).
       double data_scale = 1.0;
       {
         std::vector<size_t> in_problem, tested, kept_loops;
