@@ -497,6 +497,7 @@ absl::StatusOr<OptimizeSummary> Optimize(PoseGraph* graph, const OptimizerOption
     const PairwiseConsistencyOptions filter;
     const PairwiseConsistencyResult pcm = CheckPairwiseConsistency(*graph, filter);
     if (pcm.bound_from_data) filter_scale = std::pow(pcm.bound / filter.sigma_bound, 2);
+    summary.loop_closure_scale = filter_scale;
     pairwise_rejected.insert(pcm.rejected_edge_ids.begin(), pcm.rejected_edge_ids.end());
     summary.rejected_edge_ids = pcm.rejected_edge_ids;
     summary.pairwise_rejected = pcm.rejected_edge_ids.size();

@@ -242,6 +242,8 @@ TEST(Cli, RobustOptimizeReportsRejectedEdges) {
     bool found = false;
     for (const auto& pair : r["rejected_edges"]) found |= pair[0] == 10 && pair[1] == 200;
     EXPECT_TRUE(found) << mode << ": " << r.dump();
+    // The generated graph's information states its noise: judged on the stated scale.
+    EXPECT_EQ(r["loop_closure_scale"].get<double>(), 1.0) << mode;
   }
 }
 
