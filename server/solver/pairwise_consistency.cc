@@ -134,7 +134,9 @@ PairwiseConsistencyResult CheckPairwiseConsistency(const graph::PoseGraph& graph
     auto mid = r.begin() + static_cast<std::ptrdiff_t>(r.size() / 2);
     std::nth_element(r.begin(), mid, r.end());
     result.median_ratio = *mid;
-    if (options.spread_multiple > 0.0 && options.spread_multiple * result.median_ratio < bound) {
+    // A median of exactly zero (noise-free cycles) gives no scale to narrow to.
+    if (options.spread_multiple > 0.0 && result.median_ratio > 0.0 &&
+        options.spread_multiple * result.median_ratio < bound) {
       bound = options.spread_multiple * result.median_ratio;
       result.bound_from_data = true;
     }
