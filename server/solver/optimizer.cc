@@ -782,15 +782,15 @@ absl::StatusOr<OptimizeSummary> Optimize(PoseGraph* graph, const OptimizerOption
           // nearest false loop closure 200). What comes back is data-snooped at the next optimum.
           const double admit_planar = FamilyChi2Bound(true, tested.size());
           const double admit_3d = FamilyChi2Bound(false, tested.size());
+          // A second chance (at the optimum the rounds settled on) is judged on the data's own
+          // spread where it is narrower than stated: intel's information understates its
+          // precision 15-40 times, and false loop closures fit those bounds. A first chance on
+          // data_scale; on the data's scale a second one too (the tail-free factor would be
+          // stricter than the first: parking-garage, 50 % false, 22 -> 20 true lost).
+          const double second_scale = filter_scale < 1.0 ? data_scale : std::min(1.0, variance_factor);
           for (size_t t = 0; t < tested.size(); ++t) {
             const Edge& e = graph->edges[tested[t]];
-            // A second chance (at the optimum the rounds settled on) is judged on the data's
-            // own spread where it is narrower than stated: intel's information understates
-            // its precision 15-40 times, and false loop closures fit those bounds. A first
-            // chance on data_scale; on the data's scale a second one too (the tail-free factor
-            // would be stricter than the first: parking-garage, 50 % false, 22 -> 20 true lost).
             const bool second_chance = tried.count(e.id) > 0;
-            const double second_scale = filter_scale < 1.0 ? data_scale : std::min(1.0, variance_factor);
             const double scale = scale_for(e, second_chance ? second_scale : data_scale);
             if ((*d2)[t] / scale <= (e.planar ? admit_planar : admit_3d)) {
               predicted.insert(e.id);
