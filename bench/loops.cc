@@ -105,7 +105,10 @@ int main(int argc, char** argv) {
     options.initialization = solver::Initialization::kChordal;
     options.fixed_ids = g2o->fixed_ids;
     graph::PoseGraph clean = g2o->graph;
-    auto clean_summary = solver::Optimize(&clean, options);
+    // The filter alone needs no clean optimum.
+    auto clean_summary = filter_multiples.empty()
+                             ? solver::Optimize(&clean, options)
+                             : absl::StatusOr<solver::OptimizeSummary>(solver::OptimizeSummary{});
     if (!clean_summary.ok()) {
       std::fprintf(stderr, "loops: %s: %s\n", file.c_str(),
                    clean_summary.status().ToString().c_str());

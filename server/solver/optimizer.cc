@@ -580,15 +580,19 @@ absl::StatusOr<OptimizeSummary> Optimize(PoseGraph* graph, const OptimizerOption
     // w = (mu c2 / (mu c2 + r2))^2 at the current residuals, solves the weighted problem, and
     // lowers mu by 1.4 until mu = 1, where rho is Geman-McClure itself.
     std::vector<double> weights(robust_losses.size(), 1.0);
+    // The kernel's bound, on the filter's scale (1 unless the pairwise filter narrowed).
+    const auto kernel_bound = [&](const Edge& e) {
+      return Chi2Threshold(e, options.robust_chi2_threshold) * filter_scale;
+    };
     double mu = 1.0;
     for (size_t r = 0; r < robust_losses.size(); ++r) {
       const Edge& e = graph->edges[robust_losses[r].first];
-      mu = std::max(mu, 2.0 * EdgeChi2(*graph, e) / (Chi2Threshold(e, options.robust_chi2_threshold) * filter_scale));
+      mu = std::max(mu, 2.0 * EdgeChi2(*graph, e) / kernel_bound(e));
     }
     for (;;) {
       for (size_t r = 0; r < robust_losses.size(); ++r) {
         const Edge& e = graph->edges[robust_losses[r].first];
-        const double c2 = Chi2Threshold(e, options.robust_chi2_threshold) * filter_scale;
+        const double c2 = kernel_bound(e);
         const double r2 = EdgeChi2(*graph, e);
         weights[r] = std::pow(mu * c2 / (mu * c2 + r2), 2);
         robust_losses[r].second->Reset(new ceres::ScaledLoss(nullptr, weights[r], ceres::TAKE_OWNERSHIP),
@@ -605,7 +609,7 @@ absl::StatusOr<OptimizeSummary> Optimize(PoseGraph* graph, const OptimizerOption
     }
     for (size_t r = 0; r < robust_losses.size(); ++r) {
       const Edge& e = graph->edges[robust_losses[r].first];
-      const double c2 = Chi2Threshold(e, options.robust_chi2_threshold) * filter_scale;
+      const double c2 = kernel_bound(e);
       // An outlier lies beyond the chi2 bound (Geman-McClure weight below 1/4), the same rule
       // as for Huber and Cauchy; a weight-1/2 cut would also drop inliers in the distribution's
       // tail (chi2 above 0.41 of the bound), which the benchmarks' true loops reach.

@@ -229,7 +229,6 @@ TEST(RobustOptimize, PairwiseConsistencyFilterOnIntelWithHalfTheLoopClosuresFals
   EXPECT_LT(pcm.rejected_edge_ids.size() - false_removed, true_loops * 3 / 100);
 }
 
-
 // A 2000-pose Manhattan walk whose measurements carry 2 mm and 0.5 mrad of noise but whose
 // information states 1 m and 0.2 rad, 500 and 400 times more.
 graph::PoseGraph ManhattanWithFarTooWeakInformation() {
@@ -270,7 +269,6 @@ TEST(RobustOptimize, PairwiseConsistencyJudgesOnTheLoopClosuresOwnSpreadWhereThe
   EXPECT_GT(removed(on_spread, true), false_ids.size() * 9 / 10);
   EXPECT_LT(removed(on_spread, false), true_loops / 20);
 }
-
 
 // A live map's solve starts from the poses it has (here the drifting odometry chain), not a
 // chordal initialisation. GNC's own verdict, the 95 % bound at its weighted solution, drops
