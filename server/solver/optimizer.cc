@@ -144,8 +144,9 @@ double Chi2Quantile999(bool planar) { return planar ? 16.266 : 22.458; }
 class SpreadScale {
  public:
   explicit SpreadScale(const std::vector<std::pair<double, bool>>& values_planar) : n_(values_planar.size()) {
-    std::vector<double> at_median, at_90, at_99, at_999;
+    std::vector<double> raw, at_median, at_90, at_99, at_999;
     for (const auto& [v, planar] : values_planar) {
+      raw.push_back(v);
       at_median.push_back(v / Chi2Median(planar));
       at_90.push_back(v / Chi2Quantile90(planar));
       at_99.push_back(v / Chi2Quantile99(planar));
@@ -155,12 +156,28 @@ class SpreadScale {
     q90_ = Sorted(std::move(at_90));
     q99_ = Sorted(std::move(at_99));
     q999_ = Sorted(std::move(at_999));
+    raw_ = Sorted(std::move(raw));
   }
   double Factor() const { return Without(SIZE_MAX); }
   // With (from 1000 values) the estimate at the 99.9th percentile as well.
   double FactorWithTail() const {
     const double factor = Factor();
     return n_ >= 1000 ? std::max(factor, q999_.Quantile(0.999, SIZE_MAX)) : factor;
+  }
+  // The value exceeded with probability `tail` (below 0.001: the bound of a family of tests) on
+  // a power-law tail through the values' 95th and 99.9th percentiles, P(V > v) ~ v^-alpha:
+  // v(p) = v_99.9 (0.001 / p)^(1/alpha), 1/alpha = ln(v_99.9 / v_95) / ln 50. From 1000 values
+  // (0 below). Chi-squared's own tail is lighter, so that on Gaussian errors this lies 2-3 times
+  // above the exact quantile (6 dof, 4600 values, p = 0.001 / 4600: 124 for 44); heavy-tailed
+  // true loop closures reach it (parking-garage at its clean optimum: 1/alpha 0.57, where
+  // chi-squared's slope there is ~0.18). Percentiles, not a fit to the largest values: up to
+  // one value in a thousand beyond the rest (a false loop closure kept) leaves it as it is.
+  double TailValue(double tail) const {
+    if (n_ < 1000) return 0.0;
+    const double v95 = raw_.Quantile(0.95, SIZE_MAX), v999 = raw_.Quantile(0.999, SIZE_MAX);
+    if (!(v95 > 0.0) || tail >= 0.001) return v999;
+    const double inverse_alpha = std::max(0.0, std::log(v999 / v95) / std::log(50.0));
+    return v999 * std::pow(0.001 / tail, inverse_alpha);
   }
   // The factor of every value but the i-th (i >= the count: of all).
   double Without(size_t i) const {
@@ -195,7 +212,7 @@ class SpreadScale {
     std::vector<size_t> rank;  // of each value in `ascending`
   };
   size_t n_;
-  Sorted median_, q90_, q99_, q999_;
+  Sorted median_, q90_, q99_, q999_, raw_;
 };
 
 // Supernodal CHOLMOD for factors with large dense column blocks, CXSparse's simplicial
@@ -700,11 +717,29 @@ absl::StatusOr<OptimizeSummary> Optimize(PoseGraph* graph, const OptimizerOption
       // (factor 0.4-0.75), lost a true loop closure on the data's spread with 10 % false ones
       // (chi2 gap 2.4).
       double data_scale = 1.0;
+      // Where the filter narrowed, the kept loop closures' own tails widen two verdicts
+      // (SpreadScale::TailValue at the family's level, never beyond the stated bound; neither
+      // elsewhere nor below 1000 kept loop closures): a loop closure fits within their chi2's
+      // tail over every loop closure, and the tests of w (snooping, the left-out rise) drop only
+      // beyond their w's tail too. Parking-garage, 10 % false: of the 30 true loop closures
+      // lost on the percentiles' factor alone, 27 were dropped by the tests of w, and the
+      // rounds had not settled after sixteen (the factor swinging between 1.5e-4 and 3.4e-4);
+      // with the tails none is lost at 10 or 50 %. The prediction keeps its bounds: with the
+      // chi2 tail there too, 5 false loop closures the filter had removed came back at 10 %
+      // (the map 71 m off the clean optimum).
+      std::optional<SpreadScale> chi2_tail, w_tail;
+      const auto tail_bound = [](const std::optional<SpreadScale>& kept, const Edge& e, size_t tests) {
+        if (!kept) return 0.0;
+        const size_t family = std::max<size_t>(1, tests);
+        return std::min(kept->TailValue(0.001 / static_cast<double>(family)), FamilyChi2Bound(e.planar, family));
+      };
+      size_t testable_loops = 0;
       {
         std::vector<size_t> in_problem, tested, kept_loops;
         for (size_t k = 0; k < graph->edges.size(); ++k) {
           const Edge& e = graph->edges[k];
           const bool testable = IsTestableLoop(e);
+          testable_loops += testable;
           if (!outliers.count(e.id)) {
             in_problem.push_back(k);
             if (testable) kept_loops.push_back(k);
@@ -740,7 +775,13 @@ absl::StatusOr<OptimizeSummary> Optimize(PoseGraph* graph, const OptimizerOption
         }
         const SpreadScale w_scale(positive);
         const double variance_factor = w_scale.Factor();
-        if (filter_scale < 1.0) data_scale = std::min(1.0, w_scale.FactorWithTail());
+        if (filter_scale < 1.0) {
+          data_scale = std::min(1.0, w_scale.FactorWithTail());
+          w_tail.emplace(w_scale);
+          std::vector<std::pair<double, bool>> kept_chi2;
+          for (const size_t k : kept_loops) kept_chi2.emplace_back(EdgeChi2(*graph, graph->edges[k]), graph->edges[k].planar);
+          chi2_tail.emplace(kept_chi2);
+        }
         std::vector<double> w_factor(w->size());
         for (size_t t = 0; t < w->size(); ++t) w_factor[t] = w_scale.Without(positive_of[t]);
         if (!tried.empty() && !w->empty()) {
@@ -752,7 +793,8 @@ absl::StatusOr<OptimizeSummary> Optimize(PoseGraph* graph, const OptimizerOption
           for (size_t t = 0; t < kept_loops.size(); ++t) {
             const Edge& e = graph->edges[kept_loops[t]];
             if (!tried.count(e.id)) continue;  // only what prediction took back is snooped
-            if ((*w)[t] / w_factor[t] > (e.planar ? bound_planar : bound_3d)) snooped_out.insert(e.id);
+            if ((*w)[t] / w_factor[t] > (e.planar ? bound_planar : bound_3d) && (*w)[t] > tail_bound(w_tail, e, tried.size()))
+              snooped_out.insert(e.id);
           }
         }
         // Kept loop closures that stand out from the data's own spread are tested exactly:
@@ -767,7 +809,8 @@ absl::StatusOr<OptimizeSummary> Optimize(PoseGraph* graph, const OptimizerOption
           loo_tested.insert(e.id);
           auto rise = LeaveOneOutChi2Rise(inliers, e.id, plain);
           const double factor = w->empty() ? 1.0 : w_factor[t];
-          if (rise.ok() && *rise / factor > FamilyChi2Bound(e.planar, kept_loops.size())) {
+          if (rise.ok() && *rise / factor > FamilyChi2Bound(e.planar, kept_loops.size()) &&
+              *rise > tail_bound(w_tail, e, kept_loops.size())) {
             snooped_out.insert(e.id);
             left_out = true;
           }
@@ -811,8 +854,9 @@ absl::StatusOr<OptimizeSummary> Optimize(PoseGraph* graph, const OptimizerOption
       size_t changed = 0;
       for (const Edge& e : graph->edges) {
         if (!IsRobustKind(e)) continue;
-        const bool fits = (EdgeChi2(*graph, e) <= OutlierChi2(e, options.outlier_chi2_threshold) * scale_for(e, data_scale) ||
-                           predicted.count(e.id) > 0) &&
+        const double chi2 = EdgeChi2(*graph, e);
+        const bool fits = (chi2 <= OutlierChi2(e, options.outlier_chi2_threshold) * scale_for(e, data_scale) ||
+                           chi2 <= tail_bound(chi2_tail, e, testable_loops) || predicted.count(e.id) > 0) &&
                           !snooped_out.count(e.id);
         if (fits == (outliers.count(e.id) > 0)) {
           if (fits) {

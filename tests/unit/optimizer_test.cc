@@ -1,7 +1,9 @@
 #include "server/solver/optimizer.h"
 
 #include <algorithm>
+#include <cmath>
 #include <optional>
+#include <random>
 
 #include <gtest/gtest.h>
 
@@ -229,16 +231,33 @@ TEST(RobustOptimize, PairwiseConsistencyFilterOnIntelWithHalfTheLoopClosuresFals
   EXPECT_LT(pcm.rejected_edge_ids.size() - false_removed, true_loops * 3 / 100);
 }
 
-// A 2000-pose Manhattan walk whose measurements carry 2 mm and 0.5 mrad of noise but whose
-// information states 1 m and 0.2 rad, 500 and 400 times more.
-graph::PoseGraph ManhattanWithFarTooWeakInformation() {
+// A Manhattan walk (2000 poses, a loop closure at half the revisits by default) whose
+// measurements carry 2 mm and 0.5 mrad of noise but whose information states 1 m and 0.2 rad,
+// 500 and 400 times more. With `loop_log_sigma` > 0 each loop closure's error is that noise
+// times a log-normal factor exp(loop_log_sigma z), z ~ N(0, 1): heavy-tailed true loop closures.
+graph::PoseGraph ManhattanWithFarTooWeakInformation(int nodes = 2000, double loop_probability = 0.5,
+                                                    double loop_log_sigma = 0.0) {
   SyntheticGraphOptions o;
   o.shape = SyntheticGraphOptions::Shape::kManhattan;
-  o.nodes = 2000;
+  o.nodes = nodes;
   o.seed = 5;
+  o.loop_probability = loop_probability;
   o.translation_sigma_m = 0.002;
   o.rotation_sigma_rad = 0.0005;
   graph::SyntheticGraph s = graph::MakeSyntheticGraph(o);
+  if (loop_log_sigma > 0.0) {
+    std::mt19937_64 rng(7);
+    std::normal_distribution<double> normal(0.0, 1.0);
+    for (size_t k = 0; k < s.graph.edges.size(); ++k) {
+      graph::Edge& e = s.graph.edges[k];
+      if (e.kind != graph::EdgeKind::kLoop) continue;
+      const Eigen::Vector3d exact = PlanarFromPose(s.truth.edges[k].T_from_to);
+      Eigen::Vector3d error = PlanarFromPose(e.T_from_to) - exact;
+      error[2] = std::remainder(error[2], 2.0 * M_PI);
+      const Eigen::Vector3d measured = exact + std::exp(loop_log_sigma * normal(rng)) * error;
+      e.T_from_to = PoseFromPlanar(measured[0], measured[1], measured[2]);
+    }
+  }
   Eigen::MatrixXd stated = Eigen::MatrixXd::Zero(3, 3);
   stated.diagonal() << 1.0, 1.0, 1.0 / (0.2 * 0.2);
   for (graph::Edge& e : s.graph.edges) e.information = stated;
@@ -338,6 +357,22 @@ TEST(RobustOptimize, FarTooWeakInformationStillRejectsEveryFalseLoopClosure) {
   const FalseLoopOutcome outcome = RelaxWithFalseLoops(graph, true_loops * 3 / 7);
   EXPECT_EQ(outcome.false_rejected, outcome.false_added);
   EXPECT_LE(outcome.true_rejected, true_loops / 100);
+  EXPECT_LT(outcome.gap, 1e-3);
+}
+
+// Such a walk with a loop closure at every revisit (1056) whose loop closures' errors are
+// heavy-tailed (a log-normal factor, sigma 1: at the clean optimum the largest chi2 is 263 times
+// the median, parking-garage's 213; 10 without the factor), 30 % false ones added. Judged on
+// factors read at the kept loop closures' percentiles, three true ones in the tail were
+// rejected (chi2 gap 0.27); with the fit and the tests of w allowing the kept ones' own
+// power-law tail, all are kept.
+TEST(RobustOptimize, HeavyTailedTrueLoopClosuresAreKeptWhereTheInformationIsFarTooWeak) {
+  const graph::PoseGraph graph = ManhattanWithFarTooWeakInformation(2500, 1.0, 1.0);
+  const size_t true_loops = LoopClosureCount(graph);
+  ASSERT_GE(true_loops, 1000u);  // the tail is read from 1000 kept loop closures
+  const FalseLoopOutcome outcome = RelaxWithFalseLoops(graph, true_loops * 3 / 7);
+  EXPECT_EQ(outcome.false_rejected, outcome.false_added);
+  EXPECT_EQ(outcome.true_rejected, 0u);
   EXPECT_LT(outcome.gap, 1e-3);
 }
 
