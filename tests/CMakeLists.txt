@@ -65,7 +65,7 @@ tether_test(odometry_test
   SOURCES unit/keyframe_odometry_test.cc
   LIBS tether_odometry tether_sim tether_eval)
 tether_test(frontend_test
-  SOURCES unit/frontend_engine_test.cc
+  SOURCES unit/frontend_engine_test.cc unit/scan_store_test.cc
   LIBS tether_frontend_engine tether_sim)
 tether_api_test(frontend_api_test
   SOURCES api/frontend_api_test.cc
