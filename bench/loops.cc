@@ -16,7 +16,8 @@
 //
 // With --filter-multiples M1,M2,..., only the pairwise-consistency filter runs, once per
 // spread multiple (PairwiseConsistencyOptions::spread_multiple; 0: the stated bound), one
-// "pairwise_filter" line each: the bound it used, false and true loop closures it removed.
+// "pairwise_filter" line each: the bound it used, false and true loop closures it removed, and
+// the predicted size of and work for one Cholesky factorisation of what it leaves.
 //
 // Usage: loops [--data DIR] [--only NAME] [--fractions 0.1,0.3,0.5] [--seed S]
 //              [--robust gnc|pcm+gnc] [--fraction-of edges|loop-closures]
@@ -36,6 +37,7 @@
 #include "bench/g2o_files.h"
 #include "server/graph/g2o_io.h"
 #include "server/graph/synthetic_graph.h"
+#include "server/solver/factor_density.h"
 #include "server/solver/optimizer.h"
 #include "server/solver/pairwise_consistency.h"
 
@@ -137,6 +139,18 @@ int main(int argc, char** argv) {
           const solver::PairwiseConsistencyResult r = solver::CheckPairwiseConsistency(corrupted, filter);
           size_t false_removed = 0;
           for (uint64_t id : r.rejected_edge_ids) false_removed += id >= first_false;
+          // The Cholesky factor of what the filter leaves, the graph GNC relaxes: random
+          // long-range false loop closures fill it.
+          const std::set<uint64_t> removed(r.rejected_edge_ids.begin(), r.rejected_edge_ids.end());
+          std::vector<std::pair<int, int>> coupled;
+          for (const graph::Edge& e : corrupted.edges) {
+            if (e.kind == graph::EdgeKind::kPrior || removed.count(e.id)) continue;
+            coupled.emplace_back(static_cast<int>(corrupted.node_index.at(e.from_id)),
+                                 static_cast<int>(corrupted.node_index.at(e.to_id)));
+          }
+          const solver::FactorDensity factor = solver::PredictFactorDensity(corrupted.nodes.size(), coupled);
+          const double block = corrupted.planar() ? 3.0 : 6.0;
+          const double factor_entries = static_cast<double>(factor.factor_blocks) * block * block;
           nlohmann::json line = {{"bench", "pairwise_filter"},
                                  {"dataset", file.stem().string()},
                                  {"outlier_fraction", fraction},
@@ -149,7 +163,9 @@ int main(int argc, char** argv) {
                                  {"file_loop_edges", file_loops},
                                  {"false_loops", false_ids.size()},
                                  {"false_removed", false_removed},
-                                 {"true_removed", r.rejected_edge_ids.size() - false_removed}};
+                                 {"true_removed", r.rejected_edge_ids.size() - false_removed},
+                                 {"factor_megabytes", factor_entries * sizeof(double) / 1e6},
+                                 {"factor_gflop", factor_entries * factor.work_per_entry * block / 1e9}};
           std::printf("%s\n", line.dump().c_str());
         }
         continue;
