@@ -32,39 +32,48 @@ TrajectoryRecord TrajectoryWithWheelState() {
   return r;
 }
 
-// Cuts every trajectory's state blob to its first `bytes` bytes, as a store written by an
-// earlier layout would hold it.
-void TruncateStates(const std::string& dir, int bytes) {
-  auto db = sqlite::Database::Open(dir, "frontend.db", "");
-  ASSERT_TRUE(db.ok()) << db.status();
-  sqlite::Statement q(**db, "UPDATE trajectories SET state = substr(state, 1, ?)");
-  ASSERT_TRUE(q.ok());
-  q.Bind(1, int64_t{bytes});
-  ASSERT_TRUE(q.Run().ok());
+// Writes `written` into a fresh store in `dir`, cuts its state blob to its first `state_bytes`
+// bytes when that is above 0 (as a store written by an earlier layout holds it), reopens the
+// store and reads the trajectory back.
+absl::StatusOr<std::optional<TrajectoryRecord>> StoredAndReadBack(const std::string& dir, const TrajectoryRecord& written,
+                                                                  int state_bytes) {
+  {
+    auto store = ScanStore::Open(dir);
+    if (!store.ok()) return store.status();
+    if (auto s = (*store)->CreateTrajectory(written); !s.ok()) return s;
+  }
+  if (state_bytes > 0) {
+    auto db = sqlite::Database::Open(dir, "frontend.db", "");
+    if (!db.ok()) return db.status();
+    sqlite::Statement q(**db, "UPDATE trajectories SET state = substr(state, 1, ?)");
+    if (!q.ok()) return (*db)->PrepareError();
+    q.Bind(1, int64_t{state_bytes});
+    if (auto s = q.Run(); !s.ok()) return s;
+  }
+  auto store = ScanStore::Open(dir);
+  if (!store.ok()) return store.status();
+  return (*store)->LoadTrajectory(written.map, written.name);
+}
+
+// The parts of the state every layout holds.
+void ExpectSameStateButTheWheelReference(const odometry::OdometryState& read, const odometry::OdometryState& written) {
+  ExpectSamePose(read.T_map_reference, written.T_map_reference);
+  ExpectSamePose(read.T_map_last, written.T_map_last);
+  ExpectSamePose(read.T_map_before_last, written.T_map_before_last);
+  ASSERT_TRUE(read.T_odom_last.has_value());
+  ExpectSamePose(*read.T_odom_last, *written.T_odom_last);
+  EXPECT_EQ(read.next_is_keyframe, written.next_is_keyframe);
 }
 
 TEST(ScanStore, TheOdometryStateRoundTripsWithTheWheelsAtTheKeyframe) {
   testing::TempDir dir;
   const TrajectoryRecord written = TrajectoryWithWheelState();
-  {
-    auto store = ScanStore::Open(dir.path());
-    ASSERT_TRUE(store.ok()) << store.status();
-    ASSERT_TRUE((*store)->CreateTrajectory(written).ok());
-  }
-  auto store = ScanStore::Open(dir.path());
-  ASSERT_TRUE(store.ok()) << store.status();
-  auto read = (*store)->LoadTrajectory("site", "rover");
+  auto read = StoredAndReadBack(dir.path(), written, 0);
   ASSERT_TRUE(read.ok()) << read.status();
   ASSERT_TRUE(read->has_value());
-  const odometry::OdometryState& s = (*read)->state;
-  ExpectSamePose(s.T_map_reference, written.state.T_map_reference);
-  ExpectSamePose(s.T_map_last, written.state.T_map_last);
-  ExpectSamePose(s.T_map_before_last, written.state.T_map_before_last);
-  ASSERT_TRUE(s.T_odom_last.has_value());
-  ExpectSamePose(*s.T_odom_last, *written.state.T_odom_last);
-  ASSERT_TRUE(s.T_odom_reference.has_value());
-  ExpectSamePose(*s.T_odom_reference, *written.state.T_odom_reference);
-  EXPECT_TRUE(s.next_is_keyframe);
+  ExpectSameStateButTheWheelReference((*read)->state, written.state);
+  ASSERT_TRUE((*read)->state.T_odom_reference.has_value());
+  ExpectSamePose(*(*read)->state.T_odom_reference, *written.state.T_odom_reference);
 }
 
 // A store written before the odometry kept the wheels' pose at the keyframe holds 30 doubles
@@ -73,39 +82,17 @@ TEST(ScanStore, TheOdometryStateRoundTripsWithTheWheelsAtTheKeyframe) {
 TEST(ScanStore, AStateWrittenBeforeTheWheelReferenceReadsWithTheReferenceUnset) {
   testing::TempDir dir;
   const TrajectoryRecord written = TrajectoryWithWheelState();
-  {
-    auto store = ScanStore::Open(dir.path());
-    ASSERT_TRUE(store.ok()) << store.status();
-    ASSERT_TRUE((*store)->CreateTrajectory(written).ok());
-  }
-  TruncateStates(dir.path(), 30 * sizeof(double));
-  auto store = ScanStore::Open(dir.path());
-  ASSERT_TRUE(store.ok()) << store.status();
-  auto read = (*store)->LoadTrajectory("site", "rover");
+  auto read = StoredAndReadBack(dir.path(), written, 30 * sizeof(double));
   ASSERT_TRUE(read.ok()) << read.status();
   ASSERT_TRUE(read->has_value());
-  const odometry::OdometryState& s = (*read)->state;
-  ExpectSamePose(s.T_map_reference, written.state.T_map_reference);
-  ExpectSamePose(s.T_map_last, written.state.T_map_last);
-  ExpectSamePose(s.T_map_before_last, written.state.T_map_before_last);
-  ASSERT_TRUE(s.T_odom_last.has_value());
-  ExpectSamePose(*s.T_odom_last, *written.state.T_odom_last);
-  EXPECT_FALSE(s.T_odom_reference.has_value());
-  EXPECT_TRUE(s.next_is_keyframe);
+  ExpectSameStateButTheWheelReference((*read)->state, written.state);
+  EXPECT_FALSE((*read)->state.T_odom_reference.has_value());
 }
 
 // Any other length is damage, reported as such rather than read as a state.
 TEST(ScanStore, AStateOfAnyOtherLengthIsReportedAsDataLoss) {
   testing::TempDir dir;
-  {
-    auto store = ScanStore::Open(dir.path());
-    ASSERT_TRUE(store.ok()) << store.status();
-    ASSERT_TRUE((*store)->CreateTrajectory(TrajectoryWithWheelState()).ok());
-  }
-  TruncateStates(dir.path(), 29 * sizeof(double));
-  auto store = ScanStore::Open(dir.path());
-  ASSERT_TRUE(store.ok()) << store.status();
-  auto read = (*store)->LoadTrajectory("site", "rover");
+  auto read = StoredAndReadBack(dir.path(), TrajectoryWithWheelState(), 29 * sizeof(double));
   ASSERT_FALSE(read.ok());
   EXPECT_EQ(read.status().code(), absl::StatusCode::kDataLoss);
   EXPECT_NE(read.status().message().find("rover state"), std::string::npos) << read.status();
