@@ -167,7 +167,7 @@ class SpreadScale {
   // The value exceeded with probability `tail` (below 0.001: the bound of a family of tests) on
   // a power-law tail through the values' 95th and 99.9th percentiles, P(V > v) ~ v^-alpha:
   // v(p) = v_99.9 (0.001 / p)^(1/alpha), 1/alpha = ln(v_99.9 / v_95) / ln 50. From 1000 values
-  // (0 below). Chi-squared's own tail is lighter, so that on Gaussian errors this lies 2-3 times
+  // (0 below; a graph of 2D and 3D edges pools both). Chi-squared's own tail is lighter, so that on Gaussian errors this lies 2-3 times
   // above the exact quantile (6 dof, 4600 values, p = 0.001 / 4600: 124 for 44); heavy-tailed
   // true loop closures reach it (parking-garage at its clean optimum: 1/alpha 0.57, where
   // chi-squared's slope there is ~0.18). Percentiles, not a fit to the largest values: up to
