@@ -142,13 +142,8 @@ int main(int argc, char** argv) {
           // The Cholesky factor of what the filter leaves, the graph GNC relaxes: random
           // long-range false loop closures fill it.
           const std::set<uint64_t> removed(r.rejected_edge_ids.begin(), r.rejected_edge_ids.end());
-          std::vector<std::pair<int, int>> coupled;
-          for (const graph::Edge& e : corrupted.edges) {
-            if (e.kind == graph::EdgeKind::kPrior || removed.count(e.id)) continue;
-            coupled.emplace_back(static_cast<int>(corrupted.node_index.at(e.from_id)),
-                                 static_cast<int>(corrupted.node_index.at(e.to_id)));
-          }
-          const solver::FactorDensity factor = solver::PredictFactorDensity(corrupted.nodes.size(), coupled);
+          const solver::FactorDensity factor =
+              solver::PredictFactorDensity(corrupted, [&](const graph::Edge& e) { return !removed.count(e.id); });
           const double block = corrupted.planar() ? 3.0 : 6.0;
           const double factor_entries = static_cast<double>(factor.factor_blocks) * block * block;
           nlohmann::json line = {{"bench", "pairwise_filter"},

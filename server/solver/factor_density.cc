@@ -55,4 +55,15 @@ FactorDensity PredictFactorDensity(size_t node_count, const std::vector<std::pai
   return density;
 }
 
+FactorDensity PredictFactorDensity(const graph::PoseGraph& graph,
+                                   const std::function<bool(const graph::Edge&)>& include) {
+  std::vector<std::pair<int, int>> pairs;
+  pairs.reserve(graph.edges.size());
+  for (const graph::Edge& e : graph.edges) {
+    if (e.kind == graph::EdgeKind::kPrior || !include(e)) continue;
+    pairs.emplace_back(static_cast<int>(graph.node_index.at(e.from_id)), static_cast<int>(graph.node_index.at(e.to_id)));
+  }
+  return PredictFactorDensity(graph.nodes.size(), pairs);
+}
+
 }  // namespace tether::solver

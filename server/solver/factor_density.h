@@ -7,8 +7,11 @@
 // BLAS calls cost more than they do (parking-garage, city10000, the 2D datasets).
 
 #include <cstddef>
+#include <functional>
 #include <utility>
 #include <vector>
+
+#include "server/graph/pose_graph.h"
 
 namespace tether::solver {
 
@@ -23,5 +26,9 @@ struct FactorDensity {
 // `node_count` blocks; `pairs` the (i, j) blocks coupled by an edge (either order, repeats
 // allowed). AMD ordering, elimination tree and column counts (Liu 1990), O(nnz(L)).
 FactorDensity PredictFactorDensity(size_t node_count, const std::vector<std::pair<int, int>>& pairs);
+
+// The same for the problem of `graph`'s edges that `include` accepts (priors couple no pair).
+FactorDensity PredictFactorDensity(const graph::PoseGraph& graph,
+                                   const std::function<bool(const graph::Edge&)>& include);
 
 }  // namespace tether::solver

@@ -1,6 +1,7 @@
 #include "server/solver/optimizer.h"
 
 #include <algorithm>
+#include <array>
 #include <optional>
 #include <set>
 #include <limits>
@@ -167,8 +168,9 @@ class SpreadScale {
   // The value exceeded with probability `tail` (below 0.001: the bound of a family of tests) on
   // a power-law tail through the values' 95th and 99.9th percentiles, P(V > v) ~ v^-alpha:
   // v(p) = v_99.9 (0.001 / p)^(1/alpha), 1/alpha = ln(v_99.9 / v_95) / ln 50. From 1000 values
-  // (0 below; a graph of 2D and 3D edges pools both). Chi-squared's own tail is lighter, so that on Gaussian errors this lies 2-3 times
-  // above the exact quantile (6 dof, 4600 values, p = 0.001 / 4600: 124 for 44); heavy-tailed
+  // (0 below; a graph of 2D and 3D edges pools both). Chi-squared's own tail is lighter, so
+  // that on Gaussian errors this lies 2-3 times above the exact quantile (6 dof, 4600 values,
+  // p = 0.001 / 4600: 124 for 44); heavy-tailed
   // true loop closures reach it (parking-garage at its clean optimum: 1/alpha 0.57, where
   // chi-squared's slope there is ~0.18). Percentiles, not a fit to the largest values: up to
   // one value in a thousand beyond the rest (a false loop closure kept) leaves it as it is.
@@ -215,22 +217,22 @@ class SpreadScale {
   Sorted median_, q90_, q99_, q999_, raw_;
 };
 
+// The kept values' tail (SpreadScale::TailValue) at the level of a family of `tests` tests,
+// never beyond the stated family-wise bound.
+double FamilyTailBound(const SpreadScale& kept, bool planar, size_t tests) {
+  const size_t family = std::max<size_t>(1, tests);
+  return std::min(kept.TailValue(0.001 / static_cast<double>(family)), FamilyChi2Bound(planar, family));
+}
+
 // Supernodal CHOLMOD for factors with large dense column blocks, CXSparse's simplicial
 // factorisation otherwise (factor_density.h). The cut, 120 flops per factor entry, lies between
 // the graphs each side wins on (whole-process `tether optimize`, CXSparse / CHOLMOD, medians
 // of 3 to 15 runs): city10000 85 (0.35 / 0.38 s), parking-garage 54 (0.17 / 0.19 s), cubicle 233
 // (1.98 / 0.96 s), sphere2500 300 (0.93 / 0.41 s), torus3D 403 (3.28 / 0.80 s).
 ceres::SparseLinearAlgebraLibraryType SparseLibraryFor(const PoseGraph& graph) {
-  std::vector<std::pair<int, int>> pairs;
-  pairs.reserve(graph.edges.size());
-  for (const Edge& e : graph.edges) {
-    if (e.kind == EdgeKind::kPrior) continue;
-    pairs.emplace_back(static_cast<int>(graph.node_index.at(e.from_id)),
-                       static_cast<int>(graph.node_index.at(e.to_id)));
-  }
   const bool any_3d = std::any_of(graph.nodes.begin(), graph.nodes.end(), [](const Node& node) { return !node.planar; });
   const double block_size = any_3d ? 6.0 : 3.0;
-  const double work_per_entry = PredictFactorDensity(graph.nodes.size(), pairs).work_per_entry * block_size;
+  const double work_per_entry = PredictFactorDensity(graph, [](const Edge&) { return true; }).work_per_entry * block_size;
   return work_per_entry > 120.0 ? ceres::SUITE_SPARSE : ceres::CX_SPARSE;
 }
 
@@ -727,19 +729,12 @@ absl::StatusOr<OptimizeSummary> Optimize(PoseGraph* graph, const OptimizerOption
       // with the tails none is lost at 10 or 50 %. The prediction keeps its bounds: with the
       // chi2 tail there too, 5 false loop closures the filter had removed came back at 10 %
       // (the map 71 m off the clean optimum).
-      std::optional<SpreadScale> chi2_tail, w_tail;
-      const auto tail_bound = [](const std::optional<SpreadScale>& kept, const Edge& e, size_t tests) {
-        if (!kept) return 0.0;
-        const size_t family = std::max<size_t>(1, tests);
-        return std::min(kept->TailValue(0.001 / static_cast<double>(family)), FamilyChi2Bound(e.planar, family));
-      };
-      size_t testable_loops = 0;
+      double fit_tail[2] = {0.0, 0.0};  // [planar]: the chi2 tail over every loop closure
       {
         std::vector<size_t> in_problem, tested, kept_loops;
         for (size_t k = 0; k < graph->edges.size(); ++k) {
           const Edge& e = graph->edges[k];
           const bool testable = IsTestableLoop(e);
-          testable_loops += testable;
           if (!outliers.count(e.id)) {
             in_problem.push_back(k);
             if (testable) kept_loops.push_back(k);
@@ -775,12 +770,20 @@ absl::StatusOr<OptimizeSummary> Optimize(PoseGraph* graph, const OptimizerOption
         }
         const SpreadScale w_scale(positive);
         const double variance_factor = w_scale.Factor();
-        if (filter_scale < 1.0) {
+        const bool tails = filter_scale < 1.0;
+        // The w tail at a family's level, by planar-ness (0 without tails).
+        const auto w_tail = [&](size_t tests) {
+          return tails ? std::array<double, 2>{FamilyTailBound(w_scale, false, tests), FamilyTailBound(w_scale, true, tests)}
+                       : std::array<double, 2>{0.0, 0.0};
+        };
+        if (tails) {
           data_scale = std::min(1.0, w_scale.FactorWithTail());
-          w_tail.emplace(w_scale);
           std::vector<std::pair<double, bool>> kept_chi2;
           for (const size_t k : kept_loops) kept_chi2.emplace_back(EdgeChi2(*graph, graph->edges[k]), graph->edges[k].planar);
-          chi2_tail.emplace(kept_chi2);
+          const SpreadScale chi2_scale(kept_chi2);
+          const size_t testable_loops = kept_loops.size() + static_cast<size_t>(std::count_if(
+              graph->edges.begin(), graph->edges.end(), [&](const Edge& e) { return outliers.count(e.id) && IsTestableLoop(e); }));
+          for (const bool planar : {false, true}) fit_tail[planar] = FamilyTailBound(chi2_scale, planar, testable_loops);
         }
         std::vector<double> w_factor(w->size());
         for (size_t t = 0; t < w->size(); ++t) w_factor[t] = w_scale.Without(positive_of[t]);
@@ -790,10 +793,11 @@ absl::StatusOr<OptimizeSummary> Optimize(PoseGraph* graph, const OptimizerOption
           // are dropped.
           const double bound_planar = FamilyChi2Bound(true, tried.size());
           const double bound_3d = FamilyChi2Bound(false, tried.size());
+          const std::array<double, 2> snoop_tail = w_tail(tried.size());
           for (size_t t = 0; t < kept_loops.size(); ++t) {
             const Edge& e = graph->edges[kept_loops[t]];
             if (!tried.count(e.id)) continue;  // only what prediction took back is snooped
-            if ((*w)[t] / w_factor[t] > (e.planar ? bound_planar : bound_3d) && (*w)[t] > tail_bound(w_tail, e, tried.size()))
+            if ((*w)[t] / w_factor[t] > (e.planar ? bound_planar : bound_3d) && (*w)[t] > snoop_tail[e.planar])
               snooped_out.insert(e.id);
           }
         }
@@ -804,13 +808,14 @@ absl::StatusOr<OptimizeSummary> Optimize(PoseGraph* graph, const OptimizerOption
         // region bends to fit (intel, 10 % false loops: its own chi2 1.0, the rise 226, and
         // the map metres off).
         bool left_out = false;
+        const std::array<double, 2> rise_tail = w_tail(kept_loops.size());
         for (const size_t t : LeaveOneOutCandidates(*graph, kept_loops, *w, w_factor, loo_tested)) {
           const Edge& e = graph->edges[kept_loops[t]];
           loo_tested.insert(e.id);
           auto rise = LeaveOneOutChi2Rise(inliers, e.id, plain);
           const double factor = w->empty() ? 1.0 : w_factor[t];
           if (rise.ok() && *rise / factor > FamilyChi2Bound(e.planar, kept_loops.size()) &&
-              *rise > tail_bound(w_tail, e, kept_loops.size())) {
+              *rise > rise_tail[e.planar]) {
             snooped_out.insert(e.id);
             left_out = true;
           }
@@ -856,7 +861,7 @@ absl::StatusOr<OptimizeSummary> Optimize(PoseGraph* graph, const OptimizerOption
         if (!IsRobustKind(e)) continue;
         const double chi2 = EdgeChi2(*graph, e);
         const bool fits = (chi2 <= OutlierChi2(e, options.outlier_chi2_threshold) * scale_for(e, data_scale) ||
-                           chi2 <= tail_bound(chi2_tail, e, testable_loops) || predicted.count(e.id) > 0) &&
+                           chi2 <= fit_tail[e.planar] || predicted.count(e.id) > 0) &&
                           !snooped_out.count(e.id);
         if (fits == (outliers.count(e.id) > 0)) {
           if (fits) {
