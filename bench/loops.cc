@@ -12,17 +12,23 @@
 //    / clean optimum: 0 when the outliers changed nothing;
 //  - "translation_rmse_vs_clean_m": node positions against the clean solution (same gauge);
 //  - "false_rejected" of "false_loops", "true_rejected" of the file's loop edges;
-//  - "seconds": the robust solve (initialisation included).
+//    "pairwise_rejected" and "prediction_rejected": of all rejected, those the pairwise filter
+//    removed and the isolated ones the rest predicted far off, both before GNC;
+//  - "seconds": the robust solve (initialisation included);
+// and a "lost_loop_closure" line for each of the file's loop closures rejected (up to 20): its
+// chi2 at the clean optimum and at the robust solution.
 //
 // With --filter-multiples M1,M2,..., only the pairwise-consistency filter runs, once per
 // spread multiple (PairwiseConsistencyOptions::spread_multiple; 0: the stated bound), one
-// "pairwise_filter" line each: the bound it used, false and true loop closures it removed, and
-// the predicted size of and work for one Cholesky factorisation of what it leaves.
+// "pairwise_filter" line each: the bound it used, false and true loop closures it removed and
+// left isolated (with no neighbour to check), and the predicted size of and work for one
+// Cholesky factorisation of what it leaves.
 //
 // Usage: loops [--data DIR] [--only NAME] [--fractions 0.1,0.3,0.5] [--seed S]
 //              [--robust gnc|pcm+gnc] [--fraction-of edges|loop-closures]
 //              [--filter-multiples 0,5,10,20,40]
 
+#include <algorithm>
 #include <chrono>
 #include <cmath>
 #include <cstdio>
@@ -139,6 +145,9 @@ int main(int argc, char** argv) {
           const solver::PairwiseConsistencyResult r = solver::CheckPairwiseConsistency(corrupted, filter);
           size_t false_removed = 0;
           for (uint64_t id : r.rejected_edge_ids) false_removed += id >= first_false;
+          // What the filter had nothing to check against (left to the prediction and GNC).
+          size_t false_isolated = 0;
+          for (uint64_t id : r.isolated_edge_ids) false_isolated += id >= first_false;
           // The Cholesky factor of what the filter leaves, the graph GNC relaxes: random
           // long-range false loop closures fill it.
           const std::set<uint64_t> removed(r.rejected_edge_ids.begin(), r.rejected_edge_ids.end());
@@ -159,6 +168,8 @@ int main(int argc, char** argv) {
                                  {"false_loops", false_ids.size()},
                                  {"false_removed", false_removed},
                                  {"true_removed", r.rejected_edge_ids.size() - false_removed},
+                                 {"false_isolated", false_isolated},
+                                 {"true_isolated", r.isolated_edge_ids.size() - false_isolated},
                                  {"factor_megabytes", factor_entries * sizeof(double) / 1e6},
                                  {"factor_gflop", factor_entries * factor.work_per_entry * block / 1e9}};
           std::printf("%s\n", line.dump().c_str());
@@ -194,6 +205,7 @@ int main(int argc, char** argv) {
           {"dataset", file.stem().string()},
           {"robust", robust_mode},
           {"pairwise_rejected", summary->pairwise_rejected},
+          {"prediction_rejected", summary->prediction_rejected},
           {"outlier_fraction", fraction},
           {"fraction_of", fraction_of},
           {"seed", seed},
@@ -212,6 +224,27 @@ int main(int argc, char** argv) {
           {"seconds", seconds},
           {"clean_seconds", clean_summary->init_seconds + clean_summary->solve_seconds}};
       std::printf("%s\n", line.dump().c_str());
+      // Which of the file's loop closures were lost (the first 20 by id): their chi2 at the
+      // clean optimum and at the robust solution. A large clean chi2 is a loop closure the file
+      // itself does not fit; a large robust chi2 at a small clean one is what the gap charges.
+      std::vector<uint64_t> lost;
+      for (uint64_t id : summary->rejected_edge_ids)
+        if (id < first_false) lost.push_back(id);
+      std::sort(lost.begin(), lost.end());
+      if (lost.size() > 20) lost.resize(20);
+      graph::PoseGraph one_clean = clean, one_robust = corrupted;
+      for (uint64_t id : lost) {
+        const graph::Edge& e = *std::find_if(g2o->graph.edges.begin(), g2o->graph.edges.end(),
+                                             [&](const graph::Edge& edge) { return edge.id == id; });
+        one_clean.edges.assign(1, e);
+        one_robust.edges.assign(1, e);
+        nlohmann::json lost_line = {{"bench", "lost_loop_closure"}, {"dataset", file.stem().string()},
+                                    {"outlier_fraction", fraction},  {"fraction_of", fraction_of},
+                                    {"edge", id},                    {"from", e.from_id},
+                                    {"to", e.to_id},                 {"chi2_clean", solver::Chi2(one_clean)},
+                                    {"chi2_robust", solver::Chi2(one_robust)}};
+        std::printf("%s\n", lost_line.dump().c_str());
+      }
       std::fflush(stdout);
     }
   }

@@ -104,6 +104,7 @@ int RunOptimize(const OptimizeArgs& args) {
       report["inlier_chi2"] = summary->inlier_chi2;
       report["gnc_steps"] = summary->gnc_steps;
       report["pairwise_rejected"] = summary->pairwise_rejected;
+      report["prediction_rejected"] = summary->prediction_rejected;
       report["loop_closure_scale"] = summary->loop_closure_scale;
     }
     if (auto s = graph::WriteTextFile(args.report, report.dump(2) + "\n"); !s.ok()) {

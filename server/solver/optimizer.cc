@@ -484,6 +484,60 @@ absl::StatusOr<OptimizeSummary> OptimizeThroughMergeGate(PoseGraph* graph, const
   return summary;
 }
 
+// The loop closures the pairwise filter found no neighbour for (isolated: one per revisit, or
+// false ones between random places) that the rest predicts beyond the family-wise bound on their
+// stated information. The rest: every edge but the robust ones the filter removed or could not
+// check, relaxed on its own (the odometry and the runs of mutually consistent loop closures).
+// An isolated loop closure that fits that optimum within the bound is predicted within it too
+// (the poses' uncertainty only widens S = I + J P J^T), so only the others are predicted.
+// Random false loop closures are mostly isolated and fill the factor GNC relaxes (cubicle,
+// 10 / 50 % false: 847 of 891 / 6359 of 8021 left isolated by the filter; the factor 40 / 757
+// GFLOP per iteration against 0.7 clean); predicted from the checked ones, none of them lies
+// within the bound (the nearest 137 / 115 against 41 / 45), and at 10 % one of cubicle's 873
+// true isolated ones lies beyond it (the rounds take back what then fits). Loop closures
+// between components of the rest (across an odometry gap) are not tested. Empty when nothing
+// is isolated or the prediction cannot be made (a rank-deficient rest).
+std::vector<uint64_t> IsolatedLoopsOffPrediction(const PoseGraph& graph, const PairwiseConsistencyResult& pcm,
+                                                 const OptimizerOptions& options) {
+  if (pcm.isolated_edge_ids.empty()) return {};
+  const std::unordered_set<uint64_t> isolated(pcm.isolated_edge_ids.begin(), pcm.isolated_edge_ids.end());
+  const std::unordered_set<uint64_t> removed(pcm.rejected_edge_ids.begin(), pcm.rejected_edge_ids.end());
+  PoseGraph rest = graph;
+  rest.edges.clear();
+  std::vector<size_t> in_problem;
+  for (size_t k = 0; k < graph.edges.size(); ++k) {
+    const Edge& e = graph.edges[k];
+    if (isolated.count(e.id) || (IsRobustKind(e) && removed.count(e.id))) continue;
+    in_problem.push_back(k);
+    rest.edges.push_back(e);
+  }
+  OptimizerOptions plain = options;
+  plain.robust = RobustMode::kNone;
+  plain.initialization = Initialization::kChordal;
+  if (auto solved = Optimize(&rest, plain); !solved.ok()) return {};
+  PoseGraph at_rest = graph;
+  for (size_t i = 0; i < graph.nodes.size(); ++i) at_rest.nodes[i].T_map_node = rest.nodes[i].T_map_node;
+  // Between two components of the rest nothing predicts the loop closure (each has its own gauge).
+  const Gauge gauge = ChooseGauge(rest, options.fixed_ids);
+  const auto component = [&](uint64_t id) { return gauge.components.component_of_node[rest.node_index.at(id)]; };
+  std::vector<size_t> tested;
+  for (size_t k = 0; k < graph.edges.size(); ++k) {
+    const Edge& e = graph.edges[k];
+    if (isolated.count(e.id) && component(e.from_id) == component(e.to_id) &&
+        EdgeChi2(at_rest, e) > FamilyChi2Bound(e.planar, isolated.size()))
+      tested.push_back(k);
+  }
+  if (tested.empty()) return {};
+  const auto d2 = PredictedEdgeChi2(at_rest, in_problem, gauge.constant_nodes, tested, options.num_threads);
+  if (!d2.ok()) return {};
+  std::vector<uint64_t> off;
+  for (size_t t = 0; t < tested.size(); ++t) {
+    const Edge& e = graph.edges[tested[t]];
+    if ((*d2)[t] > FamilyChi2Bound(e.planar, isolated.size())) off.push_back(e.id);
+  }
+  return off;
+}
+
 }  // namespace
 
 absl::StatusOr<OptimizeSummary> Optimize(PoseGraph* graph, const OptimizerOptions& options) {
@@ -500,6 +554,7 @@ absl::StatusOr<OptimizeSummary> Optimize(PoseGraph* graph, const OptimizerOption
 
   // Pairwise-inconsistent loop closures never enter the problem.
   std::unordered_set<uint64_t> pairwise_rejected;
+  std::unordered_set<uint64_t> prediction_rejected;  // isolated ones the rest predicts far off
   // Where the loop closures' pairwise spread says their information understates their
   // precision by far (pairwise_consistency.h), everything after the filter judges on the data's
   // scale, not the stated one:
@@ -520,6 +575,12 @@ absl::StatusOr<OptimizeSummary> Optimize(PoseGraph* graph, const OptimizerOption
     pairwise_rejected.insert(pcm.rejected_edge_ids.begin(), pcm.rejected_edge_ids.end());
     summary.rejected_edge_ids = pcm.rejected_edge_ids;
     summary.pairwise_rejected = pcm.rejected_edge_ids.size();
+    // Isolated loop closures the checked ones predict far off stay out of GNC as well, judged
+    // afterwards like any edge GNC rejected (on the stated scale, not the filter's).
+    const std::vector<uint64_t> off = IsolatedLoopsOffPrediction(*graph, pcm, options);
+    prediction_rejected.insert(off.begin(), off.end());
+    summary.rejected_edge_ids.insert(summary.rejected_edge_ids.end(), off.begin(), off.end());
+    summary.prediction_rejected = off.size();
   }
   const bool gnc = options.robust == RobustMode::kGnc || options.robust == RobustMode::kPcmGnc;
 
@@ -554,7 +615,7 @@ absl::StatusOr<OptimizeSummary> Optimize(PoseGraph* graph, const OptimizerOption
   std::vector<std::pair<size_t, ceres::LossFunctionWrapper*>> robust_losses;  // edge index
   for (size_t k = 0; k < graph->edges.size(); ++k) {
     const Edge& e = graph->edges[k];
-    if (pairwise_rejected.count(e.id)) continue;
+    if (pairwise_rejected.count(e.id) || prediction_rejected.count(e.id)) continue;
     ceres::LossFunction* loss = nullptr;
     if (options.robust != RobustMode::kNone && IsRobustKind(e)) {
       const double scale = std::sqrt(Chi2Threshold(e, options.robust_chi2_threshold));

@@ -86,6 +86,9 @@ struct OptimizeSummary {
   double inlier_chi2 = 0.0;
   int gnc_steps = 0;
   size_t pairwise_rejected = 0;  // kPcmGnc: of rejected_edge_ids, those the filter removed
+  // kPcmGnc: of rejected_edge_ids, loop closures the filter could not check that the rest
+  // predicts beyond the family-wise bound (kept out of GNC; the rounds may take them back).
+  size_t prediction_rejected = 0;
   // kPcmGnc: the variance factor GNC judged the loop closures on: 1 (their stated information)
   // unless the pairwise filter found them far more precise than stated (its bound squared).
   double loop_closure_scale = 1.0;

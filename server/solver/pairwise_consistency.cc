@@ -155,13 +155,14 @@ PairwiseConsistencyResult CheckPairwiseConsistency(const graph::PoseGraph& graph
   }
   for (size_t x = 0; x < loops.size(); ++x) {
     if (neighbours[x] == 0) {
-      ++result.isolated;
+      result.isolated_edge_ids.push_back(loops[x].edge->id);
     } else if (static_cast<double>(consistent[x]) <
                options.min_consistent_fraction * static_cast<double>(neighbours[x])) {
       result.rejected_edge_ids.push_back(loops[x].edge->id);
     }
   }
   std::sort(result.rejected_edge_ids.begin(), result.rejected_edge_ids.end());
+  std::sort(result.isolated_edge_ids.begin(), result.isolated_edge_ids.end());
   return result;
 }
 

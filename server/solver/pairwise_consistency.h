@@ -54,7 +54,8 @@ struct PairwiseConsistencyResult {
   size_t loops = 0;
   size_t pairs_checked = 0;
   size_t pairs_consistent = 0;
-  size_t isolated = 0;  // loops without a neighbour to check against
+  // Loop closures without a neighbour to check against (sorted): the filter cannot judge them.
+  std::vector<uint64_t> isolated_edge_ids;
   double median_ratio = 0.0;  // of the pairs checked: cycle error over its propagated bound
   double bound = 0.0;         // the ratio a consistent pair stays within
   // The bound came from the pairs' spread, not the stated information: that information

@@ -376,6 +376,41 @@ TEST(RobustOptimize, HeavyTailedTrueLoopClosuresAreKeptWhereTheInformationIsFarT
   EXPECT_LT(outcome.gap, 1e-3);
 }
 
+// Random false loop closures often have no other loop closure near both their ends: the pairwise
+// filter has nothing to check them against, and left in they fill the factor GNC relaxes
+// (cubicle: 40 GFLOP per iteration at 10 % false, 0.7 clean). The rest of the graph (the
+// odometry and the runs of mutually consistent loop closures) predicts each far off its
+// measurement, so they stay out of GNC, while the true isolated ones fit that prediction. A
+// 2500-pose walk with a loop closure at every revisit (1056) and 452 false ones: 67 false and
+// 1 true one isolated.
+TEST(RobustOptimize, IsolatedFalseLoopClosuresArePredictedOffBeforeGnc) {
+  SyntheticGraphOptions o;
+  o.shape = SyntheticGraphOptions::Shape::kManhattan;
+  o.nodes = 2500;
+  o.seed = 5;
+  o.loop_probability = 1.0;
+  graph::PoseGraph graph = graph::MakeSyntheticGraph(o).graph;
+  const size_t true_loops = LoopClosureCount(graph);
+  const uint64_t first_false = graph.edges.size();
+  graph::AddFalseLoopClosures(&graph, true_loops * 3 / 7, 1, first_false);
+  const PairwiseConsistencyResult pcm = CheckPairwiseConsistency(graph, {});
+  const auto isolated_false = static_cast<size_t>(std::count_if(
+      pcm.isolated_edge_ids.begin(), pcm.isolated_edge_ids.end(), [&](uint64_t id) { return id >= first_false; }));
+  const size_t isolated_true = pcm.isolated_edge_ids.size() - isolated_false;
+  ASSERT_GT(isolated_false, 10u) << "the filter checks most false loop closures of this walk";
+  OptimizerOptions options;
+  options.initialization = Initialization::kChordal;
+  options.robust = RobustMode::kPcmGnc;
+  auto summary = Optimize(&graph, options);
+  ASSERT_TRUE(summary.ok()) << summary.status();
+  EXPECT_GE(summary->prediction_rejected, isolated_false);
+  EXPECT_LE(summary->prediction_rejected, isolated_false + isolated_true / 100);
+  size_t false_rejected = 0;
+  for (uint64_t id : summary->rejected_edge_ids) false_rejected += id >= first_false;
+  EXPECT_EQ(false_rejected, true_loops * 3 / 7);
+  EXPECT_EQ(summary->rejected_edge_ids.size(), false_rejected) << "no true loop closure is lost";
+}
+
 // intel with a tenth of its edge count in false loop closures (251): one of them fits where it
 // is once the weak odometry has bent to it (chi2 1.0, the map metres off). Left out, the optimal
 // chi2 falls by 226: the likelihood-ratio test drops it, and the relaxed graph ends at the
