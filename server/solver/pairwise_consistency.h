@@ -8,11 +8,12 @@
 // (translation variance grows with the segments' length and with their rotation variance times
 // the squared lever arm). True loop closures come in runs of mutually consistent ones; a false
 // one is consistent with few of its neighbours. A loop closure consistent with less than a
-// fraction of its neighbours is rejected; an isolated one is left to GNC. Loop closures that
-// come alone (one per revisit) have only false neighbours at high outlier rates and are lost
-// with them: the filter suits runs of loop closures, as scan matching produces. Where the pairs'
-// own cycle errors say the information understates the precision by far (spread_multiple), the
-// bound narrows to that spread and the result says so (bound_from_data).
+// fraction of its neighbours is rejected; an isolated one is left to what follows (pcm+gnc
+// predicts it from the rest, then GNC). Loop closures that come alone (one per revisit) have
+// only false neighbours at high outlier rates and are lost with them: the filter suits runs of
+// loop closures, as scan matching produces. Where the pairs' own cycle errors say the
+// information understates the precision by far (spread_multiple), the bound narrows to that
+// spread and the result says so (bound_from_data).
 
 #include <cstdint>
 #include <string>
