@@ -502,6 +502,20 @@ std::vector<uint64_t> IsolatedLoopsOffPrediction(const PoseGraph& graph, const P
   if (pcm.isolated_edge_ids.empty()) return {};
   const std::unordered_set<uint64_t> isolated(pcm.isolated_edge_ids.begin(), pcm.isolated_edge_ids.end());
   const std::unordered_set<uint64_t> removed(pcm.rejected_edge_ids.begin(), pcm.rejected_edge_ids.end());
+  // The prediction costs a relaxation of the rest, with whatever false loop closures passed the
+  // filter in it (sphere2500, 50 % false: 764 of them, 230 s for 2 isolated ones). It runs where
+  // the isolated loop closures at least double the work of each factorisation GNC would do (the
+  // factor's work predicted from the graph, factor_density.h; the seeded false loop closures of
+  // bench/loops at 10 / 30 / 50 %: cubicle 85-1600 times, city10000 7-65, manhattan 1.5-16,
+  // kitti_00 1.0-24, torus3D 1.9-6.6), not where they hardly change it (intel, MIT, CSAIL,
+  // parking-garage: at most 1.9; sphere2500 2.5 at 10 %, 1.0-1.2 at 30-50 %).
+  const auto work = [&](const std::function<bool(const Edge&)>& include) {
+    const FactorDensity density = PredictFactorDensity(graph, include);
+    return static_cast<double>(density.factor_blocks) * density.work_per_entry;
+  };
+  const double work_with = work([&](const Edge& e) { return !removed.count(e.id); });
+  const double work_without = work([&](const Edge& e) { return !removed.count(e.id) && !isolated.count(e.id); });
+  if (work_with <= 2.0 * work_without) return {};
   PoseGraph rest = graph;
   rest.edges.clear();
   std::vector<size_t> in_problem;
