@@ -382,7 +382,8 @@ TEST(RobustOptimize, HeavyTailedTrueLoopClosuresAreKeptWhereTheInformationIsFarT
 // odometry and the runs of mutually consistent loop closures) predicts each far off its
 // measurement, so they stay out of GNC, while the true isolated ones fit that prediction. A
 // 2500-pose walk with a loop closure at every revisit (1056) and 452 false ones: 67 false and
-// 1 true one isolated.
+// 1 true one isolated, enough fill for the prediction to run (it does where the isolated ones
+// at least double the work of GNC's factorisations).
 TEST(RobustOptimize, IsolatedFalseLoopClosuresArePredictedOffBeforeGnc) {
   SyntheticGraphOptions o;
   o.shape = SyntheticGraphOptions::Shape::kManhattan;
@@ -397,7 +398,7 @@ TEST(RobustOptimize, IsolatedFalseLoopClosuresArePredictedOffBeforeGnc) {
   const auto isolated_false = static_cast<size_t>(std::count_if(
       pcm.isolated_edge_ids.begin(), pcm.isolated_edge_ids.end(), [&](uint64_t id) { return id >= first_false; }));
   const size_t isolated_true = pcm.isolated_edge_ids.size() - isolated_false;
-  ASSERT_GT(isolated_false, 10u) << "the filter checks most false loop closures of this walk";
+  ASSERT_GT(isolated_false, 10u) << "too few isolated false loop closures to exercise the prediction";
   OptimizerOptions options;
   options.initialization = Initialization::kChordal;
   options.robust = RobustMode::kPcmGnc;
