@@ -171,7 +171,7 @@ int main(int argc, char** argv) {
                                  {"false_isolated", false_isolated},
                                  {"true_isolated", r.isolated_edge_ids.size() - false_isolated},
                                  {"factor_megabytes", factor_entries * sizeof(double) / 1e6},
-                                 {"factor_gflop", factor_entries * factor.work_per_entry * block / 1e9}};
+                                 {"factor_gflop", factor.Flops(block) / 1e9}};
           std::printf("%s\n", line.dump().c_str());
         }
         continue;

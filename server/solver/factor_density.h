@@ -21,6 +21,9 @@ struct FactorDensity {
   // block-column counts c_j. Times the block size it is CHOLMOD's flops / nnz(L), which
   // CHOLMOD itself compares with 40 to choose a supernodal factorisation.
   double work_per_entry = 0.0;
+  // Flops of one numeric factorisation with `block` x `block` blocks (3 planar, 6 in 3D):
+  // entries of L times the work per entry.
+  double Flops(double block) const { return static_cast<double>(factor_blocks) * block * block * work_per_entry * block; }
 };
 
 // `node_count` blocks; `pairs` the (i, j) blocks coupled by an edge (either order, repeats

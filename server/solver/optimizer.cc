@@ -510,8 +510,7 @@ std::vector<uint64_t> IsolatedLoopsOffPrediction(const PoseGraph& graph, const P
   // kitti_00 1.0-24, torus3D 1.9-6.6), not where they hardly change it (intel, MIT, CSAIL,
   // parking-garage: at most 1.9; sphere2500 2.5 at 10 %, 1.0-1.2 at 30-50 %).
   const auto work = [&](const std::function<bool(const Edge&)>& include) {
-    const FactorDensity density = PredictFactorDensity(graph, include);
-    return static_cast<double>(density.factor_blocks) * density.work_per_entry;
+    return PredictFactorDensity(graph, include).Flops(1.0);  // the block size cancels in the ratio
   };
   const double work_with = work([&](const Edge& e) { return !removed.count(e.id); });
   const double work_without = work([&](const Edge& e) { return !removed.count(e.id) && !isolated.count(e.id); });
@@ -521,7 +520,7 @@ std::vector<uint64_t> IsolatedLoopsOffPrediction(const PoseGraph& graph, const P
   std::vector<size_t> in_problem;
   for (size_t k = 0; k < graph.edges.size(); ++k) {
     const Edge& e = graph.edges[k];
-    if (isolated.count(e.id) || (IsRobustKind(e) && removed.count(e.id))) continue;
+    if (isolated.count(e.id) || removed.count(e.id)) continue;  // the filter judges loop closures only
     in_problem.push_back(k);
     rest.edges.push_back(e);
   }
