@@ -118,8 +118,12 @@ class Parser {
   }
 
  private:
-  // g2o records no edge kinds: an edge from a node to the next one in id order is odometry
-  // (to == from + 1 in the standard datasets; Tether's node ids step by more), the rest loops.
+  // g2o records no edge kinds: an edge from a node to one of the next two in id order is
+  // odometry (to == from + 1 or from + 2 in the standard datasets; Tether's node ids step by
+  // more), the rest loops. Two, because scan-matching frontends register a keyframe against the
+  // one before the previous where the previous did not match (cubicle's 1528 such edges, intel's
+  // 4): a sequential measurement, never a loop closure, which by Tether's own candidate rule
+  // needs a separation in path (frontend/loops/loop_closer.h).
   void ClassifyEdges() {
     std::vector<uint64_t> ids;
     ids.reserve(out_.graph.nodes.size());
@@ -127,8 +131,10 @@ class Parser {
     std::sort(ids.begin(), ids.end());
     for (Edge& e : out_.graph.edges) {
       const auto at = std::lower_bound(ids.begin(), ids.end(), e.from_id);
-      const bool next = at != ids.end() && at + 1 != ids.end() && *(at + 1) == e.to_id;
-      e.kind = next ? EdgeKind::kOdometry : EdgeKind::kLoop;
+      const auto after = [&](ptrdiff_t steps) {
+        return at != ids.end() && ids.end() - at > steps && *(at + steps) == e.to_id;
+      };
+      e.kind = after(1) || after(2) ? EdgeKind::kOdometry : EdgeKind::kLoop;
     }
   }
 

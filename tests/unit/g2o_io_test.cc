@@ -51,6 +51,28 @@ TEST(G2oRead, EdgesOnlyBlankLinesCommentsAndDuplicates) {
   EXPECT_EQ(g->graph.edges[2].kind, EdgeKind::kLoop);
 }
 
+TEST(G2oRead, EdgesToTheNextTwoNodesInIdOrderAreOdometryTheRestLoops) {
+  // Ids step by ten, as Tether's own exports do: kinds follow the order of the ids, not their
+  // values. A frontend registering against the keyframe before the previous one writes 0 -> 20.
+  const std::string text =
+      "EDGE_SE2 0 10 1 0 0 1 0 0 1 0 1\n"
+      "EDGE_SE2 10 20 1 0 0 1 0 0 1 0 1\n"
+      "EDGE_SE2 0 20 2 0 0 1 0 0 1 0 1\n"
+      "EDGE_SE2 20 30 1 0 0 1 0 0 1 0 1\n"
+      "EDGE_SE2 0 30 3 0 0 1 0 0 1 0 1\n"
+      "EDGE_SE2 20 0 -2 0 0 1 0 0 1 0 1\n"
+      "EDGE_SE2 30 40 1 0 0 1 0 0 1 0 1\n"
+      "EDGE_SE2 20 40 2 0 0 1 0 0 1 0 1\n";
+  auto g = ReadG2o(text, "test");
+  ASSERT_TRUE(g.ok()) << g.status();
+  std::vector<EdgeKind> kinds;
+  for (const Edge& e : g->graph.edges) kinds.push_back(e.kind);
+  EXPECT_THAT(kinds, ::testing::ElementsAre(EdgeKind::kOdometry, EdgeKind::kOdometry,
+                                            EdgeKind::kOdometry, EdgeKind::kOdometry,
+                                            EdgeKind::kLoop, EdgeKind::kLoop,
+                                            EdgeKind::kOdometry, EdgeKind::kOdometry));
+}
+
 TEST(G2oRead, Se3QuaternionIsXyzwAndNormalised) {
   const std::string text = std::string("VERTEX_SE3:QUAT 0 1 2 3 0 0 0 2\n") +
                            "VERTEX_SE3:QUAT 1 0 0 0 0 0 0.7071067811865476 0.7071067811865476\n" +
