@@ -15,8 +15,9 @@
 //    "pairwise_rejected" and "prediction_rejected": of all rejected, those the pairwise filter
 //    removed and the isolated ones the rest predicted far off, both before GNC;
 //  - "seconds": the robust solve (initialisation included);
-// and a "lost_loop_closure" line for each of the file's loop closures rejected (up to 20): its
-// chi2 at the clean optimum and at the robust solution.
+// and a "lost_loop_closure" line for each of the file's loop closures rejected and a
+// "kept_false_loop_closure" line for each false one kept (up to 20 of each): its chi2 at the
+// clean optimum and at the robust solution.
 //
 // With --filter-multiples M1,M2,..., only the pairwise-consistency filter runs, once per
 // spread multiple (PairwiseConsistencyOptions::spread_multiple; 0: the stated bound), one
@@ -36,6 +37,7 @@
 #include <set>
 #include <sstream>
 #include <string>
+#include <unordered_set>
 #include <vector>
 
 #include <nlohmann/json.hpp>
@@ -224,27 +226,37 @@ int main(int argc, char** argv) {
           {"seconds", seconds},
           {"clean_seconds", clean_summary->init_seconds + clean_summary->solve_seconds}};
       std::printf("%s\n", line.dump().c_str());
-      // Which of the file's loop closures were lost (the first 20 by id): their chi2 at the
-      // clean optimum and at the robust solution. A large clean chi2 is a loop closure the file
-      // itself does not fit; a large robust chi2 at a small clean one is what the gap charges.
-      std::vector<uint64_t> lost;
+      // Which of the file's loop closures were lost and which false ones were kept (the first 20
+      // of each by id): their chi2 at the clean optimum and at the robust solution. A lost one
+      // with a large clean chi2 is a loop closure the file itself does not fit; a large robust
+      // chi2 at a small clean one is what the gap charges. A kept false one's clean chi2 says how
+      // far it is from the truth, its robust chi2 how far the map bent to it.
+      std::vector<uint64_t> lost, kept_false;
+      const std::unordered_set<uint64_t> rejected(summary->rejected_edge_ids.begin(),
+                                                  summary->rejected_edge_ids.end());
       for (uint64_t id : summary->rejected_edge_ids)
         if (id < first_false) lost.push_back(id);
-      std::sort(lost.begin(), lost.end());
-      if (lost.size() > 20) lost.resize(20);
+      for (uint64_t id : false_ids)
+        if (!rejected.count(id)) kept_false.push_back(id);
       graph::PoseGraph one_clean = clean, one_robust = corrupted;
-      for (uint64_t id : lost) {
-        const graph::Edge& e = *std::find_if(g2o->graph.edges.begin(), g2o->graph.edges.end(),
-                                             [&](const graph::Edge& edge) { return edge.id == id; });
-        one_clean.edges.assign(1, e);
-        one_robust.edges.assign(1, e);
-        nlohmann::json lost_line = {{"bench", "lost_loop_closure"}, {"dataset", file.stem().string()},
-                                    {"outlier_fraction", fraction},  {"fraction_of", fraction_of},
-                                    {"edge", id},                    {"from", e.from_id},
-                                    {"to", e.to_id},                 {"chi2_clean", solver::Chi2(one_clean)},
-                                    {"chi2_robust", solver::Chi2(one_robust)}};
-        std::printf("%s\n", lost_line.dump().c_str());
-      }
+      const auto print_edges = [&](std::vector<uint64_t> ids, const char* what) {
+        std::sort(ids.begin(), ids.end());
+        if (ids.size() > 20) ids.resize(20);
+        for (uint64_t id : ids) {
+          const graph::Edge& e = *std::find_if(corrupted.edges.begin(), corrupted.edges.end(),
+                                               [&](const graph::Edge& edge) { return edge.id == id; });
+          one_clean.edges.assign(1, e);
+          one_robust.edges.assign(1, e);
+          nlohmann::json edge_line = {{"bench", what},        {"dataset", file.stem().string()},
+                                      {"outlier_fraction", fraction}, {"fraction_of", fraction_of},
+                                      {"edge", id},           {"from", e.from_id},
+                                      {"to", e.to_id},        {"chi2_clean", solver::Chi2(one_clean)},
+                                      {"chi2_robust", solver::Chi2(one_robust)}};
+          std::printf("%s\n", edge_line.dump().c_str());
+        }
+      };
+      print_edges(lost, "lost_loop_closure");
+      print_edges(kept_false, "kept_false_loop_closure");
       std::fflush(stdout);
     }
   }
