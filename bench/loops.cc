@@ -14,7 +14,9 @@
 //  - "false_rejected" of "false_loops", "true_rejected" of the file's loop edges;
 //    "pairwise_rejected" and "prediction_rejected": of all rejected, those the pairwise filter
 //    removed and the isolated ones the rest predicted far off, both before GNC;
-//  - "seconds": the robust solve (initialisation included);
+//  - "seconds": the robust solve (initialisation included); "filter_seconds",
+//    "prediction_seconds", "gnc_seconds", "rounds_seconds": its stages (OptimizeSummary), and
+//    "final_rounds" how many rounds it took;
 // and a "lost_loop_closure" line for each of the file's loop closures rejected and a
 // "kept_false_loop_closure" line for each false one kept (up to 20 of each): its chi2 at the
 // clean optimum and at the robust solution.
@@ -224,6 +226,11 @@ int main(int argc, char** argv) {
           {"gnc_steps", summary->gnc_steps},
           {"iterations", summary->iterations},
           {"seconds", seconds},
+          {"filter_seconds", summary->filter_seconds},
+          {"prediction_seconds", summary->prediction_seconds},
+          {"gnc_seconds", summary->gnc_seconds},
+          {"rounds_seconds", summary->rounds_seconds},
+          {"final_rounds", summary->rounds},
           {"clean_seconds", clean_summary->init_seconds + clean_summary->solve_seconds}};
       std::printf("%s\n", line.dump().c_str());
       // Which of the file's loop closures were lost and which false ones were kept (the first 20

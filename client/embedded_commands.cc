@@ -106,6 +106,11 @@ int RunOptimize(const OptimizeArgs& args) {
       report["pairwise_rejected"] = summary->pairwise_rejected;
       report["prediction_rejected"] = summary->prediction_rejected;
       report["loop_closure_scale"] = summary->loop_closure_scale;
+      report["seconds_by_stage"] = {{"pairwise_filter", summary->filter_seconds},
+                                    {"isolated_prediction", summary->prediction_seconds},
+                                    {"gnc", summary->gnc_seconds},
+                                    {"final_rounds", summary->rounds_seconds}};
+      report["final_rounds"] = summary->rounds;
     }
     if (auto s = graph::WriteTextFile(args.report, report.dump(2) + "\n"); !s.ok()) {
       return Fail(std::string(s.message()));

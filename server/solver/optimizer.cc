@@ -582,7 +582,9 @@ absl::StatusOr<OptimizeSummary> Optimize(PoseGraph* graph, const OptimizerOption
   double filter_scale = 1.0;  // < 1: on the data's scale
   if (options.robust == RobustMode::kPcmGnc) {
     const PairwiseConsistencyOptions filter;
+    const auto filter_start = std::chrono::steady_clock::now();
     const PairwiseConsistencyResult pcm = CheckPairwiseConsistency(*graph, filter);
+    summary.filter_seconds = Seconds(filter_start);
     if (pcm.bound_from_data) filter_scale = std::pow(pcm.bound / filter.sigma_bound, 2);
     summary.loop_closure_scale = filter_scale;
     pairwise_rejected.insert(pcm.rejected_edge_ids.begin(), pcm.rejected_edge_ids.end());
@@ -590,7 +592,9 @@ absl::StatusOr<OptimizeSummary> Optimize(PoseGraph* graph, const OptimizerOption
     summary.pairwise_rejected = pcm.rejected_edge_ids.size();
     // Isolated loop closures the checked ones predict far off stay out of GNC as well, judged
     // afterwards like any edge GNC rejected (on the stated scale, not the filter's).
+    const auto prediction_start = std::chrono::steady_clock::now();
     const std::vector<uint64_t> off = IsolatedLoopsOffPrediction(*graph, pcm, options);
+    summary.prediction_seconds = Seconds(prediction_start);
     prediction_rejected.insert(off.begin(), off.end());
     summary.rejected_edge_ids.insert(summary.rejected_edge_ids.end(), off.begin(), off.end());
     summary.prediction_rejected = off.size();
@@ -677,6 +681,7 @@ absl::StatusOr<OptimizeSummary> Optimize(PoseGraph* graph, const OptimizerOption
     const auto kernel_bound = [&](const Edge& e) {
       return Chi2Threshold(e, options.robust_chi2_threshold) * filter_scale;
     };
+    const auto gnc_start = std::chrono::steady_clock::now();
     double mu = 1.0;
     for (size_t r = 0; r < robust_losses.size(); ++r) {
       const Edge& e = graph->edges[robust_losses[r].first];
@@ -708,6 +713,7 @@ absl::StatusOr<OptimizeSummary> Optimize(PoseGraph* graph, const OptimizerOption
       // tail (chi2 above 0.41 of the bound), which the benchmarks' true loops reach.
       if (EdgeChi2(*graph, e) > c2) summary.rejected_edge_ids.push_back(e.id);
     }
+    summary.gnc_seconds = Seconds(gnc_start);
   } else {
     ceres::Solve(solver_options, &problem, &ceres_summary);
     total_iterations = static_cast<int>(ceres_summary.iterations.size()) - 1;
@@ -761,7 +767,9 @@ absl::StatusOr<OptimizeSummary> Optimize(PoseGraph* graph, const OptimizerOption
     const auto scale_for = [&](const Edge& e, double scale) {
       return pairwise_rejected.count(e.id) ? std::min(scale, filter_scale) : scale;
     };
+    const auto rounds_start = std::chrono::steady_clock::now();
     for (int round = 0; round < 16; ++round) {
+      ++summary.rounds;
       PoseGraph inliers = *graph;
       inliers.edges.erase(std::remove_if(inliers.edges.begin(), inliers.edges.end(),
                                          [&](const Edge& e) { return outliers.count(e.id) > 0; }),
@@ -956,6 +964,7 @@ absl::StatusOr<OptimizeSummary> Optimize(PoseGraph* graph, const OptimizerOption
       }
     }
     summary.rejected_edge_ids.assign(outliers.begin(), outliers.end());
+    summary.rounds_seconds = Seconds(rounds_start);
   }
   summary.solve_seconds = Seconds(solve_start);
   summary.iterations = total_iterations;

@@ -92,6 +92,15 @@ struct OptimizeSummary {
   // kPcmGnc: the variance factor GNC judged the loop closures on: 1 (their stated information)
   // unless the pairwise filter found them far more precise than stated (its bound squared).
   double loop_closure_scale = 1.0;
+  // Where a robust solve spends its time (wall clock): the pairwise filter and the prediction
+  // of the isolated loop closures (kPcmGnc; before the initialisation, outside init_seconds and
+  // solve_seconds), GNC's steps, and the final rounds (each a relaxation of the inliers with
+  // the tests at its optimum).
+  double filter_seconds = 0.0;
+  double prediction_seconds = 0.0;
+  double gnc_seconds = 0.0;
+  double rounds_seconds = 0.0;
+  int rounds = 0;
   // The merge gate: inter-robot edges left out, and each pair of components they join.
   std::vector<uint64_t> held_edge_ids;
   std::vector<ComponentLink> merges;

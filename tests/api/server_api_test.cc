@@ -244,6 +244,12 @@ TEST(Cli, RobustOptimizeReportsRejectedEdges) {
     EXPECT_TRUE(found) << mode << ": " << r.dump();
     // The generated graph's information states its noise: judged on the stated scale.
     EXPECT_EQ(r["loop_closure_scale"].get<double>(), 1.0) << mode;
+    // Where the time went: the final rounds ran at least once; only pcm+gnc filters.
+    EXPECT_GE(r["final_rounds"].get<int>(), 1) << mode;
+    for (const char* stage : {"pairwise_filter", "isolated_prediction", "gnc", "final_rounds"}) {
+      EXPECT_TRUE(r["seconds_by_stage"].contains(stage)) << mode << ": " << stage;
+    }
+    if (mode == "gnc") EXPECT_EQ(r["seconds_by_stage"]["pairwise_filter"].get<double>(), 0.0);
   }
 }
 
