@@ -8,6 +8,8 @@
 
 #include <Eigen/Cholesky>
 #include <Eigen/Eigenvalues>
+#include <Eigen/OrderingMethods>
+#include <Eigen/SparseCholesky>
 #include <ceres/covariance.h>
 
 #include "server/solver/problem_blocks.h"
@@ -20,6 +22,144 @@ using graph::PoseGraph;
 
 namespace {
 
+// An edge's whitened error and its tangent Jacobians (dims x dims each; the prior's on `to`).
+struct EdgeLinearisation {
+  Eigen::VectorXd r;
+  Eigen::MatrixXd J_from, J_to;
+};
+
+absl::StatusOr<EdgeLinearisation> Linearise(const PoseGraph& graph, const Edge& e,
+                                            const std::vector<ParameterBlock>& blocks) {
+  const int dims = e.planar ? 3 : 6;
+  const int ambient = e.planar ? kSe2BlockSize : kSe3BlockSize;
+  const bool prior = e.kind == EdgeKind::kPrior;
+  std::unique_ptr<ceres::CostFunction> cost(NewEdgeCost(e));
+  EdgeLinearisation out{Eigen::VectorXd(dims), Eigen::MatrixXd::Zero(dims, dims), Eigen::MatrixXd(dims, dims)};
+  // Row-major ambient Jacobians; the tangent Jacobian is their first `dims` columns (the SE(3)
+  // costs give it there, see factors.h; planar blocks have no manifold).
+  std::vector<double> jacobian_from(dims * ambient), jacobian_to(dims * ambient);
+  const double* to = blocks[graph.node_index.at(e.to_id)].data();
+  const double* parameters[2] = {prior ? to : blocks[graph.node_index.at(e.from_id)].data(), to};
+  double* jacobians[2] = {prior ? jacobian_to.data() : jacobian_from.data(), jacobian_to.data()};
+  if (!cost->Evaluate(parameters, out.r.data(), jacobians)) {
+    return absl::InternalError("an edge's error could not be evaluated");
+  }
+  for (int row = 0; row < dims; ++row) {
+    for (int col = 0; col < dims; ++col) {
+      if (!prior) out.J_from(row, col) = jacobian_from[row * ambient + col];
+      out.J_to(row, col) = jacobian_to[row * ambient + col];
+    }
+  }
+  return out;
+}
+
+// The poses' covariance in the tangent space, P = H^-1 for H = sum_k J_k^T J_k over the
+// problem's whitened edges (the gauge's nodes held: zero rows and columns), on the pattern of
+// H's sparse LDL^T factor only: selected inversion (Takahashi, Fagan and Chen 1973). With
+// Z = H^-1 (after the fill-reducing permutation), Z = D^-1 L^-1 + (I - L^T) Z gives, column by
+// column from the last,
+//   Z_ij = -sum_{k in L_*j} L_kj Z_ik (i in L_*j),   Z_jj = 1 / D_j - sum_{k in L_*j} L_kj Z_kj,
+// and every Z entry those sums read lies on the factor's pattern again. The blocks of the
+// node pairs the problem's edges join are on it, and the whole costs about one factorisation,
+// where one sparse solve per tangent column (Ceres' covariance) costs hundreds (cubicle's 6493
+// loop closures touch all 5750 nodes: 34500 columns, each two solves with its factor).
+class SelectedCovariance {
+ public:
+  absl::Status Compute(const PoseGraph& graph, const std::vector<size_t>& in_problem,
+                       const std::vector<size_t>& constant_nodes, const std::vector<ParameterBlock>& blocks) {
+    offset_.assign(graph.nodes.size(), -1);
+    std::vector<bool> constant(graph.nodes.size(), false);
+    for (size_t i : constant_nodes) constant[i] = true;
+    int n = 0;
+    for (size_t i = 0; i < graph.nodes.size(); ++i) {
+      if (constant[i]) continue;
+      offset_[i] = n;
+      n += graph.nodes[i].planar ? 3 : 6;
+    }
+    std::vector<Eigen::Triplet<double>> entries;
+    const auto add = [&](size_t a, size_t b, const Eigen::MatrixXd& block) {
+      if (offset_[a] < 0 || offset_[b] < 0) return;
+      // Every entry of the block, zeros too: the pattern must hold the pair whatever the values.
+      for (int row = 0; row < block.rows(); ++row)
+        for (int col = 0; col < block.cols(); ++col)
+          if (offset_[a] + row >= offset_[b] + col) entries.emplace_back(offset_[a] + row, offset_[b] + col, block(row, col));
+    };
+    for (size_t k : in_problem) {
+      const Edge& e = graph.edges[k];
+      auto lin = Linearise(graph, e, blocks);
+      if (!lin.ok()) return lin.status();
+      const size_t to = graph.node_index.at(e.to_id);
+      add(to, to, lin->J_to.transpose() * lin->J_to);
+      if (e.kind == EdgeKind::kPrior) continue;
+      const size_t from = graph.node_index.at(e.from_id);
+      add(from, from, lin->J_from.transpose() * lin->J_from);
+      add(from, to, lin->J_from.transpose() * lin->J_to);
+      add(to, from, lin->J_to.transpose() * lin->J_from);
+    }
+    Eigen::SparseMatrix<double> H(n, n);
+    H.setFromTriplets(entries.begin(), entries.end());
+    Eigen::SimplicialLDLT<Eigen::SparseMatrix<double>, Eigen::Lower, Eigen::AMDOrdering<int>> ldlt(H);
+    if (ldlt.info() != Eigen::Success || (ldlt.vectorD().array() <= 0.0).any()) {
+      return absl::FailedPreconditionError("the poses' covariance could not be computed (rank-deficient graph)");
+    }
+    permuted_ = ldlt.permutationP().indices();
+    const Eigen::SparseMatrix<double>& L = ldlt.matrixL().nestedExpression();
+    outer_.assign(L.outerIndexPtr(), L.outerIndexPtr() + n + 1);
+    rows_.assign(L.innerIndexPtr(), L.innerIndexPtr() + outer_[n]);
+    z_.assign(rows_.size(), 0.0);
+    z_diagonal_.assign(n, 0.0);
+    const double* values = L.valuePtr();
+    std::vector<double> sum;
+    for (int j = n - 1; j >= 0; --j) {
+      const int begin = outer_[j], end = outer_[j + 1];  // rows below the diagonal, ascending
+      sum.assign(end - begin, 0.0);                        // sum_k L_kj Z_ik for each row i
+      for (int b = begin; b < end; ++b) {
+        const int c = rows_[b];
+        sum[b - begin] += values[b] * z_diagonal_[c];
+        // Z_ic for the rows i > c of column j: all in column c (the factor's pattern is closed).
+        int at = outer_[c];
+        for (int a = b + 1; a < end; ++a) {
+          while (rows_[at] < rows_[a]) ++at;
+          sum[a - begin] += values[b] * z_[at];  // Z_{i c} L_{c j}, i = rows_[a]
+          sum[b - begin] += values[a] * z_[at];  // Z_{c i} L_{i j}
+        }
+      }
+      double diagonal = 1.0 / ldlt.vectorD()[j];
+      for (int a = begin; a < end; ++a) {
+        z_[a] = -sum[a - begin];
+        diagonal += values[a] * sum[a - begin];
+      }
+      z_diagonal_[j] = diagonal;
+    }
+    return absl::OkStatus();
+  }
+
+  // The dims(a) x dims(b) block between nodes a and b (zero where either is held), for a == b
+  // or a pair some edge of the problem joins.
+  Eigen::MatrixXd Block(const PoseGraph& graph, size_t a, size_t b) const {
+    const int rows = graph.nodes[a].planar ? 3 : 6, cols = graph.nodes[b].planar ? 3 : 6;
+    Eigen::MatrixXd block = Eigen::MatrixXd::Zero(rows, cols);
+    if (offset_[a] < 0 || offset_[b] < 0) return block;
+    for (int row = 0; row < rows; ++row)
+      for (int col = 0; col < cols; ++col) block(row, col) = At(permuted_[offset_[a] + row], permuted_[offset_[b] + col]);
+    return block;
+  }
+
+ private:
+  double At(int u, int v) const {
+    if (u == v) return z_diagonal_[u];
+    const int row = std::max(u, v), col = std::min(u, v);
+    const auto first = rows_.begin() + outer_[col], last = rows_.begin() + outer_[col + 1];
+    const auto it = std::lower_bound(first, last, row);
+    return it != last && *it == row ? z_[it - rows_.begin()] : 0.0;
+  }
+
+  std::vector<int> offset_;  // node -> first tangent coordinate; -1 when held
+  Eigen::VectorXi permuted_;  // tangent coordinate -> its position in the factor
+  std::vector<int> outer_, rows_;
+  std::vector<double> z_, z_diagonal_;
+};
+
 // sign +1: prediction, S = I + J P J^T; -1: residual covariance, S = I - J P J^T.
 absl::StatusOr<std::vector<double>> EdgeMahalanobis(const PoseGraph& graph, const std::vector<size_t>& in_problem,
                                                     const std::vector<size_t>& constant_nodes,
@@ -28,64 +168,67 @@ absl::StatusOr<std::vector<double>> EdgeMahalanobis(const PoseGraph& graph, cons
   problem_options.manifold_ownership = ceres::TAKE_OWNERSHIP;
   ceres::Problem problem(problem_options);
   std::vector<ParameterBlock> blocks = AddNodeBlocks(graph, &problem);
-  for (size_t k : in_problem) AddEdgeResidual(graph, graph.edges[k], nullptr, &blocks, &problem);
-  for (size_t i : constant_nodes) problem.SetParameterBlockConstant(blocks[i].data());
-
-  // The covariance blocks the tested edges need: each end's own, and the pair's.
-  std::set<std::pair<const double*, const double*>> wanted;
-  for (size_t k : tested) {
-    const Edge& e = graph.edges[k];
-    const double* a = blocks[graph.node_index.at(e.from_id)].data();
-    const double* b = blocks[graph.node_index.at(e.to_id)].data();
-    wanted.emplace(a, a);
-    wanted.emplace(b, b);
-    if (a != b) wanted.emplace(std::min(a, b), std::max(a, b));
-  }
+  // The poses' covariance blocks the tested edges need: each end's own, and the pair's. The
+  // edges of the problem (residual covariance) have them on the factor's pattern; the others
+  // (prediction) join nodes the problem need not join, whose blocks Ceres' covariance solves
+  // for one tangent column at a time.
+  const bool selected = sign < 0;
+  SelectedCovariance selected_covariance;
   ceres::Covariance::Options covariance_options;
   covariance_options.num_threads = std::max(1, num_threads);
   covariance_options.apply_loss_function = false;
   ceres::Covariance covariance(covariance_options);
-  const std::vector<std::pair<const double*, const double*>> pairs(wanted.begin(), wanted.end());
-  if (!covariance.Compute(pairs, &problem)) {
-    return absl::FailedPreconditionError("the poses' covariance could not be computed (rank-deficient graph)");
+  if (selected) {
+    const std::set<size_t> problem_edges(in_problem.begin(), in_problem.end());
+    for (size_t k : tested) {
+      if (!problem_edges.count(k)) return absl::InvalidArgumentError("a standardised edge must be in the problem");
+    }
+    if (auto s = selected_covariance.Compute(graph, in_problem, constant_nodes, blocks); !s.ok()) return s;
+  } else {
+    for (size_t k : in_problem) AddEdgeResidual(graph, graph.edges[k], nullptr, &blocks, &problem);
+    for (size_t i : constant_nodes) problem.SetParameterBlockConstant(blocks[i].data());
+    std::set<std::pair<const double*, const double*>> wanted;
+    for (size_t k : tested) {
+      const Edge& e = graph.edges[k];
+      const double* a = blocks[graph.node_index.at(e.from_id)].data();
+      const double* b = blocks[graph.node_index.at(e.to_id)].data();
+      wanted.emplace(a, a);
+      wanted.emplace(b, b);
+      if (a != b) wanted.emplace(std::min(a, b), std::max(a, b));
+    }
+    const std::vector<std::pair<const double*, const double*>> pairs(wanted.begin(), wanted.end());
+    if (!covariance.Compute(pairs, &problem)) {
+      return absl::FailedPreconditionError("the poses' covariance could not be computed (rank-deficient graph)");
+    }
   }
 
   std::vector<double> d2(tested.size(), 0.0);
   for (size_t t = 0; t < tested.size(); ++t) {
     const Edge& e = graph.edges[tested[t]];
-    const bool planar = e.planar;
-    const int dims = planar ? 3 : 6;
-    const int ambient = planar ? kSe2BlockSize : kSe3BlockSize;
-    double* a = blocks[graph.node_index.at(e.from_id)].data();
-    double* b = blocks[graph.node_index.at(e.to_id)].data();
-    std::unique_ptr<ceres::CostFunction> cost(NewEdgeCost(e));
-    Eigen::VectorXd r(dims);
-    // Row-major ambient Jacobians; the tangent Jacobian is their first `dims` columns (the SE(3)
-    // costs give it there, see factors.h; planar blocks have no manifold).
-    std::vector<double> jacobian_a(dims * ambient), jacobian_b(dims * ambient);
-    const double* parameters[2] = {a, b};
-    double* jacobians[2] = {jacobian_a.data(), jacobian_b.data()};
-    if (!cost->Evaluate(parameters, r.data(), jacobians)) {
-      return absl::InternalError("an edge's error could not be evaluated");
-    }
+    const int dims = e.planar ? 3 : 6;
+    const size_t from = graph.node_index.at(e.from_id), to = graph.node_index.at(e.to_id);
+    auto lin = Linearise(graph, e, blocks);
+    if (!lin.ok()) return lin.status();
     Eigen::MatrixXd J(dims, 2 * dims);
-    for (int row = 0; row < dims; ++row) {
-      for (int col = 0; col < dims; ++col) {
-        J(row, col) = jacobian_a[row * ambient + col];
-        J(row, dims + col) = jacobian_b[row * ambient + col];
-      }
-    }
+    J << lin->J_from, lin->J_to;
     Eigen::MatrixXd P(2 * dims, 2 * dims);
-    std::vector<double> block(dims * dims);
-    const auto fetch = [&](const double* x, const double* y, int row0, int col0) {
-      covariance.GetCovarianceBlockInTangentSpace(x, y, block.data());  // row-major
-      for (int i = 0; i < dims; ++i)
-        for (int j = 0; j < dims; ++j) P(row0 + i, col0 + j) = block[i * dims + j];
-    };
-    fetch(a, a, 0, 0);
-    fetch(b, b, dims, dims);
-    fetch(a, b, 0, dims);
+    if (selected) {
+      P.topLeftCorner(dims, dims) = selected_covariance.Block(graph, from, from);
+      P.bottomRightCorner(dims, dims) = selected_covariance.Block(graph, to, to);
+      P.topRightCorner(dims, dims) = selected_covariance.Block(graph, from, to);
+    } else {
+      std::vector<double> block(dims * dims);
+      const auto fetch = [&](size_t x, size_t y, int row0, int col0) {
+        covariance.GetCovarianceBlockInTangentSpace(blocks[x].data(), blocks[y].data(), block.data());  // row-major
+        for (int i = 0; i < dims; ++i)
+          for (int j = 0; j < dims; ++j) P(row0 + i, col0 + j) = block[i * dims + j];
+      };
+      fetch(from, from, 0, 0);
+      fetch(to, to, dims, dims);
+      fetch(from, to, 0, dims);
+    }
     P.bottomLeftCorner(dims, dims) = P.topRightCorner(dims, dims).transpose();
+    const Eigen::VectorXd& r = lin->r;
     const Eigen::MatrixXd S = Eigen::MatrixXd::Identity(dims, dims) + sign * J * P * J.transpose();
     if (sign < 0) {
       // Redundancy numbers (the eigenvalues of S, in [0, 1]) near 0: the edge is hardly

@@ -3,10 +3,16 @@
 #include <gtest/gtest.h>
 
 #include <cmath>
+#include <memory>
 #include <numeric>
+#include <set>
 
+#include <ceres/covariance.h>
+
+#include "server/graph/synthetic_graph.h"
 #include "server/solver/gauge.h"
 #include "server/solver/optimizer.h"
+#include "server/solver/problem_blocks.h"
 
 namespace tether::solver {
 namespace {
@@ -147,6 +153,104 @@ TEST(LeaveOneOut, TheChi2RiseMatchesTheStandardisedErrorAndExposesTheFalseLoop) 
   EXPECT_GT(rises.back(), 16.27);
   for (size_t t = 0; t + 1 < rises.size(); ++t) EXPECT_LT(rises[t], 0.5 * rises.back()) << t;
   EXPECT_FALSE(LeaveOneOutChi2Rise(s.graph, 12345, options).ok()) << "no such edge";
+}
+
+// The standardised errors come from the poses' covariance by selected inversion of the
+// information matrix's factor; with every edge tested, each equals the same statistic from
+// Ceres' covariance (one sparse solve per tangent column), on a 3D graph held by a prior and a
+// planar one held by its gauge node.
+std::vector<double> CeresStandardisedChi2(const PoseGraph& g, const std::vector<size_t>& constant_nodes) {
+  ceres::Problem::Options problem_options;
+  problem_options.manifold_ownership = ceres::TAKE_OWNERSHIP;
+  ceres::Problem problem(problem_options);
+  std::vector<ParameterBlock> blocks = AddNodeBlocks(g, &problem);
+  for (const Edge& edge : g.edges) AddEdgeResidual(g, edge, nullptr, &blocks, &problem);
+  for (size_t i : constant_nodes) problem.SetParameterBlockConstant(blocks[i].data());
+  const auto ends = [&](const Edge& e) {
+    double* b = blocks[g.node_index.at(e.to_id)].data();
+    return std::make_pair(e.kind == EdgeKind::kPrior ? b : blocks[g.node_index.at(e.from_id)].data(), b);
+  };
+  std::set<std::pair<const double*, const double*>> wanted;
+  for (const Edge& e : g.edges) {
+    const auto [a, b] = ends(e);
+    wanted.insert({{a, a}, {b, b}, {std::min(a, b), std::max(a, b)}});
+  }
+  ceres::Covariance covariance(ceres::Covariance::Options{});
+  EXPECT_TRUE(covariance.Compute(std::vector<std::pair<const double*, const double*>>(wanted.begin(), wanted.end()), &problem));
+  std::vector<double> w;
+  for (const Edge& e : g.edges) {
+    const int dims = e.planar ? 3 : 6, ambient = e.planar ? kSe2BlockSize : kSe3BlockSize;
+    const bool prior = e.kind == EdgeKind::kPrior;
+    const auto [a, b] = ends(e);
+    std::unique_ptr<ceres::CostFunction> cost(NewEdgeCost(e));
+    Eigen::VectorXd r(dims);
+    std::vector<double> ja(dims * ambient), jb(dims * ambient);
+    const double* parameters[2] = {a, b};
+    double* jacobians[2] = {ja.data(), jb.data()};
+    EXPECT_TRUE(cost->Evaluate(parameters, r.data(), jacobians));
+    const int columns = prior ? dims : 2 * dims;
+    Eigen::MatrixXd J(dims, columns), P(columns, columns);
+    for (int row = 0; row < dims; ++row)
+      for (int col = 0; col < dims; ++col) {
+        J(row, col) = ja[row * ambient + col];
+        if (!prior) J(row, dims + col) = jb[row * ambient + col];
+      }
+    std::vector<double> block(dims * dims);
+    const auto fetch = [&](const double* x, const double* y, int row0, int col0) {
+      covariance.GetCovarianceBlockInTangentSpace(x, y, block.data());
+      for (int i = 0; i < dims; ++i)
+        for (int j = 0; j < dims; ++j) P(row0 + i, col0 + j) = block[i * dims + j];
+    };
+    fetch(a, a, 0, 0);
+    if (!prior) {
+      fetch(b, b, dims, dims);
+      fetch(a, b, 0, dims);
+      P.bottomLeftCorner(dims, dims) = P.topRightCorner(dims, dims).transpose();
+    }
+    const Eigen::MatrixXd S = Eigen::MatrixXd::Identity(dims, dims) - J * P * J.transpose();
+    Eigen::SelfAdjointEigenSolver<Eigen::MatrixXd> eig(S);
+    const Eigen::VectorXd along = eig.eigenvectors().transpose() * r;
+    w.push_back((along.array().square() / eig.eigenvalues().array().max(1e-3)).sum());
+  }
+  return w;
+}
+
+TEST(EdgePrediction, StandardisedErrorsBySelectedInversionMatchCeresCovariance) {
+  for (const auto shape : {graph::SyntheticGraphOptions::Shape::kSphere, graph::SyntheticGraphOptions::Shape::kManhattan}) {
+    graph::SyntheticGraphOptions options;
+    options.shape = shape;
+    options.nodes = 300;
+    PoseGraph g = graph::MakeSyntheticGraph(options).graph;
+    const bool planar = g.nodes.front().planar;
+    if (!planar) {  // a prior holds the 3D graph: no gauge node
+      Edge prior;
+      prior.id = 999999;
+      prior.kind = EdgeKind::kPrior;
+      prior.from_id = prior.to_id = g.nodes[7].id;
+      prior.T_from_to = g.nodes[7].T_map_node;
+      prior.information = 1e4 * Eigen::MatrixXd::Identity(6, 6);
+      g.edges.push_back(prior);
+    }
+    OptimizerOptions solve;
+    solve.initialization = Initialization::kChordal;
+    ASSERT_TRUE(Optimize(&g, solve).ok());
+    const Gauge gauge = ChooseGauge(g, {});
+    EXPECT_EQ(gauge.constant_nodes.empty(), !planar);
+    std::vector<size_t> all(g.edges.size());
+    std::iota(all.begin(), all.end(), 0);
+    auto w = StandardisedEdgeChi2(g, all, gauge.constant_nodes, all, 2);
+    ASSERT_TRUE(w.ok()) << w.status();
+    const std::vector<double> reference = CeresStandardisedChi2(g, gauge.constant_nodes);
+    size_t loops = 0;
+    for (size_t k = 0; k < g.edges.size(); ++k) {
+      loops += g.edges[k].kind == EdgeKind::kLoop;
+      EXPECT_NEAR((*w)[k], reference[k], 1e-6 * (1.0 + reference[k])) << "edge " << k << (planar ? " planar" : " 3D");
+    }
+    EXPECT_GT(loops, 20u);
+    // An edge outside the problem has no standardised error (it is predicted instead).
+    std::vector<size_t> without_last(all.begin(), all.end() - 1);
+    EXPECT_FALSE(StandardisedEdgeChi2(g, without_last, gauge.constant_nodes, {all.back()}, 2).ok());
+  }
 }
 
 }  // namespace
