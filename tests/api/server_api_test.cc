@@ -249,7 +249,9 @@ TEST(Cli, RobustOptimizeReportsRejectedEdges) {
     for (const char* stage : {"pairwise_filter", "isolated_prediction", "gnc", "final_rounds"}) {
       EXPECT_TRUE(r["seconds_by_stage"].contains(stage)) << mode << ": " << stage;
     }
-    if (mode == "gnc") EXPECT_EQ(r["seconds_by_stage"]["pairwise_filter"].get<double>(), 0.0);
+    if (mode == "gnc") {
+      EXPECT_EQ(r["seconds_by_stage"]["pairwise_filter"].get<double>(), 0.0);
+    }
   }
 }
 
