@@ -3,14 +3,15 @@
 // initial poses moved by a random rigid transform, the loop closures across the split become
 // its only links), with 0 %, 30 % and 50 % extra false inter-robot links (as a share of the true
 // ones; random measurements as certain as the true links), relaxed with the merge gate and GNC
-// from the default chordal start. One JSON line per file and fraction:
+// from the default chordal start (`--robust`: gnc, the default, or pcm+gnc). One JSON line per
+// file and fraction:
 //  - "merged", "consistent" (the gate's largest mutually consistent set), "false_held",
 //    "false_accepted" (false links the gate let through), "false_kept" (of those, what GNC kept
 //    in the solution), "false_merge": merged although fewer than 3 true links agreed;
 //  - "translation_rmse_vs_clean_m": node positions against the unsplit file's own optimum
 //    (robot a's first node is the gauge of both), the cost of not knowing the second frame;
 //  - "seconds": gate + solve.
-// Usage: merge [--data DIR] [--only NAME] [--fractions 0,0.3,0.5] [--seed S]
+// Usage: merge [--data DIR] [--only NAME] [--fractions 0,0.3,0.5] [--seed S] [--robust gnc|pcm+gnc]
 
 #include <chrono>
 #include <cmath>
@@ -44,7 +45,7 @@ Pose3 RandomFrame(std::mt19937_64* rng, bool planar) {
 }  // namespace
 
 int main(int argc, char** argv) {
-  std::string data = "../shared/data/posegraph", only;
+  std::string data = "../shared/data/posegraph", only, robust_mode = "gnc";
   std::vector<double> fractions = {0.0, 0.3, 0.5};
   uint64_t seed = 1;
   for (int i = 1; i + 1 < argc; i += 2) {
@@ -52,6 +53,7 @@ int main(int argc, char** argv) {
     if (arg == "--data") data = value;
     else if (arg == "--only") only = value;
     else if (arg == "--seed") seed = std::stoull(value);
+    else if (arg == "--robust" && (value == "gnc" || value == "pcm+gnc")) robust_mode = value;
     else if (arg == "--fractions") {
       fractions.clear();
       std::stringstream list(value);
@@ -104,7 +106,7 @@ int main(int argc, char** argv) {
         split.edges.push_back(e);
       }
       solver::OptimizerOptions robust = options;
-      robust.robust = solver::RobustMode::kGnc;
+      robust.robust = robust_mode == "gnc" ? solver::RobustMode::kGnc : solver::RobustMode::kPcmGnc;
       const auto start = std::chrono::steady_clock::now();
       auto summary = solver::Optimize(&split, robust);
       const double seconds = std::chrono::duration<double>(std::chrono::steady_clock::now() - start).count();
@@ -129,6 +131,7 @@ int main(int argc, char** argv) {
       const nlohmann::json line = {
           {"bench", "merge"},
           {"dataset", file.stem().string()},
+          {"robust", robust_mode},
           {"false_fraction", fraction},
           {"seed", seed},
           {"nodes", clean.nodes.size()},
