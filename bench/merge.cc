@@ -53,7 +53,13 @@ int main(int argc, char** argv) {
     if (arg == "--data") data = value;
     else if (arg == "--only") only = value;
     else if (arg == "--seed") seed = std::stoull(value);
-    else if (arg == "--robust" && (value == "gnc" || value == "pcm+gnc")) robust_mode = value;
+    else if (arg == "--robust") {
+      if (value != "gnc" && value != "pcm+gnc") {
+        std::fprintf(stderr, "merge: --robust takes gnc or pcm+gnc, not %s\n", value.c_str());
+        return 2;
+      }
+      robust_mode = value;
+    }
     else if (arg == "--fractions") {
       fractions.clear();
       std::stringstream list(value);
