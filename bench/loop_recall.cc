@@ -9,7 +9,12 @@
 //    --separation metres of true path back (a revisit closed to a keyframe 3 m off in the
 //    same room is closed too; E lets the loop closer pair keyframes up to 5 m apart);
 //  - precision: correct ones among the loop closures the backend kept ("wrong_kept" lists the
-//    others: scan indices and errors);
+//    others: scan indices, errors and the closure's stated sigmas);
+//  - precision_as_stated: kept loop closures whose error lies within what they state: within
+//    the bar along every direction their stated sigma there is below it, and within 3 sigma
+//    along the rest. A degenerate registration leaves the guess along its unobserved direction
+//    with the search radius as sigma; the whole-pose bar counts that guess's drift against it
+//    (recall counts closures within the whole-pose bar only);
 //  - missed_revisits: the scan indices of the true revisits without a correct closure to any
 //    partner.
 // With --run (the robot folder `tether simulate` wrote: meta.json, scans/), a true revisit
@@ -27,6 +32,7 @@
 //                    [--radius 1.5] [--separation 10]
 //                    [--run ROBOT_DIR [--min-overlap BAR] [--overlap-distance 0.5]]
 
+#include <algorithm>
 #include <cmath>
 #include <cstdio>
 #include <fstream>
@@ -38,6 +44,8 @@
 #include <unordered_map>
 #include <vector>
 
+#include <Eigen/Eigenvalues>
+#include <Eigen/LU>
 #include <nlohmann/json.hpp>
 
 #include "client/scan_source.h"
@@ -89,6 +97,52 @@ double TrueOverlap(const RunScans::Scan& query, const RunScans::Scan& earlier, c
     if (earlier.index->Nearest(T_earlier_query * q, &nearest, &squared) && squared <= distance * distance) ++seen;
   }
   return static_cast<double>(seen) / static_cast<double>(query.points.size());
+}
+
+// Stated sigmas (principal axes of the covariance) and the error's verdict against them for
+// one block of a closure's error (translation in metres, or rotation in radians).
+struct BlockVerdict {
+  Eigen::Vector3d sigma = Eigen::Vector3d::Zero();
+  bool within = true;
+};
+
+// Within the bar along the principal axes whose sigma is at most the bar (the norm of the
+// error's part there), and within 3 sigma along each of the others.
+BlockVerdict JudgeBlock(const Eigen::Vector3d& error, const Eigen::Matrix3d& covariance, double bar) {
+  const Eigen::SelfAdjointEigenSolver<Eigen::Matrix3d> eig(covariance);
+  BlockVerdict v;
+  double tight_squared = 0.0;
+  for (int k = 0; k < 3; ++k) {
+    v.sigma[k] = std::sqrt(std::max(0.0, eig.eigenvalues()[k]));
+    const double along = eig.eigenvectors().col(k).dot(error);
+    if (v.sigma[k] <= bar) {
+      tight_squared += along * along;
+    } else if (std::abs(along) > 3 * v.sigma[k]) {
+      v.within = false;
+    }
+  }
+  if (tight_squared > bar * bar) v.within = false;
+  return v;
+}
+
+// A closure's stated covariance of the right perturbation [t; theta] of T_from_to. Stored
+// 3D information is g2o's, of [t; q_vec] with q_vec = theta / 2; a planar one is (x, y, yaw)
+// (the rest of the pose it does not state: zero).
+Matrix6d StatedCovariance(const graph::Edge& e) {
+  if (e.planar) {
+    const Eigen::Matrix3d planar = e.information.inverse();
+    const int index[3] = {0, 1, 5};
+    Matrix6d covariance = Matrix6d::Zero();
+    for (int r = 0; r < 3; ++r) {
+      for (int c = 0; c < 3; ++c) covariance(index[r], index[c]) = planar(r, c);
+    }
+    return covariance;
+  }
+  // [t; theta] = D^-1 [t; q_vec] with D = diag(1, 1, 1, 1/2, 1/2, 1/2): Sigma = D^-1 Sigma_g2o D^-1.
+  Vector6d theta_from_g2o;
+  theta_from_g2o << 1, 1, 1, 2, 2, 2;
+  const Matrix6d g2o_covariance = Matrix6d(e.information).inverse();
+  return theta_from_g2o.asDiagonal() * g2o_covariance * theta_from_g2o.asDiagonal();
 }
 
 }  // namespace
@@ -181,7 +235,8 @@ int main(int argc, char** argv) {
     revisits_by_position += by_position ? 1 : 0;
     if (verifiable) revisits.insert(it->first);
   }
-  size_t loops = 0, kept = 0, correct = 0;
+  constexpr double kBarM = 0.2, kBarRad = 2 * M_PI / 180;
+  size_t loops = 0, kept = 0, correct = 0, correct_as_stated = 0;
   std::set<uint64_t> recalled, recalled_any_partner;
   nlohmann::json wrong_kept = nlohmann::json::array();  // the kept loop closures beyond the bar
   for (const graph::Edge& e : g2o->graph.edges) {
@@ -191,15 +246,27 @@ int main(int argc, char** argv) {
     ++kept;
     const uint64_t from = e.from_id & kScanBits, to = e.to_id & kScanBits;
     const Pose3 error = e.T_from_to.Inverse() * (pose(from).Inverse() * pose(to));
-    const bool ok = error.translation.norm() <= 0.2 &&
-                    error.rotation.angularDistance(Eigen::Quaterniond::Identity()) <= 2 * M_PI / 180;
+    const double rotation_error = error.rotation.angularDistance(Eigen::Quaterniond::Identity());
+    const bool ok = error.translation.norm() <= kBarM && rotation_error <= kBarRad;
+    const Matrix6d covariance = StatedCovariance(e);
+    const Eigen::AngleAxisd rotation_axis_angle(error.rotation);
+    const BlockVerdict translation =
+        JudgeBlock(error.translation, covariance.topLeftCorner<3, 3>(), kBarM);
+    const BlockVerdict rotation =
+        JudgeBlock(rotation_axis_angle.angle() * rotation_axis_angle.axis(), covariance.bottomRightCorner<3, 3>(), kBarRad);
+    const bool as_stated = ok || (translation.within && rotation.within);
     correct += ok ? 1 : 0;
+    correct_as_stated += as_stated ? 1 : 0;
     if (!ok) {
       wrong_kept.push_back({{"from_scan", from},
                             {"to_scan", to},
                             {"translation_error_m", error.translation.norm()},
-                            {"rotation_error_deg",
-                             error.rotation.angularDistance(Eigen::Quaterniond::Identity()) * 180 / M_PI}});
+                            {"rotation_error_deg", rotation_error * 180 / M_PI},
+                            {"stated_sigma_m", {translation.sigma[0], translation.sigma[1], translation.sigma[2]}},
+                            {"stated_sigma_deg",
+                             {rotation.sigma[0] * 180 / M_PI, rotation.sigma[1] * 180 / M_PI,
+                              rotation.sigma[2] * 180 / M_PI}},
+                            {"within_what_it_states", as_stated}});
     }
     const bool near = (pose(from).translation - pose(to).translation).norm() <= radius_m;
     if (ok && near) recalled.insert(std::max(from, to));
@@ -227,6 +294,8 @@ int main(int argc, char** argv) {
                          {"correct_kept", correct},
                          {"wrong_kept", wrong_kept},
                          {"precision", kept ? double(correct) / kept : 1.0},
+                         {"correct_as_stated", correct_as_stated},
+                         {"precision_as_stated", kept ? double(correct_as_stated) / kept : 1.0},
                          {"radius_m", radius_m},
                          {"separation_m", separation_m},
                          {"missed_revisits", missed}};
