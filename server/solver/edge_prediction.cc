@@ -4,13 +4,14 @@
 #include <array>
 #include <memory>
 #include <set>
+#include <thread>
+#include <tuple>
 #include <utility>
 
 #include <Eigen/Cholesky>
 #include <Eigen/Eigenvalues>
 #include <Eigen/OrderingMethods>
 #include <Eigen/SparseCholesky>
-#include <ceres/covariance.h>
 
 #include "server/solver/problem_blocks.h"
 
@@ -54,18 +55,25 @@ absl::StatusOr<EdgeLinearisation> Linearise(const PoseGraph& graph, const Edge& 
 }
 
 // The poses' covariance in the tangent space, P = H^-1 for H = sum_k J_k^T J_k over the
-// problem's whitened edges (the gauge's nodes held: zero rows and columns), on the pattern of
-// H's sparse LDL^T factor only: selected inversion (Takahashi, Fagan and Chen 1973). With
-// Z = H^-1 (after the fill-reducing permutation), Z = D^-1 L^-1 + (I - L^T) Z gives, column by
-// column from the last,
-//   Z_ij = -sum_{k in L_*j} L_kj Z_ik (i in L_*j),   Z_jj = 1 / D_j - sum_{k in L_*j} L_kj Z_kj,
-// and every Z entry those sums read lies on the factor's pattern again. The blocks of the
-// node pairs the problem's edges join are on it, and the whole costs about one factorisation,
-// where one sparse solve per tangent column (Ceres' covariance) costs hundreds (cubicle's 6493
-// loop closures touch all 5750 nodes: 34500 columns, each two solves with its factor).
-class SelectedCovariance {
+// problem's whitened edges (the gauge's nodes held: zero rows and columns), from H's sparse
+// LDL^T factor (Eigen's SimplicialLDLT, AMD ordering), in two ways:
+//  - on the pattern of the factor only, by selected inversion (Takahashi, Fagan and Chen
+//    1973): with Z = H^-1 (after the fill-reducing permutation), Z = D^-1 L^-1 + (I - L^T) Z
+//    gives, column by column from the last,
+//      Z_ij = -sum_{k in L_*j} L_kj Z_ik (i in L_*j),   Z_jj = 1 / D_j - sum_{k in L_*j} L_kj Z_kj,
+//    and every Z entry those sums read lies on the factor's pattern again. The blocks of the
+//    node pairs the problem's edges join are on it, and the whole costs about one
+//    factorisation, where one sparse solve per tangent column (Ceres' covariance) costs
+//    hundreds (cubicle's 6493 loop closures touch all 5750 nodes: 34500 columns, each two
+//    solves with its factor);
+//  - for any two nodes (an edge outside the problem joins nodes its factor need not), by
+//    sparse forward solves: Z_uv = y_u^T D^-1 y_v with L y_u = e_u, and y_u is non-zero only on
+//    the path from u to the root of the factor's elimination tree (Gilbert and Peierls 1988),
+//    so the two nodes' joint block costs the work of those paths' columns rather than of
+//    whole solves.
+class FactoredCovariance {
  public:
-  absl::Status Compute(const PoseGraph& graph, const std::vector<size_t>& in_problem,
+  absl::Status Factor(const PoseGraph& graph, const std::vector<size_t>& in_problem,
                        const std::vector<size_t>& constant_nodes, const std::vector<ParameterBlock>& blocks) {
     offset_.assign(graph.nodes.size(), -1);
     std::vector<bool> constant(graph.nodes.size(), false);
@@ -106,32 +114,103 @@ class SelectedCovariance {
     const Eigen::SparseMatrix<double>& L = ldlt.matrixL().nestedExpression();
     outer_.assign(L.outerIndexPtr(), L.outerIndexPtr() + n + 1);
     rows_.assign(L.innerIndexPtr(), L.innerIndexPtr() + outer_[n]);
+    values_.assign(L.valuePtr(), L.valuePtr() + outer_[n]);
+    const Eigen::VectorXd d = ldlt.vectorD();  // a copy: vectorD() returns by value
+    d_.assign(d.data(), d.data() + n);
+    return absl::OkStatus();
+  }
+
+  // Z on the factor's pattern (the Takahashi recursion above), for Block().
+  void SelectInverse() {
+    const int n = static_cast<int>(d_.size());
     z_.assign(rows_.size(), 0.0);
     z_diagonal_.assign(n, 0.0);
-    const double* values = L.valuePtr();
     std::vector<double> sum;
     for (int j = n - 1; j >= 0; --j) {
       const int begin = outer_[j], end = outer_[j + 1];  // rows below the diagonal, ascending
       sum.assign(end - begin, 0.0);                        // sum_k L_kj Z_ik for each row i
       for (int b = begin; b < end; ++b) {
         const int c = rows_[b];
-        sum[b - begin] += values[b] * z_diagonal_[c];
+        sum[b - begin] += values_[b] * z_diagonal_[c];
         // Z_ic for the rows i > c of column j: all in column c (the factor's pattern is closed).
         int at = outer_[c];
         for (int a = b + 1; a < end; ++a) {
           while (rows_[at] < rows_[a]) ++at;
-          sum[a - begin] += values[b] * z_[at];  // Z_{i c} L_{c j}, i = rows_[a]
-          sum[b - begin] += values[a] * z_[at];  // Z_{c i} L_{i j}
+          sum[a - begin] += values_[b] * z_[at];  // Z_{i c} L_{c j}, i = rows_[a]
+          sum[b - begin] += values_[a] * z_[at];  // Z_{c i} L_{i j}
         }
       }
-      double diagonal = 1.0 / ldlt.vectorD()[j];
+      double diagonal = 1.0 / d_[j];
       for (int a = begin; a < end; ++a) {
         z_[a] = -sum[a - begin];
-        diagonal += values[a] * sum[a - begin];
+        diagonal += values_[a] * sum[a - begin];
       }
       z_diagonal_[j] = diagonal;
     }
-    return absl::OkStatus();
+  }
+
+  // PairCovariance's work space, one per thread: zero and -1 between calls.
+  struct PathScratch {
+    std::vector<double> work;
+    std::vector<int> slot;
+  };
+
+  // The joint covariance of nodes a and b (a's tangent coordinates first; rows and columns of a
+  // held node zero; a == b gives a's block twice), by the sparse forward solves above.
+  Eigen::MatrixXd PairCovariance(const PoseGraph& graph, size_t a, size_t b, PathScratch* scratch) const {
+    const int dims_a = graph.nodes[a].planar ? 3 : 6, dims_b = graph.nodes[b].planar ? 3 : 6;
+    Eigen::MatrixXd P = Eigen::MatrixXd::Zero(dims_a + dims_b, dims_a + dims_b);
+    std::vector<int> columns;  // of P, and the factor position of each
+    std::vector<int> positions;
+    for (const auto& [node, first, dims] : {std::make_tuple(a, 0, dims_a), std::make_tuple(b, dims_a, dims_b)}) {
+      if (offset_[node] < 0) continue;
+      for (int k = 0; k < dims; ++k) {
+        columns.push_back(first + k);
+        positions.push_back(permuted_[offset_[node] + k]);
+      }
+    }
+    if (columns.empty()) return P;
+    const size_t n = d_.size();
+    if (scratch->work.size() != n) {
+      scratch->work.assign(n, 0.0);
+      scratch->slot.assign(n, -1);
+    }
+    std::vector<double>& work = scratch->work;
+    std::vector<int>& slot = scratch->slot;
+    // y for each column, on the union of their paths: Y (union x columns).
+    std::vector<int> path_union;
+    std::vector<std::vector<std::pair<int, double>>> ys(columns.size());
+    for (size_t c = 0; c < columns.size(); ++c) {
+      std::vector<int> path;
+      work[positions[c]] = 1.0;
+      for (int j = positions[c]; j >= 0;) {
+        path.push_back(j);
+        const double yj = work[j];
+        for (int at = outer_[j]; at < outer_[j + 1]; ++at) work[rows_[at]] -= values_[at] * yj;
+        // Column j's rows are ancestors of j; the first is its parent.
+        j = outer_[j] < outer_[j + 1] ? rows_[outer_[j]] : -1;
+      }
+      for (int j : path) {
+        ys[c].emplace_back(j, work[j]);
+        work[j] = 0.0;
+        if (slot[j] < 0) {
+          slot[j] = static_cast<int>(path_union.size());
+          path_union.push_back(j);
+        }
+      }
+    }
+    Eigen::MatrixXd Y = Eigen::MatrixXd::Zero(path_union.size(), columns.size());
+    for (size_t c = 0; c < columns.size(); ++c)
+      for (const auto& [j, y] : ys[c]) Y(slot[j], c) = y;
+    Eigen::VectorXd d_inverse(path_union.size());
+    for (size_t r = 0; r < path_union.size(); ++r) {
+      d_inverse[r] = 1.0 / d_[path_union[r]];
+      slot[path_union[r]] = -1;
+    }
+    const Eigen::MatrixXd Z = Y.transpose() * d_inverse.asDiagonal() * Y;
+    for (size_t r = 0; r < columns.size(); ++r)
+      for (size_t c = 0; c < columns.size(); ++c) P(columns[r], columns[c]) = Z(r, c);
+    return P;
   }
 
   // The dims(a) x dims(b) block between nodes a and b (zero where either is held), for a == b
@@ -156,8 +235,9 @@ class SelectedCovariance {
 
   std::vector<int> offset_;  // node -> first tangent coordinate; -1 when held
   Eigen::VectorXi permuted_;  // tangent coordinate -> its position in the factor
-  std::vector<int> outer_, rows_;
-  std::vector<double> z_, z_diagonal_;
+  std::vector<int> outer_, rows_;  // L's strictly lower part, column-compressed
+  std::vector<double> values_, d_;
+  std::vector<double> z_, z_diagonal_;  // SelectInverse()
 };
 
 // sign +1: prediction, S = I + J P J^T; -1: residual covariance, S = I - J P J^T.
@@ -170,76 +250,65 @@ absl::StatusOr<std::vector<double>> EdgeMahalanobis(const PoseGraph& graph, cons
   std::vector<ParameterBlock> blocks = AddNodeBlocks(graph, &problem);
   // The poses' covariance blocks the tested edges need: each end's own, and the pair's. The
   // edges of the problem (residual covariance) have them on the factor's pattern; the others
-  // (prediction) join nodes the problem need not join, whose blocks Ceres' covariance solves
-  // for one tangent column at a time.
+  // (prediction) join nodes the problem need not join, solved for pair by pair.
   const bool selected = sign < 0;
-  SelectedCovariance selected_covariance;
-  ceres::Covariance::Options covariance_options;
-  covariance_options.num_threads = std::max(1, num_threads);
-  covariance_options.apply_loss_function = false;
-  ceres::Covariance covariance(covariance_options);
   if (selected) {
     const std::set<size_t> problem_edges(in_problem.begin(), in_problem.end());
     for (size_t k : tested) {
       if (!problem_edges.count(k)) return absl::InvalidArgumentError("a standardised edge must be in the problem");
     }
-    if (auto s = selected_covariance.Compute(graph, in_problem, constant_nodes, blocks); !s.ok()) return s;
-  } else {
-    for (size_t k : in_problem) AddEdgeResidual(graph, graph.edges[k], nullptr, &blocks, &problem);
-    for (size_t i : constant_nodes) problem.SetParameterBlockConstant(blocks[i].data());
-    std::set<std::pair<const double*, const double*>> wanted;
-    for (size_t k : tested) {
-      const Edge& e = graph.edges[k];
-      const double* a = blocks[graph.node_index.at(e.from_id)].data();
-      const double* b = blocks[graph.node_index.at(e.to_id)].data();
-      wanted.emplace(a, a);
-      wanted.emplace(b, b);
-      if (a != b) wanted.emplace(std::min(a, b), std::max(a, b));
-    }
-    const std::vector<std::pair<const double*, const double*>> pairs(wanted.begin(), wanted.end());
-    if (!covariance.Compute(pairs, &problem)) {
-      return absl::FailedPreconditionError("the poses' covariance could not be computed (rank-deficient graph)");
-    }
   }
+  FactoredCovariance covariance;
+  if (auto s = covariance.Factor(graph, in_problem, constant_nodes, blocks); !s.ok()) return s;
+  if (selected) covariance.SelectInverse();
 
+  // Each tested edge on its own, the edges dealt round the threads.
   std::vector<double> d2(tested.size(), 0.0);
-  for (size_t t = 0; t < tested.size(); ++t) {
-    const Edge& e = graph.edges[tested[t]];
-    const int dims = e.planar ? 3 : 6;
-    const size_t from = graph.node_index.at(e.from_id), to = graph.node_index.at(e.to_id);
-    auto lin = Linearise(graph, e, blocks);
-    if (!lin.ok()) return lin.status();
-    Eigen::MatrixXd J(dims, 2 * dims);
-    J << lin->J_from, lin->J_to;
-    Eigen::MatrixXd P(2 * dims, 2 * dims);
-    if (selected) {
-      P.topLeftCorner(dims, dims) = selected_covariance.Block(graph, from, from);
-      P.bottomRightCorner(dims, dims) = selected_covariance.Block(graph, to, to);
-      P.topRightCorner(dims, dims) = selected_covariance.Block(graph, from, to);
-    } else {
-      std::vector<double> block(dims * dims);
-      const auto fetch = [&](size_t x, size_t y, int row0, int col0) {
-        covariance.GetCovarianceBlockInTangentSpace(blocks[x].data(), blocks[y].data(), block.data());  // row-major
-        for (int i = 0; i < dims; ++i)
-          for (int j = 0; j < dims; ++j) P(row0 + i, col0 + j) = block[i * dims + j];
-      };
-      fetch(from, from, 0, 0);
-      fetch(to, to, dims, dims);
-      fetch(from, to, 0, dims);
+  const size_t workers = std::clamp<size_t>(static_cast<size_t>(std::max(1, num_threads)), 1,
+                                            std::max<size_t>(1, tested.size() / 16));
+  std::vector<absl::Status> failures(workers);
+  const auto judge = [&](size_t worker) {
+    FactoredCovariance::PathScratch scratch;
+    for (size_t t = worker; t < tested.size(); t += workers) {
+      const Edge& e = graph.edges[tested[t]];
+      const int dims = e.planar ? 3 : 6;
+      const size_t from = graph.node_index.at(e.from_id), to = graph.node_index.at(e.to_id);
+      auto lin = Linearise(graph, e, blocks);
+      if (!lin.ok()) {
+        failures[worker] = lin.status();
+        return;
+      }
+      Eigen::MatrixXd J(dims, 2 * dims);
+      J << lin->J_from, lin->J_to;
+      Eigen::MatrixXd P(2 * dims, 2 * dims);
+      if (selected) {
+        P.topLeftCorner(dims, dims) = covariance.Block(graph, from, from);
+        P.bottomRightCorner(dims, dims) = covariance.Block(graph, to, to);
+        P.topRightCorner(dims, dims) = covariance.Block(graph, from, to);
+        P.bottomLeftCorner(dims, dims) = P.topRightCorner(dims, dims).transpose();
+      } else {
+        P = covariance.PairCovariance(graph, from, to, &scratch);
+      }
+      const Eigen::VectorXd& r = lin->r;
+      const Eigen::MatrixXd S = Eigen::MatrixXd::Identity(dims, dims) + sign * J * P * J.transpose();
+      if (sign < 0) {
+        // Redundancy numbers (the eigenvalues of S, in [0, 1]) near 0: the edge is hardly
+        // checked by the rest there, and its error along them is amplified at most 1000 times
+        // (a bridge, which nothing checks, has no error left to amplify).
+        Eigen::SelfAdjointEigenSolver<Eigen::MatrixXd> eig(S);
+        const Eigen::VectorXd along = eig.eigenvectors().transpose() * r;
+        d2[t] = (along.array().square() / eig.eigenvalues().array().max(1e-3)).sum();
+      } else {
+        d2[t] = r.dot(S.ldlt().solve(r));
+      }
     }
-    P.bottomLeftCorner(dims, dims) = P.topRightCorner(dims, dims).transpose();
-    const Eigen::VectorXd& r = lin->r;
-    const Eigen::MatrixXd S = Eigen::MatrixXd::Identity(dims, dims) + sign * J * P * J.transpose();
-    if (sign < 0) {
-      // Redundancy numbers (the eigenvalues of S, in [0, 1]) near 0: the edge is hardly
-      // checked by the rest there, and its error along them is amplified at most 1000 times
-      // (a bridge, which nothing checks, has no error left to amplify).
-      Eigen::SelfAdjointEigenSolver<Eigen::MatrixXd> eig(S);
-      const Eigen::VectorXd along = eig.eigenvectors().transpose() * r;
-      d2[t] = (along.array().square() / eig.eigenvalues().array().max(1e-3)).sum();
-      continue;
-    }
-    d2[t] = r.dot(S.ldlt().solve(r));
+  };
+  std::vector<std::thread> pool;
+  for (size_t worker = 1; worker < workers; ++worker) pool.emplace_back(judge, worker);
+  judge(0);
+  for (std::thread& thread : pool) thread.join();
+  for (const absl::Status& failure : failures) {
+    if (!failure.ok()) return failure;
   }
   return d2;
 }

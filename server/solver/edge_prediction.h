@@ -18,8 +18,9 @@ namespace tether::solver {
 
 // `graph`'s poses are the optimum of the edges whose positions `in_problem` lists;
 // `constant_nodes` is that problem's gauge. For each position in `tested` (between edges,
-// normally outside the problem), d2 as above. The poses' covariance is Ceres' (sparse QR) over
-// just the node blocks the tested edges touch.
+// normally outside the problem), d2 as above. The poses' covariance comes from the sparse
+// LDL^T factor of the problem's information matrix, by forward solves along its elimination
+// tree for just the node pairs the tested edges join.
 absl::StatusOr<std::vector<double>> PredictedEdgeChi2(const graph::PoseGraph& graph,
                                                       const std::vector<size_t>& in_problem,
                                                       const std::vector<size_t>& constant_nodes,

@@ -156,29 +156,33 @@ TEST(LeaveOneOut, TheChi2RiseMatchesTheStandardisedErrorAndExposesTheFalseLoop) 
 }
 
 // The standardised errors come from the poses' covariance by selected inversion of the
-// information matrix's factor; with every edge tested, each equals the same statistic from
-// Ceres' covariance (one sparse solve per tangent column), on a 3D graph held by a prior and a
-// planar one held by its gauge node.
-std::vector<double> CeresStandardisedChi2(const PoseGraph& g, const std::vector<size_t>& constant_nodes) {
+// information matrix's factor, the predicted ones from sparse forward solves with it; each
+// equals the same statistic from Ceres' covariance (one sparse solve per tangent column), on a
+// 3D graph held by a prior and a planar one held by its gauge node. sign -1: standardised
+// (S = I - J P J^T, the tested edges in the problem), +1: predicted (S = I + J P J^T).
+std::vector<double> CeresEdgeChi2(const PoseGraph& g, const std::vector<size_t>& in_problem,
+                                  const std::vector<size_t>& constant_nodes, const std::vector<size_t>& tested,
+                                  double sign) {
   ceres::Problem::Options problem_options;
   problem_options.manifold_ownership = ceres::TAKE_OWNERSHIP;
   ceres::Problem problem(problem_options);
   std::vector<ParameterBlock> blocks = AddNodeBlocks(g, &problem);
-  for (const Edge& edge : g.edges) AddEdgeResidual(g, edge, nullptr, &blocks, &problem);
+  for (size_t k : in_problem) AddEdgeResidual(g, g.edges[k], nullptr, &blocks, &problem);
   for (size_t i : constant_nodes) problem.SetParameterBlockConstant(blocks[i].data());
   const auto ends = [&](const Edge& e) {
     double* b = blocks[g.node_index.at(e.to_id)].data();
     return std::make_pair(e.kind == EdgeKind::kPrior ? b : blocks[g.node_index.at(e.from_id)].data(), b);
   };
   std::set<std::pair<const double*, const double*>> wanted;
-  for (const Edge& e : g.edges) {
-    const auto [a, b] = ends(e);
+  for (size_t k : tested) {
+    const auto [a, b] = ends(g.edges[k]);
     wanted.insert({{a, a}, {b, b}, {std::min(a, b), std::max(a, b)}});
   }
   ceres::Covariance covariance(ceres::Covariance::Options{});
   EXPECT_TRUE(covariance.Compute(std::vector<std::pair<const double*, const double*>>(wanted.begin(), wanted.end()), &problem));
   std::vector<double> w;
-  for (const Edge& e : g.edges) {
+  for (size_t k : tested) {
+    const Edge& e = g.edges[k];
     const int dims = e.planar ? 3 : 6, ambient = e.planar ? kSe2BlockSize : kSe3BlockSize;
     const bool prior = e.kind == EdgeKind::kPrior;
     const auto [a, b] = ends(e);
@@ -207,7 +211,11 @@ std::vector<double> CeresStandardisedChi2(const PoseGraph& g, const std::vector<
       fetch(a, b, 0, dims);
       P.bottomLeftCorner(dims, dims) = P.topRightCorner(dims, dims).transpose();
     }
-    const Eigen::MatrixXd S = Eigen::MatrixXd::Identity(dims, dims) - J * P * J.transpose();
+    const Eigen::MatrixXd S = Eigen::MatrixXd::Identity(dims, dims) + sign * J * P * J.transpose();
+    if (sign > 0) {
+      w.push_back(r.dot(S.ldlt().solve(r)));
+      continue;
+    }
     Eigen::SelfAdjointEigenSolver<Eigen::MatrixXd> eig(S);
     const Eigen::VectorXd along = eig.eigenvectors().transpose() * r;
     w.push_back((along.array().square() / eig.eigenvalues().array().max(1e-3)).sum());
@@ -215,7 +223,7 @@ std::vector<double> CeresStandardisedChi2(const PoseGraph& g, const std::vector<
   return w;
 }
 
-TEST(EdgePrediction, StandardisedErrorsBySelectedInversionMatchCeresCovariance) {
+TEST(EdgePrediction, StandardisedAndPredictedErrorsMatchCeresCovariance) {
   for (const auto shape : {graph::SyntheticGraphOptions::Shape::kSphere, graph::SyntheticGraphOptions::Shape::kManhattan}) {
     graph::SyntheticGraphOptions options;
     options.shape = shape;
@@ -240,7 +248,7 @@ TEST(EdgePrediction, StandardisedErrorsBySelectedInversionMatchCeresCovariance) 
     std::iota(all.begin(), all.end(), 0);
     auto w = StandardisedEdgeChi2(g, all, gauge.constant_nodes, all, 2);
     ASSERT_TRUE(w.ok()) << w.status();
-    const std::vector<double> reference = CeresStandardisedChi2(g, gauge.constant_nodes);
+    const std::vector<double> reference = CeresEdgeChi2(g, all, gauge.constant_nodes, all, -1.0);
     size_t loops = 0;
     for (size_t k = 0; k < g.edges.size(); ++k) {
       loops += g.edges[k].kind == EdgeKind::kLoop;
@@ -250,6 +258,19 @@ TEST(EdgePrediction, StandardisedErrorsBySelectedInversionMatchCeresCovariance) 
     // An edge outside the problem has no standardised error (it is predicted instead).
     std::vector<size_t> without_last(all.begin(), all.end() - 1);
     EXPECT_FALSE(StandardisedEdgeChi2(g, without_last, gauge.constant_nodes, {all.back()}, 2).ok());
+    // Every third loop closure left out and predicted from the rest: pairs the rest's factor
+    // need not join.
+    std::vector<size_t> rest, left_out;
+    for (size_t k = 0; k < g.edges.size(); ++k) {
+      (g.edges[k].kind == EdgeKind::kLoop && k % 3 == 0 ? left_out : rest).push_back(k);
+    }
+    ASSERT_GT(left_out.size(), 10u);
+    auto d2 = PredictedEdgeChi2(g, rest, gauge.constant_nodes, left_out, 2);
+    ASSERT_TRUE(d2.ok()) << d2.status();
+    const std::vector<double> predicted = CeresEdgeChi2(g, rest, gauge.constant_nodes, left_out, +1.0);
+    for (size_t t = 0; t < left_out.size(); ++t) {
+      EXPECT_NEAR((*d2)[t], predicted[t], 1e-6 * (1.0 + predicted[t])) << "edge " << left_out[t] << (planar ? " planar" : " 3D");
+    }
   }
 }
 
