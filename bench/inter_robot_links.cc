@@ -14,6 +14,7 @@
 
 #include <nlohmann/json.hpp>
 
+#include "bench/flags.h"
 #include "common/io/trajectory_io.h"
 #include "frontend/engine/frontend_engine.h"
 #include "server/graph/g2o_io.h"
@@ -23,27 +24,26 @@ using namespace tether;
 int main(int argc, char** argv) {
   std::string graph_path;
   std::map<uint64_t, std::pair<std::string, io::Trajectory>> robots;  // by node-id high bits
-  for (int i = 1; i + 1 < argc; i += 2) {
-    const std::string arg = argv[i], value = argv[i + 1];
-    if (arg == "--graph") {
+  std::vector<std::pair<std::string, std::string>> truth_files;  // robot name, TUM file
+  bench::ParseFlags("inter_robot_links", argc, argv, [&](const std::string& flag, const std::string& value) {
+    if (flag == "--graph") {
       graph_path = value;
-    } else if (arg == "--truth") {
+    } else if (flag == "--truth") {
       const size_t eq = value.find('=');
-      if (eq == std::string::npos) {
-        std::fprintf(stderr, "inter_robot_links: --truth takes NAME=FILE\n");
-        return 2;
-      }
-      auto truth = io::LoadTrajectory(value.substr(eq + 1));
-      if (!truth.ok()) {
-        std::fprintf(stderr, "inter_robot_links: %s\n", truth.status().ToString().c_str());
-        return 1;
-      }
-      const std::string name = value.substr(0, eq);
-      robots[frontend::NodeIdFor(name, 0) >> 40] = {name, std::move(*truth)};
+      if (eq == std::string::npos) throw bench::BadFlagValue("takes NAME=FILE");
+      truth_files.emplace_back(value.substr(0, eq), value.substr(eq + 1));
     } else {
-      std::fprintf(stderr, "inter_robot_links: unknown argument %s\n", arg.c_str());
-      return 2;
+      return false;
     }
+    return true;
+  });
+  for (const auto& [name, file] : truth_files) {
+    auto truth = io::LoadTrajectory(file);
+    if (!truth.ok()) {
+      std::fprintf(stderr, "inter_robot_links: %s\n", truth.status().ToString().c_str());
+      return 1;
+    }
+    robots[frontend::NodeIdFor(name, 0) >> 40] = {name, std::move(*truth)};
   }
   auto g2o = graph::ReadG2oFile(graph_path);
   if (!g2o.ok()) {

@@ -48,6 +48,7 @@
 #include <Eigen/LU>
 #include <nlohmann/json.hpp>
 
+#include "bench/flags.h"
 #include "client/scan_source.h"
 #include "common/io/trajectory_io.h"
 #include "frontend/loops/loop_closer.h"
@@ -151,21 +152,18 @@ int main(int argc, char** argv) {
   std::string graph_path, report_path, truth_path, run_dir;
   double radius_m = 1.5, separation_m = 10.0, overlap_distance_m = 0.5;
   std::optional<double> min_overlap;  // default: the loop closer's bar for the run's sensor
-  for (int i = 1; i + 1 < argc; i += 2) {
-    const std::string arg = argv[i], value = argv[i + 1];
-    if (arg == "--graph") graph_path = value;
-    else if (arg == "--report") report_path = value;
-    else if (arg == "--truth") truth_path = value;
-    else if (arg == "--radius") radius_m = std::stod(value);
-    else if (arg == "--separation") separation_m = std::stod(value);
-    else if (arg == "--run") run_dir = value;
-    else if (arg == "--min-overlap") min_overlap = std::stod(value);
-    else if (arg == "--overlap-distance") overlap_distance_m = std::stod(value);
-    else {
-      std::fprintf(stderr, "loop_recall: unknown argument %s\n", arg.c_str());
-      return 2;
-    }
-  }
+  bench::ParseFlags("loop_recall", argc, argv, [&](const std::string& flag, const std::string& value) {
+    if (flag == "--graph") graph_path = value;
+    else if (flag == "--report") report_path = value;
+    else if (flag == "--truth") truth_path = value;
+    else if (flag == "--radius") radius_m = std::stod(value);
+    else if (flag == "--separation") separation_m = std::stod(value);
+    else if (flag == "--run") run_dir = value;
+    else if (flag == "--min-overlap") min_overlap = std::stod(value);
+    else if (flag == "--overlap-distance") overlap_distance_m = std::stod(value);
+    else return false;
+    return true;
+  });
   if (graph_path.empty() || report_path.empty() || truth_path.empty()) {
     std::fprintf(stderr, "loop_recall: --graph, --report and --truth are required\n");
     return 2;

@@ -44,6 +44,7 @@
 
 #include <nlohmann/json.hpp>
 
+#include "bench/flags.h"
 #include "bench/g2o_files.h"
 #include "server/graph/g2o_io.h"
 #include "server/graph/synthetic_graph.h"
@@ -62,43 +63,29 @@ int main(int argc, char** argv) {
   std::string robust_mode = "pcm+gnc";
   std::string fraction_of = "edges";
   std::vector<double> filter_multiples;  // empty: the whole robust solve
-  for (int i = 1; i < argc; ++i) {
-    const std::string arg = argv[i];
-    auto value = [&]() -> std::string {
-      if (i + 1 >= argc) {
-        std::fprintf(stderr, "loops: %s needs a value\n", arg.c_str());
-        std::exit(2);
-      }
-      return argv[++i];
-    };
-    if (arg == "--data") {
-      data = value();
-    } else if (arg == "--only") {
-      only = value();
-    } else if (arg == "--robust") {
-      robust_mode = value();
-      if (robust_mode != "gnc" && robust_mode != "pcm+gnc") {
-        std::fprintf(stderr, "loops: --robust must be gnc or pcm+gnc\n");
-        return 2;
-      }
-    } else if (arg == "--fraction-of") {
-      fraction_of = value();
-      if (fraction_of != "edges" && fraction_of != "loop-closures") {
-        std::fprintf(stderr, "loops: --fraction-of must be edges or loop-closures\n");
-        return 2;
-      }
-    } else if (arg == "--seed") {
-      seed = std::stoull(value());
-    } else if (arg == "--fractions" || arg == "--filter-multiples") {
-      std::vector<double>& out = arg == "--fractions" ? fractions : filter_multiples;
+  bench::ParseFlags("loops", argc, argv, [&](const std::string& flag, const std::string& value) {
+    if (flag == "--data") {
+      data = value;
+    } else if (flag == "--only") {
+      only = value;
+    } else if (flag == "--robust") {
+      if (value != "gnc" && value != "pcm+gnc") throw bench::BadFlagValue("takes gnc or pcm+gnc");
+      robust_mode = value;
+    } else if (flag == "--fraction-of") {
+      if (value != "edges" && value != "loop-closures") throw bench::BadFlagValue("takes edges or loop-closures");
+      fraction_of = value;
+    } else if (flag == "--seed") {
+      seed = std::stoull(value);
+    } else if (flag == "--fractions" || flag == "--filter-multiples") {
+      std::vector<double>& out = flag == "--fractions" ? fractions : filter_multiples;
       out.clear();
-      std::stringstream list(value());
+      std::stringstream list(value);
       for (std::string f; std::getline(list, f, ',');) out.push_back(std::stod(f));
     } else {
-      std::fprintf(stderr, "loops: unknown argument %s\n", arg.c_str());
-      return 2;
+      return false;
     }
-  }
+    return true;
+  });
   const std::vector<fs::path> files = bench::G2oFiles(data, only);
   if (files.empty()) {
     std::fprintf(stderr, "loops: no .g2o files in %s\n", data.c_str());

@@ -25,6 +25,7 @@
 
 #include <nlohmann/json.hpp>
 
+#include "bench/flags.h"
 #include "bench/g2o_files.h"
 #include "server/graph/g2o_io.h"
 #include "server/graph/synthetic_graph.h"
@@ -48,27 +49,22 @@ int main(int argc, char** argv) {
   std::string data = "../shared/data/posegraph", only, robust_mode = "gnc";
   std::vector<double> fractions = {0.0, 0.3, 0.5};
   uint64_t seed = 1;
-  for (int i = 1; i + 1 < argc; i += 2) {
-    const std::string arg = argv[i], value = argv[i + 1];
-    if (arg == "--data") data = value;
-    else if (arg == "--only") only = value;
-    else if (arg == "--seed") seed = std::stoull(value);
-    else if (arg == "--robust") {
-      if (value != "gnc" && value != "pcm+gnc") {
-        std::fprintf(stderr, "merge: --robust takes gnc or pcm+gnc, not %s\n", value.c_str());
-        return 2;
-      }
+  bench::ParseFlags("merge", argc, argv, [&](const std::string& flag, const std::string& value) {
+    if (flag == "--data") data = value;
+    else if (flag == "--only") only = value;
+    else if (flag == "--seed") seed = std::stoull(value);
+    else if (flag == "--robust") {
+      if (value != "gnc" && value != "pcm+gnc") throw bench::BadFlagValue("takes gnc or pcm+gnc");
       robust_mode = value;
-    }
-    else if (arg == "--fractions") {
+    } else if (flag == "--fractions") {
       fractions.clear();
       std::stringstream list(value);
       for (std::string f; std::getline(list, f, ',');) fractions.push_back(std::stod(f));
     } else {
-      std::fprintf(stderr, "merge: unknown argument %s\n", arg.c_str());
-      return 2;
+      return false;
     }
-  }
+    return true;
+  });
   const std::vector<fs::path> files = bench::G2oFiles(data, only);
   if (files.empty()) {
     std::fprintf(stderr, "merge: no .g2o files in %s\n", data.c_str());

@@ -25,6 +25,7 @@
 
 #include <nlohmann/json.hpp>
 
+#include "bench/flags.h"
 #include "bench/g2o_files.h"
 #include "server/graph/g2o_io.h"
 #include "server/graph/information.h"
@@ -81,26 +82,16 @@ int main(int argc, char** argv) {
   std::string only, objective = "both", init = "chordal";
   int threads = 2;
   double function_tolerance = solver::OptimizerOptions().function_tolerance;
-  for (int i = 1; i < argc; ++i) {
-    const std::string arg = argv[i];
-    const auto value = [&]() -> std::string {
-      if (i + 1 >= argc) {
-        std::fprintf(stderr, "posegraph: %s needs a value\n", arg.c_str());
-        std::exit(2);
-      }
-      return argv[++i];
-    };
-    if (arg == "--data") data_dir = value();
-    else if (arg == "--only") only = value();
-    else if (arg == "--objective") objective = value();
-    else if (arg == "--init") init = value();
-    else if (arg == "--threads") threads = std::stoi(value());
-    else if (arg == "--function-tolerance") function_tolerance = std::stod(value());
-    else {
-      std::fprintf(stderr, "posegraph: unknown argument %s\n", arg.c_str());
-      return 2;
-    }
-  }
+  bench::ParseFlags("posegraph", argc, argv, [&](const std::string& flag, const std::string& value) {
+    if (flag == "--data") data_dir = value;
+    else if (flag == "--only") only = value;
+    else if (flag == "--objective") objective = value;
+    else if (flag == "--init") init = value;
+    else if (flag == "--threads") threads = std::stoi(value);
+    else if (flag == "--function-tolerance") function_tolerance = std::stod(value);
+    else return false;
+    return true;
+  });
   if (!fs::is_directory(data_dir)) {
     std::fprintf(stderr, "posegraph: data folder %s not found\n", data_dir.c_str());
     return 2;

@@ -27,6 +27,7 @@
 #include <nlohmann/json.hpp>
 
 #include "absl/strings/str_split.h"
+#include "bench/flags.h"
 #include "common/eval/mesh_metrics.h"
 #include "common/voxel_key.h"
 #include "common/io/ply_io.h"
@@ -133,20 +134,17 @@ int main(int argc, char** argv) {
   uint64_t seed = 3;
   int scans = 300;
   std::string out = (fs::temp_directory_path() / "tether-bench-reconstruct").string();
-  for (int i = 1; i + 1 < argc; i += 2) {
-    const std::string arg = argv[i];
-    if (arg == "--preset") preset = argv[i + 1];
-    else if (arg == "--seed") seed = std::stoull(argv[i + 1]);
-    else if (arg == "--scans") scans = std::stoi(argv[i + 1]);
-    else if (arg == "--voxels") voxels_arg = argv[i + 1];
-    else if (arg == "--tv") tv_arg = argv[i + 1];
-    else if (arg == "--grid") grid_resolution = std::stod(argv[i + 1]);
-    else if (arg == "--out") out = argv[i + 1];
-    else {
-      std::fprintf(stderr, "reconstruct: unknown argument %s\n", arg.c_str());
-      return 2;
-    }
-  }
+  bench::ParseFlags("reconstruct", argc, argv, [&](const std::string& flag, const std::string& value) {
+    if (flag == "--preset") preset = value;
+    else if (flag == "--seed") seed = std::stoull(value);
+    else if (flag == "--scans") scans = std::stoi(value);
+    else if (flag == "--voxels") voxels_arg = value;
+    else if (flag == "--tv") tv_arg = value;
+    else if (flag == "--grid") grid_resolution = std::stod(value);
+    else if (flag == "--out") out = value;
+    else return false;
+    return true;
+  });
   fs::remove_all(out);
   sim::SimulationConfig config;
   config.preset = preset;

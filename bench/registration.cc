@@ -17,6 +17,7 @@
 
 #include <nlohmann/json.hpp>
 
+#include "bench/flags.h"
 #include "common/io/point_cloud_io.h"
 #include "common/io/trajectory_io.h"
 #include "frontend/registration/registration.h"
@@ -52,20 +53,17 @@ int main(int argc, char** argv) {
   std::string only_method;  // empty: every method
   double vgicp_resolution_m = registration::RegistrationConfig{}.vgicp_resolution_m;
   int vgicp_neighbours = registration::RegistrationConfig{}.vgicp_neighbours;
-  for (int i = 1; i + 1 < argc; i += 2) {
-    const std::string arg = argv[i];
-    if (arg == "--data") data = argv[i + 1];
-    else if (arg == "--runs") runs = std::stoi(argv[i + 1]);
-    else if (arg == "--threads") threads = std::stoi(argv[i + 1]);
-    else if (arg == "--pcl-runs") pcl_runs = std::stoi(argv[i + 1]);  // 0: no PCL baselines
-    else if (arg == "--method") only_method = argv[i + 1];
-    else if (arg == "--vgicp-resolution") vgicp_resolution_m = std::stod(argv[i + 1]);
-    else if (arg == "--vgicp-neighbours") vgicp_neighbours = std::stoi(argv[i + 1]);
-    else {
-      std::fprintf(stderr, "registration: unknown argument %s\n", arg.c_str());
-      return 2;
-    }
-  }
+  bench::ParseFlags("registration", argc, argv, [&](const std::string& flag, const std::string& value) {
+    if (flag == "--data") data = value;
+    else if (flag == "--runs") runs = std::stoi(value);
+    else if (flag == "--threads") threads = std::stoi(value);
+    else if (flag == "--pcl-runs") pcl_runs = std::stoi(value);  // 0: no PCL baselines
+    else if (flag == "--method") only_method = value;
+    else if (flag == "--vgicp-resolution") vgicp_resolution_m = std::stod(value);
+    else if (flag == "--vgicp-neighbours") vgicp_neighbours = std::stoi(value);
+    else return false;
+    return true;
+  });
   if (!only_method.empty() && only_method != "gicp" && only_method != "vgicp" && only_method != "plane" &&
       only_method != "point") {
     std::fprintf(stderr, "registration: --method must be gicp, vgicp, plane or point, not %s\n", only_method.c_str());

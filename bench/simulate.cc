@@ -9,6 +9,7 @@
 
 #include <nlohmann/json.hpp>
 
+#include "bench/flags.h"
 #include "common/sim/simulator.h"
 
 namespace fs = std::filesystem;
@@ -16,16 +17,13 @@ namespace fs = std::filesystem;
 int main(int argc, char** argv) {
   int scans = 1000, threads = 2;
   std::string out = (fs::temp_directory_path() / "tether-bench-simulate").string();
-  for (int i = 1; i + 1 < argc; i += 2) {
-    const std::string arg = argv[i];
-    if (arg == "--scans") scans = std::stoi(argv[i + 1]);
-    else if (arg == "--threads") threads = std::stoi(argv[i + 1]);
-    else if (arg == "--out") out = argv[i + 1];
-    else {
-      std::fprintf(stderr, "simulate: unknown argument %s\n", arg.c_str());
-      return 2;
-    }
-  }
+  tether::bench::ParseFlags("simulate", argc, argv, [&](const std::string& flag, const std::string& value) {
+    if (flag == "--scans") scans = std::stoi(value);
+    else if (flag == "--threads") threads = std::stoi(value);
+    else if (flag == "--out") out = value;
+    else return false;
+    return true;
+  });
   for (const char* preset : {"office", "warehouse"}) {
     for (const bool planar : {false, true}) {
       fs::remove_all(out);
