@@ -3,7 +3,7 @@
 // initial poses moved by a random rigid transform, the loop closures across the split become
 // its only links), with 0 %, 30 % and 50 % extra false inter-robot links (as a share of the true
 // ones; random measurements as certain as the true links), relaxed with the merge gate and GNC
-// from the default chordal start (`--robust`: gnc, the default, or pcm+gnc). One JSON line per
+// from the default chordal start (`--robust`: pcm+gnc, the default, or gnc). One JSON line per
 // file and fraction:
 //  - "merged", "consistent" (the gate's largest mutually consistent set), "false_held",
 //    "false_accepted" (false links the gate let through), "false_kept" (of those, what GNC kept
@@ -11,7 +11,7 @@
 //  - "translation_rmse_vs_clean_m": node positions against the unsplit file's own optimum
 //    (robot a's first node is the gauge of both), the cost of not knowing the second frame;
 //  - "seconds": gate + solve.
-// Usage: merge [--data DIR] [--only NAME] [--fractions 0,0.3,0.5] [--seed S] [--robust gnc|pcm+gnc]
+// Usage: merge [--data DIR] [--only NAME] [--fractions 0,0.3,0.5] [--seed S] [--robust pcm+gnc|gnc]
 
 #include <chrono>
 #include <cmath>
@@ -46,7 +46,7 @@ Pose3 RandomFrame(std::mt19937_64* rng, bool planar) {
 }  // namespace
 
 int main(int argc, char** argv) {
-  std::string data = "../shared/data/posegraph", only, robust_mode = "gnc";
+  std::string data = "../shared/data/posegraph", only, robust_mode = "pcm+gnc";
   std::vector<double> fractions = {0.0, 0.3, 0.5};
   uint64_t seed = 1;
   bench::ParseFlags("merge", argc, argv, [&](const std::string& flag, const std::string& value) {
