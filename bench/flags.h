@@ -4,8 +4,10 @@
 #include <cstdio>
 #include <cstdlib>
 #include <functional>
+#include <sstream>
 #include <stdexcept>
 #include <string>
+#include <vector>
 
 namespace tether::bench {
 
@@ -14,9 +16,31 @@ struct BadFlagValue : std::runtime_error {
   using std::runtime_error::runtime_error;
 };
 
+// A whole value as a number (std::sto* alone read a prefix: "1e99" as an integer is 1).
+inline double Real(const std::string& value) {
+  size_t used = 0;
+  const double number = std::stod(value, &used);
+  if (used != value.size()) throw BadFlagValue("not a number");
+  return number;
+}
+inline long long Integer(const std::string& value) {
+  size_t used = 0;
+  const long long number = std::stoll(value, &used);
+  if (used != value.size()) throw BadFlagValue("not an integer");
+  return number;
+}
+// A comma-separated list of numbers.
+inline std::vector<double> Reals(const std::string& value) {
+  std::vector<double> numbers;
+  std::stringstream list(value);
+  for (std::string item; std::getline(list, item, ',');) numbers.push_back(Real(item));
+  return numbers;
+}
+
 // Hands each --flag value pair of argv to `take`, which returns false for a flag it does not
-// know. A flag without a value, an unknown flag, or a value `take` cannot read (std::sto*
-// throws, or it throws BadFlagValue) ends the bench with one line on stderr and exit code 2.
+// know. A flag without a value, an unknown flag, or a value `take` cannot read (Real, Integer
+// or std::sto* throw, or it throws BadFlagValue) ends the bench with one line on stderr and
+// exit code 2.
 inline void ParseFlags(const char* bench, int argc, char** argv,
                        const std::function<bool(const std::string& flag, const std::string& value)>& take) {
   for (int i = 1; i < argc; i += 2) {

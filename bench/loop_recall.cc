@@ -156,11 +156,11 @@ int main(int argc, char** argv) {
     if (flag == "--graph") graph_path = value;
     else if (flag == "--report") report_path = value;
     else if (flag == "--truth") truth_path = value;
-    else if (flag == "--radius") radius_m = std::stod(value);
-    else if (flag == "--separation") separation_m = std::stod(value);
+    else if (flag == "--radius") radius_m = bench::Real(value);
+    else if (flag == "--separation") separation_m = bench::Real(value);
     else if (flag == "--run") run_dir = value;
-    else if (flag == "--min-overlap") min_overlap = std::stod(value);
-    else if (flag == "--overlap-distance") overlap_distance_m = std::stod(value);
+    else if (flag == "--min-overlap") min_overlap = bench::Real(value);
+    else if (flag == "--overlap-distance") overlap_distance_m = bench::Real(value);
     else return false;
     return true;
   });

@@ -37,7 +37,6 @@
 #include <cstdio>
 #include <filesystem>
 #include <set>
-#include <sstream>
 #include <string>
 #include <unordered_set>
 #include <vector>
@@ -75,12 +74,9 @@ int main(int argc, char** argv) {
       if (value != "edges" && value != "loop-closures") throw bench::BadFlagValue("takes edges or loop-closures");
       fraction_of = value;
     } else if (flag == "--seed") {
-      seed = std::stoull(value);
+      seed = static_cast<uint64_t>(bench::Integer(value));
     } else if (flag == "--fractions" || flag == "--filter-multiples") {
-      std::vector<double>& out = flag == "--fractions" ? fractions : filter_multiples;
-      out.clear();
-      std::stringstream list(value);
-      for (std::string f; std::getline(list, f, ',');) out.push_back(std::stod(f));
+      (flag == "--fractions" ? fractions : filter_multiples) = bench::Reals(value);
     } else {
       return false;
     }

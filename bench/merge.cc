@@ -19,7 +19,6 @@
 #include <filesystem>
 #include <random>
 #include <set>
-#include <sstream>
 #include <string>
 #include <vector>
 
@@ -52,14 +51,12 @@ int main(int argc, char** argv) {
   bench::ParseFlags("merge", argc, argv, [&](const std::string& flag, const std::string& value) {
     if (flag == "--data") data = value;
     else if (flag == "--only") only = value;
-    else if (flag == "--seed") seed = std::stoull(value);
+    else if (flag == "--seed") seed = static_cast<uint64_t>(bench::Integer(value));
     else if (flag == "--robust") {
       if (value != "gnc" && value != "pcm+gnc") throw bench::BadFlagValue("takes gnc or pcm+gnc");
       robust_mode = value;
     } else if (flag == "--fractions") {
-      fractions.clear();
-      std::stringstream list(value);
-      for (std::string f; std::getline(list, f, ',');) fractions.push_back(std::stod(f));
+      fractions = bench::Reals(value);
     } else {
       return false;
     }

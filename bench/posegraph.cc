@@ -87,8 +87,8 @@ int main(int argc, char** argv) {
     else if (flag == "--only") only = value;
     else if (flag == "--objective") objective = value;
     else if (flag == "--init") init = value;
-    else if (flag == "--threads") threads = std::stoi(value);
-    else if (flag == "--function-tolerance") function_tolerance = std::stod(value);
+    else if (flag == "--threads") threads = static_cast<int>(bench::Integer(value));
+    else if (flag == "--function-tolerance") function_tolerance = bench::Real(value);
     else return false;
     return true;
   });

@@ -26,7 +26,6 @@
 
 #include <nlohmann/json.hpp>
 
-#include "absl/strings/str_split.h"
 #include "bench/flags.h"
 #include "common/eval/mesh_metrics.h"
 #include "common/voxel_key.h"
@@ -129,18 +128,19 @@ long PeakRssKb() {
 }  // namespace
 
 int main(int argc, char** argv) {
-  std::string preset = "office", voxels_arg = "0.1,0.05", tv_arg = "20,50";
+  std::string preset = "office";
+  std::vector<double> voxels = {0.1, 0.05}, tv_values = {20, 50};
   double grid_resolution = 0.05;
   uint64_t seed = 3;
   int scans = 300;
   std::string out = (fs::temp_directory_path() / "tether-bench-reconstruct").string();
   bench::ParseFlags("reconstruct", argc, argv, [&](const std::string& flag, const std::string& value) {
     if (flag == "--preset") preset = value;
-    else if (flag == "--seed") seed = std::stoull(value);
-    else if (flag == "--scans") scans = std::stoi(value);
-    else if (flag == "--voxels") voxels_arg = value;
-    else if (flag == "--tv") tv_arg = value;
-    else if (flag == "--grid") grid_resolution = std::stod(value);
+    else if (flag == "--seed") seed = static_cast<uint64_t>(bench::Integer(value));
+    else if (flag == "--scans") scans = static_cast<int>(bench::Integer(value));
+    else if (flag == "--voxels") voxels = bench::Reals(value);
+    else if (flag == "--tv") tv_values = bench::Reals(value);
+    else if (flag == "--grid") grid_resolution = bench::Real(value);
     else if (flag == "--out") out = value;
     else return false;
     return true;
@@ -162,10 +162,7 @@ int main(int argc, char** argv) {
   if (!LoadRun(fs::path(summary->robots.front().folder), config.lidar.T_base_sensor, &run)) return 1;
   const std::vector<io::PointCloud>& clouds = run.clouds;
   const std::vector<Eigen::Vector3d> samples = eval::SampleSurface(world.Mesh(), 0.0025, 11);
-  std::vector<double> tv_values;
-  for (const auto& part : absl::StrSplit(tv_arg, ',')) tv_values.push_back(std::stod(std::string(part)));
-  for (const auto& voxel_text : absl::StrSplit(voxels_arg, ',')) {
-    const double voxel = std::stod(std::string(voxel_text));
+  for (const double voxel : voxels) {
     // Which world samples the scans saw: a scan point within one voxel.
     std::unordered_set<uint64_t> seen;
     for (size_t k = 0; k < clouds.size(); ++k) {

@@ -55,12 +55,12 @@ int main(int argc, char** argv) {
   int vgicp_neighbours = registration::RegistrationConfig{}.vgicp_neighbours;
   bench::ParseFlags("registration", argc, argv, [&](const std::string& flag, const std::string& value) {
     if (flag == "--data") data = value;
-    else if (flag == "--runs") runs = std::stoi(value);
-    else if (flag == "--threads") threads = std::stoi(value);
-    else if (flag == "--pcl-runs") pcl_runs = std::stoi(value);  // 0: no PCL baselines
+    else if (flag == "--runs") runs = static_cast<int>(bench::Integer(value));
+    else if (flag == "--threads") threads = static_cast<int>(bench::Integer(value));
+    else if (flag == "--pcl-runs") pcl_runs = static_cast<int>(bench::Integer(value));  // 0: no PCL baselines
     else if (flag == "--method") only_method = value;
-    else if (flag == "--vgicp-resolution") vgicp_resolution_m = std::stod(value);
-    else if (flag == "--vgicp-neighbours") vgicp_neighbours = std::stoi(value);
+    else if (flag == "--vgicp-resolution") vgicp_resolution_m = bench::Real(value);
+    else if (flag == "--vgicp-neighbours") vgicp_neighbours = static_cast<int>(bench::Integer(value));
     else return false;
     return true;
   });

@@ -18,8 +18,8 @@ int main(int argc, char** argv) {
   int scans = 1000, threads = 2;
   std::string out = (fs::temp_directory_path() / "tether-bench-simulate").string();
   tether::bench::ParseFlags("simulate", argc, argv, [&](const std::string& flag, const std::string& value) {
-    if (flag == "--scans") scans = std::stoi(value);
-    else if (flag == "--threads") threads = std::stoi(value);
+    if (flag == "--scans") scans = static_cast<int>(tether::bench::Integer(value));
+    else if (flag == "--threads") threads = static_cast<int>(tether::bench::Integer(value));
     else if (flag == "--out") out = value;
     else return false;
     return true;
