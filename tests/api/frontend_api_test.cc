@@ -219,6 +219,14 @@ class FrontendService : public ::testing::Test {
     return stub_->SubmitScan(&context, scan, result);
   }
 
+  // Submit that, failing, says why (the status code and message).
+  ::testing::AssertionResult Submitted(const v1::Scan& scan, v1::ScanResult* result) {
+    const grpc::Status status = Submit(scan, result);
+    if (status.ok()) return ::testing::AssertionSuccess();
+    return ::testing::AssertionFailure() << "SubmitScan failed: code " << status.error_code() << ", "
+                                         << status.error_message();
+  }
+
   testing::TempDir dir_;
   std::unique_ptr<testing::ChildProcess> backend_, frontend_;
   std::string backend_address_, address_;
@@ -227,7 +235,7 @@ class FrontendService : public ::testing::Test {
 
 TEST_F(FrontendService, RegistersCompressedScansAndAnswersResentScansFromItsStore) {
   v1::ScanResult first, second, resent;
-  ASSERT_TRUE(Submit(Scan(0, 0.0f), &first).ok());
+  ASSERT_TRUE(Submitted(Scan(0, 0.0f), &first));
   EXPECT_TRUE(first.new_keyframe());
   EXPECT_FALSE(first.has_registration());
 
@@ -237,7 +245,7 @@ TEST_F(FrontendService, RegistersCompressedScansAndAnswersResentScansFromItsStor
   packed.resize(ZSTD_compress(packed.data(), packed.size(), raw.data(), raw.size(), 3));
   moved.mutable_points()->set_data(packed);
   moved.mutable_points()->set_compression(v1::COMPRESSION_ZSTD);
-  ASSERT_TRUE(Submit(moved, &second).ok());
+  ASSERT_TRUE(Submitted(moved, &second));
   ASSERT_TRUE(second.has_registration());
   EXPECT_TRUE(second.registration().converged());
   EXPECT_TRUE(second.registration().accepted());
@@ -245,7 +253,7 @@ TEST_F(FrontendService, RegistersCompressedScansAndAnswersResentScansFromItsStor
   EXPECT_NEAR(second.t_map_base().y(), 0.0, 0.01);
   EXPECT_EQ(second.registration().information().values_size(), 36);
 
-  ASSERT_TRUE(Submit(moved, &resent).ok());
+  ASSERT_TRUE(Submitted(moved, &resent));
   EXPECT_TRUE(resent.already_processed());
   EXPECT_EQ(resent.t_map_base().x(), second.t_map_base().x());
   EXPECT_EQ(resent.keyframe_node_id(), second.keyframe_node_id());
@@ -302,7 +310,7 @@ TEST_F(FrontendService, MalformedScansGetInvalidArgumentWithTheReason) {
   EXPECT_THAT(s.error_message(), HasSubstr("max_distance_m"));
 
   // None of it reached the trajectory: its first real scan is still scan 0.
-  ASSERT_TRUE(Submit(Scan(0, 0.0f), &result).ok());
+  ASSERT_TRUE(Submitted(Scan(0, 0.0f), &result));
   EXPECT_FALSE(result.already_processed());
 }
 
@@ -325,8 +333,8 @@ TEST_F(FrontendService, AStreamEndsAtAMalformedScanAfterAnsweringTheScansBeforeI
 
 TEST_F(FrontendService, DrainsOnSigtermAndARestartContinuesTheTrajectory) {
   v1::ScanResult result;
-  ASSERT_TRUE(Submit(Scan(0, 0.0f), &result).ok());
-  ASSERT_TRUE(Submit(Scan(1, 0.2f), &result).ok());
+  ASSERT_TRUE(Submitted(Scan(0, 0.0f), &result));
+  ASSERT_TRUE(Submitted(Scan(1, 0.2f), &result));
   frontend_->Signal(SIGTERM);
   EXPECT_EQ(frontend_->Wait(30), 0);
   frontend_ = std::make_unique<testing::ChildProcess>(
@@ -334,9 +342,9 @@ TEST_F(FrontendService, DrainsOnSigtermAndARestartContinuesTheTrajectory) {
   address_ = Listen(*frontend_);
   stub_ = v1::Frontend::NewStub(client::PoseGraphClient::MakeChannel(address_));
   v1::ScanResult resent, next;
-  ASSERT_TRUE(Submit(Scan(1, 0.2f), &resent).ok());
+  ASSERT_TRUE(Submitted(Scan(1, 0.2f), &resent));
   EXPECT_TRUE(resent.already_processed());
-  ASSERT_TRUE(Submit(Scan(2, 0.4f), &next).ok());
+  ASSERT_TRUE(Submitted(Scan(2, 0.4f), &next));
   EXPECT_FALSE(next.already_processed());
   EXPECT_NEAR(next.t_map_base().x(), 0.4, 0.01);
 }
