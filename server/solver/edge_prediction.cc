@@ -240,28 +240,12 @@ class FactoredCovariance {
   std::vector<double> z_, z_diagonal_;  // SelectInverse()
 };
 
-// sign +1: prediction, S = I + J P J^T; -1: residual covariance, S = I - J P J^T.
-absl::StatusOr<std::vector<double>> EdgeMahalanobis(const PoseGraph& graph, const std::vector<size_t>& in_problem,
-                                                    const std::vector<size_t>& constant_nodes,
+// sign +1: prediction, S = I + J P J^T (`covariance` factored); -1: residual covariance,
+// S = I - J P J^T (selected inversion done too, the tested edges in the problem).
+absl::StatusOr<std::vector<double>> EdgeMahalanobis(const PoseGraph& graph, const std::vector<ParameterBlock>& blocks,
+                                                    const FactoredCovariance& covariance,
                                                     const std::vector<size_t>& tested, int num_threads, double sign) {
-  ceres::Problem::Options problem_options;
-  problem_options.manifold_ownership = ceres::TAKE_OWNERSHIP;
-  ceres::Problem problem(problem_options);
-  std::vector<ParameterBlock> blocks = AddNodeBlocks(graph, &problem);
-  // The poses' covariance blocks the tested edges need: each end's own, and the pair's. The
-  // edges of the problem (residual covariance) have them on the factor's pattern; the others
-  // (prediction) join nodes the problem need not join, solved for pair by pair.
   const bool selected = sign < 0;
-  if (selected) {
-    const std::set<size_t> problem_edges(in_problem.begin(), in_problem.end());
-    for (size_t k : tested) {
-      if (!problem_edges.count(k)) return absl::InvalidArgumentError("a standardised edge must be in the problem");
-    }
-  }
-  FactoredCovariance covariance;
-  if (auto s = covariance.Factor(graph, in_problem, constant_nodes, blocks); !s.ok()) return s;
-  if (selected) covariance.SelectInverse();
-
   // Each tested edge on its own, the edges dealt round the threads.
   std::vector<double> d2(tested.size(), 0.0);
   const size_t workers = std::clamp<size_t>(static_cast<size_t>(std::max(1, num_threads)), 1,
@@ -313,18 +297,53 @@ absl::StatusOr<std::vector<double>> EdgeMahalanobis(const PoseGraph& graph, cons
   return d2;
 }
 
+absl::Status CheckInProblem(const std::vector<size_t>& in_problem, const std::vector<size_t>& tested) {
+  const std::set<size_t> problem_edges(in_problem.begin(), in_problem.end());
+  for (size_t k : tested) {
+    if (!problem_edges.count(k)) return absl::InvalidArgumentError("a standardised edge must be in the problem");
+  }
+  return absl::OkStatus();
+}
+
 }  // namespace
+
+EdgeTests StandardisedAndPredictedEdgeChi2(const PoseGraph& graph, const std::vector<size_t>& in_problem,
+                                           const std::vector<size_t>& constant_nodes,
+                                           const std::vector<size_t>& standardised,
+                                           const std::vector<size_t>& predicted, int num_threads) {
+  EdgeTests out{std::vector<double>(), std::vector<double>()};
+  if (standardised.empty() && predicted.empty()) return out;
+  if (auto s = CheckInProblem(in_problem, standardised); !s.ok()) out.standardised = s;
+  ceres::Problem::Options problem_options;
+  problem_options.manifold_ownership = ceres::TAKE_OWNERSHIP;
+  ceres::Problem problem(problem_options);
+  const std::vector<ParameterBlock> blocks = AddNodeBlocks(graph, &problem);
+  // One factor for both: the standardised edges' pairs on its pattern (selected inversion), the
+  // predicted ones' by forward solves.
+  FactoredCovariance covariance;
+  if (auto s = covariance.Factor(graph, in_problem, constant_nodes, blocks); !s.ok()) {
+    if (out.standardised.ok()) out.standardised = s;
+    out.predicted = s;
+    return out;
+  }
+  if (out.standardised.ok() && !standardised.empty()) {
+    covariance.SelectInverse();
+    out.standardised = EdgeMahalanobis(graph, blocks, covariance, standardised, num_threads, -1.0);
+  }
+  if (!predicted.empty()) out.predicted = EdgeMahalanobis(graph, blocks, covariance, predicted, num_threads, +1.0);
+  return out;
+}
 
 absl::StatusOr<std::vector<double>> PredictedEdgeChi2(const PoseGraph& graph, const std::vector<size_t>& in_problem,
                                                       const std::vector<size_t>& constant_nodes,
                                                       const std::vector<size_t>& tested, int num_threads) {
-  return EdgeMahalanobis(graph, in_problem, constant_nodes, tested, num_threads, +1.0);
+  return StandardisedAndPredictedEdgeChi2(graph, in_problem, constant_nodes, {}, tested, num_threads).predicted;
 }
 
 absl::StatusOr<std::vector<double>> StandardisedEdgeChi2(const PoseGraph& graph, const std::vector<size_t>& in_problem,
                                                          const std::vector<size_t>& constant_nodes,
                                                          const std::vector<size_t>& tested, int num_threads) {
-  return EdgeMahalanobis(graph, in_problem, constant_nodes, tested, num_threads, -1.0);
+  return StandardisedAndPredictedEdgeChi2(graph, in_problem, constant_nodes, tested, {}, num_threads).standardised;
 }
 
 }  // namespace tether::solver

@@ -36,4 +36,15 @@ absl::StatusOr<std::vector<double>> StandardisedEdgeChi2(const graph::PoseGraph&
                                                          const std::vector<size_t>& constant_nodes,
                                                          const std::vector<size_t>& tested, int num_threads);
 
+// Both at once, from one factorisation of the problem's information matrix: the standardised
+// errors of `standardised` (edges in the problem) and the prediction of `predicted` (normally
+// outside it). Each list's result fails on its own (an empty list gives an empty vector).
+struct EdgeTests {
+  absl::StatusOr<std::vector<double>> standardised, predicted;
+};
+EdgeTests StandardisedAndPredictedEdgeChi2(const graph::PoseGraph& graph, const std::vector<size_t>& in_problem,
+                                           const std::vector<size_t>& constant_nodes,
+                                           const std::vector<size_t>& standardised,
+                                           const std::vector<size_t>& predicted, int num_threads);
+
 }  // namespace tether::solver

@@ -824,8 +824,8 @@ absl::StatusOr<OptimizeSummary> Optimize(PoseGraph* graph, const OptimizerOption
             tested.push_back(k);
           }
         }
-        // The poses' covariance costs about one sparse solve per node block the tested edges
-        // touch: only the kMaxPredicted rejected edges that fit best (by chi2) are tested, the
+        // The poses' covariance costs two elimination-tree paths per tested edge: only the
+        // kMaxPredicted rejected edges that fit best (by chi2) are tested, the
         // plausible ones (a false loop closure misses by metres, one in a drifted region by
         // the drift).
         constexpr size_t kMaxPredicted = 512;
@@ -836,9 +836,11 @@ absl::StatusOr<OptimizeSummary> Optimize(PoseGraph* graph, const OptimizerOption
           tested.resize(kMaxPredicted);
         }
         const Gauge inlier_gauge = ChooseGauge(inliers, options.fixed_ids);
-        auto w = kept_loops.empty() ? absl::StatusOr<std::vector<double>>(std::vector<double>())
-                                    : StandardisedEdgeChi2(*graph, in_problem, inlier_gauge.constant_nodes, kept_loops,
-                                                           options.num_threads);
+        // The kept loop closures' standardised errors and the rejected ones' prediction, both at
+        // this optimum, from one factorisation.
+        EdgeTests edge_tests = StandardisedAndPredictedEdgeChi2(*graph, in_problem, inlier_gauge.constant_nodes,
+                                                                kept_loops, tested, options.num_threads);
+        absl::StatusOr<std::vector<double>>& w = edge_tests.standardised;
         if (!w.ok()) w = std::vector<double>();
         // How far the information misstates the kept loop closures' spread, from their w: the
         // scale of the tests below, whose statistics are w or the exact rise w linearises. Edges
@@ -906,9 +908,7 @@ absl::StatusOr<OptimizeSummary> Optimize(PoseGraph* graph, const OptimizerOption
         if (!left_out && kept_loops.size() <= kMaxExhaustiveLeftOut) {
           if (auto worst = WorstLeftOutLoop(*graph, inliers, inlier_gauge, kept_loops, plain)) snooped_out.insert(*worst);
         }
-        auto d2 = tested.empty() ? absl::StatusOr<std::vector<double>>(std::vector<double>())
-                                 : PredictedEdgeChi2(*graph, in_problem, inlier_gauge.constant_nodes, tested,
-                                                     options.num_threads);
+        const absl::StatusOr<std::vector<double>>& d2 = edge_tests.predicted;
         if (d2.ok()) {
           // Family-wise over the edges tested: at 99.9 % each, one true loop closure in a
           // thousand tests would stay out by chance, and a drifted region's true ones come in
