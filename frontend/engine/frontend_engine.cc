@@ -199,7 +199,8 @@ std::vector<graph::Edge> FrontendEngine::RecognisePlace(const Trajectory& t, con
                                                         std::vector<LoopRecord>* records) {
   std::vector<loops::PlaceMatch> matches;
   std::vector<std::shared_ptr<const std::vector<Eigen::Vector3d>>> clouds;
-  const std::unordered_set<uint64_t> own_beyond_proximity = t.loops->BeyondProximity(*OptimizedPoses(t.record.map));
+  const std::shared_ptr<const std::unordered_map<uint64_t, Pose3>> optimized = OptimizedPoses(t.record.map);
+  const std::unordered_set<uint64_t> own_beyond_proximity = t.loops->BeyondProximity(*optimized);
   {
     std::lock_guard<std::mutex> lock(places_mutex_);
     auto places = PlacesOf(t.record.map);
@@ -243,9 +244,15 @@ std::vector<graph::Edge> FrontendEngine::RecognisePlace(const Trajectory& t, con
     // judges like any other; across trajectories it is an inter-robot link for the merge gate.
     const graph::EdgeKind kind = m.trajectory == t.record.name ? graph::EdgeKind::kLoop : graph::EdgeKind::kInterRobot;
     // Same place, turned by the descriptor's yaw: the registration finds the offset.
-    const loops::Verification v =
+    loops::Verification v =
         loops::VerifyClosure(query, keyframe.node.id, *clouds[k], m.node_id, PoseFromPlanar(0, 0, m.yaw_rad),
                              options_.places.max_correction_m, kind, check, t.registration);
+    if (v.verified && kind == graph::EdgeKind::kLoop) {
+      if (std::optional<std::string> why = t.loops->UnexplainedByDrift(m.node_id, v.edge.T_from_to, *optimized)) {
+        v.verified = false;
+        v.reason = *why;
+      }
+    }
     LoopRecord l;
     l.trajectory = t.record.name;
     l.from_id = m.node_id;

@@ -104,6 +104,24 @@ std::unordered_set<uint64_t> LoopCloser::BeyondProximity(
   return out;
 }
 
+std::optional<std::string> LoopCloser::UnexplainedByDrift(
+    uint64_t candidate_id, const Pose3& T_candidate_query,
+    const std::unordered_map<uint64_t, Pose3>& optimized) const {
+  if (keyframes_.empty()) return std::nullopt;
+  const auto candidate = std::find_if(keyframes_.begin(), keyframes_.end(),
+                                      [&](const LoopKeyframe& k) { return k.id == candidate_id; });
+  if (candidate == keyframes_.end()) return std::nullopt;
+  const std::vector<Pose3> estimates = CurrentEstimates(optimized);
+  const Pose3& T_map_candidate = estimates[static_cast<size_t>(candidate - keyframes_.begin())];
+  const Pose3 estimated = T_map_candidate.Inverse() * estimates.back();
+  const double separation = keyframes_.back().path_length_m - candidate->path_length_m;
+  const double correction = (T_candidate_query.translation - estimated.translation).norm();
+  const double drift_bound = config_.max_drift_per_m * std::abs(separation);
+  if (correction <= drift_bound) return std::nullopt;
+  return absl::StrFormat("%.2f m from the estimates, more than drift over %.1f m of path explains (%.2f m)",
+                         correction, std::abs(separation), drift_bound);
+}
+
 std::vector<LoopCandidate> LoopCloser::Search(
     const std::unordered_map<uint64_t, Pose3>& optimized) const {
   std::vector<LoopCandidate> out;

@@ -9,6 +9,7 @@
 
 #include <cstdint>
 #include <memory>
+#include <optional>
 #include <string>
 #include <unordered_map>
 #include <unordered_set>
@@ -91,7 +92,13 @@ struct LoopClosureConfig {
   // trajectory, but only with keyframes the drift could have moved that far: within
   // E + max_drift_per_m x the path length between them (a look-alike room farther off is not
   // a revisit). 3D LiDAR odometry drifts ~1 %; 2D laser odometry in real buildings far more:
-  // on the ACES log 10-15 m over 200-300 m of path, which 0.05 did not reach.
+  // on the ACES log 10-15 m over 200-300 m of path, which 0.05 did not reach. A recognised
+  // place's closure must also lie within max_drift_per_m x the path of the estimates' relative
+  // pose (UnexplainedByDrift): a look-alike room registers as well as a revisit. Simulated 3D
+  // office seed 9 (bench/loop_recall --run), before: 2 of 4 runs kept closures from keyframes
+  // 20 / 23 to 181-291, true 5.1 m apart and registered 0.5 m apart after 11 m of path (ATE
+  // 1.81 m, the other runs 0.018 m); after: 3 of 3 runs none, ATE 0.017 m, recall 94 -> 100 %.
+  // Seed 11's precision 99.5 -> 100 %; seeds 3 / 5 / 7, 2D seeds 3 / 5 / 11 and ACES unchanged.
   double max_drift_per_m = 0.1;
   // Planar trajectories, after drift: every drift_search_every-th keyframe is also
   // matched against submaps of the trajectory's older keyframes (blocks of submap_keyframes
@@ -169,6 +176,15 @@ class LoopCloser {
   // proximity) but not farther than drift could explain (max_drift_per_m). Place recognition
   // may still find them.
   std::unordered_set<uint64_t> BeyondProximity(const std::unordered_map<uint64_t, Pose3>& optimized) const;
+
+  // A closure of the newest keyframe found without a proximity prior (place recognition),
+  // registered as T_candidate_query, is a revisit only if drift explains how far it lies from
+  // the current estimates' relative pose: within max_drift_per_m x the path between the two.
+  // A look-alike room a few metres off registers as well as a revisit would, and its closure
+  // disagrees with the estimates by those metres over a short path. Returns why not, or
+  // nothing when drift explains it (or the candidate is not one of this trajectory's).
+  std::optional<std::string> UnexplainedByDrift(uint64_t candidate_id, const Pose3& T_candidate_query,
+                                                const std::unordered_map<uint64_t, Pose3>& optimized) const;
 
  private:
   std::vector<Pose3> CurrentEstimates(const std::unordered_map<uint64_t, Pose3>& optimized) const;

@@ -137,6 +137,38 @@ TEST(LoopCloser, TheProximityFiltersDecideWhatIsVerified) {
   EXPECT_TRUE(closer.Search({}).empty());
 }
 
+// Place recognition gives closures without a proximity prior: one is a revisit only when the
+// drift between the two keyframes explains how far it lies from the estimates.
+TEST(LoopCloser, ARecognisedPlaceIsARevisitOnlyIfDriftExplainsHowFarItMovesTheEstimates) {
+  const Pose3 drift = PoseFromPlanar(0.4, -0.3, 0.05);
+  Loop loop = MakeLoop(drift);
+  LoopClosureConfig config;  // max_drift_per_m 0.1: 2.3 m over the loop's 23.2 m of path
+  LoopCloser closer(config, Planar());
+  for (auto& k : loop.keyframes) closer.AddKeyframe(k);
+  const double path_m = loop.keyframes.back().path_length_m - loop.keyframes.front().path_length_m;
+  ASSERT_NEAR(path_m, 23.17, 0.01);
+  const Pose3 revisit = loop.keyframes[0].T_map_odometry.Inverse() * loop.true_last;
+  EXPECT_EQ(closer.UnexplainedByDrift(100, revisit, {}), std::nullopt) << "0.5 m of drift over 23.2 m";
+  // A look-alike room 3 m beside the revisit registers as well as it would.
+  const Pose3 look_alike = revisit * PoseFromPlanar(0.0, 3.0, 0.0);
+  const std::optional<std::string> why = closer.UnexplainedByDrift(100, look_alike, {});
+  ASSERT_TRUE(why.has_value());
+  EXPECT_NE(why->find("drift over 23.2 m"), std::string::npos) << *why;
+  // The same with the backend's poses, which have removed the drift: the revisit agrees with
+  // them, the look-alike does not.
+  std::unordered_map<uint64_t, Pose3> optimized;
+  optimized[107] = loop.true_last;
+  EXPECT_EQ(closer.UnexplainedByDrift(100, revisit, optimized), std::nullopt);
+  EXPECT_TRUE(closer.UnexplainedByDrift(100, look_alike, optimized).has_value());
+  // Over a shorter path less drift is allowed: 3 m of it over 3.4 m of path (keyframe 106, 20 m
+  // along; 0.34 m allowed) is not explained; 0.2 m is.
+  const Pose3 to_106 = loop.keyframes[6].T_map_odometry.Inverse() * loop.true_last;
+  EXPECT_TRUE(closer.UnexplainedByDrift(106, to_106 * PoseFromPlanar(0.0, 3.0, 0.0), optimized).has_value());
+  EXPECT_EQ(closer.UnexplainedByDrift(106, to_106 * PoseFromPlanar(0.2, 0.0, 0.0), optimized), std::nullopt);
+  // Another trajectory's keyframe is not this closer's to judge.
+  EXPECT_EQ(closer.UnexplainedByDrift(999, look_alike, {}), std::nullopt);
+}
+
 // A corridor 30 m long and 3 m wide: nothing fixes the motion along its axis (x).
 std::vector<Eigen::Vector3d> CorridorFrom(const Pose3& T_world_base) {
   const Pose3 T_base_world = T_world_base.Inverse();
