@@ -56,6 +56,12 @@ target_link_libraries(inter_robot_links_bench PRIVATE tether_frontend_engine tet
                                               nlohmann_json::nlohmann_json)
 tether_target_warnings(inter_robot_links_bench)
 
+# Every bench reads its command line with CLI11 (bench/flags.h).
+foreach(bench posegraph_bench simulate_bench registration_bench loops_bench loop_recall_bench
+              reconstruct_bench merge_bench inter_robot_links_bench)
+  target_link_libraries(${bench} PRIVATE CLI11::CLI11)
+endforeach()
+
 add_executable(load_bench load.cc)
 set_target_properties(load_bench PROPERTIES OUTPUT_NAME load)
 target_include_directories(load_bench PRIVATE ${PROJECT_SOURCE_DIR})

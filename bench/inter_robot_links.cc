@@ -25,18 +25,22 @@ int main(int argc, char** argv) {
   std::string graph_path;
   std::map<uint64_t, std::pair<std::string, io::Trajectory>> robots;  // by node-id high bits
   std::vector<std::pair<std::string, std::string>> truth_files;  // robot name, TUM file
-  bench::ParseFlags("inter_robot_links", argc, argv, [&](const std::string& flag, const std::string& value) {
-    if (flag == "--graph") {
-      graph_path = value;
-    } else if (flag == "--truth") {
-      const size_t eq = value.find('=');
-      if (eq == std::string::npos) throw bench::BadFlagValue("takes NAME=FILE");
-      truth_files.emplace_back(value.substr(0, eq), value.substr(eq + 1));
-    } else {
-      return false;
-    }
-    return true;
-  });
+  std::vector<std::string> truth_flags;
+  CLI::App app{"Inter-robot links of a relaxed multi-robot graph against the robots' ground truth"};
+  app.add_option("--graph", graph_path, "relaxed graph (g2o)")->required();
+  app.add_option("--truth", truth_flags, "NAME=groundtruth.tum, once per robot")
+      ->required()
+      ->take_all()
+      ->check(CLI::Validator(
+          [](std::string& value) {
+            return value.find('=') == std::string::npos ? "takes NAME=FILE, not " + value : std::string();
+          },
+          "NAME=FILE"));
+  bench::ParseOrExit(app, argc, argv);
+  for (const std::string& value : truth_flags) {
+    const size_t eq = value.find('=');
+    truth_files.emplace_back(value.substr(0, eq), value.substr(eq + 1));
+  }
   for (const auto& [name, file] : truth_files) {
     auto truth = io::LoadTrajectory(file);
     if (!truth.ok()) {

@@ -29,9 +29,9 @@
 #include <thread>
 #include <vector>
 
-#include <CLI/CLI.hpp>
 #include <nlohmann/json.hpp>
 
+#include "bench/flags.h"
 #include "client/pose_graph_client.h"
 #include "client/scan_packing.h"
 #include "proto/wire.h"
@@ -262,7 +262,7 @@ int main(int argc, char** argv) {
   app.add_option("--scans", scans_folder, "robot folder of a simulated run (RUN/robot_0)")->check(CLI::ExistingDirectory);
   app.add_option("--scan-clients", scan_clients)->check(CLI::Range(1, 64));
   app.add_option("--frontend-kills", frontend_kills)->check(CLI::Range(0, 100));
-  CLI11_PARSE(app, argc, argv);
+  bench::ParseOrExit(app, argc, argv);
   if (frontend_binary.empty() != scans_folder.empty()) {
     std::fprintf(stderr, "load: --frontend-binary and --scans go together\n");
     return 2;

@@ -152,22 +152,22 @@ int main(int argc, char** argv) {
   std::string graph_path, report_path, truth_path, run_dir;
   double radius_m = 1.5, separation_m = 10.0, overlap_distance_m = 0.5;
   std::optional<double> min_overlap;  // default: the loop closer's bar for the run's sensor
-  bench::ParseFlags("loop_recall", argc, argv, [&](const std::string& flag, const std::string& value) {
-    if (flag == "--graph") graph_path = value;
-    else if (flag == "--report") report_path = value;
-    else if (flag == "--truth") truth_path = value;
-    else if (flag == "--radius") radius_m = bench::Real(value);
-    else if (flag == "--separation") separation_m = bench::Real(value);
-    else if (flag == "--run") run_dir = value;
-    else if (flag == "--min-overlap") min_overlap = bench::Real(value);
-    else if (flag == "--overlap-distance") overlap_distance_m = bench::Real(value);
-    else return false;
-    return true;
-  });
-  if (graph_path.empty() || report_path.empty() || truth_path.empty()) {
-    std::fprintf(stderr, "loop_recall: --graph, --report and --truth are required\n");
-    return 2;
-  }
+  double min_overlap_flag = 0.0;
+  CLI::App app{"Loop-closure precision and recall of a replayed simulated run against its ground truth"};
+  app.add_option("--graph", graph_path, "relaxed keyframe graph (tether replay --graph-out)")->required();
+  app.add_option("--report", report_path, "the replay's report (tether replay --report)")->required();
+  app.add_option("--truth", truth_path, "the run's groundtruth.tum")->required();
+  app.add_option("--radius", radius_m, "a revisit's partner within this distance in truth (m)")
+      ->check(CLI::PositiveNumber);
+  app.add_option("--separation", separation_m, "and this much true path back (m)")->check(CLI::NonNegativeNumber);
+  app.add_option("--run", run_dir, "the robot folder: count only revisits the sensor could verify");
+  CLI::Option* min_overlap_option =
+      app.add_option("--min-overlap", min_overlap_flag, "verifiable: this share of the query scan (default: the loop closer's bar)")
+          ->check(CLI::Range(0.0, 1.0));
+  app.add_option("--overlap-distance", overlap_distance_m, "within this distance of the earlier scan (m)")
+      ->check(CLI::PositiveNumber);
+  bench::ParseOrExit(app, argc, argv);
+  if (min_overlap_option->count() > 0) min_overlap = min_overlap_flag;
   graph::G2oReadOptions keep;
   keep.information_policy = graph::InformationPolicy::kKeep;
   auto g2o = graph::ReadG2oFile(graph_path, keep);

@@ -62,26 +62,18 @@ int main(int argc, char** argv) {
   std::string robust_mode = "pcm+gnc";
   std::string fraction_of = "edges";
   std::vector<double> filter_multiples;  // empty: the whole robust solve
-  bench::ParseFlags("loops", argc, argv, [&](const std::string& flag, const std::string& value) {
-    if (flag == "--data") {
-      data = value;
-    } else if (flag == "--only") {
-      only = value;
-    } else if (flag == "--robust") {
-      if (value != "gnc" && value != "pcm+gnc") throw bench::BadFlagValue("takes gnc or pcm+gnc");
-      robust_mode = value;
-    } else if (flag == "--fraction-of") {
-      if (value != "edges" && value != "loop-closures") throw bench::BadFlagValue("takes edges or loop-closures");
-      fraction_of = value;
-    } else if (flag == "--seed") {
-      seed = static_cast<uint64_t>(bench::Integer(value));
-    } else if (flag == "--fractions" || flag == "--filter-multiples") {
-      (flag == "--fractions" ? fractions : filter_multiples) = bench::Reals(value);
-    } else {
-      return false;
-    }
-    return true;
-  });
+  CLI::App app{"Shared pose-graph benchmarks with seeded false loop closures: the robust solve against the clean optimum"};
+  app.add_option("--data", data, "folder of .g2o files and REFERENCE.md");
+  app.add_option("--only", only, "only the files whose name contains this");
+  app.add_option("--robust", robust_mode)->check(CLI::IsMember({"gnc", "pcm+gnc"}));
+  app.add_option("--fraction-of", fraction_of, "false loop closures as a fraction of the edges or of the loop closures")
+      ->check(CLI::IsMember({"edges", "loop-closures"}));
+  app.add_option("--seed", seed)->check(bench::Whole());
+  app.add_option("--fractions", fractions, "comma-separated")->delimiter(',');
+  app.add_option("--filter-multiples", filter_multiples,
+                 "comma-separated: the pairwise filter alone at these multiples of its bound")
+      ->delimiter(',');
+  bench::ParseOrExit(app, argc, argv);
   const std::vector<fs::path> files = bench::G2oFiles(data, only);
   if (files.empty()) {
     std::fprintf(stderr, "loops: no .g2o files in %s\n", data.c_str());

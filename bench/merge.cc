@@ -48,20 +48,13 @@ int main(int argc, char** argv) {
   std::string data = "../shared/data/posegraph", only, robust_mode = "pcm+gnc";
   std::vector<double> fractions = {0.0, 0.3, 0.5};
   uint64_t seed = 1;
-  bench::ParseFlags("merge", argc, argv, [&](const std::string& flag, const std::string& value) {
-    if (flag == "--data") data = value;
-    else if (flag == "--only") only = value;
-    else if (flag == "--seed") seed = static_cast<uint64_t>(bench::Integer(value));
-    else if (flag == "--robust") {
-      if (value != "gnc" && value != "pcm+gnc") throw bench::BadFlagValue("takes gnc or pcm+gnc");
-      robust_mode = value;
-    } else if (flag == "--fractions") {
-      fractions = bench::Reals(value);
-    } else {
-      return false;
-    }
-    return true;
-  });
+  CLI::App app{"Shared pose-graph benchmarks split into two robots' maps and merged by inter-robot links"};
+  app.add_option("--data", data, "folder of .g2o files and REFERENCE.md");
+  app.add_option("--only", only, "only the files whose name contains this");
+  app.add_option("--seed", seed)->check(bench::Whole());
+  app.add_option("--robust", robust_mode)->check(CLI::IsMember({"gnc", "pcm+gnc"}));
+  app.add_option("--fractions", fractions, "comma-separated fractions of false links")->delimiter(',');
+  bench::ParseOrExit(app, argc, argv);
   const std::vector<fs::path> files = bench::G2oFiles(data, only);
   if (files.empty()) {
     std::fprintf(stderr, "merge: no .g2o files in %s\n", data.c_str());

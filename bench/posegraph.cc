@@ -82,16 +82,15 @@ int main(int argc, char** argv) {
   std::string only, objective = "both", init = "chordal";
   int threads = 2;
   double function_tolerance = solver::OptimizerOptions().function_tolerance;
-  bench::ParseFlags("posegraph", argc, argv, [&](const std::string& flag, const std::string& value) {
-    if (flag == "--data") data_dir = value;
-    else if (flag == "--only") only = value;
-    else if (flag == "--objective") objective = value;
-    else if (flag == "--init") init = value;
-    else if (flag == "--threads") threads = static_cast<int>(bench::Integer(value));
-    else if (flag == "--function-tolerance") function_tolerance = bench::Real(value);
-    else return false;
-    return true;
-  });
+  CLI::App app{"Shared pose-graph benchmarks against their certified optima: time, cost and gap per file"};
+  app.add_option("--data", data_dir, "folder of .g2o files and REFERENCE.md");
+  app.add_option("--only", only, "only the files whose name contains this");
+  app.add_option("--objective", objective, "the file's information, isotropic, or both")
+      ->check(CLI::IsMember({"both", "file", "isotropic"}));
+  app.add_option("--init", init, "initial poses")->check(CLI::IsMember({"chordal", "odometry", "file"}));
+  app.add_option("--threads", threads)->check(bench::Positive());
+  app.add_option("--function-tolerance", function_tolerance)->check(CLI::PositiveNumber);
+  bench::ParseOrExit(app, argc, argv);
   if (!fs::is_directory(data_dir)) {
     std::fprintf(stderr, "posegraph: data folder %s not found\n", data_dir.c_str());
     return 2;

@@ -134,17 +134,15 @@ int main(int argc, char** argv) {
   uint64_t seed = 3;
   int scans = 300;
   std::string out = (fs::temp_directory_path() / "tether-bench-reconstruct").string();
-  bench::ParseFlags("reconstruct", argc, argv, [&](const std::string& flag, const std::string& value) {
-    if (flag == "--preset") preset = value;
-    else if (flag == "--seed") seed = static_cast<uint64_t>(bench::Integer(value));
-    else if (flag == "--scans") scans = static_cast<int>(bench::Integer(value));
-    else if (flag == "--voxels") voxels = bench::Reals(value);
-    else if (flag == "--tv") tv_values = bench::Reals(value);
-    else if (flag == "--grid") grid_resolution = bench::Real(value);
-    else if (flag == "--out") out = value;
-    else return false;
-    return true;
-  });
+  CLI::App app{"TSDF reconstruction and occupancy maps of a simulated run against its world"};
+  app.add_option("--preset", preset, "simulated world");
+  app.add_option("--seed", seed)->check(bench::Whole());
+  app.add_option("--scans", scans)->check(bench::Positive());
+  app.add_option("--voxels", voxels, "comma-separated TSDF voxel edges (m)")->delimiter(',');
+  app.add_option("--tv", tv_values, "the total-variation smoothing's LAMBDA,ITERATIONS")->delimiter(',')->expected(2);
+  app.add_option("--grid", grid_resolution, "occupancy grid resolution (m)")->check(CLI::PositiveNumber);
+  app.add_option("--out", out, "working folder");
+  bench::ParseOrExit(app, argc, argv);
   fs::remove_all(out);
   sim::SimulationConfig config;
   config.preset = preset;

@@ -53,26 +53,16 @@ int main(int argc, char** argv) {
   std::string only_method;  // empty: every method
   double vgicp_resolution_m = registration::RegistrationConfig{}.vgicp_resolution_m;
   int vgicp_neighbours = registration::RegistrationConfig{}.vgicp_neighbours;
-  bench::ParseFlags("registration", argc, argv, [&](const std::string& flag, const std::string& value) {
-    if (flag == "--data") data = value;
-    else if (flag == "--runs") runs = static_cast<int>(bench::Integer(value));
-    else if (flag == "--threads") threads = static_cast<int>(bench::Integer(value));
-    else if (flag == "--pcl-runs") pcl_runs = static_cast<int>(bench::Integer(value));  // 0: no PCL baselines
-    else if (flag == "--method") only_method = value;
-    else if (flag == "--vgicp-resolution") vgicp_resolution_m = bench::Real(value);
-    else if (flag == "--vgicp-neighbours") vgicp_neighbours = static_cast<int>(bench::Integer(value));
-    else return false;
-    return true;
-  });
-  if (!only_method.empty() && only_method != "gicp" && only_method != "vgicp" && only_method != "plane" &&
-      only_method != "point") {
-    std::fprintf(stderr, "registration: --method must be gicp, vgicp, plane or point, not %s\n", only_method.c_str());
-    return 2;
-  }
-  if (runs < 1 || pcl_runs < 0 || threads < 1 || !(vgicp_resolution_m > 0)) {
-    std::fprintf(stderr, "registration: --runs and --threads need at least 1, --pcl-runs at least 0, --vgicp-resolution a positive length\n");
-    return 2;
-  }
+  CLI::App app{"Registration of the shared cloud pairs against their ground-truth transforms, with PCL's as baselines"};
+  app.add_option("--data", data, "folder of the cloud pairs");
+  app.add_option("--runs", runs)->check(bench::Positive());
+  app.add_option("--threads", threads)->check(bench::Positive());
+  app.add_option("--pcl-runs", pcl_runs, "0: no PCL baselines")->check(bench::Whole());
+  app.add_option("--method", only_method, "only this method (default: every one)")
+      ->check(CLI::IsMember({"gicp", "vgicp", "plane", "point"}));
+  app.add_option("--vgicp-resolution", vgicp_resolution_m)->check(CLI::PositiveNumber);
+  app.add_option("--vgicp-neighbours", vgicp_neighbours)->check(CLI::IsMember(std::vector<int>{1, 7}));
+  bench::ParseOrExit(app, argc, argv);
   struct Pair {
     const char *name, *source, *target, *truth;
   };

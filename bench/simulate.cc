@@ -17,13 +17,11 @@ namespace fs = std::filesystem;
 int main(int argc, char** argv) {
   int scans = 1000, threads = 2;
   std::string out = (fs::temp_directory_path() / "tether-bench-simulate").string();
-  tether::bench::ParseFlags("simulate", argc, argv, [&](const std::string& flag, const std::string& value) {
-    if (flag == "--scans") scans = static_cast<int>(tether::bench::Integer(value));
-    else if (flag == "--threads") threads = static_cast<int>(tether::bench::Integer(value));
-    else if (flag == "--out") out = value;
-    else return false;
-    return true;
-  });
+  CLI::App app{"Simulator throughput: scans and points per second"};
+  app.add_option("--scans", scans)->check(tether::bench::Positive());
+  app.add_option("--threads", threads)->check(tether::bench::Positive());
+  app.add_option("--out", out, "working folder");
+  tether::bench::ParseOrExit(app, argc, argv);
   for (const char* preset : {"office", "warehouse"}) {
     for (const bool planar : {false, true}) {
       fs::remove_all(out);
