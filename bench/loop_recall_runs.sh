@@ -7,14 +7,17 @@
 # (with --run: the revisits the sensor could verify) and `tether eval` against the ground truth.
 # One JSON line per run: {"bench":"loop_recall_runs","lidar","seed","run","precision",
 # "precision_as_stated","recall","recall_any_partner","true_revisits","kept","wrong_kept",
-# "ate_m","replay_s"}, then one summary line per lidar and seed (the runs' worst precision and
-# recall, their ATE range).
+# "ate_m","replay_s","frontend_flags"}, then one summary line per lidar and seed (the runs'
+# worst precision and recall, their ATE range). FRONTEND_FLAGS go to every tether-frontend
+# (a study of a loop parameter: "--loop-overlap 0.4").
 # Usage: bench/loop_recall_runs.sh [BUILD_DIR] ["lidars": 2d and/or 3d] ["seeds"] [RUNS]
+#                                  ["FRONTEND_FLAGS"]
 set -euo pipefail
 build_dir=${1:-build}
 lidars=${2:-"3d"}
 seeds=${3:-"3 5 7 9 11"}
 runs=${4:-3}
+read -r -a frontend_flags <<<"${5:-}"
 tether="$build_dir/client/tether"
 work=$(mktemp -d)
 source "$(dirname "$0")/../scripts/lib/services.sh"
@@ -36,7 +39,7 @@ for lidar in $lidars; do
         --data-dir "$dir/server"
       backend=$SERVICE_ADDRESS
       start_service frontend "$dir" "$build_dir/frontend/tether-frontend" --listen 127.0.0.1:0 \
-        --backend "$backend" --data-dir "$dir/frontend"
+        --backend "$backend" --data-dir "$dir/frontend" "${frontend_flags[@]}"
       frontend=$SERVICE_ADDRESS
       if ! "$tether" replay "$robot" --frontend "$frontend" --backend "$backend" --map runs \
         --out "$dir/est.tum" --graph-out "$dir/graph.g2o" --report "$dir/replay.json" \
@@ -49,9 +52,9 @@ for lidar in $lidars; do
       "$build_dir/bench/loop_recall" --graph "$dir/graph.g2o" --report "$dir/replay.json" \
         --truth "$robot/groundtruth.tum" --run "$robot" >"$dir/recall.json"
       "$tether" eval "$dir/est.tum" --truth "$robot/groundtruth.tum" --json "$dir/eval.json" >/dev/null
-      python3 - "$lidar" "$seed" "$run" "$dir" "$summary" <<'EOF'
+      python3 - "$lidar" "$seed" "$run" "$dir" "$summary" "${5:-}" <<'EOF'
 import json, sys
-lidar, seed, run, folder, summary = sys.argv[1], int(sys.argv[2]), int(sys.argv[3]), sys.argv[4], sys.argv[5]
+lidar, seed, run, folder, summary, flags = sys.argv[1], int(sys.argv[2]), int(sys.argv[3]), sys.argv[4], sys.argv[5], sys.argv[6]
 recall = json.load(open(folder + "/recall.json"))
 ate = json.load(open(folder + "/eval.json"))["ate"]["translation_m"]["rmse"]
 replay = json.load(open(folder + "/replay.json"))
@@ -59,7 +62,8 @@ line = {"bench": "loop_recall_runs", "lidar": lidar, "seed": seed, "run": run,
         "precision": recall["precision"], "precision_as_stated": recall["precision_as_stated"],
         "recall": recall["recall"], "recall_any_partner": recall["recall_any_partner"],
         "true_revisits": recall["true_revisits"], "kept": recall["kept"],
-        "wrong_kept": len(recall["wrong_kept"]), "ate_m": ate, "replay_s": replay["seconds"]}
+        "wrong_kept": len(recall["wrong_kept"]), "ate_m": ate, "replay_s": replay["seconds"],
+        "frontend_flags": flags}
 print(json.dumps(line), flush=True)
 with open(summary, "a") as f:
     f.write(json.dumps(line) + "\n")
@@ -69,7 +73,7 @@ EOF
 import json, sys
 rows = [json.loads(l) for l in open(sys.argv[1])]
 print(json.dumps({"bench": "loop_recall_runs", "lidar": rows[0]["lidar"], "seed": rows[0]["seed"],
-                  "runs": len(rows),
+                  "frontend_flags": rows[0]["frontend_flags"], "runs": len(rows),
                   "min_precision": min(r["precision"] for r in rows),
                   "min_precision_as_stated": min(r["precision_as_stated"] for r in rows),
                   "min_recall": min(r["recall"] for r in rows),
