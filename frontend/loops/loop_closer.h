@@ -26,7 +26,12 @@ namespace tether::loops {
 // O = none/45/50/55 %) on a simulated 2D office run (seed 3, 158 m): ATE fell with E, from
 // 0.05-0.06 m at E = 1 m to 0.014 m at E = 5 m for S = 1 or 2; O = 45 % matched no filter
 // and did best at (1, 5 m): 0.0137 m, with 302 of 581 candidates verified. O = 50 % or more
-// cut true revisits and cost accuracy (0.047 m at E = 5 m).
+// cut true revisits and cost accuracy (0.047 m at E = 5 m). On 3D runs (`bench/loop_recall_runs.sh
+// build 3d "3 5 7 9 11" 2 "--loop-overlap O"`, two or three replays each) O = 0.45 / 0.40 /
+// 0.35: seed 5's recall 87 / 92 / 95 % (its misses: revisits whose voxels, placed by the true
+// pose, share 0.37-0.45), but seed 3's precision 99.5 / 98.8 / 98.8 % (scan 155 closed with 914,
+// 917 and 920 instead of 914 alone, 2.2-3.1 deg off in roll and pitch) and ATE 0.043 / 0.047 /
+// 0.047 m; seeds 7 / 9 / 11 within 0.002 m. 0.45 kept for both.
 struct LoopClosureConfig {
   bool enabled = true;
   int sample_every = 1;             // S: candidate keyframes are every S-th one
