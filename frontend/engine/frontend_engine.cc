@@ -144,8 +144,8 @@ absl::StatusOr<FrontendEngine::Trajectory*> FrontendEngine::FindOrCreateTrajecto
   config.trajectory = scan.trajectory;
   config.registration.num_threads = options_.registration_threads;
   t->odometry = std::make_unique<odometry::KeyframeOdometry>(config, t->record.T_base_sensor);
-  t->loops = std::make_unique<loops::LoopCloser>(t->record.loop_closure, config.registration);
-  t->registration = config.registration;
+  t->registration = t->odometry->registration();
+  t->loops = std::make_unique<loops::LoopCloser>(t->record.loop_closure, t->registration);
   if (t->record.last_scan_id >= 0) {
     t->odometry->Restore(t->record.state);
     // The loop closer's keyframes, from the store.
@@ -233,7 +233,8 @@ std::vector<graph::Edge> FrontendEngine::RecognisePlace(const Trajectory& t, con
   std::vector<graph::Edge> edges;
   if (matches.empty()) return edges;
   const registration::PreparedCloud query(points_base, t.registration.covariance_neighbors,
-                                          t.registration.num_threads, t.registration.planar);
+                                          t.registration.num_threads, t.registration.planar,
+                                          t.registration.viewpoint);
   loops::LoopClosureConfig check = t.record.loop_closure;
   check.min_verified_overlap = std::max(check.min_verified_overlap, options_.places.min_verified_overlap);
   // The guess below has no translation: along a degenerate direction it knows nothing.

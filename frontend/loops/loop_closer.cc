@@ -160,7 +160,8 @@ std::vector<LoopCandidate> LoopCloser::Search(
   if (proximate.empty() && !drift_search) return out;
 
   const registration::PreparedCloud query_cloud(q.points_base, registration_.covariance_neighbors,
-                                                registration_.num_threads, registration_.planar);
+                                                registration_.num_threads, registration_.planar,
+                                                registration_.viewpoint);
   LoopClosureConfig proximity = config_;
   if (!registration_.planar) proximity.min_verified_overlap = config_.min_verified_overlap_3d;
   int accepted = 0;
@@ -331,7 +332,7 @@ Verification VerifyClosure(const registration::PreparedCloud& query, uint64_t qu
   coarse.max_correspondence_m = config.coarse_correspondence_m;
   coarse.robust_kernel_m = std::max(registration.robust_kernel_m, config.coarse_correspondence_m / 4);
   const registration::PreparedCloud target(candidate_points_base, registration.covariance_neighbors,
-                                           registration.num_threads, registration.planar);
+                                           registration.num_threads, registration.planar, registration.viewpoint);
   const registration::RegistrationResult first = registration::Align(query, target, T_candidate_query, coarse);
   Verification v;
   v.registration = registration::Align(query, target, first.T_target_source, registration);

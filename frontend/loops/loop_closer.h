@@ -31,7 +31,11 @@ namespace tether::loops {
 // 0.35: seed 5's recall 87 / 92 / 95 % (its misses: revisits whose voxels, placed by the true
 // pose, share 0.37-0.45), but seed 3's precision 99.5 / 98.8 / 98.8 % (scan 155 closed with 914,
 // 917 and 920 instead of 914 alone, 2.2-3.1 deg off in roll and pitch) and ATE 0.043 / 0.047 /
-// 0.047 m; seeds 7 / 9 / 11 within 0.002 m. 0.45 kept for both.
+// 0.047 m; seeds 7 / 9 / 11 within 0.002 m. With the 3D registration pairing only surfaces
+// that face the same way (odometry/keyframe_odometry.cc), 0.45 / 0.40 / 0.35: precision 100 %
+// at each, seed 5's recall strict / any partner 85 / 90, 87 / 95, 87 / 92 %, seed 7's 97 / 95.5
+// / 95.5 % with ATE 0.013 / 0.009-0.011 / 0.009 m, the rest within 0.001 m. 0.45 kept for both
+// (the planar study's; one O serves both).
 struct LoopClosureConfig {
   bool enabled = true;
   int sample_every = 1;             // S: candidate keyframes are every S-th one

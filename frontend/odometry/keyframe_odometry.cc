@@ -17,6 +17,12 @@ KeyframeConfig DefaultConfig3d() {
   KeyframeConfig c;
   c.voxel_m = 0.15;
   c.registration.information_correlation_m = 1.5;
+  // Keyframe clouds are seen from the sensor (the viewpoint KeyframeOdometry sets). Simulated
+  // 3D office runs, seeds 3 / 5 / 7 / 9 / 11, two replays each (bench/loop_recall_runs.sh),
+  // before -> after: precision 99.5 / 100 / 100 / 100 / 100 -> 100 % throughout, ATE 0.043 /
+  // 0.017 / 0.014 / 0.017 / 0.0125 -> 0.018 / 0.014 / 0.013 / 0.014 / 0.012 m, recall strict /
+  // any partner on seed 5 87 / 92 -> 85 / 90 %, seed 7 98.5 -> 97 %, seed 9 100 -> 98.4 %.
+  c.registration.same_side_pairs_only = true;
   return c;
 }
 
@@ -50,7 +56,10 @@ KeyframeConfig DefaultConfigPlanar() {
 }
 
 KeyframeOdometry::KeyframeOdometry(const KeyframeConfig& config, const Pose3& T_base_sensor)
-    : config_(config), T_base_sensor_(T_base_sensor) {}
+    : config_(config), T_base_sensor_(T_base_sensor) {
+  // Keyframe clouds are in the base frame, seen from the sensor.
+  config_.registration.viewpoint = T_base_sensor.translation;
+}
 
 KeyframeOdometry::~KeyframeOdometry() = default;
 
@@ -77,7 +86,7 @@ void KeyframeOdometry::Restore(const OdometryState& state) {
   if (have_last_) {
     reference_ = std::make_unique<registration::PreparedCloud>(
         state.reference_points, config_.registration.covariance_neighbors,
-        config_.registration.num_threads, config_.registration.planar);
+        config_.registration.num_threads, config_.registration.planar, config_.registration.viewpoint);
   }
   T_map_last_ = state.T_map_last;
   T_map_before_last_ = state.T_map_before_last;
@@ -178,7 +187,8 @@ ScanOutput KeyframeOdometry::Process(const ScanInput& scan) {
   }
   auto cloud = std::make_unique<registration::PreparedCloud>(
       registration::VoxelDownsample(base_points, config_.voxel_m),
-      config_.registration.covariance_neighbors, config_.registration.num_threads, planar);
+      config_.registration.covariance_neighbors, config_.registration.num_threads, planar,
+      config_.registration.viewpoint);
 
   ScanOutput out;
   if (scan.keep_points_base) out.points_base = std::move(base_points);

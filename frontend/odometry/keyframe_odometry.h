@@ -120,6 +120,10 @@ class KeyframeOdometry {
   // Continues from a saved state; the keyframe graph starts empty.
   void Restore(const OdometryState& state);
 
+  // The keyframe registration's settings, its viewpoint the sensor's position in the base frame:
+  // those of every registration against the keyframe clouds.
+  const registration::RegistrationConfig& registration() const { return config_.registration; }
+
   // Keyframe nodes (T_map_node = the odometry estimate) and the edges between them.
   const graph::PoseGraph& graph() const { return graph_; }
 

@@ -107,7 +107,7 @@ Eigen::Matrix3d PlaneRegularised(const Eigen::Matrix3d& scatter, Eigen::Vector3d
 }  // namespace
 
 PreparedCloud::PreparedCloud(std::vector<Eigen::Vector3d> points, int covariance_neighbors,
-                             int num_threads, bool planar)
+                             int num_threads, bool planar, const Eigen::Vector3d& viewpoint)
     : points_(std::move(points)), index_(std::make_unique<PointIndex>(points_)) {
   covariances_.resize(points_.size());
   normals_.resize(points_.size());
@@ -131,6 +131,7 @@ PreparedCloud::PreparedCloud(std::vector<Eigen::Vector3d> points, int covariance
         continue;
       }
       covariances_[i] = PlaneRegularised(C, &normals_[i]);
+      if (normals_[i].dot(viewpoint - points_[i]) < 0) normals_[i] = -normals_[i];
     }
   });
 }
@@ -250,6 +251,7 @@ Accumulator LinearisePoints(const PreparedCloud& source, const PreparedCloud& ta
   const double max_d2 = config.max_correspondence_m * config.max_correspondence_m;
   std::vector<Accumulator> parts(workers);
   const Eigen::Matrix3d R = pose.rotation.toRotationMatrix();
+  const bool same_side_only = config.same_side_pairs_only && !config.planar;
   ParallelFor(source.points().size(), workers, [&](size_t begin, size_t end, int worker) {
     Accumulator acc;  // local: neighbouring parts[] share cache lines
     for (size_t i = begin; i < end; ++i) {
@@ -258,6 +260,8 @@ Accumulator LinearisePoints(const PreparedCloud& source, const PreparedCloud& ta
       size_t j;
       double d2;
       if (!target.index().Nearest(moved, &j, &d2) || d2 > max_d2) continue;
+      // The two faces of a wall (normals facing each viewpoint) are not one surface.
+      if (same_side_only && (R * source.normals()[i]).dot(target.normals()[j]) < 0) continue;
       ++acc.correspondences;
       acc.sum_sq_distance += d2;
       const Eigen::Vector3d e = moved - target.points()[j];

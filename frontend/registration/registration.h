@@ -35,6 +35,15 @@ struct RegistrationConfig {
   // (0: every point independent). See Align().
   double information_correlation_m = 0.0;
   int num_threads = 2;
+  // Where the clouds were seen from, in their own frame (a keyframe cloud in the base frame:
+  // the sensor's position there); 3D normals are turned to face it. With same_side_pairs_only
+  // (3D, for clouds whose viewpoint is known: the keyframe odometry's, odometry/), a source
+  // point is paired only with a target point whose surface faces the same way. A wall seen
+  // from both sides (through a doorway) otherwise pairs each face with the other: on a
+  // simulated 3D office run such loop closures came out 0.2 m and up to 2.4 deg off the true
+  // relative pose with every method, even started from it, and their neighbours agreed.
+  Eigen::Vector3d viewpoint = Eigen::Vector3d::Zero();
+  bool same_side_pairs_only = false;
   // VGICP: the voxel edge of the target's Gaussian map (Koide et al.'s 1 m), and the edge of the
   // cells whose 3x3x3 block (1.5 m across) gives each point its covariance. On the shared pair
   // at 0.25 m voxels, cells of 0.25 / 0.4 / 0.5 / 0.6 m give 0.58 / 0.31 / 0.15 / 0.13 deg of
@@ -53,9 +62,10 @@ struct RegistrationConfig {
 // (plane-regularised, Segal et al. 2009) and normals.
 class PreparedCloud {
  public:
-  // Planar clouds get in-plane normals (of the neighbours' xy scatter) and no GICP model.
+  // Planar clouds get in-plane normals (of the neighbours' xy scatter) and no GICP model; 3D
+  // normals face `viewpoint` (RegistrationConfig::viewpoint).
   PreparedCloud(std::vector<Eigen::Vector3d> points, int covariance_neighbors, int num_threads,
-                bool planar = false);
+                bool planar = false, const Eigen::Vector3d& viewpoint = Eigen::Vector3d::Zero());
   ~PreparedCloud();
   const std::vector<Eigen::Vector3d>& points() const { return points_; }
   const std::vector<Eigen::Matrix3d>& covariances() const { return covariances_; }

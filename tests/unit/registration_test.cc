@@ -116,6 +116,54 @@ TEST(Registration, VgicpRecoversAKnownMotionFromIdentity) {
   EXPECT_NEAR(t.covariance(wall)(0, 0), 1.0, 0.01);
 }
 
+// An 8 x 6 x 3 m room split by a wall 0.1 m thick (faces at x = -0.05 and +0.05, 3 m wide,
+// 2.5 m high), seen by a sensor on each side: each sees the room's shell and only its own face
+// of the wall. Points in the sensor's frame (the sensor at `T_world_sensor`), 1 cm noise.
+std::vector<Eigen::Vector3d> SplitRoomSeenFrom(const Pose3& T_world_sensor, bool from_the_left, uint64_t seed) {
+  std::mt19937_64 rng(seed);
+  std::uniform_real_distribution<double> u(0.0, 1.0);
+  std::normal_distribution<double> noise(0.0, 0.01);
+  const Pose3 T_sensor_world = T_world_sensor.Inverse();
+  std::vector<Eigen::Vector3d> points;
+  const auto plane = [&](Eigen::Vector3d origin, Eigen::Vector3d a, Eigen::Vector3d b, int n) {
+    for (int i = 0; i < n; ++i) {
+      const Eigen::Vector3d p = origin + u(rng) * a + u(rng) * b + Eigen::Vector3d(noise(rng), noise(rng), noise(rng));
+      points.push_back(T_sensor_world * p);
+    }
+  };
+  plane({-4, -3, 0}, {8, 0, 0}, {0, 6, 0}, 3000);  // floor
+  plane({-4, -3, 3}, {8, 0, 0}, {0, 6, 0}, 3000);  // ceiling
+  plane({-4, -3, 0}, {8, 0, 0}, {0, 0, 3}, 1500);  // the shell's walls
+  plane({-4, 3, 0}, {8, 0, 0}, {0, 0, 3}, 1500);
+  plane({-4, -3, 0}, {0, 6, 0}, {0, 0, 3}, 1500);
+  plane({4, -3, 0}, {0, 6, 0}, {0, 0, 3}, 1500);
+  plane({from_the_left ? -0.05 : 0.05, -1.5, 0}, {0, 3, 0}, {0, 0, 2.5}, 4000);  // the wall's near face
+  return points;
+}
+
+// The two faces of a thin wall are 0.1 m apart: paired with each other they pull the result
+// towards the wall by its thickness, unless only surfaces facing the same way are paired.
+TEST(Registration, TheTwoFacesOfAThinWallAreNotPaired) {
+  const Pose3 T_world_target{Eigen::Quaterniond(Eigen::AngleAxisd(0.3, Eigen::Vector3d::UnitZ())), {-2.0, 0.5, 1.0}};
+  const Pose3 T_world_source{Eigen::Quaterniond(Eigen::AngleAxisd(2.8, Eigen::Vector3d::UnitZ())), {2.0, -0.5, 1.0}};
+  const Pose3 truth = T_world_target.Inverse() * T_world_source;
+  RegistrationConfig config;
+  const auto errors = [&](bool same_side_only) {
+    RegistrationConfig c = config;
+    c.same_side_pairs_only = same_side_only;
+    // Each cloud in its sensor's frame: the viewpoint is the origin (the default).
+    const PreparedCloud source(VoxelDownsample(SplitRoomSeenFrom(T_world_source, false, 2), 0.1), c.covariance_neighbors, 2);
+    const PreparedCloud target(VoxelDownsample(SplitRoomSeenFrom(T_world_target, true, 1), 0.1), c.covariance_neighbors, 2);
+    const RegistrationResult r = Align(source, target, truth, c);
+    EXPECT_TRUE(r.converged);
+    return (r.T_target_source.translation - truth.translation).norm();
+  };
+  const double paired_across = errors(false);
+  const double same_side = errors(true);
+  EXPECT_LT(same_side, 0.01);
+  EXPECT_GT(paired_across, 0.02) << "the scene must show the faces' pull for the check to mean anything";
+}
+
 TEST(Registration, VoxelHashIndexFindsWhatWasInserted) {
   VoxelHashIndex index(4);  // grows well past its first size
   std::vector<uint64_t> keys;
