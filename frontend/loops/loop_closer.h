@@ -73,8 +73,14 @@ struct LoopClosureConfig {
   // The proximity candidates' bar on 3D trajectories. Simulated 3D office runs, seeds 3 / 5 / 7
   // (bench/loop_recall --run), at 0.7 -> 0.65: recall 98 / 89 / 98 -> 98 / 95 / 98.5 %, ATE
   // 0.042 / 0.017 / 0.014 -> 0.042 / 0.018 / 0.014 m, precision 98.5 / 100 / 99.5 -> 100 /
-  // 100 / 99.5 %. At 0.6 (with the live final rounds): seed 9's ATE 0.017 -> 0.023 m.
-  double min_verified_overlap_3d = 0.65;
+  // 100 / 99.5 %. At 0.6 (with the live final rounds): seed 9's ATE 0.017 -> 0.023 m. With
+  // the registration pairing only surfaces that face the same way (a thin wall's other face no
+  // longer counts as overlap), 0.65 -> 0.6, seeds 3 / 5 / 7 / 9 / 11, two replays each
+  // (bench/loop_recall_runs.sh, the revisits counted at 0.65 for both): precision 100 % in
+  // both, seed 5's recall strict / any 85 / 90-92 -> 87 / 95 %, the rest unchanged; ATE 0.018 /
+  // 0.0145 / 0.010-0.013 / 0.0134-0.0137 / 0.0117-0.0125 -> 0.018 / 0.0153 / 0.010 / 0.0132 /
+  // 0.0112-0.0115 m.
+  double min_verified_overlap_3d = 0.6;
   // A degenerate registration (alignability below the registration's degenerate_ratio: a
   // corridor's axis, or the height where a 3D scan sees walls only) is accepted with its
   // translation along the unobserved direction taken from the guess and its information there
