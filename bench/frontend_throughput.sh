@@ -18,12 +18,8 @@ trap 'stop_services; rm -rf "$work"' EXIT
 
 "$tether" simulate --preset office --seed 1 --robots "$robots" --lidar 3d --beams "$beams" \
   --max-scans "$scans" -o "$work/run" >/dev/null
-start_service server "$work" "$build_dir/server/tether-server" --listen 127.0.0.1:0 \
-  --data-dir "$work/server"
-backend=$SERVICE_ADDRESS
-start_service frontend "$work" "$build_dir/frontend/tether-frontend" --listen 127.0.0.1:0 \
-  --backend "$backend" --data-dir "$work/frontend" "${frontend_flags[@]}"
-frontend=$SERVICE_ADDRESS
+start_server_and_frontend "$work" "$build_dir" "$work/server" "$work/frontend" "${frontend_flags[@]}"
+frontend=$FRONTEND_ADDRESS
 
 start=$(date +%s.%N)
 replays=()

@@ -41,13 +41,9 @@ for dataset in "${datasets[@]}"; do
         run=$((run + 1))
         dir="$work/run$run"
         mkdir -p "$dir"
-        start_service server "$dir" "$build_dir/server/tether-server" --listen 127.0.0.1:0 \
-          --data-dir "$dir/server"
-        backend=$SERVICE_ADDRESS
-        start_service frontend "$dir" "$build_dir/frontend/tether-frontend" --listen 127.0.0.1:0 \
-          --backend "$backend" --data-dir "$dir/frontend" --loop-sample "$S" \
-          --loop-distance "$E" --loop-overlap "$O"
-        frontend=$SERVICE_ADDRESS
+        start_server_and_frontend "$dir" "$build_dir" "$dir/server" "$dir/frontend" \
+          --loop-sample "$S" --loop-distance "$E" --loop-overlap "$O"
+        frontend=$FRONTEND_ADDRESS
         if ! "$tether" replay "$input" --frontend "$frontend" --map study --out "$dir/est.tum" \
           --report "$dir/replay.json" >"$dir/replay.out" 2>&1; then
           echo "loop_parameters: $name S=$S E=$E O=$O: $(tail -n 1 "$dir/replay.out")" >&2

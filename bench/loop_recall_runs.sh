@@ -35,12 +35,9 @@ for lidar in $lidars; do
     for run in $(seq 1 "$runs"); do
       dir="$work/run_${lidar}_${seed}_$run"
       mkdir -p "$dir"
-      start_service server "$dir" "$build_dir/server/tether-server" --listen 127.0.0.1:0 \
-        --data-dir "$dir/server"
-      backend=$SERVICE_ADDRESS
-      start_service frontend "$dir" "$build_dir/frontend/tether-frontend" --listen 127.0.0.1:0 \
-        --backend "$backend" --data-dir "$dir/frontend" "${frontend_flags[@]}"
-      frontend=$SERVICE_ADDRESS
+      start_server_and_frontend "$dir" "$build_dir" "$dir/server" "$dir/frontend" "${frontend_flags[@]}"
+      backend=$BACKEND_ADDRESS
+      frontend=$FRONTEND_ADDRESS
       if ! "$tether" replay "$robot" --frontend "$frontend" --backend "$backend" --map runs \
         --out "$dir/est.tum" --graph-out "$dir/graph.g2o" --report "$dir/replay.json" \
         >"$dir/replay.out" 2>&1; then

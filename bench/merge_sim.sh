@@ -33,12 +33,9 @@ for seed in "${seeds[@]}"; do
   run="$work/run_$seed"
   "$tether" simulate --preset office --seed "$seed" --robots "$robots" --lidar 3d \
     --max-scans "$scans" -o "$run" >/dev/null
-  start_service server "$work" "$build_dir/server/tether-server" --listen 127.0.0.1:0 \
-    --data-dir "$work/server_$seed"
-  backend=$SERVICE_ADDRESS
-  start_service frontend "$work" "$build_dir/frontend/tether-frontend" --listen 127.0.0.1:0 \
-    --backend "$backend" --data-dir "$work/frontend_$seed"
-  frontend=$SERVICE_ADDRESS
+  start_server_and_frontend "$work" "$build_dir" "$work/server_$seed" "$work/frontend_$seed"
+  backend=$BACKEND_ADDRESS
+  frontend=$FRONTEND_ADDRESS
   replays=()
   for ((r = 0; r < robots; ++r)); do
     "$tether" replay "$run/robot_$r" --frontend "$frontend" --map fleet --compress \

@@ -22,6 +22,20 @@ start_service() {
   exit 1
 }
 
+# start_server_and_frontend LOG_DIR BUILD_DIR SERVER_DATA FRONTEND_DATA [FRONTEND_FLAG...]:
+# tether-server, and a tether-frontend delivering to it, on free loopback ports; sets
+# BACKEND_ADDRESS and FRONTEND_ADDRESS. Call it directly, as start_service.
+start_server_and_frontend() {
+  local log_dir=$1 build_dir=$2 server_data=$3 frontend_data=$4
+  shift 4
+  start_service server "$log_dir" "$build_dir/server/tether-server" --listen 127.0.0.1:0 \
+    --data-dir "$server_data"
+  BACKEND_ADDRESS=$SERVICE_ADDRESS
+  start_service frontend "$log_dir" "$build_dir/frontend/tether-frontend" --listen 127.0.0.1:0 \
+    --backend "$BACKEND_ADDRESS" --data-dir "$frontend_data" "$@"
+  FRONTEND_ADDRESS=$SERVICE_ADDRESS
+}
+
 # SIGTERM to every service started, then wait for them to drain.
 stop_services() {
   local pid
