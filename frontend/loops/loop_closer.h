@@ -111,8 +111,8 @@ struct LoopClosureConfig {
   // place's closure must also lie within max_drift_per_m x the path of the estimates' relative
   // pose (UnexplainedByDrift): a look-alike room registers as well as a revisit. Simulated 3D
   // office seed 9 (bench/loop_recall --run), before: 2 of 4 runs kept closures from keyframes
-  // 20 / 23 to 181-291, true 5.1 m apart and registered 0.5 m apart after 11 m of path (ATE
-  // 1.81 m, the other runs 0.018 m); after: 3 of 3 runs none, ATE 0.017 m, recall 94 -> 100 %.
+  // 20 / 23 to 181-291, truly 5.1-5.4 m apart after 12-20 m of path and registered 0.5 m apart
+  // (ATE 1.81 m, the other runs 0.018 m); after: 3 of 3 runs none, ATE 0.017 m, recall 94 -> 100 %.
   // Seed 11's precision 99.5 -> 100 %; seeds 3 / 5 / 7, 2D seeds 3 / 5 / 11 and ACES unchanged.
   double max_drift_per_m = 0.1;
   // Planar trajectories, after drift: every drift_search_every-th keyframe is also
