@@ -1,14 +1,15 @@
 #pragma once
-// The benches' command lines, read by CLI11 as the project's binaries read theirs: --help lists
-// the flags; a bad command line (an unknown flag, a flag without its value, a value that is not
-// what the flag takes) prints what is wrong and exits with code 2.
+// The benches' command lines, read by CLI11 and ended as the binaries' are
+// (ParseCommandLineOrExit, common/command_line.h: --help exits 0, a bad command line exits 2),
+// with the checks their seeds and counts need.
 
 #include <algorithm>
 #include <cctype>
-#include <cstdlib>
 #include <string>
 
 #include <CLI/CLI.hpp>
+
+#include "common/command_line.h"
 
 namespace tether::bench {
 
@@ -32,16 +33,6 @@ inline CLI::Validator Positive() {
         return why;
       },
       "POSITIVE");
-}
-
-// Parses argv into `app`; --help prints the flags and exits 0, a bad command line exits 2.
-inline void ParseOrExit(CLI::App& app, int argc, char** argv) {
-  try {
-    app.parse(argc, argv);
-  } catch (const CLI::ParseError& e) {
-    const int code = app.exit(e);
-    std::exit(code == 0 ? 0 : 2);
-  }
 }
 
 }  // namespace tether::bench

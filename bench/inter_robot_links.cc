@@ -36,7 +36,7 @@ int main(int argc, char** argv) {
             return value.find('=') == std::string::npos ? "takes NAME=FILE, not " + value : std::string();
           },
           "NAME=FILE"));
-  bench::ParseOrExit(app, argc, argv);
+  tether::ParseCommandLineOrExit(app, argc, argv);
   for (const std::string& value : truth_flags) {
     const size_t eq = value.find('=');
     truth_files.emplace_back(value.substr(0, eq), value.substr(eq + 1));

@@ -262,7 +262,7 @@ int main(int argc, char** argv) {
   app.add_option("--scans", scans_folder, "robot folder of a simulated run (RUN/robot_0)")->check(CLI::ExistingDirectory);
   app.add_option("--scan-clients", scan_clients)->check(CLI::Range(1, 64));
   app.add_option("--frontend-kills", frontend_kills)->check(CLI::Range(0, 100));
-  bench::ParseOrExit(app, argc, argv);
+  tether::ParseCommandLineOrExit(app, argc, argv);
   if (frontend_binary.empty() != scans_folder.empty()) {
     std::fprintf(stderr, "load: --frontend-binary and --scans go together\n");
     return 2;

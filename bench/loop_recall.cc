@@ -166,7 +166,7 @@ int main(int argc, char** argv) {
           ->check(CLI::Range(0.0, 1.0));
   app.add_option("--overlap-distance", overlap_distance_m, "within this distance of the earlier scan (m)")
       ->check(CLI::PositiveNumber);
-  bench::ParseOrExit(app, argc, argv);
+  tether::ParseCommandLineOrExit(app, argc, argv);
   if (min_overlap_option->count() > 0) min_overlap = min_overlap_flag;
   graph::G2oReadOptions keep;
   keep.information_policy = graph::InformationPolicy::kKeep;

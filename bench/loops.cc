@@ -73,7 +73,7 @@ int main(int argc, char** argv) {
   app.add_option("--filter-multiples", filter_multiples,
                  "comma-separated: the pairwise filter alone at these multiples of its bound")
       ->delimiter(',');
-  bench::ParseOrExit(app, argc, argv);
+  tether::ParseCommandLineOrExit(app, argc, argv);
   const std::vector<fs::path> files = bench::G2oFiles(data, only);
   if (files.empty()) {
     std::fprintf(stderr, "loops: no .g2o files in %s\n", data.c_str());

@@ -54,7 +54,7 @@ int main(int argc, char** argv) {
   app.add_option("--seed", seed)->check(bench::Whole());
   app.add_option("--robust", robust_mode)->check(CLI::IsMember({"gnc", "pcm+gnc"}));
   app.add_option("--fractions", fractions, "comma-separated fractions of false links")->delimiter(',');
-  bench::ParseOrExit(app, argc, argv);
+  tether::ParseCommandLineOrExit(app, argc, argv);
   const std::vector<fs::path> files = bench::G2oFiles(data, only);
   if (files.empty()) {
     std::fprintf(stderr, "merge: no .g2o files in %s\n", data.c_str());

@@ -90,7 +90,7 @@ int main(int argc, char** argv) {
   app.add_option("--init", init, "initial poses")->check(CLI::IsMember({"chordal", "odometry", "file"}));
   app.add_option("--threads", threads)->check(bench::Positive());
   app.add_option("--function-tolerance", function_tolerance)->check(CLI::PositiveNumber);
-  bench::ParseOrExit(app, argc, argv);
+  tether::ParseCommandLineOrExit(app, argc, argv);
   if (!fs::is_directory(data_dir)) {
     std::fprintf(stderr, "posegraph: data folder %s not found\n", data_dir.c_str());
     return 2;

@@ -142,7 +142,7 @@ int main(int argc, char** argv) {
   app.add_option("--tv", tv_values, "the total-variation smoothing's LAMBDA,ITERATIONS")->delimiter(',')->expected(2);
   app.add_option("--grid", grid_resolution, "occupancy grid resolution (m)")->check(CLI::PositiveNumber);
   app.add_option("--out", out, "working folder");
-  bench::ParseOrExit(app, argc, argv);
+  tether::ParseCommandLineOrExit(app, argc, argv);
   fs::remove_all(out);
   sim::SimulationConfig config;
   config.preset = preset;

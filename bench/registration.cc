@@ -62,7 +62,7 @@ int main(int argc, char** argv) {
       ->check(CLI::IsMember({"gicp", "vgicp", "plane", "point"}));
   app.add_option("--vgicp-resolution", vgicp_resolution_m)->check(CLI::PositiveNumber);
   app.add_option("--vgicp-neighbours", vgicp_neighbours)->check(CLI::IsMember(std::vector<int>{1, 7}));
-  bench::ParseOrExit(app, argc, argv);
+  tether::ParseCommandLineOrExit(app, argc, argv);
   struct Pair {
     const char *name, *source, *target, *truth;
   };

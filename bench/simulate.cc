@@ -21,7 +21,7 @@ int main(int argc, char** argv) {
   app.add_option("--scans", scans)->check(tether::bench::Positive());
   app.add_option("--threads", threads)->check(tether::bench::Positive());
   app.add_option("--out", out, "working folder");
-  tether::bench::ParseOrExit(app, argc, argv);
+  tether::ParseCommandLineOrExit(app, argc, argv);
   for (const char* preset : {"office", "warehouse"}) {
     for (const bool planar : {false, true}) {
       fs::remove_all(out);

@@ -15,6 +15,7 @@
 #include "absl/strings/str_cat.h"
 #include "absl/strings/str_split.h"
 #include "client/reconstruct_command.h"
+#include "common/command_line.h"
 #include "common/io/bundle.h"
 #include "common/io/mesh_io.h"
 #include "common/mapping/tsdf_volume.h"
@@ -110,11 +111,6 @@ int main(int argc, char** argv) {
   CLI::App app{"tether-reconstruct: TSDF-integrate a bundle and write its marching-cubes mesh"};
   tether::cli::ReconstructArgs args;
   tether::cli::AddReconstructOptions(&app, &args);
-  try {
-    app.parse(argc, argv);
-  } catch (const CLI::ParseError& e) {
-    const int code = app.exit(e);
-    return code == 0 ? 0 : 2;
-  }
+  tether::ParseCommandLineOrExit(app, argc, argv);
   return tether::cli::RunReconstruct(args);
 }

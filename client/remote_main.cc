@@ -8,6 +8,7 @@
 #include <glog/logging.h>
 
 #include "client/channel_security.h"
+#include "common/command_line.h"
 #include "client/commands.h"
 
 int main(int argc, char** argv) {
@@ -23,12 +24,7 @@ int main(int argc, char** argv) {
   tether::cli::AddLoopsCommand(&app, &action);
   tether::cli::AddExportCommand(&app, &action);
   tether::cli::AddRemoteCommands(&app, &server, &action);
-  try {
-    app.parse(argc, argv);
-  } catch (const CLI::ParseError& e) {
-    const int code = app.exit(e);
-    return code == 0 ? 0 : 2;
-  }
+  tether::ParseCommandLineOrExit(app, argc, argv);
   if (auto s = tether::client::SetChannelSecurity(security); !s.ok()) {
     tether::cli::FailStatus(s);
     return 2;

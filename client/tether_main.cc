@@ -9,6 +9,7 @@
 #include <glog/logging.h>
 
 #include "client/channel_options.h"
+#include "common/command_line.h"
 #include "client/commands.h"
 #include "client/reconstruct_command.h"
 #include "client/sibling_tool.h"
@@ -30,11 +31,6 @@ int main(int argc, char** argv) {
   tether::cli::AddMappingCommands(&app, &action);
   tether::cli::AddReconstructCommand(&app, &action);
   tether::cli::AddForwardedRemoteCommands(&app, argc, argv, &action);
-  try {
-    app.parse(argc, argv);
-  } catch (const CLI::ParseError& e) {
-    const int code = app.exit(e);
-    return code == 0 ? 0 : 2;
-  }
+  tether::ParseCommandLineOrExit(app, argc, argv);
   return action ? action() : 2;
 }
