@@ -52,7 +52,7 @@ tether_target_warnings(merge_bench)
 
 add_executable(inter_robot_links_bench inter_robot_links.cc)
 set_target_properties(inter_robot_links_bench PROPERTIES OUTPUT_NAME inter_robot_links)
-target_link_libraries(inter_robot_links_bench PRIVATE tether_frontend_engine tether_io
+target_link_libraries(inter_robot_links_bench PRIVATE tether_frontend_engine tether_scan_source tether_io
                                               nlohmann_json::nlohmann_json)
 tether_target_warnings(inter_robot_links_bench)
 

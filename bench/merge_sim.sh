@@ -9,8 +9,11 @@
 #  - merged_ate_m: ATE RMSE of all robots' scan poses together, with ONE rigid alignment to the
 #    world (what a shared map is worth); separate_ate_m: the same poses with one alignment per
 #    robot (each robot's own map, as if its start frame were known); their ratio;
-#  - false_merge: merged, yet the joint alignment is off (merged ATE > 3 x separate and > 0.5 m).
-# Usage: bench/merge_sim.sh [BUILD_DIR] [ROBOTS] [SCANS_PER_ROBOT] [SEEDS...]
+#  - false_merge: merged, yet the joint alignment is off (merged ATE > 3 x separate and > 0.5 m);
+#  - links_check: bench/inter_robot_links on the relaxed graph: the inter-robot links within
+#    0.3 m and 3 deg of the truth, and the shares of their scans on each other's surfaces,
+#    correct and wrong links apart.
+# Usage: [FRONTEND_FLAGS="..."] bench/merge_sim.sh [BUILD_DIR] [ROBOTS] [SCANS_PER_ROBOT] [SEEDS...]
 set -euo pipefail
 build_dir=${1:-build}
 robots=${2:-2}
@@ -33,7 +36,8 @@ for seed in "${seeds[@]}"; do
   run="$work/run_$seed"
   "$tether" simulate --preset office --seed "$seed" --robots "$robots" --lidar 3d \
     --max-scans "$scans" -o "$run" >/dev/null
-  start_server_and_frontend "$work" "$build_dir" "$work/server_$seed" "$work/frontend_$seed"
+  # shellcheck disable=SC2086  # FRONTEND_FLAGS: words for tether-frontend
+  start_server_and_frontend "$work" "$build_dir" "$work/server_$seed" "$work/frontend_$seed" ${FRONTEND_FLAGS:-}
   backend=$BACKEND_ADDRESS
   frontend=$FRONTEND_ADDRESS
   replays=()
@@ -49,7 +53,8 @@ for seed in "${seeds[@]}"; do
     head -n 1 | tr ',' '\n' | grep -c . || true)
   merged=false
   [[ $linked -eq $robots ]] && merged=true
-  verdict=$(grep ' + ' <<<"$summary" | sed 's/^ *//; s/"//g' | paste -sd';' -)
+  # A run without inter-robot links has no verdict.
+  verdict=$(grep ' + ' <<<"$summary" | sed 's/^ *//; s/"//g' | paste -sd';' - || true)
   consistent=$(sed -n 's/.*merged, \([0-9]*\) of \([0-9]*\) inter-robot.*/\1/p' <<<"$summary" |
     awk '{ s += $1 } END { print s + 0 }')
   # Every robot's scan poses after the last relaxation, stamps offset per robot so that one
@@ -76,12 +81,18 @@ for seed in "${seeds[@]}"; do
   # Verified inter-robot closures, by the scan index of the keyframe that found them.
   verified=$("$tether" loops fleet --frontend "$frontend" | grep -c 'place recognition' || true)
   third=$("$tether" loops fleet --frontend "$frontend" | grep 'place recognition' |
-    sed -n 's/.*-> [0-9]* (scan \([0-9]*\)).*/\1/p' | sort -n | sed -n 3p)
+    sed -n 's/.*-> [0-9]* (scan \([0-9]*\)).*/\1/p' | sort -n | sed -n 3p || true)
+  "$tether" export fleet --backend "$backend" --format g2o -o "$work/fleet.g2o" >/dev/null
+  link_flags=()
+  for ((r = 0; r < robots; ++r)); do
+    link_flags+=(--truth "robot_$r=$run/robot_$r/groundtruth.tum" --run "robot_$r=$run/robot_$r")
+  done
+  links_json=$("$build_dir/bench/inter_robot_links" --graph "$work/fleet.g2o" "${link_flags[@]}")
   stop_services
   awk -v seed="$seed" -v robots="$robots" -v scans="$scans" -v merged="$merged" \
-      -v links="$verified" -v consistent="${consistent:-0}" -v third="${third:-null}" \
+      -v links="$verified" -v links_check="$links_json" -v consistent="${consistent:-0}" -v third="${third:-null}" \
       -v m="$merged_ate" -v s="$separate_ate" -v verdict="$verdict" 'BEGIN {
     false_merge = (merged == "true" && m > 3 * s && m > 0.5) ? "true" : "false";
-    printf "{\"bench\":\"merge_sim\",\"seed\":%d,\"robots\":%d,\"scans_per_robot\":%d,\"merged\":%s,\"links\":%d,\"consistent_links\":%d,\"third_link_scan\":%s,\"merged_ate_m\":%.4f,\"separate_ate_m\":%.4f,\"ratio\":%.3f,\"false_merge\":%s,\"verdict\":\"%s\"}\n",
-      seed, robots, scans, merged, links, consistent, third, m, s, m / s, false_merge, verdict }'
+    printf "{\"bench\":\"merge_sim\",\"seed\":%d,\"robots\":%d,\"scans_per_robot\":%d,\"merged\":%s,\"links\":%d,\"consistent_links\":%d,\"third_link_scan\":%s,\"merged_ate_m\":%.4f,\"separate_ate_m\":%.4f,\"ratio\":%.3f,\"false_merge\":%s,\"verdict\":\"%s\",\"links_check\":%s}\n",
+      seed, robots, scans, merged, links, consistent, third, m, s, m / s, false_merge, verdict, links_check }'
 done

@@ -40,6 +40,9 @@ int main(int argc, char** argv) {
                "keep every scan's whole cloud (zstd) for ExportScans; else only keyframe clouds");
   app.add_flag("!--no-place-recognition", options.places.enabled,
                "no Scan Context search for closures with other trajectories (no inter-robot edges)");
+  app.add_option("--place-surface-agreement", options.places.min_surface_agreement,
+                 "share of a recognised place's points that must lie on the matched keyframe's surfaces (0: not checked)")
+      ->check(CLI::Range(0.0, 1.0));
   auto& loops = options.loops;
   app.add_flag("!--no-loop-closure", loops.enabled, "register keyframes to odometry only");
   app.add_option("--loop-sample", loops.sample_every, "S: candidates are every S-th keyframe")

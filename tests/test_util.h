@@ -3,8 +3,10 @@
 
 #include <gtest/gtest.h>
 
+#include <algorithm>
 #include <cstdlib>
 #include <filesystem>
+#include <random>
 #include <string>
 #include <vector>
 
@@ -45,6 +47,44 @@ inline std::vector<Eigen::Vector3d> PlanarRoomFrom(const Pose3& T_world_base) {
   std::vector<Eigen::Vector3d> base;
   for (const auto& p : world) base.push_back(T_base_world * p);
   return base;
+}
+
+// A corridor 2 m wide along x (walls at y = -1 and +1, 2.5 m high) with 1 m doors at
+// irregular places, each into a room: its back wall (3 m deep to the south, 3.6 m to the north)
+// and its side partitions as far as the door shows them, seen from `T_world_sensor` within
+// 8 m. Points in the sensor's frame, 1 cm noise. Turned end for end the corridor's long walls
+// still coincide, its doors and rooms do not.
+inline std::vector<Eigen::Vector3d> CorridorWithRoomsSeenFrom(const Pose3& T_world_sensor, uint64_t seed) {
+  std::mt19937_64 rng(seed);
+  std::uniform_real_distribution<double> u(0.0, 1.0);
+  std::normal_distribution<double> noise(0.0, 0.01);
+  const Pose3 T_sensor_world = T_world_sensor.Inverse();
+  struct Side {
+    double wall_y, back_y;
+    std::vector<double> doors;
+  };
+  const std::vector<Side> sides = {{-1.0, -4.0, {-6.2, -1.9, 0.7, 4.4}}, {1.0, 4.6, {-4.8, -0.6, 2.9, 6.6}}};
+  std::vector<Eigen::Vector3d> points;
+  const auto keep = [&](const Eigen::Vector3d& p) {
+    if ((p - T_world_sensor.translation).head<2>().norm() > 8.0) return;
+    points.push_back(T_sensor_world * (p + Eigen::Vector3d(noise(rng), noise(rng), noise(rng))));
+  };
+  for (const Side& side : sides) {
+    for (int i = 0; i < 40000; ++i) {
+      const double x = -10.0 + 20.0 * u(rng);
+      const bool in_door =
+          std::any_of(side.doors.begin(), side.doors.end(), [&](double d) { return std::abs(x - d) < 0.5; });
+      if (!in_door) keep({x, side.wall_y, 2.5 * u(rng)});
+    }
+    for (double d : side.doors) {
+      for (int i = 0; i < 500; ++i) {
+        keep({d - 1.5 + 3.0 * u(rng), side.back_y, 2.5 * u(rng)});  // the back wall
+        // a partition 1.2 m to the door's left, from the corridor to the back wall
+        keep({d - 1.2, side.wall_y + (side.back_y - side.wall_y) * u(rng), 2.5 * u(rng)});
+      }
+    }
+  }
+  return points;
 }
 
 // ../shared/data beside the source tree; empty when absent (tests then skip, saying why).

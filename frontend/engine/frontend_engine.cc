@@ -237,6 +237,7 @@ std::vector<graph::Edge> FrontendEngine::RecognisePlace(const Trajectory& t, con
                                           t.registration.viewpoint);
   loops::LoopClosureConfig check = t.record.loop_closure;
   check.min_verified_overlap = std::max(check.min_verified_overlap, options_.places.min_verified_overlap);
+  check.min_surface_agreement = std::max(check.min_surface_agreement, options_.places.min_surface_agreement);
   // The guess below has no translation: along a degenerate direction it knows nothing.
   check.accept_degenerate = check.accept_degenerate_planar = false;
   for (size_t k = 0; k < matches.size(); ++k) {

@@ -346,10 +346,18 @@ Verification VerifyClosure(const registration::PreparedCloud& query, uint64_t qu
     r.information = registration::InformationWithPriorAlong(r.information, r.degenerate_direction, max_correction_m);
   }
   const double correction = (r.T_target_source.translation - T_candidate_query.translation).norm();
+  const bool surface_asked = config.min_surface_agreement > 0.0;
+  if (surface_asked && settled && r.overlap >= config.min_verified_overlap) {
+    v.surface_agreement = registration::SurfaceAgreement(query, target, r.T_target_source, config.surface_tolerance_m,
+                                                         registration.max_correspondence_m);
+  }
   if (!settled) {
     v.reason = "registration did not converge";
   } else if (r.overlap < config.min_verified_overlap) {
     v.reason = absl::StrFormat("registered overlap %.2f below %.2f", r.overlap, config.min_verified_overlap);
+  } else if (surface_asked && v.surface_agreement < config.min_surface_agreement) {
+    v.reason = absl::StrFormat("%.0f %% of the query on the candidate's surfaces, below %.0f %%", 100 * v.surface_agreement,
+                               100 * config.min_surface_agreement);
   } else if (r.degenerate && !accept_degenerate) {
     v.reason = "registration is degenerate";
   } else if (correction > max_correction_m) {

@@ -81,6 +81,12 @@ struct LoopClosureConfig {
   // 0.0145 / 0.010-0.013 / 0.0134-0.0137 / 0.0117-0.0125 -> 0.018 / 0.0153 / 0.010 / 0.0132 /
   // 0.0112-0.0115 m.
   double min_verified_overlap_3d = 0.6;
+  // Verification may also ask this share of the query's points to lie on the candidate's
+  // surfaces, within surface_tolerance_m (registration::SurfaceAgreement; 0: not asked).
+  // Proximity closures do not: their candidates are where the estimates put them. Place
+  // recognition does (PlaceRecognitionConfig::min_surface_agreement).
+  double min_surface_agreement = 0.0;
+  double surface_tolerance_m = 0.05;  // a few times a LiDAR's range noise (1 cm simulated)
   // A degenerate registration (alignability below the registration's degenerate_ratio: a
   // corridor's axis, or the height where a 3D scan sees walls only) is accepted with its
   // translation along the unobserved direction taken from the guess and its information there
@@ -163,6 +169,7 @@ struct Verification {
   bool verified = false;
   std::string reason;
   registration::RegistrationResult registration;
+  double surface_agreement = -1.0;  // when config.min_surface_agreement asked for it
   graph::Edge edge;
 };
 Verification VerifyClosure(const registration::PreparedCloud& query, uint64_t query_id,

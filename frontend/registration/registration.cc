@@ -486,6 +486,22 @@ Matrix6d InformationWithPriorAlong(const Matrix6d& information, const Eigen::Vec
   return Q * information * Q + u * u.transpose() / (sigma_m * sigma_m);
 }
 
+double SurfaceAgreement(const PreparedCloud& source, const PreparedCloud& target,
+                        const Pose3& T_target_source, double tolerance_m, double max_distance_m) {
+  if (source.points().empty() || target.points().empty()) return 0.0;
+  const double max_d2 = max_distance_m * max_distance_m;
+  size_t on_surface = 0;
+  for (const Eigen::Vector3d& p : source.points()) {
+    const Eigen::Vector3d moved = T_target_source * p;
+    size_t nearest = 0;
+    double d2 = 0.0;
+    if (!target.index().Nearest(moved, &nearest, &d2) || d2 > max_d2) continue;
+    const double off_plane = target.normals()[nearest].dot(moved - target.points()[nearest]);
+    on_surface += std::abs(off_plane) <= tolerance_m ? 1 : 0;
+  }
+  return static_cast<double>(on_surface) / static_cast<double>(source.points().size());
+}
+
 Eigen::Matrix3d PlanarInformation(const RegistrationResult& result) {
   const int index[3] = {0, 1, 5};
   Eigen::Matrix3d info;

@@ -150,6 +150,16 @@ Matrix6d InformationWithPriorAlong(const Matrix6d& information, const Eigen::Vec
 RegistrationResult Align(const PreparedCloud& source, const PreparedCloud& target,
                          const Pose3& T_target_source_guess, const RegistrationConfig& config);
 
+// The share of the source's points that lie on the target's surface under T_target_source:
+// the nearest target point is within max_distance_m and the source point within tolerance_m of
+// its plane (|n . (T p - q)|; planar clouds: of its line). Unlike overlap, which counts any
+// point within the correspondence distance, it tells a place from a look-alike: a corridor
+// shifted by a few doors or turned end for end still pairs most points within a metre, but its
+// door jambs, partitions and the rooms seen through the doors no longer lie on the target's
+// surfaces.
+double SurfaceAgreement(const PreparedCloud& source, const PreparedCloud& target,
+                        const Pose3& T_target_source, double tolerance_m, double max_distance_m);
+
 // VGICP (config.method is not consulted; planar is not supported). Each source point is paired
 // with the target voxel that contains it and weighted by the square root of the voxel's point
 // count; overlap is the share of source points that fall in a target voxel, and rmse_m their

@@ -2,6 +2,7 @@
 
 #include <gtest/gtest.h>
 
+#include "frontend/registration/registration.h"
 #include "tests/test_util.h"
 
 namespace tether::loops {
@@ -224,6 +225,42 @@ TEST(LoopCloser, ADegenerateClosureKeepsTheGuessAlongTheUnobservedAxisWithItsUnc
                                              max_correction_m, graph::EdgeKind::kLoop, config, Planar());
   EXPECT_FALSE(refused.verified);
   EXPECT_EQ(refused.reason, "registration is degenerate");
+}
+
+// A corridor turned end for end (a recognised place's guess may be): registered from there its
+// long walls pair, and the overlap bar of place recognition lets it through; the share of the
+// query on the candidate's surfaces does not.
+TEST(LoopCloser, ALookAlikeTheOverlapBarLetsThroughIsRefusedOffTheCandidatesSurfaces) {
+  const Pose3 T_world_candidate = Pose3::Identity();
+  const Pose3 T_world_query{Eigen::Quaterniond(Eigen::AngleAxisd(0.2, Eigen::Vector3d::UnitZ())), {0.6, 0.2, 0.0}};
+  const Pose3 truth = T_world_candidate.Inverse() * T_world_query;
+  const Pose3 turned = PoseFromPlanar(0.0, 0.0, M_PI) * truth;
+  registration::RegistrationConfig registration;
+  const registration::PreparedCloud query(
+      registration::VoxelDownsample(::tether::testing::CorridorWithRoomsSeenFrom(T_world_query, 5), 0.15),
+      registration.covariance_neighbors, 2);
+  const std::vector<Eigen::Vector3d> candidate =
+      registration::VoxelDownsample(::tether::testing::CorridorWithRoomsSeenFrom(T_world_candidate, 6), 0.15);
+  LoopClosureConfig config;
+  config.min_verified_overlap = 0.85;
+  const Verification look_alike = VerifyClosure(query, 7, candidate, 3, turned, 3.0, graph::EdgeKind::kInterRobot,
+                                                config, registration);
+  ASSERT_TRUE(look_alike.verified) << "the overlap bar alone must let it through: " << look_alike.reason;
+  EXPECT_GT(look_alike.edge.T_from_to.rotation.angularDistance(truth.rotation), 3.0);
+  EXPECT_LT(look_alike.surface_agreement, 0.0) << "not asked for";
+
+  config.min_surface_agreement = 0.8;
+  const Verification refused = VerifyClosure(query, 7, candidate, 3, turned, 3.0, graph::EdgeKind::kInterRobot,
+                                             config, registration);
+  EXPECT_FALSE(refused.verified);
+  EXPECT_LT(refused.surface_agreement, 0.8);
+  EXPECT_NE(refused.reason.find("on the candidate's surfaces, below 80 %"), std::string::npos) << refused.reason;
+  // The true place passes both bars.
+  const Verification place = VerifyClosure(query, 7, candidate, 3, truth * PoseFromPlanar(0.2, -0.1, 0.05), 3.0,
+                                           graph::EdgeKind::kInterRobot, config, registration);
+  ASSERT_TRUE(place.verified) << place.reason;
+  EXPECT_GT(place.surface_agreement, 0.95);
+  EXPECT_TRUE(::tether::testing::PoseNear(place.edge.T_from_to, truth, 0.02, 0.2));
 }
 
 // Point-to-line ICP on laser scans often ends creeping or cycling in sub-millimetre steps

@@ -4,6 +4,7 @@
 
 #include <Eigen/Eigenvalues>
 
+#include <algorithm>
 #include <fstream>
 #include <random>
 
@@ -12,6 +13,7 @@
 
 #include "common/io/point_cloud_io.h"
 #include "common/io/trajectory_io.h"
+#include "frontend/registration/point_index.h"
 #include "frontend/registration/voxel_hash.h"
 #include "frontend/registration/worker_pool.h"
 #include "tests/test_util.h"
@@ -162,6 +164,36 @@ TEST(Registration, TheTwoFacesOfAThinWallAreNotPaired) {
   const double same_side = errors(true);
   EXPECT_LT(same_side, 0.01);
   EXPECT_GT(paired_across, 0.02) << "the scene must show the faces' pull for the check to mean anything";
+}
+
+// Registered onto the true pose the query lies on the candidate's surfaces; turned end for end
+// most of its points still have a target point within a metre (what overlap counts), but far
+// fewer lie on the surface they are paired with.
+TEST(Registration, SurfaceAgreementTellsAPlaceFromALookAlike) {
+  const Pose3 T_world_target = Pose3::Identity();
+  const Pose3 T_world_source{Eigen::Quaterniond(Eigen::AngleAxisd(0.2, Eigen::Vector3d::UnitZ())), {0.6, 0.2, 0.0}};
+  const Pose3 truth = T_world_target.Inverse() * T_world_source;
+  const Pose3 turned = Pose3{Eigen::Quaterniond(Eigen::AngleAxisd(M_PI, Eigen::Vector3d::UnitZ())), Eigen::Vector3d::Zero()} * truth;
+  RegistrationConfig config;
+  const PreparedCloud source(VoxelDownsample(::tether::testing::CorridorWithRoomsSeenFrom(T_world_source, 3), 0.15), config.covariance_neighbors, 2);
+  const PreparedCloud target(VoxelDownsample(::tether::testing::CorridorWithRoomsSeenFrom(T_world_target, 4), 0.15), config.covariance_neighbors, 2);
+  const auto within_a_metre = [&](const Pose3& T) {
+    size_t near = 0, index = 0;
+    double d2 = 0.0;
+    for (const Eigen::Vector3d& p : source.points()) near += target.index().Nearest(T * p, &index, &d2) && d2 <= 1.0 ? 1 : 0;
+    return static_cast<double>(near) / static_cast<double>(source.points().size());
+  };
+  const double on_place = SurfaceAgreement(source, target, truth, 0.05, 1.0);
+  const double on_look_alike = SurfaceAgreement(source, target, turned, 0.05, 1.0);
+  // Measured: 0.99 on the place, 0.49 turned, where 0.89 of the points have a partner within a
+  // metre. Place recognition's bars: overlap 0.85, surface agreement 0.8.
+  EXPECT_GT(on_place, 0.95);
+  EXPECT_LT(on_look_alike, 0.8);
+  EXPECT_GT(within_a_metre(turned), 0.85) << "the scene must pass the overlap bar for the check to mean anything";
+  // Nothing to compare with: no agreement.
+  const PreparedCloud empty({}, config.covariance_neighbors, 1);
+  EXPECT_EQ(SurfaceAgreement(empty, target, truth, 0.05, 1.0), 0.0);
+  EXPECT_EQ(SurfaceAgreement(source, empty, truth, 0.05, 1.0), 0.0);
 }
 
 TEST(Registration, VoxelHashIndexFindsWhatWasInserted) {
