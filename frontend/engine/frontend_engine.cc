@@ -165,6 +165,9 @@ struct FrontendEngine::MapPlaces {
   explicit MapPlaces(const loops::PlaceRecognitionConfig& config) : index(config) {}
   loops::PlaceIndex index;
   std::unordered_map<uint64_t, std::shared_ptr<const std::vector<Eigen::Vector3d>>> clouds;
+  // Each trajectory's sensor position on its base: the viewpoint its keyframe clouds were seen
+  // from (robots of a fleet may carry their sensors differently).
+  std::unordered_map<std::string, Eigen::Vector3d> viewpoints;
 };
 
 namespace {
@@ -190,6 +193,9 @@ absl::StatusOr<FrontendEngine::MapPlaces*> FrontendEngine::PlacesOf(const std::s
                       loops::MakeScanContext(*points, k.node.planar, options_.places));
     places->clouds[k.node.id] = std::move(points);
   }
+  auto trajectories = store_->Trajectories(map);
+  if (!trajectories.ok()) return trajectories.status();
+  for (const TrajectoryRecord& record : *trajectories) places->viewpoints[record.name] = record.T_base_sensor.translation;
   return (places_[map] = std::move(places)).get();
 }
 
@@ -199,6 +205,7 @@ std::vector<graph::Edge> FrontendEngine::RecognisePlace(const Trajectory& t, con
                                                         std::vector<LoopRecord>* records) {
   std::vector<loops::PlaceMatch> matches;
   std::vector<std::shared_ptr<const std::vector<Eigen::Vector3d>>> clouds;
+  std::vector<Eigen::Vector3d> viewpoints;
   const std::shared_ptr<const std::unordered_map<uint64_t, Pose3>> optimized = OptimizedPoses(t.record.map);
   const std::unordered_set<uint64_t> own_beyond_proximity = t.loops->BeyondProximity(*optimized);
   {
@@ -228,7 +235,11 @@ std::vector<graph::Edge> FrontendEngine::RecognisePlace(const Trajectory& t, con
       }
     }
     matches = std::move(kept);
-    for (const loops::PlaceMatch& m : matches) clouds.push_back((*places)->clouds.at(m.node_id));
+    for (const loops::PlaceMatch& m : matches) {
+      clouds.push_back((*places)->clouds.at(m.node_id));
+      const auto viewpoint = (*places)->viewpoints.find(m.trajectory);
+      viewpoints.push_back(viewpoint != (*places)->viewpoints.end() ? viewpoint->second : t.registration.viewpoint);
+    }
   }
   std::vector<graph::Edge> edges;
   if (matches.empty()) return edges;
@@ -248,7 +259,7 @@ std::vector<graph::Edge> FrontendEngine::RecognisePlace(const Trajectory& t, con
     // Same place, turned by the descriptor's yaw: the registration finds the offset.
     loops::Verification v =
         loops::VerifyClosure(query, keyframe.node.id, *clouds[k], m.node_id, PoseFromPlanar(0, 0, m.yaw_rad),
-                             options_.places.max_correction_m, kind, check, t.registration);
+                             options_.places.max_correction_m, kind, check, t.registration, viewpoints[k]);
     if (v.verified && kind == graph::EdgeKind::kLoop) {
       if (std::optional<std::string> why = t.loops->UnexplainedByDrift(m.node_id, v.edge.T_from_to, *optimized)) {
         v.verified = false;
@@ -445,6 +456,7 @@ absl::StatusOr<ScanReply> FrontendEngine::Process(Worker* w, const ScanRequest& 
     if (auto places = PlacesOf(scan.map); places.ok() && !(*places)->index.Contains(commit.keyframe->node.id)) {
       (*places)->index.Add(commit.keyframe->node.id, scan.trajectory, std::move(*descriptor));
       (*places)->clouds[commit.keyframe->node.id] = std::move(keyframe_points);
+      (*places)->viewpoints[scan.trajectory] = record.T_base_sensor.translation;
     }
   }
   if (out.new_keyframe) {

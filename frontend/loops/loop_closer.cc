@@ -327,12 +327,14 @@ Verification VerifyClosure(const registration::PreparedCloud& query, uint64_t qu
                            uint64_t candidate_id, const Pose3& T_candidate_query,
                            double max_correction_m, graph::EdgeKind kind,
                            const LoopClosureConfig& config,
-                           const registration::RegistrationConfig& registration) {
+                           const registration::RegistrationConfig& registration,
+                           const std::optional<Eigen::Vector3d>& candidate_viewpoint) {
   registration::RegistrationConfig coarse = registration;
   coarse.max_correspondence_m = config.coarse_correspondence_m;
   coarse.robust_kernel_m = std::max(registration.robust_kernel_m, config.coarse_correspondence_m / 4);
   const registration::PreparedCloud target(candidate_points_base, registration.covariance_neighbors,
-                                           registration.num_threads, registration.planar, registration.viewpoint);
+                                           registration.num_threads, registration.planar,
+                                           candidate_viewpoint.value_or(registration.viewpoint));
   const registration::RegistrationResult first = registration::Align(query, target, T_candidate_query, coarse);
   Verification v;
   v.registration = registration::Align(query, target, first.T_target_source, registration);

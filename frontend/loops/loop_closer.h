@@ -172,12 +172,15 @@ struct Verification {
   double surface_agreement = -1.0;  // when config.min_surface_agreement asked for it
   graph::Edge edge;
 };
+// The candidate's cloud is seen from `candidate_viewpoint` (its sensor's position in its base
+// frame: another robot's mount), from the query's (registration.viewpoint) when absent.
 Verification VerifyClosure(const registration::PreparedCloud& query, uint64_t query_id,
                            const std::vector<Eigen::Vector3d>& candidate_points_base,
                            uint64_t candidate_id, const Pose3& T_candidate_query,
                            double max_correction_m, graph::EdgeKind kind,
                            const LoopClosureConfig& config,
-                           const registration::RegistrationConfig& registration);
+                           const registration::RegistrationConfig& registration,
+                           const std::optional<Eigen::Vector3d>& candidate_viewpoint = std::nullopt);
 
 class LoopCloser {
  public:

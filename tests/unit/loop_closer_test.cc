@@ -2,6 +2,9 @@
 
 #include <gtest/gtest.h>
 
+#include <optional>
+#include <random>
+
 #include "frontend/registration/registration.h"
 #include "tests/test_util.h"
 
@@ -225,6 +228,62 @@ TEST(LoopCloser, ADegenerateClosureKeepsTheGuessAlongTheUnobservedAxisWithItsUnc
                                              max_correction_m, graph::EdgeKind::kLoop, config, Planar());
   EXPECT_FALSE(refused.verified);
   EXPECT_EQ(refused.reason, "registration is degenerate");
+}
+
+// A room (8 x 6 x 3 m) with a table whose top is a 0.1 m slab (0.7-0.8 m high, 3 x 2 m), in
+// the base frame of a robot at `T_world_base`: a sensor mounted low sees the slab's underside
+// only, one mounted high its top only. 1 cm noise.
+std::vector<Eigen::Vector3d> RoomWithTableSeenFrom(const Pose3& T_world_base, bool from_above, uint64_t seed) {
+  std::mt19937_64 rng(seed);
+  std::uniform_real_distribution<double> u(0.0, 1.0);
+  std::normal_distribution<double> noise(0.0, 0.01);
+  const Pose3 T_base_world = T_world_base.Inverse();
+  std::vector<Eigen::Vector3d> points;
+  const auto plane = [&](Eigen::Vector3d origin, Eigen::Vector3d a, Eigen::Vector3d b, int n) {
+    for (int i = 0; i < n; ++i) {
+      points.push_back(T_base_world * (origin + u(rng) * a + u(rng) * b + Eigen::Vector3d(noise(rng), noise(rng), noise(rng))));
+    }
+  };
+  plane({-4, -3, 0}, {8, 0, 0}, {0, 6, 0}, 3000);  // floor
+  plane({-4, -3, 3}, {8, 0, 0}, {0, 6, 0}, 3000);  // ceiling
+  plane({-4, -3, 0}, {8, 0, 0}, {0, 0, 3}, 1500);  // walls
+  plane({-4, 3, 0}, {8, 0, 0}, {0, 0, 3}, 1500);
+  plane({-4, -3, 0}, {0, 6, 0}, {0, 0, 3}, 1500);
+  plane({4, -3, 0}, {0, 6, 0}, {0, 0, 3}, 1500);
+  plane({-1.5, -1, from_above ? 0.8 : 0.7}, {3, 0, 0}, {0, 2, 0}, 6000);  // the slab's face in view
+  return points;
+}
+
+// Robots of a fleet may carry their sensors differently: the other robot's keyframe must be
+// seen from its own sensor. Oriented towards the querying robot's low sensor instead, the top
+// of the table it saw from above would face down like the underside the query saw, and the two
+// faces would pair.
+TEST(LoopCloser, TheCandidatesCloudIsSeenFromItsOwnRobotsSensor) {
+  const Pose3 T_world_candidate = PoseFromPlanar(-1.0, -0.3, -0.2);
+  const Pose3 T_world_query = PoseFromPlanar(1.0, 0.5, 0.3);
+  const Pose3 truth = T_world_candidate.Inverse() * T_world_query;
+  const Eigen::Vector3d low_sensor(0.0, 0.0, 0.4), high_sensor(0.0, 0.0, 2.2);
+  registration::RegistrationConfig registration;
+  registration.same_side_pairs_only = true;
+  registration.viewpoint = low_sensor;  // the query's
+  const registration::PreparedCloud query(
+      registration::VoxelDownsample(RoomWithTableSeenFrom(T_world_query, false, 7), 0.1), registration.covariance_neighbors,
+      2, false, low_sensor);
+  const std::vector<Eigen::Vector3d> candidate =
+      registration::VoxelDownsample(RoomWithTableSeenFrom(T_world_candidate, true, 8), 0.1);
+  LoopClosureConfig config;
+  const Pose3 guess = truth * PoseFromPlanar(0.15, -0.1, 0.03);
+  const auto height_error = [&](const std::optional<Eigen::Vector3d>& candidate_viewpoint) {
+    const Verification v = VerifyClosure(query, 7, candidate, 3, guess, 3.0, graph::EdgeKind::kInterRobot, config,
+                                         registration, candidate_viewpoint);
+    EXPECT_TRUE(v.verified) << v.reason;
+    return std::abs(v.registration.T_target_source.translation.z() - truth.translation.z());
+  };
+  // Measured: 0.1 mm off in height from its own sensor, 19 mm from the query's.
+  const double own_sensor = height_error(high_sensor);
+  const double query_sensor = height_error(std::nullopt);
+  EXPECT_LT(own_sensor, 0.005);
+  EXPECT_GT(query_sensor, 0.01) << "the scene must show the faces' pull for the check to mean anything";
 }
 
 // A corridor turned end for end (a recognised place's guess may be): registered from there its
