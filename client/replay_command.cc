@@ -336,14 +336,16 @@ int RunLoops(const LoopsArgs& args) {
     if (!args.all && !accepted) continue;
     // Node ids carry the keyframe's scan id in their low 40 bits.
     constexpr uint64_t kScanBits = (uint64_t{1} << 40) - 1;
+    const std::string surfaces =
+        c.has_surface_agreement() ? absl::StrFormat(", %.2f on its surfaces", c.surface_agreement()) : "";
     std::printf("%s %llu (scan %llu) -> %llu (scan %llu)  %s  distance %.2f m, view overlap %.2f, "
-                "registered overlap %.2f, rmse %.3f m%s%s\n",
+                "registered overlap %.2f, rmse %.3f m%s%s%s\n",
                 c.trajectory().c_str(), static_cast<unsigned long long>(c.from_node_id()),
                 static_cast<unsigned long long>(c.from_node_id() & kScanBits),
                 static_cast<unsigned long long>(c.to_node_id()),
                 static_cast<unsigned long long>(c.to_node_id() & kScanBits),
                 accepted ? "accepted" : c.verified() ? "rejected by the backend" : "refused",
-                c.distance_m(), c.view_overlap(), c.registered_overlap(), c.rmse_m(),
+                c.distance_m(), c.view_overlap(), c.registered_overlap(), c.rmse_m(), surfaces.c_str(),
                 c.reason().empty() ? "" : ": ", c.reason().c_str());
   }
   std::printf("%llu candidates, %llu verified, %llu rejected by the backend's relaxation\n",

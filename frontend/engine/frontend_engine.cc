@@ -275,6 +275,7 @@ std::vector<graph::Edge> FrontendEngine::RecognisePlace(const Trajectory& t, con
                             absl::StrFormat("%.2f", m.distance), ")", v.verified ? "" : ": ", v.reason);
     l.registered_overlap = v.registration.overlap;
     l.rmse_m = v.registration.rmse_m;
+    l.surface_agreement = v.surface_agreement;
     l.edge_id = v.verified ? v.edge.id : 0;
     records->push_back(std::move(l));
     if (v.verified) edges.push_back(v.edge);

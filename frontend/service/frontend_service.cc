@@ -29,6 +29,8 @@ void EncodeReply(const ScanReply& reply, v1::ScanResult* out) {
     l->set_verified(c.verified);
     l->set_reason(c.reason);
     l->set_registered_overlap(c.registered_overlap);
+    l->set_rmse_m(c.rmse_m);
+    if (c.surface_agreement >= 0.0) l->set_surface_agreement(c.surface_agreement);
     l->set_edge_id(c.edge_id);
   }
   if (!s.quality.has_registration) return;
@@ -378,6 +380,7 @@ grpc::ServerUnaryReactor* FrontendService::GetLoopClosures(
       c->set_reason(l.reason);
       c->set_registered_overlap(l.registered_overlap);
       c->set_rmse_m(l.rmse_m);
+      if (l.surface_agreement >= 0.0) c->set_surface_agreement(l.surface_agreement);
       c->set_edge_id(l.edge_id);
       const bool rejected = l.verified && loops->rejected_by_backend.count(l.edge_id) > 0;
       c->set_rejected_by_backend(rejected);

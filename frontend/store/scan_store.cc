@@ -44,6 +44,7 @@ CREATE TABLE IF NOT EXISTS loop_candidates(
   map TEXT NOT NULL, trajectory TEXT NOT NULL, from_id INTEGER NOT NULL, to_id INTEGER NOT NULL,
   verified INTEGER NOT NULL, reason TEXT NOT NULL, distance_m REAL, view_overlap REAL,
   registered_overlap REAL, rmse_m REAL, edge_id INTEGER NOT NULL,
+  surface_agreement REAL NOT NULL DEFAULT -1,
   PRIMARY KEY(map, from_id, to_id)) WITHOUT ROWID;
 -- Whole scans, kept for export: packed float32 x y z (base frame), zstd.
 CREATE TABLE IF NOT EXISTS scan_clouds(
@@ -201,6 +202,20 @@ absl::StatusOr<ScanRecord> ReadScan(const Statement& q, const std::string& map,
 absl::StatusOr<std::unique_ptr<ScanStore>> ScanStore::Open(const std::string& data_dir) {
   auto db = sqlite::Database::Open(data_dir, "frontend.db", kSchema);
   if (!db.ok()) return db.status();
+  // A store written before loop candidates kept their surface agreement gets the column, its
+  // candidates "not measured".
+  bool has_surface_agreement = false;
+  {
+    Statement columns(**db, "SELECT name FROM pragma_table_info('loop_candidates')");
+    if (!columns.ok()) return (*db)->PrepareError();
+    while (columns.Step()) has_surface_agreement = has_surface_agreement || columns.Text(0) == "surface_agreement";
+  }
+  if (!has_surface_agreement) {
+    if (auto st = (*db)->Exec("ALTER TABLE loop_candidates ADD COLUMN surface_agreement REAL NOT NULL DEFAULT -1");
+        !st.ok()) {
+      return st;
+    }
+  }
   return std::unique_ptr<ScanStore>(new ScanStore(std::move(*db)));
 }
 
@@ -341,13 +356,13 @@ absl::Status ScanStore::Commit(const ScanCommit& c) {
       Statement q(*db_,
                   "INSERT OR REPLACE INTO loop_candidates(map, trajectory, from_id, to_id, "
                   "verified, reason, distance_m, view_overlap, registered_overlap, rmse_m, "
-                  "edge_id) VALUES(?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?)");
+                  "edge_id, surface_agreement) VALUES(?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?)");
       if (!q.ok()) return db_->PrepareError();
       for (const LoopRecord& l : c.loop_records) {
         q.Bind(1, s.map).Bind(2, l.trajectory).Bind(3, ToSql(l.from_id)).Bind(4, ToSql(l.to_id));
         q.Bind(5, int64_t{l.verified}).Bind(6, l.reason).Bind(7, l.distance_m);
         q.Bind(8, l.view_overlap).Bind(9, l.registered_overlap).Bind(10, l.rmse_m);
-        if (auto st = q.Bind(11, ToSql(l.edge_id)).Run(); !st.ok()) return st;
+        if (auto st = q.Bind(11, ToSql(l.edge_id)).Bind(12, l.surface_agreement).Run(); !st.ok()) return st;
       }
     }
     Statement q(*db_,
@@ -443,7 +458,7 @@ absl::StatusOr<std::vector<LoopRecord>> ScanStore::Loops(const std::string& map,
   std::lock_guard<std::mutex> lock(mutex_);
   Statement q(*db_,
               "SELECT trajectory, from_id, to_id, verified, reason, distance_m, view_overlap, "
-              "registered_overlap, rmse_m, edge_id FROM loop_candidates "
+              "registered_overlap, rmse_m, edge_id, surface_agreement FROM loop_candidates "
               "WHERE map = ? AND (? = '' OR trajectory = ?) ORDER BY to_id, from_id");
   if (!q.ok()) return db_->PrepareError();
   q.Bind(1, map).Bind(2, trajectory).Bind(3, trajectory);
@@ -460,6 +475,7 @@ absl::StatusOr<std::vector<LoopRecord>> ScanStore::Loops(const std::string& map,
     l.registered_overlap = q.Real(7);
     l.rmse_m = q.Real(8);
     l.edge_id = FromSql(q.Int(9));
+    l.surface_agreement = q.Real(10);
     out.push_back(std::move(l));
   }
   return out;

@@ -74,6 +74,9 @@ struct LoopRecord {
   bool verified = false;
   std::string reason;
   double distance_m = 0.0, view_overlap = 0.0, registered_overlap = 0.0, rmse_m = 0.0;
+  // Recognised places: the share of the query on the candidate's surfaces
+  // (registration::SurfaceAgreement); -1 where it was not measured.
+  double surface_agreement = -1.0;
   uint64_t edge_id = 0;
 };
 

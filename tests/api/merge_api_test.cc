@@ -10,6 +10,7 @@
 #include <gtest/gtest.h>
 
 #include <fstream>
+#include <sstream>
 
 #include <nlohmann/json.hpp>
 
@@ -62,6 +63,20 @@ TEST(MergeApi, TwoRobotsStreamingConcurrentlyEndInOneFrameEvenWhenOneJoinsLateAn
   ASSERT_EQ(testing::RunCommand(Cli("--server " + backend_address + " graph optimize fleet --robust gnc"), &output), 0)
       << output;
   EXPECT_THAT(output, HasSubstr("robot_1 + robot_0: merged")) << output;
+
+  // Every recognised place kept carries its surface agreement, at the bar or above.
+  ASSERT_EQ(testing::RunCommand(Cli("loops fleet --frontend " + frontend_address), &output), 0) << output;
+  size_t recognised = 0;
+  std::istringstream lines(output);
+  for (std::string line; std::getline(lines, line);) {
+    if (line.find("place recognition") == std::string::npos) continue;
+    ++recognised;
+    const size_t at = line.find(" on its surfaces");
+    ASSERT_NE(at, std::string::npos) << line;
+    const double agreement = std::stod(line.substr(line.rfind(' ', at - 1) + 1));
+    EXPECT_GE(agreement, 0.8) << line;
+  }
+  EXPECT_GE(recognised, 3u) << output;
 
   auto client = client::PoseGraphClient::Connect(backend_address);
   ASSERT_TRUE(client.ok()) << client.status();

@@ -98,5 +98,66 @@ TEST(ScanStore, AStateOfAnyOtherLengthIsReportedAsDataLoss) {
   EXPECT_NE(read.status().message().find("rover state"), std::string::npos) << read.status();
 }
 
+// Loop candidates keep the surface agreement of a recognised place, -1 where none was
+// measured; a store written before the column existed opens with its candidates "not
+// measured", and takes new ones with theirs.
+TEST(ScanStore, LoopCandidatesKeepTheirSurfaceAgreementAndOlderStoresGainTheColumn) {
+  testing::TempDir dir;
+  TrajectoryRecord trajectory = TrajectoryWithWheelState();
+  const auto commit_with_loops = [&](uint64_t scan_id, std::vector<LoopRecord> loops) {
+    auto store = ScanStore::Open(dir.path());
+    if (!store.ok()) return store.status();
+    ScanCommit c;
+    c.scan.map = trajectory.map;
+    c.scan.trajectory = trajectory.name;
+    c.scan.scan_id = scan_id;
+    c.state_after = trajectory.state;
+    c.loop_records = std::move(loops);
+    return (*store)->Commit(c);
+  };
+  const auto read_back = [&]() -> absl::StatusOr<std::vector<LoopRecord>> {
+    auto store = ScanStore::Open(dir.path());
+    if (!store.ok()) return store.status();
+    return (*store)->Loops(trajectory.map, "");
+  };
+  {
+    auto store = ScanStore::Open(dir.path());
+    ASSERT_TRUE(store.ok()) << store.status();
+    ASSERT_TRUE((*store)->CreateTrajectory(trajectory).ok());
+  }
+  LoopRecord recognised;
+  recognised.trajectory = trajectory.name;
+  recognised.from_id = 3;
+  recognised.to_id = 9;
+  recognised.surface_agreement = 0.91;
+  LoopRecord proximity = recognised;
+  proximity.from_id = 4;
+  proximity.surface_agreement = -1.0;
+  ASSERT_TRUE(commit_with_loops(0, {recognised, proximity}).ok());
+  auto loops = read_back();
+  ASSERT_TRUE(loops.ok()) << loops.status();
+  ASSERT_EQ(loops->size(), 2u);
+  EXPECT_DOUBLE_EQ((*loops)[0].surface_agreement, 0.91);
+  EXPECT_DOUBLE_EQ((*loops)[1].surface_agreement, -1.0);
+
+  // The layout before the column: dropped again, as an older store lacks it.
+  {
+    auto db = sqlite::Database::Open(dir.path(), "frontend.db", "");
+    ASSERT_TRUE(db.ok()) << db.status();
+    ASSERT_TRUE((*db)->Exec("ALTER TABLE loop_candidates DROP COLUMN surface_agreement").ok());
+  }
+  loops = read_back();
+  ASSERT_TRUE(loops.ok()) << loops.status();
+  ASSERT_EQ(loops->size(), 2u);
+  EXPECT_DOUBLE_EQ((*loops)[0].surface_agreement, -1.0);
+  EXPECT_DOUBLE_EQ((*loops)[1].surface_agreement, -1.0);
+  recognised.from_id = 5;
+  ASSERT_TRUE(commit_with_loops(1, {recognised}).ok());
+  loops = read_back();
+  ASSERT_TRUE(loops.ok()) << loops.status();
+  ASSERT_EQ(loops->size(), 3u);
+  EXPECT_DOUBLE_EQ((*loops)[2].surface_agreement, 0.91);
+}
+
 }  // namespace
 }  // namespace tether::frontend
