@@ -87,6 +87,24 @@ inline std::vector<Eigen::Vector3d> CorridorWithRoomsSeenFrom(const Pose3& T_wor
   return points;
 }
 
+// The corridor seen from two places 0.6 m and 11 deg apart (a candidate at the origin, the
+// query beyond it): the true relative pose of the query in the candidate's frame, the
+// look-alike that turns it end for end, and each one's points in its own frame.
+struct CorridorLookAlike {
+  Pose3 truth, turned;
+  std::vector<Eigen::Vector3d> query_points, candidate_points;
+};
+inline CorridorLookAlike MakeCorridorLookAlike(uint64_t query_seed, uint64_t candidate_seed) {
+  const Pose3 T_world_candidate = Pose3::Identity();
+  const Pose3 T_world_query{Eigen::Quaterniond(Eigen::AngleAxisd(0.2, Eigen::Vector3d::UnitZ())), {0.6, 0.2, 0.0}};
+  CorridorLookAlike c;
+  c.truth = T_world_candidate.Inverse() * T_world_query;
+  c.turned = Pose3{Eigen::Quaterniond(Eigen::AngleAxisd(M_PI, Eigen::Vector3d::UnitZ())), Eigen::Vector3d::Zero()} * c.truth;
+  c.query_points = CorridorWithRoomsSeenFrom(T_world_query, query_seed);
+  c.candidate_points = CorridorWithRoomsSeenFrom(T_world_candidate, candidate_seed);
+  return c;
+}
+
 // ../shared/data beside the source tree; empty when absent (tests then skip, saying why).
 inline std::string SharedDataDir() {
   const std::filesystem::path dir =

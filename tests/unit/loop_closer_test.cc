@@ -290,16 +290,13 @@ TEST(LoopCloser, TheCandidatesCloudIsSeenFromItsOwnRobotsSensor) {
 // long walls pair, and the overlap bar of place recognition lets it through; the share of the
 // query on the candidate's surfaces does not.
 TEST(LoopCloser, ALookAlikeTheOverlapBarLetsThroughIsRefusedOffTheCandidatesSurfaces) {
-  const Pose3 T_world_candidate = Pose3::Identity();
-  const Pose3 T_world_query{Eigen::Quaterniond(Eigen::AngleAxisd(0.2, Eigen::Vector3d::UnitZ())), {0.6, 0.2, 0.0}};
-  const Pose3 truth = T_world_candidate.Inverse() * T_world_query;
-  const Pose3 turned = PoseFromPlanar(0.0, 0.0, M_PI) * truth;
+  const ::tether::testing::CorridorLookAlike corridor = ::tether::testing::MakeCorridorLookAlike(5, 6);
+  const Pose3& truth = corridor.truth;
+  const Pose3& turned = corridor.turned;
   registration::RegistrationConfig registration;
-  const registration::PreparedCloud query(
-      registration::VoxelDownsample(::tether::testing::CorridorWithRoomsSeenFrom(T_world_query, 5), 0.15),
-      registration.covariance_neighbors, 2);
-  const std::vector<Eigen::Vector3d> candidate =
-      registration::VoxelDownsample(::tether::testing::CorridorWithRoomsSeenFrom(T_world_candidate, 6), 0.15);
+  const registration::PreparedCloud query(registration::VoxelDownsample(corridor.query_points, 0.15),
+                                          registration.covariance_neighbors, 2);
+  const std::vector<Eigen::Vector3d> candidate = registration::VoxelDownsample(corridor.candidate_points, 0.15);
   LoopClosureConfig config;
   config.min_verified_overlap = 0.85;
   const Verification look_alike = VerifyClosure(query, 7, candidate, 3, turned, 3.0, graph::EdgeKind::kInterRobot,

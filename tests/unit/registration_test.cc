@@ -170,13 +170,12 @@ TEST(Registration, TheTwoFacesOfAThinWallAreNotPaired) {
 // most of its points still have a target point within a metre (what overlap counts), but far
 // fewer lie on the surface they are paired with.
 TEST(Registration, SurfaceAgreementTellsAPlaceFromALookAlike) {
-  const Pose3 T_world_target = Pose3::Identity();
-  const Pose3 T_world_source{Eigen::Quaterniond(Eigen::AngleAxisd(0.2, Eigen::Vector3d::UnitZ())), {0.6, 0.2, 0.0}};
-  const Pose3 truth = T_world_target.Inverse() * T_world_source;
-  const Pose3 turned = Pose3{Eigen::Quaterniond(Eigen::AngleAxisd(M_PI, Eigen::Vector3d::UnitZ())), Eigen::Vector3d::Zero()} * truth;
+  const ::tether::testing::CorridorLookAlike corridor = ::tether::testing::MakeCorridorLookAlike(3, 4);
+  const Pose3& truth = corridor.truth;
+  const Pose3& turned = corridor.turned;
   RegistrationConfig config;
-  const PreparedCloud source(VoxelDownsample(::tether::testing::CorridorWithRoomsSeenFrom(T_world_source, 3), 0.15), config.covariance_neighbors, 2);
-  const PreparedCloud target(VoxelDownsample(::tether::testing::CorridorWithRoomsSeenFrom(T_world_target, 4), 0.15), config.covariance_neighbors, 2);
+  const PreparedCloud source(VoxelDownsample(corridor.query_points, 0.15), config.covariance_neighbors, 2);
+  const PreparedCloud target(VoxelDownsample(corridor.candidate_points, 0.15), config.covariance_neighbors, 2);
   const auto within_a_metre = [&](const Pose3& T) {
     size_t near = 0, index = 0;
     double d2 = 0.0;
