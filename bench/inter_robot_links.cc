@@ -19,6 +19,7 @@
 #include <nlohmann/json.hpp>
 
 #include "bench/flags.h"
+#include "bench/scan_points.h"
 #include "client/scan_source.h"
 #include "common/io/trajectory_io.h"
 #include "frontend/engine/frontend_engine.h"
@@ -60,13 +61,10 @@ class Clouds {
     auto it = clouds_.find(id);
     if (it != clouds_.end()) return it->second.get();
     const cli::ScanSource& source = *sources_.at(id >> 40);
-    auto scan = source.Read(id & ((uint64_t{1} << 40) - 1));
-    if (!scan.ok()) return scan.status();
-    std::vector<Eigen::Vector3d> points_base;
-    points_base.reserve(scan->points.size());
-    for (const auto& p : scan->points) points_base.push_back(source.T_base_sensor() * p.cast<double>());
+    auto points_base = bench::ScanPointsInBase(source, id & ((uint64_t{1} << 40) - 1));
+    if (!points_base.ok()) return points_base.status();
     auto cloud = std::make_unique<registration::PreparedCloud>(
-        registration::VoxelDownsample(points_base, config_.voxel_m), config_.registration.covariance_neighbors, 2,
+        registration::VoxelDownsample(*points_base, config_.voxel_m), config_.registration.covariance_neighbors, 2,
         source.planar(), source.T_base_sensor().translation);
     return (clouds_[id] = std::move(cloud)).get();
   }

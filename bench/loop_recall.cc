@@ -49,6 +49,7 @@
 #include <nlohmann/json.hpp>
 
 #include "bench/flags.h"
+#include "bench/scan_points.h"
 #include "client/scan_source.h"
 #include "common/io/trajectory_io.h"
 #include "frontend/loops/loop_closer.h"
@@ -72,11 +73,10 @@ class RunScans {
     auto it = cache_.find(k);
     if (it != cache_.end()) return &it->second;
     if (k >= source_->size()) return nullptr;
-    auto scan = source_->Read(k);
-    if (!scan.ok()) return nullptr;
+    auto points = bench::ScanPointsInBase(*source_, k);
+    if (!points.ok()) return nullptr;
     Scan out;
-    out.points.reserve(scan->points.size());
-    for (const Eigen::Vector3f& p : scan->points) out.points.push_back(source_->T_base_sensor() * p.cast<double>());
+    out.points = std::move(*points);
     out.index = std::make_unique<registration::PointIndex>(out.points);
     return &cache_.emplace(k, std::move(out)).first->second;
   }
