@@ -74,11 +74,15 @@ find_package(OpenVDB REQUIRED)
 find_package(octomap REQUIRED)
 find_package(CycloneDDS REQUIRED)
 
-add_subdirectory(proto)
+# Bottom to top: nothing includes a folder listed after its own (tests/layering).
 add_subdirectory(common)
+add_subdirectory(proto)
+add_subdirectory(rpc)
+add_subdirectory(client)
 add_subdirectory(server)
 add_subdirectory(frontend)
-add_subdirectory(client)
+add_subdirectory(cli)
+add_subdirectory(bridges/ros2)
 
 if(TETHER_BUILD_TESTS)
   enable_testing()

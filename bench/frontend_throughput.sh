@@ -11,7 +11,7 @@ robots=${3:-2}
 beams=${4:-64}
 shift $(($# < 4 ? $# : 4))
 frontend_flags=("$@")
-tether="$build_dir/client/tether"
+tether="$build_dir/cli/tether"
 work=$(mktemp -d)
 source "$(dirname "$0")/../scripts/lib/services.sh"
 trap 'stop_services; rm -rf "$work"' EXIT

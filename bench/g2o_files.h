@@ -7,7 +7,7 @@
 #include <string>
 #include <vector>
 
-#include "server/graph/g2o_io.h"
+#include "common/graph/g2o_io.h"
 
 namespace tether::bench {
 

@@ -19,7 +19,7 @@ source "$(dirname "$0")/../scripts/lib/services.sh"
 trap 'stop_services; rm -rf "$work"' EXIT
 start_service server "$work" "$build_dir/server/tether-server" --listen 127.0.0.1:0 --data-dir "$work/data"
 for name in "${names[@]}"; do
-  "$build_dir/client/tether" --server "$SERVICE_ADDRESS" graph stream "$data/$name.g2o" "incremental-$name" \
+  "$build_dir/cli/tether" --server "$SERVICE_ADDRESS" graph stream "$data/$name.g2o" "incremental-$name" \
     --json "$work/$name.json" >&2
   cat "$work/$name.json"
 done

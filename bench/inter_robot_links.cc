@@ -20,14 +20,14 @@
 
 #include "bench/flags.h"
 #include "bench/scan_points.h"
-#include "client/scan_source.h"
+#include "common/graph/g2o_io.h"
+#include "common/io/scan_source.h"
 #include "common/io/trajectory_io.h"
 #include "frontend/engine/frontend_engine.h"
 #include "frontend/loops/loop_closer.h"
 #include "frontend/loops/place_recognition.h"
 #include "frontend/odometry/keyframe_odometry.h"
 #include "frontend/registration/registration.h"
-#include "server/graph/g2o_io.h"
 
 using namespace tether;
 

@@ -34,7 +34,7 @@
 #include "bench/flags.h"
 #include "client/pose_graph_client.h"
 #include "client/scan_packing.h"
-#include "proto/wire.h"
+#include "rpc/wire.h"
 #include "tests/api/process.h"
 
 namespace tether {

@@ -13,7 +13,7 @@ s_values=${3:-"1 2 3 4"}
 e_values=${4:-"1 2 3 4 5"}
 o_values=${5:-"0 0.45 0.5 0.55"}
 wanted=${6:-"sim aces"}
-tether="$build_dir/client/tether"
+tether="$build_dir/cli/tether"
 work=$(mktemp -d)
 source "$(dirname "$0")/../scripts/lib/services.sh"
 trap 'stop_services; rm -rf "$work"' EXIT

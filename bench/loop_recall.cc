@@ -50,11 +50,11 @@
 
 #include "bench/flags.h"
 #include "bench/scan_points.h"
-#include "client/scan_source.h"
+#include "common/graph/g2o_io.h"
+#include "common/io/scan_source.h"
 #include "common/io/trajectory_io.h"
 #include "frontend/loops/loop_closer.h"
 #include "frontend/registration/point_index.h"
-#include "server/graph/g2o_io.h"
 
 using namespace tether;
 

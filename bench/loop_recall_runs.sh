@@ -18,7 +18,7 @@ lidars=${2:-"3d"}
 seeds=${3:-"3 5 7 9 11"}
 runs=${4:-3}
 read -r -a frontend_flags <<<"${5:-}"
-tether="$build_dir/client/tether"
+tether="$build_dir/cli/tether"
 work=$(mktemp -d)
 source "$(dirname "$0")/../scripts/lib/services.sh"
 trap 'stop_services; rm -rf "$work"' EXIT

@@ -45,8 +45,8 @@
 
 #include "bench/flags.h"
 #include "bench/g2o_files.h"
-#include "server/graph/g2o_io.h"
-#include "server/graph/synthetic_graph.h"
+#include "common/graph/g2o_io.h"
+#include "common/graph/synthetic_graph.h"
 #include "server/solver/factor_density.h"
 #include "server/solver/optimizer.h"
 #include "server/solver/pairwise_consistency.h"

@@ -21,7 +21,7 @@ scans=${3:-600}
 shift $(($# < 3 ? $# : 3))
 seeds=("$@")
 [[ ${#seeds[@]} -eq 0 ]] && seeds=(1 2 3)
-tether="$build_dir/client/tether"
+tether="$build_dir/cli/tether"
 work=$(mktemp -d)
 source "$(dirname "$0")/../scripts/lib/services.sh"
 trap 'stop_services; rm -rf "$work"' EXIT

@@ -7,7 +7,7 @@ set -euo pipefail
 build_dir=${1:-build}
 scans=${2:-400}
 seed=${3:-11}
-tether="$build_dir/client/tether"
+tether="$build_dir/cli/tether"
 work=$(mktemp -d)
 trap 'rm -rf "$work"' EXIT
 for preset in office warehouse corridor; do

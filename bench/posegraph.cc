@@ -27,8 +27,8 @@
 
 #include "bench/flags.h"
 #include "bench/g2o_files.h"
-#include "server/graph/g2o_io.h"
-#include "server/graph/information.h"
+#include "common/graph/g2o_io.h"
+#include "common/graph/information.h"
 #include "server/solver/optimizer.h"
 
 namespace fs = std::filesystem;

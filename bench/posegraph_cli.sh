@@ -6,7 +6,7 @@ set -euo pipefail
 build_dir=${1:-build}
 data_dir=${2:-../shared/data/posegraph}
 runs=${3:-3}
-tether="$build_dir/client/tether"
+tether="$build_dir/cli/tether"
 work=$(mktemp -d)
 trap 'rm -rf "$work"' EXIT
 for file in "$data_dir"/*.g2o; do

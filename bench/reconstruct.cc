@@ -28,13 +28,13 @@
 
 #include "bench/flags.h"
 #include "common/eval/mesh_metrics.h"
-#include "common/voxel_key.h"
 #include "common/io/ply_io.h"
 #include "common/io/trajectory_io.h"
 #include "common/mapping/occupancy_grid.h"
 #include "common/mapping/tsdf_volume.h"
 #include "common/sim/scenario.h"
 #include "common/sim/simulator.h"
+#include "common/voxel_key.h"
 
 namespace fs = std::filesystem;
 using namespace tether;

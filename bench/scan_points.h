@@ -7,7 +7,7 @@
 #include <Eigen/Core>
 
 #include "absl/status/statusor.h"
-#include "client/scan_source.h"
+#include "common/io/scan_source.h"
 
 namespace tether::bench {
 

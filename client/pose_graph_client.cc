@@ -5,7 +5,7 @@
 #include <chrono>
 
 #include "absl/strings/str_cat.h"
-#include "proto/wire.h"
+#include "rpc/wire.h"
 
 namespace tether::client {
 

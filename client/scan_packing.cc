@@ -1,6 +1,6 @@
 #include "client/scan_packing.h"
 
-#include "proto/wire.h"
+#include "rpc/wire.h"
 
 namespace tether::cli {
 

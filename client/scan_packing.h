@@ -5,7 +5,7 @@
 #include <cstdint>
 
 #include "absl/status/status.h"
-#include "client/scan_source.h"
+#include "common/io/scan_source.h"
 #include "tether/v1/frontend.pb.h"
 
 namespace tether::cli {

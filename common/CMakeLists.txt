@@ -19,8 +19,9 @@ target_link_libraries(tether_auth PUBLIC tether_common tether_absl_status tether
 tether_target_warnings(tether_auth)
 
 # SLAM metrics (ATE, KITTI RPE, Freiburg relations) and top-view plots.
-add_library(tether_eval STATIC eval/trajectory_metrics.cc eval/mesh_metrics.cc eval/plot_png.cc)
-target_link_libraries(tether_eval PUBLIC tether_io PRIVATE PNG::PNG)
+add_library(tether_eval STATIC eval/trajectory_metrics.cc eval/trajectory_error.cc eval/mesh_metrics.cc
+                               eval/plot_png.cc)
+target_link_libraries(tether_eval PUBLIC tether_io tether_graph PRIVATE PNG::PNG)
 tether_target_warnings(tether_eval)
 
 # LiDAR simulator: procedural indoor worlds, ray casting, drifting odometry.
@@ -57,3 +58,23 @@ add_library(tether_routing STATIC routing/map_shards.cc)
 target_include_directories(tether_routing PUBLIC ${PROJECT_SOURCE_DIR})
 target_link_libraries(tether_routing PUBLIC tether_absl_status tether_absl_statusor PRIVATE tether_absl_strings)
 tether_target_warnings(tether_routing)
+
+# Pose-graph core: data model, g2o/TUM/KITTI I/O, information checks. No Ceres, no gRPC.
+add_library(tether_graph STATIC
+  graph/pose_graph.cc
+  graph/information.cc
+  graph/g2o_io.cc
+  graph/synthetic_graph.cc)
+target_link_libraries(tether_graph PUBLIC tether_common tether_absl_status tether_absl_statusor tether_absl_strings
+                                          tether_absl_str_format PRIVATE tether_io)
+tether_target_warnings(tether_graph)
+
+# Edges as SQLite rows, for the backend's and the frontend's stores.
+add_library(tether_edge_row STATIC store/edge_row.cc)
+target_link_libraries(tether_edge_row PUBLIC tether_graph tether_sqlite PRIVATE tether_absl_strings)
+tether_target_warnings(tether_edge_row)
+
+# Recorded and simulated runs, scan by scan, for the CLI, the benches and the tests.
+add_library(tether_scan_source STATIC io/scan_source.cc)
+target_link_libraries(tether_scan_source PUBLIC tether_io tether_eval tether_absl_statusor PRIVATE nlohmann_json::nlohmann_json tether_absl_strings)
+tether_target_warnings(tether_scan_source)

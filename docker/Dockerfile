@@ -18,7 +18,10 @@ COPY proto /src/proto
 COPY common /src/common
 COPY server /src/server
 COPY frontend /src/frontend
+COPY rpc /src/rpc
 COPY client /src/client
+COPY cli /src/cli
+COPY bridges /src/bridges
 # ccache's directory is a build cache (kept between builds by BuildKit and buildah alike).
 ENV CCACHE_DIR=/var/cache/ccache
 RUN --mount=type=cache,target=/var/cache/ccache \
@@ -26,8 +29,8 @@ RUN --mount=type=cache,target=/var/cache/ccache \
           -DTETHER_BUILD_TESTS=OFF -DTETHER_BUILD_BENCH=OFF \
  && cmake --build /build --target tether_server tether_frontend tether_cli tether_dds_bridge \
  && mkdir -p /out/bin \
- && cp /build/server/tether-server /build/frontend/tether-frontend /build/client/tether \
-       /build/client/tether-remote /build/client/tether-reconstruct /build/client/tether-dds /out/bin/ \
+ && cp /build/server/tether-server /build/frontend/tether-frontend /build/cli/tether \
+       /build/cli/tether-remote /build/cli/tether-reconstruct /build/bridges/ros2/tether-dds /out/bin/ \
  && strip /out/bin/* \
  && /src/scripts/runtime-packages /out/bin/* > /out/runtime-packages
 

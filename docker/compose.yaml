@@ -2,7 +2,7 @@
 # volume, TLS and the authorisation policy on both. From the repository root:
 #   scripts/make-tls docker/tls --owner 10001:10001   # CA, certificate, tokens, policy.json
 #   docker compose -f docker/compose.yaml up --build -d
-#   build/client/tether --server 127.0.0.1:50051 --tls-ca docker/tls/ca.pem \
+#   build/cli/tether --server 127.0.0.1:50051 --tls-ca docker/tls/ca.pem \
 #       --token-file docker/tls/ops.token map list
 # Both ports are published on loopback only; publish them elsewhere for remote robots (TLS and
 # the tokens protect them). Metrics: 127.0.0.1:9091 (server) and 127.0.0.1:9092 (frontend).

@@ -16,7 +16,7 @@
 #include "frontend/engine/frontend_engine.h"
 #include "frontend/service/backend_client.h"
 #include "frontend/service/frontend_service.h"
-#include "proto/serve.h"
+#include "rpc/serve.h"
 
 int main(int argc, char** argv) {
   CLI::App app{"tether-frontend: scan registration and keyframes for tether-server"};

@@ -1,14 +1,3 @@
-# Pose-graph core: data model, g2o/TUM/KITTI I/O, information checks. No Ceres, no gRPC.
-add_library(tether_graph STATIC
-  graph/pose_graph.cc
-  graph/information.cc
-  graph/g2o_io.cc
-  graph/synthetic_graph.cc
-  graph/trajectory_error.cc)
-target_link_libraries(tether_graph PUBLIC tether_common tether_absl_status tether_absl_statusor tether_absl_strings
-                                          tether_absl_str_format PRIVATE tether_io)
-tether_target_warnings(tether_graph)
-
 # Solver: Ceres factors, gauge, chordal and odometry initialisation, relaxation.
 add_library(tether_solver STATIC
   solver/edge_prediction.cc
@@ -22,11 +11,6 @@ add_library(tether_solver STATIC
   solver/merge_gate.cc)
 target_link_libraries(tether_solver PUBLIC tether_graph PRIVATE Ceres::ceres)
 tether_target_warnings(tether_solver)
-
-# Edges as SQLite rows, for the backend's and the frontend's stores.
-add_library(tether_edge_row STATIC store/edge_row.cc)
-target_link_libraries(tether_edge_row PUBLIC tether_graph tether_sqlite PRIVATE tether_absl_strings)
-tether_target_warnings(tether_edge_row)
 
 # Durable store: SQLite, WAL journal.
 add_library(tether_store STATIC store/sqlite_store.cc)

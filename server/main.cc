@@ -13,7 +13,7 @@
 #include <grpcpp/grpcpp.h>
 #include <spdlog/spdlog.h>
 
-#include "proto/serve.h"
+#include "rpc/serve.h"
 #include "server/maps/map_manager.h"
 #include "server/service/pose_graph_service.h"
 

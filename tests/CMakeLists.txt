@@ -28,7 +28,7 @@ endfunction()
 tether_test(graph_test
   SOURCES unit/g2o_io_test.cc unit/information_test.cc unit/geometry_test.cc
           unit/trajectory_error_test.cc
-  LIBS tether_graph)
+  LIBS tether_graph tether_eval)
 tether_test(solver_test
   SOURCES unit/factors_test.cc unit/edge_prediction_test.cc unit/factor_density_test.cc unit/initialization_test.cc unit/optimizer_test.cc
           unit/merge_gate_test.cc
@@ -117,3 +117,10 @@ find_program(DEBIAN_PYTHON3 python3 PATHS /usr/bin NO_DEFAULT_PATH REQUIRED)
 add_test(NAME Deployment.FilesRunTheBinariesWithFlagsTheyAccept
          COMMAND ${DEBIAN_PYTHON3} ${CMAKE_CURRENT_SOURCE_DIR}/deploy/check_deploy_files.py ${PROJECT_SOURCE_DIR}
                  $<TARGET_FILE:tether_server> $<TARGET_FILE:tether_frontend> $<TARGET_FILE:tether_cli>)
+
+# The folders are layers (tests/layering/check_includes.py): an include against them fails, and
+# the checker itself is checked on a tree of wrong includes.
+add_test(NAME Layering.IncludesRunDownwardsOnly
+         COMMAND ${DEBIAN_PYTHON3} ${CMAKE_CURRENT_SOURCE_DIR}/layering/check_includes.py ${PROJECT_SOURCE_DIR})
+add_test(NAME Layering.TheCheckerReportsEveryWrongInclude
+         COMMAND ${DEBIAN_PYTHON3} ${CMAKE_CURRENT_SOURCE_DIR}/layering/check_includes.py --self-test)

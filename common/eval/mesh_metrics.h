@@ -10,8 +10,8 @@
 
 #include <Eigen/Core>
 
-#include "common/io/mesh_io.h"
 #include "common/eval/trajectory_metrics.h"  // Statistics, Summarize
+#include "common/io/mesh_io.h"
 
 namespace tether::eval {
 

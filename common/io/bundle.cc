@@ -7,8 +7,8 @@
 #include <nlohmann/json.hpp>
 
 #include "absl/strings/str_cat.h"
-#include "common/io/file_io.h"
 #include "absl/strings/str_format.h"
+#include "common/io/file_io.h"
 #include "common/io/trajectory_io.h"
 
 namespace tether::io {

@@ -9,8 +9,8 @@
 #include <sstream>
 
 #include "absl/strings/str_cat.h"
-#include "common/io/file_io.h"
 #include "absl/strings/string_view.h"
+#include "common/io/file_io.h"
 #include <Eigen/SVD>
 
 namespace tether::io {

@@ -9,7 +9,7 @@
 #include <vector>
 
 #include "absl/status/statusor.h"
-#include "server/graph/pose_graph.h"
+#include "common/graph/pose_graph.h"
 
 namespace tether::frontend {
 

@@ -16,9 +16,9 @@
 #include <vector>
 
 #include "common/geometry.h"
+#include "common/graph/pose_graph.h"
 #include "frontend/loops/correlative_matcher.h"
 #include "frontend/registration/registration.h"
-#include "server/graph/pose_graph.h"
 
 namespace tether::loops {
 

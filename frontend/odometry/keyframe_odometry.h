@@ -13,8 +13,8 @@
 #include <vector>
 
 #include "common/geometry.h"
+#include "common/graph/pose_graph.h"
 #include "frontend/registration/registration.h"
-#include "server/graph/pose_graph.h"
 
 namespace tether::odometry {
 

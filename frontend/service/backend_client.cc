@@ -4,7 +4,7 @@
 
 #include "absl/strings/str_cat.h"
 #include "common/routing/map_shards.h"
-#include "proto/wire.h"
+#include "rpc/wire.h"
 
 namespace tether::frontend {
 namespace {

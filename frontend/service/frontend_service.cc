@@ -6,7 +6,7 @@
 #include <thread>
 
 #include "absl/strings/str_cat.h"
-#include "proto/wire.h"
+#include "rpc/wire.h"
 
 namespace tether::frontend {
 

@@ -10,7 +10,7 @@
 #include "absl/status/statusor.h"
 #include "frontend/engine/frontend_engine.h"
 #include "frontend/service/scan_decode.h"
-#include "proto/auth.h"
+#include "rpc/auth.h"
 #include "tether/v1/frontend.grpc.pb.h"
 
 namespace tether::frontend {

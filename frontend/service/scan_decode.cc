@@ -7,7 +7,7 @@
 
 #include "absl/strings/str_cat.h"
 #include "common/io/zstd_codec.h"
-#include "proto/wire.h"
+#include "rpc/wire.h"
 
 namespace tether::frontend {
 namespace {

@@ -5,7 +5,7 @@
 
 #include "absl/strings/str_cat.h"
 #include "common/io/zstd_codec.h"
-#include "server/store/edge_row.h"
+#include "common/store/edge_row.h"
 
 namespace tether::frontend {
 namespace {

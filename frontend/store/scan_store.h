@@ -14,10 +14,10 @@
 #include <vector>
 
 #include "absl/status/statusor.h"
+#include "common/graph/pose_graph.h"
 #include "common/store/sqlite_db.h"
 #include "frontend/loops/loop_closer.h"
 #include "frontend/odometry/keyframe_odometry.h"
-#include "server/graph/pose_graph.h"
 
 namespace tether::frontend {
 

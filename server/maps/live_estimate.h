@@ -14,7 +14,7 @@
 #include <unordered_set>
 #include <vector>
 
-#include "server/graph/pose_graph.h"
+#include "common/graph/pose_graph.h"
 
 namespace tether::maps {
 

@@ -12,7 +12,7 @@
 #include <unordered_set>
 
 #include "absl/strings/str_cat.h"
-#include "server/graph/g2o_io.h"
+#include "common/graph/g2o_io.h"
 #include "server/maps/live_estimate.h"
 #include "server/solver/initialization.h"
 #include "server/solver/optimizer.h"

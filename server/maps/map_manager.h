@@ -13,7 +13,7 @@
 #include <vector>
 
 #include "absl/status/statusor.h"
-#include "server/graph/pose_graph.h"
+#include "common/graph/pose_graph.h"
 #include "server/maps/pose_watch.h"
 #include "server/solver/optimizer.h"
 #include "server/store/sqlite_store.h"

@@ -6,7 +6,7 @@
 #include <cstddef>
 #include <mutex>
 
-#include "proto/auth.h"
+#include "rpc/auth.h"
 #include "server/maps/map_manager.h"
 #include "tether/v1/pose_graph.grpc.pb.h"
 

@@ -5,8 +5,8 @@
 #include <grpcpp/support/status.h>
 
 #include "absl/status/statusor.h"
-#include "proto/wire.h"
-#include "server/graph/pose_graph.h"
+#include "common/graph/pose_graph.h"
+#include "rpc/wire.h"
 #include "server/maps/map_manager.h"
 #include "tether/v1/pose_graph.pb.h"
 

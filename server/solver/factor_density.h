@@ -11,7 +11,7 @@
 #include <utility>
 #include <vector>
 
-#include "server/graph/pose_graph.h"
+#include "common/graph/pose_graph.h"
 
 namespace tether::solver {
 

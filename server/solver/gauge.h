@@ -5,7 +5,7 @@
 #include <cstdint>
 #include <vector>
 
-#include "server/graph/pose_graph.h"
+#include "common/graph/pose_graph.h"
 
 namespace tether::solver {
 

@@ -5,7 +5,7 @@
 #include <vector>
 
 #include "absl/status/status.h"
-#include "server/graph/pose_graph.h"
+#include "common/graph/pose_graph.h"
 
 namespace tether::solver {
 

@@ -7,7 +7,7 @@
 #include <vector>
 
 #include "absl/status/statusor.h"
-#include "server/graph/pose_graph.h"
+#include "common/graph/pose_graph.h"
 #include "server/solver/merge_gate.h"
 
 namespace tether::solver {

@@ -19,7 +19,7 @@
 #include <string>
 #include <vector>
 
-#include "server/graph/pose_graph.h"
+#include "common/graph/pose_graph.h"
 
 namespace tether::solver {
 

@@ -9,7 +9,7 @@
 
 #include <ceres/ceres.h>
 
-#include "server/graph/pose_graph.h"
+#include "common/graph/pose_graph.h"
 #include "server/solver/factors.h"
 
 namespace tether::solver {

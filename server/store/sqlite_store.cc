@@ -6,7 +6,7 @@
 #include "absl/strings/str_cat.h"
 #include "absl/strings/str_join.h"
 #include "absl/strings/str_split.h"
-#include "server/store/edge_row.h"
+#include "common/store/edge_row.h"
 
 namespace tether::store {
 namespace {

@@ -13,8 +13,8 @@
 #include <vector>
 
 #include "absl/status/statusor.h"
+#include "common/graph/pose_graph.h"
 #include "common/store/sqlite_db.h"
-#include "server/graph/pose_graph.h"
 
 namespace tether::store {
 

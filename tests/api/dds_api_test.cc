@@ -15,9 +15,9 @@
 
 #include <dds/dds.h>
 
-#include "client/dds/ros2_convert.h"
-#include "client/scan_source.h"
+#include "bridges/ros2/ros2_convert.h"
 #include "common/eval/trajectory_metrics.h"
+#include "common/io/scan_source.h"
 #include "common/io/trajectory_io.h"
 #include "tests/api/process.h"
 #include "tests/test_util.h"

@@ -14,9 +14,9 @@
 #include <nlohmann/json.hpp>
 
 #include "client/pose_graph_client.h"
+#include "common/graph/g2o_io.h"
 #include "common/io/trajectory_io.h"
 #include "frontend/loops/loop_closer.h"
-#include "server/graph/g2o_io.h"
 #include "tests/api/process.h"
 #include "tests/test_util.h"
 #include "tether/v1/frontend.grpc.pb.h"

@@ -16,8 +16,8 @@
 
 #include "client/pose_graph_client.h"
 #include "client/pose_watcher.h"
-#include "proto/wire.h"
-#include "server/graph/synthetic_graph.h"
+#include "common/graph/synthetic_graph.h"
+#include "rpc/wire.h"
 #include "server/solver/optimizer.h"
 #include "tests/api/process.h"
 #include "tests/test_util.h"

@@ -12,7 +12,7 @@
 
 #include "client/health_check.h"
 #include "client/pose_graph_client.h"
-#include "server/graph/g2o_io.h"
+#include "common/graph/g2o_io.h"
 #include "tests/api/process.h"
 #include "tests/test_util.h"
 

@@ -7,7 +7,7 @@
 #include <cstdlib>
 #include <string_view>
 
-#include "server/graph/g2o_io.h"
+#include "common/graph/g2o_io.h"
 
 extern "C" int LLVMFuzzerTestOneInput(const uint8_t* data, size_t size) {
   const std::string_view text(reinterpret_cast<const char*>(data), size);

@@ -7,8 +7,8 @@
 #include <string_view>
 
 #include "common/auth/access_policy.h"
-#include "proto/wire.h"
-#include "server/graph/pose_graph.h"
+#include "common/graph/pose_graph.h"
+#include "rpc/wire.h"
 
 extern "C" int LLVMFuzzerTestOneInput(const uint8_t* data, size_t size) {
   tether::v1::AddNodesRequest request;

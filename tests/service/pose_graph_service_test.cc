@@ -12,9 +12,9 @@
 #include <thread>
 
 #include "client/pose_graph_client.h"
-#include "server/graph/g2o_io.h"
-#include "server/graph/synthetic_graph.h"
-#include "proto/wire.h"
+#include "common/graph/g2o_io.h"
+#include "common/graph/synthetic_graph.h"
+#include "rpc/wire.h"
 #include "tests/test_util.h"
 
 namespace tether::service {

@@ -9,7 +9,7 @@
 
 #include <ceres/covariance.h>
 
-#include "server/graph/synthetic_graph.h"
+#include "common/graph/synthetic_graph.h"
 #include "server/solver/gauge.h"
 #include "server/solver/optimizer.h"
 #include "server/solver/problem_blocks.h"

@@ -1,4 +1,4 @@
-#include "server/graph/g2o_io.h"
+#include "common/graph/g2o_io.h"
 
 #include <gmock/gmock.h>
 #include <gtest/gtest.h>

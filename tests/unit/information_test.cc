@@ -1,4 +1,4 @@
-#include "server/graph/information.h"
+#include "common/graph/information.h"
 
 #include <gtest/gtest.h>
 

@@ -2,7 +2,7 @@
 
 #include <gtest/gtest.h>
 
-#include "server/graph/synthetic_graph.h"
+#include "common/graph/synthetic_graph.h"
 #include "server/solver/optimizer.h"
 #include "tests/test_util.h"
 

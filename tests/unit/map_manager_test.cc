@@ -9,8 +9,8 @@
 #include <set>
 #include <thread>
 
-#include "server/graph/g2o_io.h"
-#include "server/graph/synthetic_graph.h"
+#include "common/graph/g2o_io.h"
+#include "common/graph/synthetic_graph.h"
 #include "server/solver/optimizer.h"
 #include "tests/test_util.h"
 

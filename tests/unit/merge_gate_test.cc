@@ -4,7 +4,7 @@
 
 #include <random>
 
-#include "server/graph/synthetic_graph.h"
+#include "common/graph/synthetic_graph.h"
 #include "server/solver/merge_gate.h"
 #include "server/solver/optimizer.h"
 

@@ -7,9 +7,9 @@
 
 #include <gtest/gtest.h>
 
-#include "server/graph/g2o_io.h"
-#include "server/graph/information.h"
-#include "server/graph/synthetic_graph.h"
+#include "common/graph/g2o_io.h"
+#include "common/graph/information.h"
+#include "common/graph/synthetic_graph.h"
 #include "server/solver/pairwise_consistency.h"
 #include "tests/test_util.h"
 

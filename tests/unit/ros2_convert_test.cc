@@ -1,4 +1,4 @@
-#include "client/dds/ros2_convert.h"
+#include "bridges/ros2/ros2_convert.h"
 
 #include <gmock/gmock.h>
 #include <gtest/gtest.h>
@@ -6,7 +6,7 @@
 #include <cmath>
 #include <cstring>
 
-#include "client/dds/dds_bridge.h"
+#include "bridges/ros2/dds_bridge.h"
 #include "tests/test_util.h"
 
 namespace tether::dds {

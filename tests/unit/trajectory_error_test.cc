@@ -1,8 +1,8 @@
-#include "server/graph/trajectory_error.h"
+#include "common/eval/trajectory_error.h"
 
 #include <gtest/gtest.h>
 
-#include "server/graph/synthetic_graph.h"
+#include "common/graph/synthetic_graph.h"
 
 namespace tether::graph {
 namespace {
