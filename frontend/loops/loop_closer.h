@@ -22,20 +22,7 @@
 
 namespace tether::loops {
 
-// S, E and O come from bench/loop_parameters.sh over the seed's grid (S = 1..4, E = 1..5 m,
-// O = none/45/50/55 %) on a simulated 2D office run (seed 3, 158 m): ATE fell with E, from
-// 0.05-0.06 m at E = 1 m to 0.014 m at E = 5 m for S = 1 or 2; O = 45 % matched no filter
-// and did best at (1, 5 m): 0.0137 m, with 302 of 581 candidates verified. O = 50 % or more
-// cut true revisits and cost accuracy (0.047 m at E = 5 m). On 3D runs (`bench/loop_recall_runs.sh
-// build 3d "3 5 7 9 11" 2 "--loop-overlap O"`, two or three replays each) O = 0.45 / 0.40 /
-// 0.35: seed 5's recall 87 / 92 / 95 % (its misses: revisits whose voxels, placed by the true
-// pose, share 0.37-0.45), but seed 3's precision 99.5 / 98.8 / 98.8 % (scan 155 closed with 914,
-// 917 and 920 instead of 914 alone, 2.2-3.1 deg off in roll and pitch) and ATE 0.043 / 0.047 /
-// 0.047 m; seeds 7 / 9 / 11 within 0.002 m. With the 3D registration pairing only surfaces
-// that face the same way (odometry/keyframe_odometry.cc), 0.45 / 0.40 / 0.35: precision 100 %
-// at each, seed 5's recall strict / any partner 85 / 90, 87 / 95, 87 / 92 %, seed 7's 97 / 95.5
-// / 95.5 % with ATE 0.013 / 0.009-0.011 / 0.009 m, the rest within 0.001 m. 0.45 kept for both
-// (the planar study's; one O serves both).
+// Every default below was chosen by a study; the studies are in docs/tuning.md, "Loop closure".
 struct LoopClosureConfig {
   bool enabled = true;
   int sample_every = 1;             // S: candidate keyframes are every S-th one
@@ -43,43 +30,20 @@ struct LoopClosureConfig {
   double min_separation_m = 10.0;   // path length between them
   double min_view_overlap = 0.45;   // O: fraction of voxels the two clouds share (0: no filter)
   double overlap_voxel_m = 0.5;
-  // Candidates accepted per new keyframe, best O first. With 5 (3 / 5 / 8 measured): 2D office
-  // recall seed 3 65 / 68 / 69 %, seed 5 38 / 40 %, ACES 0.055 / 0.054 m, but the 3D office
-  // demo run's ATE 0.025 -> 0.040 m (more slightly-off loops verified and kept).
+  // Candidates accepted per new keyframe, best O first.
   int max_verified = 3;
   // Candidates tried per new keyframe on planar trajectories: a refused one lets the next best
-  // be tried until max_verified are accepted. The refused are mostly keyframes 3-5 m off in
-  // the same room (registered overlap under 0.7), with a nearer one further down the list. 2D
-  // office runs (bench/loop_recall): recall of revisits closed to any earlier keyframe 84 ->
-  // 90 % (seed 3) and 66 -> 70 % (seed 5), ATE unchanged (0.011 / 0.0085 m). 3D trajectories
-  // try max_verified only: there the 3D office demo run's ATE went 0.025 -> 0.040 m.
+  // be tried until max_verified are accepted. 3D trajectories try max_verified only.
   int planar_max_attempts = 6;
   // Verification: the fine registration must converge and see this much of the query
   // keyframe (its 5 cm voxels: less than of the raw scan, whose near walls are denser) within
-  // its correspondence distance. This is the planar bar. 2D office runs (bench/loop_recall,
-  // any-partner recall, precision, ATE), seeds 3 / 5 / 7 / 9 / 11 at 0.7 -> 0.6: 94.6 / 94.1 /
-  // 92.0 / 86.3 / 88.5 -> 98.9 / 97.7 / 98.1 / 96.2 / 96.2 % (the bench's bar following),
-  // precision 100 % throughout, ATE 0.0084 / 0.0065 / 0.0070 / 0.0047 / 0.0074 -> 0.0052 /
-  // 0.0060 / 0.0052 / 0.0044 / 0.0055 m; ACES 0.0485 -> 0.0486 m (0.65: 0.0489). The misses at
-  // 0.7 were partners 1-4 m off registered at 0.50-0.69. (Before live solves ran the solver's
-  // final rounds, 0.65 kept wrong closures: precision 99.8 / 99.4 %.)
+  // its correspondence distance. This is the planar bar.
   double min_verified_overlap = 0.6;
   // Planar loop registrations that end without converging are judged like the rest (overlap,
-  // correction, then the backend). Point-to-line ICP on laser scans often ends in a creep or
-  // a 2-4 step cycle of 1e-4 m and 5e-5 rad steps that 300 iterations do not leave; refusing
-  // them lost revisits (2D seeds 3 / 5 any-partner recall 94.6 / 88.2 -> 94.6 / 94.1 % when
-  // accepted, precision 100 %, ATE unchanged; ACES unchanged). 3D ones must converge.
+  // correction, then the backend): point-to-line ICP on laser scans often ends in a creep or a
+  // short cycle of sub-millimetre steps. 3D ones must converge.
   bool accept_unconverged_planar = true;
-  // The proximity candidates' bar on 3D trajectories. Simulated 3D office runs, seeds 3 / 5 / 7
-  // (bench/loop_recall --run), at 0.7 -> 0.65: recall 98 / 89 / 98 -> 98 / 95 / 98.5 %, ATE
-  // 0.042 / 0.017 / 0.014 -> 0.042 / 0.018 / 0.014 m, precision 98.5 / 100 / 99.5 -> 100 /
-  // 100 / 99.5 %. At 0.6 (with the live final rounds): seed 9's ATE 0.017 -> 0.023 m. With
-  // the registration pairing only surfaces that face the same way (a thin wall's other face no
-  // longer counts as overlap), 0.65 -> 0.6, seeds 3 / 5 / 7 / 9 / 11, two replays each
-  // (bench/loop_recall_runs.sh, the revisits counted at 0.65 for both): precision 100 % in
-  // both, seed 5's recall strict / any 85 / 90-92 -> 87 / 95 %, the rest unchanged; ATE 0.018 /
-  // 0.0145 / 0.010-0.013 / 0.0134-0.0137 / 0.0117-0.0125 -> 0.018 / 0.0153 / 0.010 / 0.0132 /
-  // 0.0112-0.0115 m.
+  // The proximity candidates' bar on 3D trajectories.
   double min_verified_overlap_3d = 0.6;
   // Verification may also ask this share of the query's points to lie on the candidate's
   // surfaces, within surface_tolerance_m (registration::SurfaceAgreement; 0: not asked).
@@ -90,36 +54,19 @@ struct LoopClosureConfig {
   // A degenerate registration (alignability below the registration's degenerate_ratio: a
   // corridor's axis, or the height where a 3D scan sees walls only) is accepted with its
   // translation along the unobserved direction taken from the guess and its information there
-  // replaced by the guess's, sigma = the search radius; refused when false. Simulated office
-  // runs (bench/loop_recall --run, recall of verifiable revisits; ATE): 3D seeds 3 / 5 / 7
-  // 98 / 74 / 48 % -> 98 / 89 / 97 %, 0.025 / 0.033 / 0.015 -> 0.042 / 0.017 / 0.014 m (seed 3's
-  // start region registers 0.17 m off from the truth, degenerate or not, and now has more
-  // closures); 2D seeds 3 / 5 any-partner recall 90 / 80 -> 91 / 82 %, ATE unchanged; ACES
-  // 0.049 -> 0.048 m. A higher overlap bar for degenerate closures (0.8) lost most of the gain
-  // and on 3D seed 7 let a look-alike room's closures outnumber the true ones (ATE 1.7 m).
+  // replaced by the guess's, sigma = the search radius; refused when false.
   bool accept_degenerate = true;
-  // The same for planar scans: refused. A degenerate planar closure (a laser corridor) keeps
-  // the estimates' drift along the axis, within its stated 5 m there but beyond any bar on the
-  // whole relative pose (simulated 2D office seed 3: one kept 0.22 m off along it, 2 of 4 runs
-  // with the odometry's wheel fusion), and the graph gains little from it. With the wheel fusion
-  // (odometry/keyframe_odometry.h), accepted -> refused: ACES mean relation error 0.0442 /
-  // 0.0447 -> 0.0416 / 0.0412 m (two runs each; the start's revisit 780-850 s later closed);
-  // 2D office seeds 3 / 5 any-partner recall 97.9-100 / 98.9 % (four runs each) -> 95.7 /
-  // 93.1 % (seed 7: 95.1 %), precision 99.8-100 / 100 -> 100 / 100 % (seed 7: 100 %), ATE
-  // 0.0049-0.0052 / 0.0066-0.0068 (two of the runs) -> 0.0064 / 0.0072 m (seed 7: 0.0057 m).
+  // The same for planar scans: refused. A degenerate laser closure keeps the estimates' drift
+  // along the corridor's axis, within its stated sigma there but beyond any bar on the whole
+  // relative pose, and the graph gains little from it.
   bool accept_degenerate_planar = false;
   double coarse_correspondence_m = 2.0;  // first pass, from the estimates' relative pose
   // Beyond E, place recognition and the drift search may still close a loop within the
   // trajectory, but only with keyframes the drift could have moved that far: within
   // E + max_drift_per_m x the path length between them (a look-alike room farther off is not
-  // a revisit). 3D LiDAR odometry drifts ~1 %; 2D laser odometry in real buildings far more:
-  // on the ACES log 10-15 m over 200-300 m of path, which 0.05 did not reach. A recognised
-  // place's closure must also lie within max_drift_per_m x the path of the estimates' relative
-  // pose (UnexplainedByDrift): a look-alike room registers as well as a revisit. Simulated 3D
-  // office seed 9 (bench/loop_recall --run), before: 2 of 4 runs kept closures from keyframes
-  // 20 / 23 to 181-291, truly 5.1-5.4 m apart after 12-20 m of path and registered 0.5 m apart
-  // (ATE 1.81 m, the other runs 0.018 m); after: 3 of 3 runs none, ATE 0.017 m, recall 94 -> 100 %.
-  // Seed 11's precision 99.5 -> 100 %; seeds 3 / 5 / 7, 2D seeds 3 / 5 / 11 and ACES unchanged.
+  // a revisit). A recognised place's closure must also lie within max_drift_per_m x the path
+  // of the estimates' relative pose (UnexplainedByDrift): a look-alike room registers as well
+  // as a revisit.
   double max_drift_per_m = 0.1;
   // Planar trajectories, after drift: every drift_search_every-th keyframe is also
   // matched against submaps of the trajectory's older keyframes (blocks of submap_keyframes

@@ -38,14 +38,9 @@ struct PlaceRecognitionConfig {
   // the query keyframe than a proximity closure's (LoopClosureConfig::min_verified_overlap).
   double min_verified_overlap = 0.85;
   // ... and this share of its points must lie on the candidate's surfaces
-  // (LoopClosureConfig::min_surface_agreement, within 5 cm). Simulated two-robot office runs,
-  // seeds 1-5, 600 scans each (bench/merge_sim.sh, its links_check), with the check off: of the
-  // 163 inter-robot links within 0.3 m and 3 deg of the truth, 0.79-0.99 of the points on the
-  // other scan's surfaces (2 below 0.8); of the 169 wrong ones (a corridor shifted by a few
-  // doors or turned end for end, 3-23 m off), 0.37-0.78. Wrong links were 16-93 % of them all,
-  // mutually consistent in groups of up to 17: seeds 3 and 4 stayed ambiguous, seed 2 had
-  // merged falsely in 6 of 24 runs. With the check at 0.8: 1 wrong link of 1022 in the 2-, 3-
-  // and 4-robot runs (held by the merge gate), no false merge, seeds 3 and 4 merged.
+  // (LoopClosureConfig::min_surface_agreement, within 5 cm): overlap within a metre lets a
+  // corridor shifted by a few doors or turned end for end through; this does not (the study:
+  // docs/tuning.md, "Place recognition").
   double min_surface_agreement = 0.8;
 };
 

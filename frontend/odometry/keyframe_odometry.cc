@@ -9,19 +9,13 @@ Matrix6d ToG2oInformation(const Matrix6d& information_t_theta) {
   return d_inv.asDiagonal() * information_t_theta * d_inv.asDiagonal();
 }
 
-// The correlation lengths come from bench/odometry_consistency.sh (seed 11, 300 scans per
-// preset): with every point independent the odometry edges' NEES was 3-40 times its degrees of
-// freedom; 1.5 m (3D) and 0.5 m (planar) bring the office and corridor runs near or below it,
-// the warehouse within a factor of 2.5 (3D) and 1 (planar).
+// Every default here was chosen by a study: docs/tuning.md, "Keyframe odometry".
 KeyframeConfig DefaultConfig3d() {
   KeyframeConfig c;
   c.voxel_m = 0.15;
   c.registration.information_correlation_m = 1.5;
-  // Keyframe clouds are seen from the sensor (the viewpoint KeyframeOdometry sets). Simulated
-  // 3D office runs, seeds 3 / 5 / 7 / 9 / 11, two replays each (bench/loop_recall_runs.sh),
-  // before -> after: precision 99.5 / 100 / 100 / 100 / 100 -> 100 % throughout, ATE 0.043 /
-  // 0.017 / 0.014 / 0.017 / 0.0125 -> 0.018 / 0.014 / 0.013 / 0.014 / 0.012 m, recall strict /
-  // any partner on seed 5 87 / 92 -> 85 / 90 %, seed 7 98.5 -> 97 %, seed 9 100 -> 98.4 %.
+  // Keyframe clouds are seen from the sensor (the viewpoint KeyframeOdometry sets): a point
+  // pairs only with a surface that faces the same way, so a thin wall's two faces stay apart.
   c.registration.same_side_pairs_only = true;
   return c;
 }
@@ -35,21 +29,12 @@ KeyframeConfig DefaultConfigPlanar() {
   c.keyframe_distance_m = 0.5;
   c.registration.information_correlation_m = 0.5;
   // Laser corridors: a weakly constrained axis the registration still resolves from doors and
-  // corners is better taken from the wheels. Bars 0.02 / 0.03 / 0.05 / 0.08 on the ACES log:
-  // mean relation error 0.0546 / 0.0497 / 0.0487 / 0.0478 m (736 / 933 / 1219 / 1626 of the
-  // 7374 scans then degenerate); simulated 2D office ATE 0.011 / - / 0.0078 / 0.0067 m (seed 3)
-  // and 0.0084 / - / 0.0063 / 0.0070 m (seed 5), recall unchanged or better.
+  // corners is better taken from the wheels.
   c.degenerate_ratio = 0.05;
   // The laser's registration alone stalls or slides where a corridor or clutter leaves it
-  // little (ACES, 341-343 s: 0.8 m of wheel travel registered as standing still, the result's
-  // stated sigma 2 cm), and the wheels are good over the half metre to a keyframe. ACES,
-  // `tether odometry` alone, mean error of the 1160 relations under 2 s apart: 0.0454 m ->
-  // 0.0404 m fused without a gate, 0.0406 / 0.0403 / 0.0400 / 0.0391 m gated at chi2 16.3 /
-  // 25 / 30.7 / 34.5. The whole pipeline, mean relation error (two runs each; 0.0484 m
-  // before): 0.0449 / 0.0450 ungated, 0.0450 / 0.0457 at 25, 0.0442 / 0.0447 at 34.5, and
-  // 0.0416 / 0.0412 at 34.5 with the loop closer refusing degenerate planar closures
-  // (loops/loop_closer.h). 34.5 is chi-squared's 1 - 1.6e-7 quantile: 0.1 % over the ~6400
-  // registrations of an hour's log (Bonferroni, as the backend's bounds).
+  // little, and the wheels are good over the half metre to a keyframe. The gate is
+  // chi-squared's 1 - 1.6e-7 quantile (3 dof): 0.1 % over the ~6400 registrations of an
+  // hour's log (Bonferroni, as the backend's bounds).
   c.fuse_wheel_odometry = true;
   c.wheel_gate_chi2 = 34.5;
   return c;

@@ -20,7 +20,7 @@ namespace tether::odometry {
 
 struct KeyframeConfig {
   // 16-ring scans are sparse across rings: covariances from 20 neighbours (10 suit dense
-  // clouds) halve the ATE on the simulated office run (0.035 -> 0.018 m).
+  // clouds; docs/tuning.md).
   registration::RegistrationConfig registration = [] {
     registration::RegistrationConfig c;
     c.covariance_neighbors = 20;
@@ -54,13 +54,10 @@ struct KeyframeConfig {
   std::string trajectory = "lidar";
 };
 
-// Defaults for 16-beam indoor 3D LiDAR: a 0.15 m voxel keeps walls and edges (ATE 0.018 m over
-// 40 m of the simulated office against 0.033 m at 0.25 m, at about half the speed).
+// Defaults for 16-beam indoor 3D LiDAR: a 0.15 m voxel keeps walls and edges.
 KeyframeConfig DefaultConfig3d();
 // Defaults for planar laser scans: kept nearly whole (5 cm voxel), point-to-line with tight
-// correspondence gating, a keyframe every 0.5 m. On the simulated 2D office run (seed 3) these
-// give ATE 0.12 m where the 3D settings give 0.64 m; on the ACES log they are what the
-// relations figures in the README were measured with.
+// correspondence gating, a keyframe every 0.5 m.
 KeyframeConfig DefaultConfigPlanar();
 
 struct ScanInput {

@@ -32,19 +32,11 @@ struct OptimizerOptions {
   int max_iterations = 100;
   int num_threads = 2;
   // Relative decrease of the cost below which the solve has converged: Ceres' own default,
-  // and the measure g2o's times in ../shared/BASELINES.md stop at (chi2 within 1e-6 of final).
-  // Near the minimum the steps converge quadratically, so what is left is far below it: on
-  // the standard benchmarks the gaps to F* stay within tolerance (largest 3.9e-6 kitti_00,
-  // 3.5e-6 parking-garage, 9.7e-7 cubicle; `bench/posegraph --objective isotropic
-  // --function-tolerance T`), file-weight final chi2 within 7e-7 relative of 1e-7's, and one
-  // iteration fewer than 1e-7 on parking-garage, CSAIL, cubicle and torus3D.
+  // and the measure g2o's times in ../shared/BASELINES.md stop at. Near the minimum the steps
+  // converge quadratically, so what is left is far below it (docs/tuning.md, "Solver").
   double function_tolerance = 1e-6;
   // GNC's steps before the last (mu > 1) stop at this relative decrease: their weights are
   // re-fitted at the next step anyway, and the last converges at function_tolerance.
-  // `build/bench/loops`, 1e-6 -> 1e-4, loop-closures 10 / 30 / 50 %: intel 30 % gap 0.33 ->
-  // 4e-8, kitti_00 30 % 0.052 -> 0, smallGrid3D 50 % 32 -> 0.12, MIT 50 % 3 -> 2 false kept;
-  // edges: smallGrid3D 50 % -3e-7 -> 0.012 (one true loop lost); every other case the same,
-  // with about half the iterations. 1e-3 lost intel at 10 % edges (gap 16) and MIT at 30 %.
   double gnc_step_function_tolerance = 1e-4;
   double gradient_tolerance = 1e-12;
   double parameter_tolerance = 1e-12;

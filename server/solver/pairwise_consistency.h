@@ -23,11 +23,7 @@
 
 namespace tether::solver {
 
-// Defaults from a study on intel, manhattan and city10000 with 50 % added false loop closures
-// (window 25/50, bound 1/3 sigma, fraction 0.3/0.5): the propagated bounds are loose (the mean
-// variances ignore how much of the chain's uncertainty cancels around a short cycle), so one
-// sigma of them separates best; at window 50, fraction 0.3 the filter removed 98 % / 99 % / 83 %
-// of the false ones and 1.4 % / 14 % / 0.8 % of the true ones.
+// The defaults' studies: docs/tuning.md, "Pairwise consistency".
 struct PairwiseConsistencyOptions {
   int window = 50;          // nodes along the odometry chain
   double sigma_bound = 1.0;
@@ -35,18 +31,8 @@ struct PairwiseConsistencyOptions {
   double min_consistent_fraction = 0.3;
   // The bound shrinks to this multiple of the pairs' median ratio (cycle error over its
   // propagated bound) where that is smaller: information that understates the data's precision
-  // a thousandfold lets false loop closures pass any bound drawn from it. Median ratios with
-  // the benchmarks' own loop closures alone: parking-garage 2.7e-4, cubicle 0.013, intel 0.026,
-  // city10000 0.086, CSAIL 0.18, manhattan 0.67; their 99th percentiles 8, 15, 9, 3, 4 and 4
-  // times the median. Study (`bench/loops --fraction-of loop-closures --filter-multiples
-  // 0,5,10,20,40`, 10 / 30 / 50 % false loop closures), at 20: parking-garage's filter removes
-  // 501 / 1967 / 4568 of its 513 / 1978 / 4615 false ones (none at the stated bound) and 0 / 2 /
-  // 98 of its 4615 true ones; cubicle 44 / 389 / 1659 false (26 / 273 / 1146 stated) and 28 /
-  // 35 / 43 true of 8021 (2 / 7 / 16); intel 1 / 11 / 17 more false ones, at 50 % one more true
-  // one; manhattan, city10000, CSAIL, kitti_00, MIT, smallGrid3D, sphere2500 and torus3D
-  // unchanged (their bound stays sigma_bound). At 10: parking-garage 3 / 8 / 98 true removed,
-  // cubicle 112 / 111 / 104; at 40: parking-garage 5 / 18 / 66 more false ones kept. 0 keeps
-  // the stated bound.
+  // a thousandfold lets false loop closures pass any bound drawn from it. 0 keeps the stated
+  // bound.
   double spread_multiple = 20.0;
 };
 
