@@ -135,13 +135,16 @@ int RunReplay(const ReplayArgs& args) {
   auto stream = stub->StreamScans(&context);
   // The writer paces the scans; the main thread reads the results.
   std::atomic<size_t> sent{0}, skipped{0};
+  // Stamps that step back or repeat the previous scan's: real logs have them (clock jitter);
+  // the scans go as recorded, in the source's order, and are counted.
+  std::atomic<size_t> stamps_stepping_back{0}, stamps_repeated{0};
   absl::Status source_error;
   // Each scan's stamp, written by the writer before it sends the scan, read once its result is
   // back (atomics: the two threads share no lock).
   std::unique_ptr<std::atomic<int64_t>[]> stamps(new std::atomic<int64_t>[total]);
   for (size_t k = 0; k < total; ++k) stamps[k] = 0;
   std::thread writer([&] {
-    int64_t first_stamp = 0;
+    int64_t first_stamp = 0, previous_stamp = 0;
     for (size_t k = 0; k < total; ++k) {
       auto scan = source.Read(k);
       if (!scan.ok()) {
@@ -152,7 +155,14 @@ int RunReplay(const ReplayArgs& args) {
         ++skipped;  // the frontend would refuse it; it gets no pose
         continue;
       }
-      if (k == 0) first_stamp = scan->stamp_ns;
+      if (sent == 0) {
+        first_stamp = scan->stamp_ns;
+      } else if (scan->stamp_ns < previous_stamp) {
+        ++stamps_stepping_back;
+      } else if (scan->stamp_ns == previous_stamp) {
+        ++stamps_repeated;
+      }
+      previous_stamp = scan->stamp_ns;
       stamps[k] = scan->stamp_ns;  // written before the scan is sent, read after its result
       if (args.rate > 0) {
         const double due_s = (scan->stamp_ns - first_stamp) * 1e-9 / args.rate;
@@ -271,12 +281,18 @@ int RunReplay(const ReplayArgs& args) {
       "replayed %zu scans of %s (%zu skipped with fewer than %zu points) in %.2f s: %.1f scans/s, "
       "%zu keyframes, %zu degenerate, %zu registrations replaced by the prediction; "
       "%zu loop-closure candidates, %zu verified, %d rejected by the backend; "
-      "backend revision %llu%s%s\n",
+      "backend revision %llu%s%s%s\n",
       results, trajectory.c_str(), skipped.load(), args.min_points, stream_s,
       results / std::max(stream_s, 1e-9), keyframes, degenerate, rejected, loop_candidates,
       loops_verified, flushed.rejected_edge_ids_size(),
-      static_cast<unsigned long long>(flushed.revision()), args.out.empty() ? "" : "; wrote ",
-      args.out.c_str());
+      static_cast<unsigned long long>(flushed.revision()),
+      stamps_stepping_back + stamps_repeated == 0
+          ? ""
+          : absl::StrFormat("; %zu stamps stepped back and %zu repeated the previous scan's "
+                            "(sent as recorded)",
+                            stamps_stepping_back.load(), stamps_repeated.load())
+                .c_str(),
+      args.out.empty() ? "" : "; wrote ", args.out.c_str());
   if (!args.report.empty()) {
     nlohmann::json report = {
         {"source", args.source},
@@ -284,6 +300,9 @@ int RunReplay(const ReplayArgs& args) {
         {"trajectory", trajectory},
         {"scans", results},
         {"skipped", skipped.load()},
+        {"skipped_reason", absl::StrFormat("fewer than %zu points", args.min_points)},
+        {"stamps_stepping_back", stamps_stepping_back.load()},
+        {"stamps_repeated", stamps_repeated.load()},
         {"keyframes", keyframes},
         {"degenerate", degenerate},
         {"prediction_used", rejected},

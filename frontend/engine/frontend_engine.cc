@@ -357,11 +357,9 @@ absl::StatusOr<ScanReply> FrontendEngine::Process(Worker* w, const ScanRequest& 
         "scan ", scan.scan_id, ": T_base_sensor differs from the one ", name,
         " started with (the extrinsic is fixed per trajectory)"));
   }
-  if (record.last_scan_id >= 0 && scan.stamp_ns < record.last_stamp_ns) {
-    return absl::InvalidArgumentError(absl::StrCat("scan ", scan.scan_id, ": stamp ", scan.stamp_ns,
-                                                   " ns is before the previous scan's ",
-                                                   record.last_stamp_ns, " ns"));
-  }
+  // A stamp that steps back is kept: real logs' stamps jitter (the Intel log's by up to 0.9 s
+  // while its odometry runs in file order), and the order is scan_id's. The odometry deskews
+  // only across a positive interval.
   if (scan.points_sensor.size() < options_.min_points) {
     return absl::InvalidArgumentError(absl::StrCat("scan ", scan.scan_id, " has ",
                                                    scan.points_sensor.size(),

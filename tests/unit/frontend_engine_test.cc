@@ -240,10 +240,6 @@ TEST_F(FrontendEngineTest, RefusesInconsistentScansWithAReasonAndKeepsTheTraject
   moved_sensor.T_base_sensor.translation.x() += 0.1;
   EXPECT_EQ(SubmitAndWait(**engine, moved_sensor).status().code(),
             absl::StatusCode::kInvalidArgument);
-  ScanRequest backwards = (*scans_)[1];
-  backwards.stamp_ns = (*scans_)[0].stamp_ns - 1;
-  EXPECT_EQ(SubmitAndWait(**engine, backwards).status().code(),
-            absl::StatusCode::kInvalidArgument);
   ScanRequest empty = (*scans_)[1];
   empty.points_sensor.resize(3);
   auto refused = SubmitAndWait(**engine, empty);
@@ -256,6 +252,47 @@ TEST_F(FrontendEngineTest, RefusesInconsistentScansWithAReasonAndKeepsTheTraject
   auto next = SubmitAndWait(**engine, (*scans_)[1]);
   ASSERT_TRUE(next.ok()) << next.status();
   EXPECT_FALSE(next->already_processed);
+}
+
+// Real logs' stamps jitter: the Intel log's step back 631 times, by up to 0.9 s, while its
+// odometry runs in file order. Such scans are processed in scan_id order with their own stamps,
+// and planar scans (no per-point times) register exactly as with clean stamps.
+TEST_F(FrontendEngineTest, ScansWhoseStampsStepBackOrRepeatAreProcessedWithTheirOwnStamps) {
+  std::vector<ScanRequest> jittered = *scans_;
+  size_t stepping_back = 0, repeated = 0;
+  for (size_t k = 2; k < jittered.size(); ++k) {
+    if (k % 3 == 0) {
+      jittered[k].stamp_ns = jittered[k - 1].stamp_ns - 150'000'000;  // 0.15 s before
+      ++stepping_back;
+    } else if (k % 7 == 0) {
+      jittered[k].stamp_ns = jittered[k - 1].stamp_ns;
+      ++repeated;
+    }
+  }
+  ASSERT_GT(stepping_back, 10u);
+  ASSERT_GT(repeated, 2u);
+
+  auto clean = FrontendEngine::Open(data_.path(), FastRetries(), std::make_unique<FakeBackend>());
+  ASSERT_TRUE(clean.ok()) << clean.status();
+  testing::TempDir other;
+  auto engine = FrontendEngine::Open(other.path(), FastRetries(), std::make_unique<FakeBackend>());
+  ASSERT_TRUE(engine.ok()) << engine.status();
+  for (size_t k = 0; k < jittered.size(); ++k) {
+    auto reference = SubmitAndWait(**clean, (*scans_)[k]);
+    auto reply = SubmitAndWait(**engine, jittered[k]);
+    ASSERT_TRUE(reference.ok()) << reference.status();
+    ASSERT_TRUE(reply.ok()) << "scan " << k << ": " << reply.status();
+    EXPECT_FALSE(reply->already_processed);
+    EXPECT_EQ(reply->record.stamp_ns, jittered[k].stamp_ns);
+    EXPECT_POSE_NEAR(reply->record.T_map_base, reference->record.T_map_base, 1e-9, 1e-7);
+  }
+  ASSERT_TRUE((*engine)->Flush("office", 30.0, true).ok());
+  auto poses = (*engine)->GetScanPoses("office", "robot_0");
+  ASSERT_TRUE(poses.ok()) << poses.status();
+  ASSERT_EQ(poses->poses.size(), jittered.size());
+  for (size_t k = 0; k < jittered.size(); ++k) {
+    EXPECT_EQ(poses->poses[k].stamp_ns, jittered[k].stamp_ns) << "scan " << k;
+  }
 }
 
 TEST_F(FrontendEngineTest, ARestartedFrontendContinuesExactlyWhereItStopped) {

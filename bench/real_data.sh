@@ -1,0 +1,87 @@
+#!/usr/bin/env bash
+# The whole pipeline on every real laser log in ../shared/data/laser2d (aces, intel, fr079),
+# several replays each: every replay through fresh tether-server and tether-frontend processes
+# with default settings, then `tether eval --relations` against the log's ground-truth
+# relations (Kuemmerle et al. 2009) and a plot of the map: the optimised trajectory and its
+# loop closures, axes in metres, the figure in the title.
+# One JSON line per replay: {"bench":"real_data","log","run","relations","translation_m":
+# {"mean","median","max"},"rotation_deg":{"mean","median"},"scans","keyframes",
+# "loops_verified","loops_rejected_by_backend","stamps_stepping_back","stamps_repeated",
+# "skipped","scans_per_second","replay_s","plot"}, then one summary line per log: every
+# replay's mean translation error, the worst, and the spread.
+# A replay that fails prints its line with "error" and the script goes on; it exits 1 at the end.
+# Usage: bench/real_data.sh [BUILD_DIR] ["logs"] [RUNS] [OUT_DIR]
+set -euo pipefail
+build_dir=${1:-build}
+logs=${2:-"aces intel fr079"}
+runs=${3:-3}
+out_dir=${4:-out/real_data}
+data=$(cd "$(dirname "$0")/.." && pwd)/../shared/data/laser2d
+tether="$build_dir/cli/tether"
+if [[ ! -d "$data" ]]; then
+  echo "real_data: $data is absent (the shared data folder beside the repository)" >&2
+  exit 2
+fi
+mkdir -p "$out_dir"
+work=$(mktemp -d)
+source "$(dirname "$0")/../scripts/lib/services.sh"
+trap 'stop_services; rm -rf "$work"' EXIT
+failed=0
+
+for log in $logs; do
+  summary="$work/summary_$log"
+  : >"$summary"
+  for run in $(seq 1 "$runs"); do
+    dir="$work/run_${log}_$run"
+    mkdir -p "$dir"
+    start_server_and_frontend "$dir" "$build_dir" "$dir/server" "$dir/frontend"
+    start=$(date +%s.%N)
+    if ! "$tether" replay "$data/$log.clf.bz2" --frontend "$FRONTEND_ADDRESS" \
+      --backend "$BACKEND_ADDRESS" --map "$log" --out "$dir/est.tum" \
+      --graph-out "$dir/graph.g2o" --report "$dir/replay.json" >"$dir/replay.out" 2>&1; then
+      stop_services
+      python3 -c 'import json,sys; print(json.dumps({"bench":"real_data","log":sys.argv[1],"run":int(sys.argv[2]),"error":sys.argv[3][-300:]}))' \
+        "$log" "$run" "$(tail -n 1 "$dir/replay.out")"
+      failed=1
+      continue
+    fi
+    stop_services
+    replay_s=$(echo "$(date +%s.%N) - $start" | bc)
+    plot="$out_dir/${log}_run$run.png"
+    "$tether" eval "$dir/est.tum" --relations "$data/$log.relations" --loops "$dir/graph.g2o" \
+      --plot "$plot" --json "$dir/eval.json" >"$dir/eval.out"
+    python3 - "$log" "$run" "$dir" "$summary" "$plot" "$replay_s" <<'EOF'
+import json, sys
+log, run, folder, summary, plot, replay_s = sys.argv[1], int(sys.argv[2]), sys.argv[3], sys.argv[4], sys.argv[5], float(sys.argv[6])
+ev = json.load(open(folder + "/eval.json"))["relations"]
+rp = json.load(open(folder + "/replay.json"))
+t, r = ev["translation_m"], ev["rotation_deg"]
+line = {"bench": "real_data", "log": log, "run": run,
+        "relations": ev["matched"], "relations_total": ev["total"],
+        "translation_m": {"mean": t["mean"], "median": t["median"], "max": t["max"]},
+        "rotation_deg": {"mean": r["mean"], "median": r["median"]},
+        "scans": rp["scans"], "keyframes": rp["keyframes"],
+        "loops_verified": rp["loops_verified"],
+        "loops_rejected_by_backend": rp["loops_rejected_by_backend"],
+        "stamps_stepping_back": rp.get("stamps_stepping_back", 0),
+        "stamps_repeated": rp.get("stamps_repeated", 0), "skipped": rp["skipped"],
+        "scans_per_second": rp["scans_per_second"], "replay_s": round(replay_s, 1), "plot": plot}
+print(json.dumps(line), flush=True)
+with open(summary, "a") as f:
+    f.write(json.dumps(line) + "\n")
+EOF
+    cp "$dir/est.tum" "$out_dir/${log}_run$run.tum"
+    cp "$dir/graph.g2o" "$out_dir/${log}_run$run.g2o"
+  done
+  python3 - "$summary" "$log" <<'EOF'
+import json, sys
+rows = [json.loads(l) for l in open(sys.argv[1])]
+if rows:
+    means = [r["translation_m"]["mean"] for r in rows]
+    print(json.dumps({"bench": "real_data", "log": sys.argv[2], "runs": len(rows),
+                      "translation_mean_m": means, "worst_translation_mean_m": max(means),
+                      "spread_m": max(means) - min(means),
+                      "worst_rotation_mean_deg": max(r["rotation_deg"]["mean"] for r in rows)}))
+EOF
+done
+exit $failed
