@@ -3,19 +3,22 @@
 # several replays each: every replay through fresh tether-server and tether-frontend processes
 # with default settings, then `tether eval --relations` against the log's ground-truth
 # relations (Kuemmerle et al. 2009) and a plot of the map: the optimised trajectory and its
-# loop closures, axes in metres, the figure in the title.
+# loop closures, axes in metres, a legend, the figure in the title (bench/plot_map.py, with
+# Debian's python3-matplotlib). FRONTEND_FLAGS go to every tether-frontend (a study of a
+# loop-closure setting: "--planar-submaps-only").
 # One JSON line per replay: {"bench":"real_data","log","run","relations","translation_m":
 # {"mean","median","max"},"rotation_deg":{"mean","median"},"scans","keyframes",
 # "loops_verified","loops_rejected_by_backend","stamps_stepping_back","stamps_repeated",
-# "skipped","scans_per_second","replay_s","plot"}, then one summary line per log: every
+# "skipped","scans_per_second","replay_s","plot","frontend_flags"}, then one summary line per log: every
 # replay's mean translation error, the worst, and the spread.
 # A replay that fails prints its line with "error" and the script goes on; it exits 1 at the end.
-# Usage: bench/real_data.sh [BUILD_DIR] ["logs"] [RUNS] [OUT_DIR]
+# Usage: bench/real_data.sh [BUILD_DIR] ["logs"] [RUNS] [OUT_DIR] ["FRONTEND_FLAGS"]
 set -euo pipefail
 build_dir=${1:-build}
 logs=${2:-"aces intel fr079"}
 runs=${3:-3}
 out_dir=${4:-out/real_data}
+read -r -a frontend_flags <<<"${5:-}"
 data=$(cd "$(dirname "$0")/.." && pwd)/../shared/data/laser2d
 tether="$build_dir/cli/tether"
 if [[ ! -d "$data" ]]; then
@@ -34,7 +37,7 @@ for log in $logs; do
   for run in $(seq 1 "$runs"); do
     dir="$work/run_${log}_$run"
     mkdir -p "$dir"
-    start_server_and_frontend "$dir" "$build_dir" "$dir/server" "$dir/frontend"
+    start_server_and_frontend "$dir" "$build_dir" "$dir/server" "$dir/frontend" "${frontend_flags[@]}"
     start=$(date +%s.%N)
     if ! "$tether" replay "$data/$log.clf.bz2" --frontend "$FRONTEND_ADDRESS" \
       --backend "$BACKEND_ADDRESS" --map "$log" --out "$dir/est.tum" \
@@ -48,11 +51,11 @@ for log in $logs; do
     stop_services
     replay_s=$(echo "$(date +%s.%N) - $start" | bc)
     plot="$out_dir/${log}_run$run.png"
-    "$tether" eval "$dir/est.tum" --relations "$data/$log.relations" --loops "$dir/graph.g2o" \
-      --plot "$plot" --json "$dir/eval.json" >"$dir/eval.out"
-    python3 - "$log" "$run" "$dir" "$summary" "$plot" "$replay_s" <<'EOF'
+    "$tether" eval "$dir/est.tum" --relations "$data/$log.relations" --json "$dir/eval.json" \
+      >"$dir/eval.out"
+    python3 - "$log" "$run" "$dir" "$summary" "$plot" "$replay_s" "${5:-}" <<'EOF'
 import json, sys
-log, run, folder, summary, plot, replay_s = sys.argv[1], int(sys.argv[2]), sys.argv[3], sys.argv[4], sys.argv[5], float(sys.argv[6])
+log, run, folder, summary, plot, replay_s, flags = sys.argv[1], int(sys.argv[2]), sys.argv[3], sys.argv[4], sys.argv[5], float(sys.argv[6]), sys.argv[7]
 ev = json.load(open(folder + "/eval.json"))["relations"]
 rp = json.load(open(folder + "/replay.json"))
 t, r = ev["translation_m"], ev["rotation_deg"]
@@ -65,11 +68,15 @@ line = {"bench": "real_data", "log": log, "run": run,
         "loops_rejected_by_backend": rp["loops_rejected_by_backend"],
         "stamps_stepping_back": rp.get("stamps_stepping_back", 0),
         "stamps_repeated": rp.get("stamps_repeated", 0), "skipped": rp["skipped"],
-        "scans_per_second": rp["scans_per_second"], "replay_s": round(replay_s, 1), "plot": plot}
+        "scans_per_second": rp["scans_per_second"], "replay_s": round(replay_s, 1), "plot": plot,
+        "frontend_flags": flags}
 print(json.dumps(line), flush=True)
 with open(summary, "a") as f:
     f.write(json.dumps(line) + "\n")
 EOF
+    mean=$(python3 -c 'import json,sys; print("%.3f" % json.load(open(sys.argv[1]))["relations"]["translation_m"]["mean"])' "$dir/eval.json")
+    /usr/bin/python3 "$(dirname "$0")/plot_map.py" "$dir/est.tum" "$dir/graph.g2o" "$plot" \
+      "$log, replay $run: mean relation error $mean m${5:+ ($5)}"
     cp "$dir/est.tum" "$out_dir/${log}_run$run.tum"
     cp "$dir/graph.g2o" "$out_dir/${log}_run$run.g2o"
   done

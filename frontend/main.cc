@@ -53,9 +53,28 @@ int main(int argc, char** argv) {
   app.add_option("--loop-overlap", loops.min_view_overlap,
                  "O: smallest estimated view overlap of a candidate pair (0: no filter)")
       ->check(CLI::Range(0.0, 1.0));
+  app.add_flag("--planar-submaps-only", loops.planar_submaps_only,
+               "planar trajectories: loop closures only from the submap search (correlative "
+               "matching), run at every keyframe");
+  app.add_option("--drift-search-every", loops.drift_search_every,
+                 "planar trajectories: every n-th keyframe runs the submap search")
+      ->check(CLI::Range(1, 1000));
+  app.add_option("--submap-min-score", loops.correlative.min_score,
+                 "planar submap search: mean likelihood a correlative match must reach")
+      ->check(CLI::Range(0.0, 1.0));
+  app.add_option("--submap-min-overlap", loops.drift_min_verified_overlap,
+                 "planar submap search: registered overlap the match's refinement must reach")
+      ->check(CLI::Range(0.0, 1.0));
   app.add_option("--loop-separation", loops.min_separation_m,
                  "path length between a candidate pair, m")
       ->check(CLI::Range(0.0, 1e6));
+  app.add_flag("!--live-loop-search", options.settled_loop_search,
+               "loop searches read the backend's latest returned poses instead of waiting for the "
+               "relaxation of every loop edge before them: lower latency after a loop closure, but "
+               "the verdicts (and the map) then depend on when solves return");
+  app.add_option("--settle-timeout", options.settle_timeout_s,
+                 "longest a loop search waits for the backend's relaxation, s")
+      ->check(CLI::Range(0.1, 3600.0));
   app.add_option("--max-message-mb", max_message_mb, "largest gRPC message accepted, MiB")
       ->check(CLI::Range(1, 1024));
   tether::wire::ServeOptions serve;
@@ -97,9 +116,11 @@ int main(int argc, char** argv) {
   metrics.SetGauges([e = engine->get()] {
     std::string out =
         "# TYPE tether_frontend_scans_in_flight gauge\n# TYPE tether_frontend_backend_reachable gauge\n"
-        "# TYPE tether_frontend_outbox gauge\n# TYPE tether_frontend_delivered_total counter\n";
+        "# TYPE tether_frontend_outbox gauge\n# TYPE tether_frontend_delivered_total counter\n"
+        "# TYPE tether_frontend_unsettled_loop_searches_total counter\n";
     out += "tether_frontend_scans_in_flight " + std::to_string(e->InFlight()) + "\n";
     out += std::string("tether_frontend_backend_reachable ") + (e->BackendReachable() ? "1" : "0") + "\n";
+    out += "tether_frontend_unsettled_loop_searches_total " + std::to_string(e->UnsettledSearches()) + "\n";
     if (auto d = e->Deliveries(); d.ok()) {
       out += "tether_frontend_outbox{kind=\"node\"} " + std::to_string(d->nodes_pending) + "\n";
       out += "tether_frontend_outbox{kind=\"edge\"} " + std::to_string(d->edges_pending) + "\n";

@@ -2,6 +2,7 @@
 
 #include <algorithm>
 #include <chrono>
+#include <limits>
 #include <set>
 #include <utility>
 
@@ -413,6 +414,7 @@ absl::StatusOr<ScanReply> FrontendEngine::Process(Worker* w, const ScanRequest& 
     commit.edge = *out.new_edge;
     commit.edge->id = out.new_edge->to_id;
   }
+  if (commit.keyframe) WaitForSettledEstimates(scan.map);
   if (commit.keyframe) {
     AddLoopKeyframe(t, commit.keyframe->node, commit.keyframe->points_base);
     for (const loops::LoopCandidate& c : t->loops->Search(*OptimizedPoses(scan.map))) {
@@ -449,6 +451,10 @@ absl::StatusOr<ScanReply> FrontendEngine::Process(Worker* w, const ScanRequest& 
   }
   record.last_scan_id = static_cast<int64_t>(scan.scan_id);
   record.last_stamp_ns = scan.stamp_ns;
+  if (!commit.loop_edges.empty()) {
+    std::lock_guard<std::mutex> lock(settle_mutex_);
+    ++loop_commits_[scan.map];
+  }
   if (descriptor) {
     // Indexed once durable: a match must name a node the backend will receive.
     std::lock_guard<std::mutex> lock(places_mutex_);
@@ -505,6 +511,12 @@ void FrontendEngine::DeliveryLoop() {
 }
 
 absl::Status FrontendEngine::DeliverOnce(bool* delivered_any) {
+  // Read before the pending deliveries: every commit counted here is in them or delivered.
+  std::map<std::string, uint64_t> committed;
+  {
+    std::lock_guard<std::mutex> lock(settle_mutex_);
+    committed = loop_commits_;
+  }
   auto pending = store_->PendingDeliveries(options_.delivery_batch);
   if (!pending.ok()) return pending.status();
   absl::Status transient;
@@ -521,8 +533,16 @@ absl::Status FrontendEngine::DeliverOnce(bool* delivered_any) {
         transient = annotated;
       } else {
         spdlog::error("map {}: {}; its delivery stops", p.map, std::string(annotated.message()));
-        std::lock_guard<std::mutex> lock(delivery_mutex_);
-        permanent_errors_[p.map] = annotated;
+        {
+          std::lock_guard<std::mutex> lock(delivery_mutex_);
+          permanent_errors_[p.map] = annotated;
+        }
+        // No solve will come: searches waiting for one go on.
+        {
+          std::lock_guard<std::mutex> lock(settle_mutex_);
+          solved_loop_commits_[p.map] = std::numeric_limits<uint64_t>::max();
+        }
+        settled_.notify_all();
       }
     };
     std::set<std::pair<std::string, bool>> trajectories;
@@ -558,14 +578,66 @@ absl::Status FrontendEngine::DeliverOnce(bool* delivered_any) {
     const bool loops = std::any_of(p.edges.begin(), p.edges.end(), [](const graph::Edge& e) {
       return e.kind == graph::EdgeKind::kLoop || e.kind == graph::EdgeKind::kInterRobot;
     });
-    if (loops && !edge_ids.empty()) {
+    if (loops && !edge_ids.empty() && !options_.settled_loop_search) {
       // A failed relaxation only leaves the searches on older estimates: no reason to stop.
       if (auto s = RefreshOptimizedPoses(p.map); !s.ok()) {
         spdlog::warn("map {}: relaxing after loop closures: {}", p.map, std::string(s.message()));
       }
     }
   }
+  if (options_.settled_loop_search && transient.ok()) SettleMaps(committed);
   return transient;
+}
+
+void FrontendEngine::SettleMaps(const std::map<std::string, uint64_t>& committed) {
+  for (const auto& [map, count] : committed) {
+    {
+      std::lock_guard<std::mutex> lock(settle_mutex_);
+      if (solved_loop_commits_[map] >= count) continue;
+    }
+    {
+      std::lock_guard<std::mutex> lock(delivery_mutex_);
+      if (permanent_errors_.count(map)) continue;  // the waiting searches see the error
+    }
+    // Only once all of the map is delivered: the solve then holds exactly what was committed
+    // before the searches that wait for it.
+    auto counts = store_->CountDeliveries(map);
+    if (!counts.ok() || counts->nodes_pending > 0 || counts->edges_pending > 0) continue;
+    if (auto s = RefreshOptimizedPoses(map); !s.ok()) {
+      // The searches go on with the older estimates rather than wait for a solve that failed.
+      spdlog::warn("map {}: relaxing after loop closures: {}", map, std::string(s.message()));
+    }
+    {
+      std::lock_guard<std::mutex> lock(settle_mutex_);
+      solved_loop_commits_[map] = std::max(solved_loop_commits_[map], count);
+    }
+    settled_.notify_all();
+  }
+}
+
+void FrontendEngine::WaitForSettledEstimates(const std::string& map) {
+  if (!options_.settled_loop_search) return;
+  uint64_t needed = 0;
+  {
+    std::lock_guard<std::mutex> lock(settle_mutex_);
+    needed = loop_commits_[map];
+    if (solved_loop_commits_[map] >= needed) return;
+  }
+  {
+    std::lock_guard<std::mutex> lock(delivery_mutex_);
+    if (permanent_errors_.count(map)) return;
+    ++work_generation_;  // the delivery thread may be waiting for work
+  }
+  delivery_wakeup_.notify_all();
+  std::unique_lock<std::mutex> lock(settle_mutex_);
+  const bool settled =
+      settled_.wait_for(lock, std::chrono::duration<double>(options_.settle_timeout_s),
+                        [&] { return solved_loop_commits_[map] >= needed; });
+  if (!settled) {
+    ++unsettled_searches_;
+    spdlog::warn("map {}: a loop search waited {} s for the backend's relaxation and goes on "
+                 "with older estimates", map, options_.settle_timeout_s);
+  }
 }
 
 absl::Status FrontendEngine::RefreshOptimizedPoses(const std::string& map) {

@@ -105,6 +105,17 @@ struct EngineOptions {
   double retry_max_s = 2.0;
   // Keep every scan's whole cloud (deskewed, zstd) in the store, for ExportScans(all_scans).
   bool keep_scans = false;
+  // Settled loop search: a keyframe's loop search (proximity, drift search and place
+  // recognition) waits until the backend has relaxed the map with every loop edge committed
+  // before it, so that each search reads the same estimates whenever the solves return: the
+  // same scans give the same loop-closure verdicts and the same map, paced or unpaced, on a
+  // loaded machine or an idle one. The price is latency: the keyframe after a loop-closing one
+  // waits for one delivery and robust solve. Off: the search reads the latest poses the
+  // backend has returned (live operation), and the verdicts depend on when solves return.
+  bool settled_loop_search = true;
+  // A settled search waits at most this long for its solve (the backend down or slow), then
+  // reads what there is; such searches are counted (UnsettledSearches) and logged.
+  double settle_timeout_s = 60.0;
 };
 
 class FrontendEngine {
@@ -125,6 +136,8 @@ class FrontendEngine {
   absl::StatusOr<ScanStore::DeliveryCounts> Deliveries();
   // Whether the last delivery attempt reached the backend.
   bool BackendReachable();
+  // Settled loop searches that timed out waiting for their solve (see EngineOptions).
+  size_t UnsettledSearches() const { return unsettled_searches_.load(); }
 
   // Waits until the map's keyframes and edges have all reached the backend (or the timeout),
   // then optionally relaxes the map there.
@@ -169,6 +182,13 @@ class FrontendEngine {
   // After loop edges reach the backend: relax the map there (robustly) and keep its poses for
   // the next proximity searches.
   absl::Status RefreshOptimizedPoses(const std::string& map);
+  // Settled loop search (EngineOptions::settled_loop_search): blocks until the backend's poses
+  // of `map` include every loop edge committed so far, or the timeout.
+  void WaitForSettledEstimates(const std::string& map);
+  // The delivery thread's part: relaxes each map that has loop edges committed since its last
+  // solve once everything of it is delivered. `committed`: the counts read before the pending
+  // deliveries were.
+  void SettleMaps(const std::map<std::string, uint64_t>& committed);
   // Shared, not copied: a keyframe's search reads the map's latest poses without a copy.
   std::shared_ptr<const std::unordered_map<uint64_t, Pose3>> OptimizedPoses(const std::string& map);
 
@@ -191,6 +211,12 @@ class FrontendEngine {
   std::map<std::string, std::shared_ptr<const std::unordered_map<uint64_t, Pose3>>>
       optimized_;  // by map
   std::map<std::string, std::set<uint64_t>> rejected_;  // by map: from the last relaxation
+  // Settled loop search: per map, how many commits carried loop edges, and how many of those
+  // the backend's last relaxation includes.
+  std::mutex settle_mutex_;
+  std::condition_variable settled_;
+  std::map<std::string, uint64_t> loop_commits_, solved_loop_commits_;
+  std::atomic<size_t> unsettled_searches_{0};
   std::thread delivery_thread_;
 };
 

@@ -155,8 +155,11 @@ std::vector<LoopCandidate> LoopCloser::Search(
   const size_t attempts = static_cast<size_t>(
       std::max(config_.max_verified, registration_.planar ? config_.planar_max_attempts : config_.max_verified));
   if (proximate.size() > attempts) proximate.resize(attempts);
-  const bool drift_search = registration_.planar && config_.drift_search &&
-                            query % static_cast<size_t>(std::max(1, config_.drift_search_every)) == 0;
+  const bool submaps_only = registration_.planar && config_.planar_submaps_only;
+  if (submaps_only) proximate.clear();
+  const bool drift_search =
+      registration_.planar && config_.drift_search &&
+      (submaps_only || query % static_cast<size_t>(std::max(1, config_.drift_search_every)) == 0);
   if (proximate.empty() && !drift_search) return out;
 
   const registration::PreparedCloud query_cloud(q.points_base, registration_.covariance_neighbors,

@@ -76,6 +76,10 @@ struct LoopClosureConfig {
   // the submap like any candidate, with drift_min_verified_overlap.
   bool drift_search = true;
   int drift_search_every = 2;  // every n-th keyframe searches
+  // Planar trajectories: every loop closure comes from the submap search, run at every
+  // keyframe, and none from registering proximity candidates from the estimates' guess (which
+  // in a corridor of look-alike doors converges to the nearest alignment, not the best one).
+  bool planar_submaps_only = false;
   int submap_keyframes = 15;
   int drift_max_submaps = 8;
   double drift_min_verified_overlap = 0.85;

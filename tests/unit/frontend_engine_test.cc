@@ -5,7 +5,11 @@
 #include <filesystem>
 #include <future>
 #include <map>
+#include <unordered_map>
+#include <thread>
+#include <chrono>
 
+#include "absl/strings/str_cat.h"
 #include "common/io/point_cloud_io.h"
 #include "common/io/trajectory_io.h"
 #include "common/sim/simulator.h"
@@ -346,6 +350,104 @@ TEST_F(FrontendEngineTest, FlushReportsABackendThatRefusesTheData) {
   auto flushed = (*engine)->Flush("office", 10.0, false);
   EXPECT_EQ(flushed.status().code(), absl::StatusCode::kFailedPrecondition) << flushed.status();
   EXPECT_NE(flushed.status().message().find("refused"), std::string::npos);
+}
+
+// A backend whose relaxation takes `solve_delay` and whose "optimised" poses depend on what it
+// holds when it relaxes: each node's position scaled about the origin by a factor growing with
+// the loop edges it has. A loop search that reads whichever solve has returned sees other
+// distances, overlaps and guesses depending on the delay.
+class SlowDistortingBackend final : public BackendSink {
+ public:
+  explicit SlowDistortingBackend(std::chrono::milliseconds solve_delay) : delay_(solve_delay) {}
+  absl::Status EnsureTrajectory(const std::string&, const std::string&, bool) override {
+    return absl::OkStatus();
+  }
+  absl::Status AddNodes(const std::string&, const std::vector<graph::Node>& nodes) override {
+    std::lock_guard<std::mutex> lock(mutex_);
+    for (const graph::Node& n : nodes) nodes_[n.id] = n;
+    return absl::OkStatus();
+  }
+  absl::Status AddEdges(const std::string&, const std::vector<graph::Edge>& edges) override {
+    std::lock_guard<std::mutex> lock(mutex_);
+    for (const graph::Edge& e : edges) loops_ += e.kind == graph::EdgeKind::kLoop ? 1 : 0;
+    return absl::OkStatus();
+  }
+  absl::StatusOr<BackendOptimizeResult> Optimize(const std::string&, bool) override {
+    std::this_thread::sleep_for(delay_);
+    std::lock_guard<std::mutex> lock(mutex_);
+    solved_.clear();
+    const double scale = 1.0 + 0.002 * static_cast<double>(loops_);
+    for (const auto& [id, n] : nodes_) {
+      solved_[id] = Pose3{n.T_map_node.rotation, scale * n.T_map_node.translation};
+    }
+    ++solves;
+    return BackendOptimizeResult{static_cast<uint64_t>(solves), 0.0, 1, 0.0, {}};
+  }
+  absl::StatusOr<BackendPoses> Poses(const std::string&, const std::string&) override {
+    std::lock_guard<std::mutex> lock(mutex_);
+    BackendPoses out;
+    out.revision = static_cast<uint64_t>(solves);
+    out.optimized = solved_;
+    return out;
+  }
+  int solves = 0;
+
+ private:
+  std::chrono::milliseconds delay_;
+  std::mutex mutex_;
+  std::map<uint64_t, graph::Node> nodes_;
+  std::unordered_map<uint64_t, Pose3> solved_;
+  size_t loops_ = 0;
+};
+
+// Every loop-closure verdict of a replay, in order, and every scan's pose.
+struct ReplayOutcome {
+  std::vector<std::string> verdicts;
+  std::vector<Pose3> poses;
+};
+
+ReplayOutcome ReplayWithSolveDelay(const std::vector<ScanRequest>& scans, const std::string& dir,
+                                   int delay_ms, bool settled) {
+  EngineOptions options = FastRetries();
+  options.settled_loop_search = settled;
+  auto engine = FrontendEngine::Open(
+      dir, options, std::make_unique<SlowDistortingBackend>(std::chrono::milliseconds(delay_ms)));
+  EXPECT_TRUE(engine.ok()) << engine.status();
+  ReplayOutcome out;
+  for (const ScanRequest& scan : scans) {
+    auto reply = SubmitAndWait(**engine, scan);
+    EXPECT_TRUE(reply.ok()) << reply.status();
+    if (!reply.ok()) return out;
+    for (const LoopRecord& l : reply->loop_candidates) {
+      out.verdicts.push_back(absl::StrCat(l.from_id, "->", l.to_id, l.verified ? " kept" : " refused: ",
+                                          l.reason));
+    }
+    out.poses.push_back(reply->record.T_map_base);
+  }
+  EXPECT_EQ((*engine)->UnsettledSearches(), 0u);
+  return out;
+}
+
+// The same scans give the same loop-closure verdicts and poses whether the backend's solves
+// return at once or late: each settled search reads the relaxation of everything committed
+// before it, not whichever solve happened to be back.
+TEST(SettledLoopSearch, TheVerdictsDoNotDependOnWhenTheBackendsSolvesReturn) {
+  testing::TempDir run;
+  const std::vector<ScanRequest> scans = SimulatedScans(run.path(), 420);
+  testing::TempDir fast_dir, slow_dir;
+  const ReplayOutcome fast = ReplayWithSolveDelay(scans, fast_dir.path(), 0, true);
+  const ReplayOutcome slow = ReplayWithSolveDelay(scans, slow_dir.path(), 40, true);
+  size_t kept = 0;
+  for (const std::string& v : fast.verdicts) kept += v.find(" kept") != std::string::npos ? 1 : 0;
+  ASSERT_GE(kept, 5u) << "the run must close loops for the check to mean anything";
+  ASSERT_EQ(fast.verdicts.size(), slow.verdicts.size());
+  for (size_t k = 0; k < fast.verdicts.size(); ++k) {
+    ASSERT_EQ(slow.verdicts[k], fast.verdicts[k]) << "loop-closure verdict " << k;
+  }
+  ASSERT_EQ(fast.poses.size(), slow.poses.size());
+  for (size_t k = 0; k < fast.poses.size(); ++k) {
+    EXPECT_POSE_NEAR(slow.poses[k], fast.poses[k], 1e-9, 1e-7) << "scan " << k;
+  }
 }
 
 TEST(NodeIds, DeriveFromTrajectoryAndScan) {
