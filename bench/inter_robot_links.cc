@@ -51,7 +51,7 @@ class Clouds {
  public:
   Clouds() : config_(odometry::DefaultConfig3d()) {}
   absl::Status Open(const std::string& name, const std::string& run) {
-    auto source = cli::ScanSource::Open(run, {});
+    auto source = io::ScanSource::Open(run, {});
     if (!source.ok()) return source.status();
     sources_[frontend::NodeIdFor(name, 0) >> 40] = std::move(*source);
     return absl::OkStatus();
@@ -60,7 +60,7 @@ class Clouds {
   absl::StatusOr<const registration::PreparedCloud*> Of(uint64_t id) {
     auto it = clouds_.find(id);
     if (it != clouds_.end()) return it->second.get();
-    const cli::ScanSource& source = *sources_.at(id >> 40);
+    const io::ScanSource& source = *sources_.at(id >> 40);
     auto points_base = bench::ScanPointsInBase(source, id & ((uint64_t{1} << 40) - 1));
     if (!points_base.ok()) return points_base.status();
     auto cloud = std::make_unique<registration::PreparedCloud>(
@@ -72,7 +72,7 @@ class Clouds {
 
  private:
   odometry::KeyframeConfig config_;
-  std::map<uint64_t, std::unique_ptr<cli::ScanSource>> sources_;
+  std::map<uint64_t, std::unique_ptr<io::ScanSource>> sources_;
   std::map<uint64_t, std::unique_ptr<registration::PreparedCloud>> clouds_;
 };
 

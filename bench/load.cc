@@ -222,7 +222,7 @@ void RunScanClient(int id, const std::string& address, const std::vector<v1::Sca
 
 // The run's scans packed once, in order (every client sends the same ones).
 absl::StatusOr<std::vector<v1::Scan>> LoadScans(const std::string& folder, const std::string& map) {
-  auto source = cli::ScanSource::Open(folder, cli::ScanSourceOptions{});
+  auto source = io::ScanSource::Open(folder, io::ScanSourceOptions{});
   if (!source.ok()) return source.status();
   std::vector<v1::Scan> scans;
   for (size_t k = 0; k < (*source)->size(); ++k) {
@@ -230,7 +230,7 @@ absl::StatusOr<std::vector<v1::Scan>> LoadScans(const std::string& folder, const
     if (!scan.ok()) return scan.status();
     if (scan->points.size() < 10) continue;  // the frontend would refuse it
     v1::Scan message;
-    if (auto s = cli::PackScan(**source, k, *scan, /*compress=*/true, &message); !s.ok()) return s;
+    if (auto s = client::PackScan(**source, k, *scan, /*compress=*/true, &message); !s.ok()) return s;
     message.set_map("load_scans");
     scans.push_back(std::move(message));
   }

@@ -68,7 +68,7 @@ class RunScans {
     std::vector<Eigen::Vector3d> points;
     std::unique_ptr<registration::PointIndex> index;
   };
-  explicit RunScans(std::unique_ptr<cli::ScanSource> source) : source_(std::move(source)) {}
+  explicit RunScans(std::unique_ptr<io::ScanSource> source) : source_(std::move(source)) {}
   const Scan* Get(uint64_t k) {
     auto it = cache_.find(k);
     if (it != cache_.end()) return &it->second;
@@ -82,7 +82,7 @@ class RunScans {
   }
 
  private:
-  std::unique_ptr<cli::ScanSource> source_;
+  std::unique_ptr<io::ScanSource> source_;
   std::unordered_map<uint64_t, Scan> cache_;
 };
 
@@ -194,9 +194,9 @@ int main(int argc, char** argv) {
   const auto pose = [&](uint64_t scan) { return (*truth)[scan].T_world_body; };
   std::optional<RunScans> scans;
   if (!run_dir.empty()) {
-    cli::ScanSourceOptions source_options;
+    io::ScanSourceOptions source_options;
     source_options.use_wheel_odometry = false;
-    auto opened = cli::ScanSource::Open(run_dir, source_options);
+    auto opened = io::ScanSource::Open(run_dir, source_options);
     if (!opened.ok()) {
       std::fprintf(stderr, "loop_recall: %s\n", std::string(opened.status().message()).c_str());
       return 1;

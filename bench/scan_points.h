@@ -11,7 +11,7 @@
 
 namespace tether::bench {
 
-inline absl::StatusOr<std::vector<Eigen::Vector3d>> ScanPointsInBase(const cli::ScanSource& source, uint64_t k) {
+inline absl::StatusOr<std::vector<Eigen::Vector3d>> ScanPointsInBase(const io::ScanSource& source, uint64_t k) {
   auto scan = source.Read(k);
   if (!scan.ok()) return scan.status();
   std::vector<Eigen::Vector3d> points;

@@ -11,6 +11,7 @@
 
 #include <nlohmann/json.hpp>
 
+#include "absl/strings/str_cat.h"
 #include "absl/strings/str_format.h"
 #include "cli/commands.h"
 #include "common/eval/trajectory_error.h"
@@ -33,6 +34,7 @@ struct OdometryArgs {
   double voxel_m_2d = odometry::DefaultConfigPlanar().voxel_m;
   double max_range_m = 40.0;  // CARMEN logs: readings at or beyond this are no return
   std::string method = "gicp";
+  std::string format = "auto";
 };
 
 // Accumulates every scan's pose as TUM text and the per-scan statistics both inputs report.
@@ -120,10 +122,13 @@ class OdometryRun {
 };
 
 int RunOdometry(const OdometryArgs& args) {
-  ScanSourceOptions source_options;
+  io::ScanSourceOptions source_options;
   source_options.use_wheel_odometry = args.use_wheel_odometry;
   source_options.max_range_m = args.max_range_m;
-  auto source = ScanSource::Open(args.run, source_options);
+  auto format = io::ParseSourceFormat(args.format);
+  if (!format.ok()) return Fail(absl::StrCat("--format: ", format.status().message()));
+  source_options.format = *format;
+  auto source = io::ScanSource::Open(args.run, source_options);
   if (!source.ok()) return Fail(std::string(source.status().message()));
   const bool planar = (*source)->planar();
 
@@ -147,8 +152,15 @@ int RunOdometry(const OdometryArgs& args) {
     run.Add(scan->stamp_ns * 1e-9, pipeline.Process(input));
   }
   io::Trajectory truth;
-  if (!io::IsCarmenLogPath(args.run) && std::filesystem::exists(args.run + "/groundtruth.tum")) {
+  if ((*source)->format() == io::SourceFormat::kRunFolder &&
+      std::filesystem::exists(args.run + "/groundtruth.tum")) {
     auto loaded = io::LoadTrajectory(args.run + "/groundtruth.tum");
+    if (!loaded.ok()) return Fail(std::string(loaded.status().message()));
+    truth = std::move(*loaded);
+  } else if ((*source)->format() == io::SourceFormat::kKitti && !(*source)->ground_truth_path().empty()) {
+    // KITTI's poses.txt: camera 0 in the first camera frame, stamped by the sequence's times.txt.
+    auto loaded = io::LoadTrajectory((*source)->ground_truth_path(), io::TrajectoryFormat::kKitti,
+                                     args.run + "/times.txt");
     if (!loaded.ok()) return Fail(std::string(loaded.status().message()));
     truth = std::move(*loaded);
   }
@@ -160,8 +172,9 @@ int RunOdometry(const OdometryArgs& args) {
 void AddOdometryCommand(CLI::App* app, Action* action) {
   auto args = std::make_shared<OdometryArgs>();
   CLI::App* cmd = app->add_subcommand(
-      "odometry", "LiDAR keyframe odometry over a run folder (scans/, odometry.tum, meta.json)");
-  cmd->add_option("run", args->run, "robot folder (RUN/robot_0) or a CARMEN log (.clf, .clf.bz2)")
+      "odometry", "LiDAR keyframe odometry over a recording, without services or loop closure");
+  cmd->add_option("run", args->run,
+                  "robot folder (RUN/robot_0), CARMEN log, KITTI sequence or folder of scans")
       ->required()
       ->check(CLI::ExistingPath);
   cmd->add_option("--out", args->out, "TUM trajectory of every scan")->required();
@@ -177,6 +190,8 @@ void AddOdometryCommand(CLI::App* app, Action* action) {
   cmd->add_option("--max-range", args->max_range_m, "CARMEN: no-return threshold, m")
       ->check(CLI::PositiveNumber);
   cmd->add_option("--method", args->method)->check(CLI::IsMember({"gicp", "plane"}));
+  cmd->add_option("--format", args->format, "the source's layout (default: recognised from the path)")
+      ->check(CLI::IsMember({"auto", "run", "carmen", "kitti", "scans"}));
   cmd->callback([args, action] { *action = [args] { return RunOdometry(*args); }; });
 }
 

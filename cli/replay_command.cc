@@ -53,12 +53,39 @@ struct ReplayArgs {
   uint32_t loop_sample = 0;
   double loop_distance_m = 0.0, loop_overlap = 0.0, loop_separation_m = 0.0;
   double max_range_m = 40.0;
+  std::string format = "auto";
+  bool list = false;  // print what the source holds and stop
 };
 
+// `tether replay --list SOURCE`: what was found, without a frontend.
+int ListSource(const io::ScanSource& source) {
+  std::printf("%s '%s': %zu scans, %s\n", io::SourceFormatName(source.format()),
+              source.name().c_str(), source.size(), source.planar() ? "planar laser" : "3D points");
+  if (source.size() > 0) {
+    const int64_t first = source.StampNs(0), last = source.StampNs(source.size() - 1);
+    size_t back = 0;
+    if (source.format() != io::SourceFormat::kRunFolder) {  // the others know stamps without reading
+      for (size_t k = 1; k < source.size(); ++k) back += source.StampNs(k) < source.StampNs(k - 1) ? 1 : 0;
+    }
+    std::printf("  stamps %.9f .. %.9f s (%.1f s)%s\n", first * 1e-9, last * 1e-9, (last - first) * 1e-9,
+                back ? absl::StrFormat(", %zu stepping back", back).c_str() : "");
+  }
+  const Pose3& T = source.T_base_sensor();
+  const Eigen::Vector3d rpy = T.rotation.toRotationMatrix().eulerAngles(2, 1, 0);
+  std::printf("  T_base_sensor: x %.4f y %.4f z %.4f m, yaw %.2f pitch %.2f roll %.2f deg\n",
+              T.translation.x(), T.translation.y(), T.translation.z(), rpy[0] * 180 / M_PI,
+              rpy[1] * 180 / M_PI, rpy[2] * 180 / M_PI);
+  std::printf("  wheel odometry: %s\n", source.has_wheel_odometry() ? "yes" : "no");
+  if (!source.ground_truth_path().empty()) {
+    std::printf("  ground truth: %s\n", source.ground_truth_path().c_str());
+  }
+  return 0;
+}
+
 // The scan as the frontend receives it, with the replay's map, trajectory and loop options.
-absl::Status BuildScan(const ReplayArgs& args, const ScanSource& source, const std::string& trajectory,
-                       uint64_t scan_id, const SourceScan& in, v1::Scan* out) {
-  if (auto s = PackScan(source, scan_id, in, args.compress, out); !s.ok()) return s;
+absl::Status BuildScan(const ReplayArgs& args, const io::ScanSource& source, const std::string& trajectory,
+                       uint64_t scan_id, const io::SourceScan& in, v1::Scan* out) {
+  if (auto s = client::PackScan(source, scan_id, in, args.compress, out); !s.ok()) return s;
   out->set_map(args.map);
   out->set_trajectory(trajectory);
   const bool loop_options = !args.loop_closure || args.loop_sample > 0 ||
@@ -113,12 +140,16 @@ graph::Node TumNode(int64_t stamp_ns, const v1::Pose& pose) {
 }
 
 int RunReplay(const ReplayArgs& args) {
-  ScanSourceOptions source_options;
+  io::ScanSourceOptions source_options;
   source_options.use_wheel_odometry = args.use_wheel_odometry;
   source_options.max_range_m = args.max_range_m;
-  auto opened = ScanSource::Open(args.source, source_options);
+  auto format = io::ParseSourceFormat(args.format);
+  if (!format.ok()) return Fail(absl::StrCat("--format: ", format.status().message()));
+  source_options.format = *format;
+  auto opened = io::ScanSource::Open(args.source, source_options);
   if (!opened.ok()) return Fail(std::string(opened.status().message()));
-  const ScanSource& source = **opened;
+  const io::ScanSource& source = **opened;
+  if (args.list) return ListSource(source);
   const std::string trajectory = args.trajectory.empty() ? source.name() : args.trajectory;
   size_t total = source.size();
   if (args.max_scans > 0) total = std::min<size_t>(total, static_cast<size_t>(args.max_scans));
@@ -389,7 +420,8 @@ void AddLoopsCommand(CLI::App* app, Action* action) {
 void AddReplayCommand(CLI::App* app, Action* action) {
   auto args = std::make_shared<ReplayArgs>();
   CLI::App* cmd = app->add_subcommand("replay", RemoteCommandDescription("replay"));
-  cmd->add_option("source", args->source, "robot folder (RUN/robot_0) or CARMEN log")
+  cmd->add_option("source", args->source,
+                  "robot folder (RUN/robot_0), CARMEN log, KITTI sequence or folder of scans")
       ->required()
       ->check(CLI::ExistingPath);
   cmd->add_option("--frontend", args->frontend, "tether-frontend HOST:PORT (or A,B,... by map shard)");
@@ -420,6 +452,9 @@ void AddReplayCommand(CLI::App* app, Action* action) {
       ->check(CLI::Range(0.0, 1e6));
   cmd->add_option("--max-range", args->max_range_m, "CARMEN: no-return threshold, m")
       ->check(CLI::PositiveNumber);
+  cmd->add_option("--format", args->format, "the source's layout (default: recognised from the path)")
+      ->check(CLI::IsMember({"auto", "run", "carmen", "kitti", "scans"}));
+  cmd->add_flag("--list", args->list, "print what the source holds (scans, stamps, extrinsic) and stop");
   cmd->callback([args, action] { *action = [args] { return RunReplay(*args); }; });
 }
 

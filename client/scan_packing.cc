@@ -2,9 +2,9 @@
 
 #include "rpc/wire.h"
 
-namespace tether::cli {
+namespace tether::client {
 
-absl::Status PackScan(const ScanSource& source, uint64_t scan_id, const SourceScan& in, bool compress,
+absl::Status PackScan(const io::ScanSource& source, uint64_t scan_id, const io::SourceScan& in, bool compress,
                       v1::Scan* out) {
   out->set_scan_id(scan_id);
   out->set_stamp_ns(in.stamp_ns);
@@ -28,4 +28,4 @@ absl::Status PackScan(const ScanSource& source, uint64_t scan_id, const SourceSc
   return absl::OkStatus();
 }
 
-}  // namespace tether::cli
+}  // namespace tether::client

@@ -55,6 +55,9 @@ tether_api_test(storage_faults_api_test
 tether_test(eval_test
   SOURCES unit/trajectory_io_test.cc unit/trajectory_metrics_test.cc unit/point_cloud_io_test.cc
   LIBS tether_eval BZip2::BZip2)
+tether_test(scan_source_test
+  SOURCES unit/scan_source_test.cc
+  LIBS tether_scan_source tether_sim tether_odometry)
 tether_test(sim_test
   SOURCES unit/simulator_test.cc
   LIBS tether_sim nlohmann_json::nlohmann_json)

@@ -3,6 +3,7 @@
 // .bin (float32 x y z reflectance), and PLY (ply_io.h); and folders of such scans.
 
 #include <string>
+#include <string_view>
 #include <vector>
 
 #include "absl/status/statusor.h"
@@ -15,8 +16,10 @@ absl::StatusOr<PointCloud> ReadKittiBin(const std::string& path);
 // By extension: .pcd, .bin, .ply.
 absl::StatusOr<PointCloud> ReadPointCloud(const std::string& path);
 
-// The scan files (.pcd, .ply, .bin) of a folder, in name order (zero-padded sequence numbers
-// or stamps sort correctly).
+// The scan files (.pcd, .ply, .bin) of a folder, in natural name order (NaturalLess).
 absl::StatusOr<std::vector<std::string>> ListScans(const std::string& folder);
+
+// a < b with runs of digits compared as numbers: scan2.pcd before scan10.pcd.
+bool NaturalLess(std::string_view a, std::string_view b);
 
 }  // namespace tether::io

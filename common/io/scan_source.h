@@ -1,19 +1,27 @@
 #pragma once
-// Scans of a recorded or simulated run, one at a time, whatever the format: a run folder as
-// `tether simulate` writes it (meta.json, scans/, odometry.tum) or a CARMEN log (.clf,
-// .clf.bz2) whose laser readings are planar scans with the robot's odometry.
+// Scans of a recording, one at a time, whatever its layout. The layout is recognised from what
+// the path is (or forced with ScanSourceOptions::format):
+//  - run folder: as `tether simulate` writes it (meta.json, scans/, odometry.tum);
+//  - CARMEN log (.clf, .clf.bz2): planar laser readings with the robot's odometry;
+//  - KITTI odometry sequence: velodyne/NNNNNN.bin + times.txt (seconds), calib.txt's Tr as the
+//    extrinsic (velodyne -> camera 0, the frame of KITTI's poses.txt), poses.txt as ground truth;
+//  - scan folder: .pcd / .ply / .bin files (directly or in scans/), sorted naturally (numeric
+//    runs compared as numbers), stamped by a times.txt beside them (one line per scan, seconds)
+//    or by their names (1630577758.569490.pcd: seconds; 1630577758569490000.ply: nanoseconds,
+//    or micro- / milliseconds by the digit count).
 
 #include <cstdint>
 #include <memory>
 #include <optional>
 #include <string>
+#include <string_view>
 #include <vector>
 
 #include "absl/status/statusor.h"
 #include "common/geometry.h"
 #include "common/io/trajectory_io.h"
 
-namespace tether::cli {
+namespace tether::io {
 
 struct LaserReading {
   double angle_min_rad = 0.0;
@@ -32,7 +40,13 @@ struct SourceScan {
   std::optional<Pose3> T_odom_base;
 };
 
+enum class SourceFormat { kAuto, kRunFolder, kCarmen, kKitti, kScanFolder };
+// "auto", "run", "carmen", "kitti", "scans".
+absl::StatusOr<SourceFormat> ParseSourceFormat(std::string_view name);
+const char* SourceFormatName(SourceFormat format);
+
 struct ScanSourceOptions {
+  SourceFormat format = SourceFormat::kAuto;
   bool use_wheel_odometry = true;
   double max_range_m = 40.0;  // CARMEN logs: readings at or beyond this are no return
   double min_range_m = 0.05;
@@ -40,25 +54,37 @@ struct ScanSourceOptions {
 
 class ScanSource {
  public:
+  // InvalidArgument naming the layouts that exist and what the path lacked for each.
   static absl::StatusOr<std::unique_ptr<ScanSource>> Open(const std::string& path,
                                                           const ScanSourceOptions& options);
-  size_t size() const;
+  virtual ~ScanSource() = default;
+
+  virtual size_t size() const = 0;
+  virtual absl::StatusOr<SourceScan> Read(size_t k) const = 0;
+  // The stamp of scan k without reading its points.
+  virtual int64_t StampNs(size_t k) const = 0;
+
+  SourceFormat format() const { return format_; }
   bool planar() const { return planar_; }
   const Pose3& T_base_sensor() const { return T_base_sensor_; }
-  // A trajectory name: the robot folder's or the log file's name.
+  bool has_wheel_odometry() const { return has_wheel_odometry_; }
+  // A trajectory name: the robot folder's, the sequence's or the log file's name.
   const std::string& name() const { return name_; }
-  absl::StatusOr<SourceScan> Read(size_t k) const;
+  // The recording's own ground truth, when it has one (KITTI's poses.txt); else empty.
+  const std::string& ground_truth_path() const { return ground_truth_path_; }
 
- private:
+ protected:
   ScanSource() = default;
+  SourceFormat format_ = SourceFormat::kAuto;
   std::string name_;
   bool planar_ = false;
-  bool capture_time_points_ = false;  // meta.json: "points": "capture_time"
+  bool has_wheel_odometry_ = false;
   Pose3 T_base_sensor_;
-  ScanSourceOptions options_;
-  std::optional<io::CarmenLog> log_;
-  std::vector<std::string> scan_files_;
-  io::Trajectory wheel_;
+  std::string ground_truth_path_;
 };
 
-}  // namespace tether::cli
+// A stamp from a file name's stem: "1630577758.569490" (seconds) or a run of 10 (seconds), 13
+// (ms), 16 (us) or 19 (ns) digits; nothing for any other name.
+std::optional<int64_t> StampFromFileName(std::string_view stem);
+
+}  // namespace tether::io

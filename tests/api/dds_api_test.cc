@@ -56,7 +56,7 @@ TEST(DdsApi, PointCloudsPublishedOverDdsComeBackAsAPathInTheMapFrame) {
   const std::string &backend_address = services.backend_address, &frontend_address = services.frontend_address;
   ASSERT_FALSE(backend_address.empty());
   ASSERT_FALSE(frontend_address.empty());
-  auto source = cli::ScanSource::Open(run + "/robot_0", {});
+  auto source = io::ScanSource::Open(run + "/robot_0", {});
   ASSERT_TRUE(source.ok()) << source.status();
   const Pose3& T = (*source)->T_base_sensor();
   testing::ChildProcess bridge({TETHER_DDS_BINARY, "--domain", std::to_string(domain), "--frontend", frontend_address,

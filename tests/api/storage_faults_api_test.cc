@@ -235,14 +235,14 @@ TEST_F(StorageFaults, AFullFrontendStoreEndsTheStreamKeepsAcknowledgedScansAndRe
   std::string output;
   ASSERT_EQ(testing::RunCommand(std::string(TETHER_CLI_BINARY) + " simulate --preset office --seed 4 --lidar 3d "
                                     "--max-scans 80 -o " + dir_.path() + "/run", &output), 0) << output;
-  auto source = cli::ScanSource::Open(dir_.path() + "/run/robot_0", cli::ScanSourceOptions{});
+  auto source = io::ScanSource::Open(dir_.path() + "/run/robot_0", io::ScanSourceOptions{});
   ASSERT_TRUE(source.ok()) << source.status();
   std::vector<v1::Scan> scans;
   for (size_t k = 0; k < (*source)->size(); ++k) {
     auto scan = (*source)->Read(k);
     ASSERT_TRUE(scan.ok()) << scan.status();
     v1::Scan message;
-    ASSERT_TRUE(cli::PackScan(**source, k, *scan, false, &message).ok());
+    ASSERT_TRUE(client::PackScan(**source, k, *scan, false, &message).ok());
     message.set_map("m");
     message.set_trajectory("robot");
     scans.push_back(std::move(message));
