@@ -36,9 +36,9 @@ struct BundleArgs {
 };
 
 int RunBundle(const BundleArgs& args) {
-  ScanSourceOptions options;
+  io::ScanSourceOptions options;
   options.use_wheel_odometry = false;
-  auto source = ScanSource::Open(args.source, options);
+  auto source = io::ScanSource::Open(args.source, options);
   if (!source.ok()) return Fail(std::string(source.status().message()));
   if (args.groundtruth == !args.poses.empty()) return Fail("give exactly one of --poses FILE and --groundtruth");
   const std::string poses_path =
@@ -47,7 +47,7 @@ int RunBundle(const BundleArgs& args) {
   if (!poses.ok()) return Fail(std::string(poses.status().message()));
   // Scan stamps, to associate each scan with its pose.
   io::Trajectory stamps;
-  std::vector<SourceScan> scans;
+  std::vector<io::SourceScan> scans;
   for (size_t k = 0; k < (*source)->size(); ++k) {
     auto scan = (*source)->Read(k);
     if (!scan.ok()) return Fail(std::string(scan.status().message()));
