@@ -2,6 +2,7 @@
 
 #include <algorithm>
 #include <cmath>
+#include <cstdlib>
 #include <filesystem>
 #include <fstream>
 #include <sstream>
@@ -67,6 +68,42 @@ absl::StatusOr<Pose3> ReadKittiTr(const fs::path& calib) {
   return absl::InvalidArgumentError(absl::StrCat(calib.string(), ": no Tr line"));
 }
 
+// Where a CARMEN log's laser sits on the robot. Each reading carries the laser's pose and the
+// robot's odometry in one frame, so their difference is the mount (FR079's laser: 4 cm behind
+// the centre), when it is the same in nearly every reading (95 %, within 1 cm and 0.5 deg):
+// some logs store a corrected laser pose there instead. Else the forward offset the log's
+// PARAM robot_frontlaser_offset states, else none. The benchmark relations are between robot
+// poses, so the scans are registered in the robot's frame.
+Pose3 LaserMount(const CarmenLog& log) {
+  std::vector<Eigen::Vector3d> mounts;
+  mounts.reserve(log.scans.size());
+  for (const LaserScan& scan : log.scans) {
+    mounts.push_back(PlanarFromPose(scan.T_odom_robot.Inverse() * scan.T_world_laser));
+  }
+  const auto median_of = [&](int axis) {
+    std::vector<double> values;
+    for (const Eigen::Vector3d& m : mounts) values.push_back(m[axis]);
+    std::nth_element(values.begin(), values.begin() + values.size() / 2, values.end());
+    return values[values.size() / 2];
+  };
+  const Eigen::Vector3d median(median_of(0), median_of(1), median_of(2));
+  size_t agreeing = 0;
+  for (const Eigen::Vector3d& m : mounts) {
+    const bool same = (m.head<2>() - median.head<2>()).norm() <= 0.01 &&
+                      std::abs(std::remainder(m.z() - median.z(), 2 * M_PI)) <= 0.5 * M_PI / 180;
+    agreeing += same ? 1 : 0;
+  }
+  if (agreeing >= 0.95 * static_cast<double>(mounts.size())) {
+    return PoseFromPlanar(median.x(), median.y(), median.z());
+  }
+  if (auto it = log.params.find("robot_frontlaser_offset"); it != log.params.end()) {
+    char* end = nullptr;
+    const double forward = std::strtod(it->second.c_str(), &end);
+    if (end != it->second.c_str() && std::isfinite(forward)) return PoseFromPlanar(forward, 0.0, 0.0);
+  }
+  return Pose3::Identity();
+}
+
 class CarmenSource final : public ScanSource {
  public:
   static absl::StatusOr<std::unique_ptr<ScanSource>> Open(const std::string& path,
@@ -81,6 +118,7 @@ class CarmenSource final : public ScanSource {
     source->format_ = SourceFormat::kCarmen;
     source->planar_ = true;
     source->has_wheel_odometry_ = options.use_wheel_odometry;
+    source->T_base_sensor_ = LaserMount(source->log_);
     std::string name = fs::path(path).filename().string();
     name = name.substr(0, name.find('.'));
     source->name_ = name.empty() ? "log" : name;

@@ -2,6 +2,7 @@
 
 #include <gtest/gtest.h>
 
+#include <cmath>
 #include <cstdio>
 #include <filesystem>
 #include <fstream>
@@ -137,6 +138,37 @@ TEST_F(ScanFolderTest, APathOfNoLayoutListsTheLayoutsAndAForcedFormatIsObeyed) {
   EXPECT_NE(forced.status().message().find("velodyne"), std::string::npos) << forced.status();
   EXPECT_FALSE(ParseSourceFormat("rosbag").ok());
   EXPECT_EQ(*ParseSourceFormat("scans"), SourceFormat::kScanFolder);
+}
+
+// A CARMEN log whose FLASER lines put the laser `forward_m` ahead of the robot (or, with
+// `corrected`, at poses that wander off the odometry, as logs with corrected laser poses do).
+std::string CarmenLog(double forward_m, bool corrected, const std::string& params = "") {
+  std::string text = params;
+  for (int k = 0; k < 40; ++k) {
+    const double x = 0.1 * k, y = 0.02 * k, theta = 0.05 * k;
+    double lx = x + forward_m * std::cos(theta), ly = y + forward_m * std::sin(theta);
+    if (corrected) lx += 0.03 * k;
+    text += "FLASER 5 1 2 3 2 1 " + std::to_string(lx) + " " + std::to_string(ly) + " " +
+            std::to_string(theta) + " " + std::to_string(x) + " " + std::to_string(y) + " " +
+            std::to_string(theta) + " " + std::to_string(100.0 + 0.2 * k) + " host 0\n";
+  }
+  return text;
+}
+
+TEST_F(ScanFolderTest, ACarmenLogsLaserMountComesFromItsReadingsOrItsParam) {
+  const auto mount_of = [&](const std::string& name, const std::string& text) {
+    const std::string path = dir_.path() + "/" + name + ".clf";
+    std::ofstream(path) << text;
+    auto source = ScanSource::Open(path, {});
+    EXPECT_TRUE(source.ok()) << source.status();
+    return source.ok() ? (*source)->T_base_sensor() : Pose3::Identity();
+  };
+  EXPECT_POSE_NEAR(mount_of("behind", CarmenLog(-0.04, false)), PoseFromPlanar(-0.04, 0, 0), 1e-5, 1e-3);
+  EXPECT_POSE_NEAR(mount_of("centred", CarmenLog(0.0, false)), Pose3::Identity(), 1e-5, 1e-3);
+  // Laser poses that do not keep one offset: the PARAM's forward offset, else none.
+  EXPECT_POSE_NEAR(mount_of("corrected", CarmenLog(0.0, true, "PARAM robot_frontlaser_offset 0.12 nohost 0\n")),
+                   PoseFromPlanar(0.12, 0, 0), 1e-9, 1e-6);
+  EXPECT_POSE_NEAR(mount_of("unknown", CarmenLog(0.0, true)), Pose3::Identity(), 0.0, 0.0);
 }
 
 void WriteKittiBin(const fs::path& path, const std::vector<Eigen::Vector3f>& points) {
