@@ -62,8 +62,9 @@ int RunEval(const EvalArgs& args) {
   auto estimate = io::LoadTrajectory(args.estimate, ParseFormat(args.estimate_format),
                                      args.estimate_times);
   if (!estimate.ok()) return Fail(std::string(estimate.status().message()));
-  if (auto s = eval::ValidateStamps(*estimate, args.estimate); !s.ok()) {
-    return Fail(std::string(s.message()));
+  if (const size_t repeated = eval::KeepFirstPoseAtEachStamp(&*estimate); repeated > 0) {
+    std::printf("estimate %s: %zu poses repeat an earlier stamp; the first at each stamp is evaluated\n",
+                args.estimate.c_str(), repeated);
   }
   nlohmann::json report = {{"estimate", args.estimate}, {"estimate_poses", estimate->size()}};
   std::printf("estimate %s: %zu poses\n", args.estimate.c_str(), estimate->size());
@@ -76,8 +77,9 @@ int RunEval(const EvalArgs& args) {
     auto truth =
         io::LoadTrajectory(args.truth, ParseFormat(args.truth_format), args.truth_times);
     if (!truth.ok()) return Fail(std::string(truth.status().message()));
-    if (auto s = eval::ValidateStamps(*truth, args.truth); !s.ok()) {
-      return Fail(std::string(s.message()));
+    if (const size_t repeated = eval::KeepFirstPoseAtEachStamp(&*truth); repeated > 0) {
+      std::printf("ground truth %s: %zu poses repeat an earlier stamp; the first at each stamp is used\n",
+                  args.truth.c_str(), repeated);
     }
     const eval::Association association =
         eval::AssociateByStamp(*estimate, *truth, args.tolerance_s);

@@ -1,6 +1,7 @@
 #include "common/eval/trajectory_metrics.h"
 
 #include <algorithm>
+#include <unordered_set>
 #include <cmath>
 #include <numeric>
 
@@ -46,17 +47,13 @@ std::vector<size_t> SortedOrder(const io::Trajectory& t) {
 
 }  // namespace
 
-absl::Status ValidateStamps(const io::Trajectory& trajectory, const std::string& name) {
-  std::vector<double> stamps = Stamps(trajectory);
-  std::sort(stamps.begin(), stamps.end());
-  size_t repeated = 0;
-  for (size_t i = 1; i < stamps.size(); ++i) repeated += stamps[i] == stamps[i - 1] ? 1 : 0;
-  if (repeated > 0) {
-    return absl::InvalidArgumentError(
-        name + ": " + std::to_string(repeated) + " of " + std::to_string(stamps.size()) +
-        " poses repeat an earlier timestamp, so poses cannot be matched by time");
-  }
-  return absl::OkStatus();
+size_t KeepFirstPoseAtEachStamp(io::Trajectory* trajectory) {
+  std::unordered_set<double> seen;
+  const size_t before = trajectory->size();
+  trajectory->erase(std::remove_if(trajectory->begin(), trajectory->end(),
+                                   [&](const io::StampedPose& p) { return !seen.insert(p.stamp_s).second; }),
+                    trajectory->end());
+  return before - trajectory->size();
 }
 
 Statistics Summarize(std::vector<double> values) {

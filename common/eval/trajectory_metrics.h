@@ -22,8 +22,10 @@ struct Statistics {
 };
 Statistics Summarize(std::vector<double> values);
 
-// Timestamps must be distinct for matching by time; InvalidArgument says how many repeat.
-absl::Status ValidateStamps(const io::Trajectory& trajectory, const std::string& name);
+// Matching by time needs distinct stamps. Real recordings repeat some (sensor clocks jitter),
+// and the poses at one stamp cannot be told apart by time: the first of each is kept, the
+// others removed. Returns how many were removed.
+size_t KeepFirstPoseAtEachStamp(io::Trajectory* trajectory);
 
 // Pairs (estimate index, ground-truth index) whose stamps are nearest neighbours within
 // tolerance_s; estimate poses without a partner are counted.

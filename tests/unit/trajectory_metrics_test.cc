@@ -145,11 +145,19 @@ TEST(Relations, KnownRelativeErrorIsReported) {
   EXPECT_NEAR(result.rotation_deg.mean, 2.0, 1e-9);
 }
 
-TEST(Stamps, RepeatedStampsAreRefused) {
-  io::Trajectory t = Wander(5, true);
+TEST(Stamps, OfPosesAtOneStampTheFirstIsKept) {
+  io::Trajectory t = Wander(6, true);
   t[3].stamp_s = t[2].stamp_s;
-  EXPECT_FALSE(ValidateStamps(t, "t").ok());
-  EXPECT_TRUE(ValidateStamps(Wander(5, true), "t").ok());
+  t[5].stamp_s = t[2].stamp_s;
+  const io::Trajectory original = t;
+  EXPECT_EQ(KeepFirstPoseAtEachStamp(&t), 2u);
+  ASSERT_EQ(t.size(), 4u);
+  EXPECT_EQ(t[2].stamp_s, original[2].stamp_s);
+  EXPECT_EQ(t[2].T_world_body.translation, original[2].T_world_body.translation);
+  EXPECT_EQ(t[3].stamp_s, original[4].stamp_s);
+  io::Trajectory distinct = Wander(5, true);
+  EXPECT_EQ(KeepFirstPoseAtEachStamp(&distinct), 0u);
+  EXPECT_EQ(distinct.size(), 5u);
 }
 
 TEST(Plot, WritesAPngWithRoundGridSpacing) {
