@@ -53,12 +53,16 @@ int main(int argc, char** argv) {
   app.add_option("--loop-overlap", loops.min_view_overlap,
                  "O: smallest estimated view overlap of a candidate pair (0: no filter)")
       ->check(CLI::Range(0.0, 1.0));
-  app.add_flag("--planar-submaps-only", loops.planar_submaps_only,
+  app.add_flag("--planar-submaps-only,!--planar-estimate-registration", loops.planar_submaps_only,
                "planar trajectories: loop closures only from the submap search (correlative "
-               "matching), run at every keyframe");
+               "matching at every keyframe; the default), or also from proximity candidates "
+               "registered from the estimates' guess");
   app.add_option("--drift-search-every", loops.drift_search_every,
                  "planar trajectories: every n-th keyframe runs the submap search")
       ->check(CLI::Range(1, 1000));
+  app.add_option("--submap-matches-verified", loops.submap_matches_verified,
+                 "planar submap search: how many of the best-scoring matches are verified")
+      ->check(CLI::Range(1, 64));
   app.add_option("--submap-min-score", loops.correlative.min_score,
                  "planar submap search: mean likelihood a correlative match must reach")
       ->check(CLI::Range(0.0, 1.0));

@@ -268,60 +268,78 @@ std::vector<LoopCandidate> LoopCloser::SearchSubmaps(const std::vector<Pose3>& e
   std::vector<Eigen::Vector2d> scan;
   scan.reserve(q.points_base.size());
   for (const Eigen::Vector3d& p : q.points_base) scan.push_back(p.head<2>());
-  // The best correlative match over the reachable submaps; only it is verified.
-  const Submap* best_submap = nullptr;
-  CorrelativeMatch best;
-  double best_distance = 0.0;
+  // The correlative match in each reachable submap, best score first; the best
+  // submap_matches_verified of them are verified.
+  struct Match {
+    size_t block;
+    CorrelativeMatch match;
+    double distance_m;
+  };
+  std::vector<Match> matches;
   for (const Reachable& r : reachable) {
     const Submap& submap = SubmapOf(r.block, estimates);
     const Eigen::Vector3d guess = PlanarFromPose(estimates[submap.anchor].Inverse() * estimates[query]);
     const CorrelativeMatch match = MatchScan(*submap.grid, scan, guess.x(), guess.y(), guess.z(), config_.correlative);
-    if (match.found && match.score > best.score) {
-      best = match;
-      best_submap = &submap;
-      best_distance = r.distance_m;
-    }
+    if (match.found) matches.push_back({r.block, match, r.distance_m});
   }
-  if (!best_submap) return out;
+  std::stable_sort(matches.begin(), matches.end(),
+                   [](const Match& a, const Match& b) { return a.match.score > b.match.score; });
+  const size_t attempts = std::min<size_t>(static_cast<size_t>(std::max(1, config_.submap_matches_verified)),
+                                          matches.size());
+  const int wanted = static_cast<int>(attempts);
   LoopClosureConfig check = config_;
   check.min_verified_overlap = std::max(config_.min_verified_overlap, config_.drift_min_verified_overlap);
-  const LoopKeyframe& anchor = keyframes_[best_submap->anchor];
-  Verification v = VerifyClosure(query_cloud, q.id, best_submap->points_anchor, anchor.id,
-                                       PoseFromPlanar(best.x, best.y, best.yaw), config_.drift_max_correction_m,
-                                       graph::EdgeKind::kLoop, check, registration_);
-  LoopCandidate candidate;
-  candidate.from_id = anchor.id;
-  candidate.to_id = q.id;
-  if (v.verified) {
-    // The edge starts at the submap's keyframe nearest to where the query was found (its pose
-    // in the anchor's frame from the estimates, which hold within a submap): a short, local
-    // relation. The information is unchanged: it is of the query-side perturbation.
-    const Pose3& T_anchor_query = v.edge.T_from_to;
-    size_t nearest = best_submap->anchor;
-    double nearest_distance = T_anchor_query.translation.norm();
-    for (size_t i = best_submap->first; i < best_submap->first + m; ++i) {
-      const Pose3& T_anchor_i = best_submap->T_anchor_keyframes[i - best_submap->first];
-      const double d = (T_anchor_i.translation - T_anchor_query.translation).norm();
-      if (d < nearest_distance) {
-        nearest_distance = d;
-        nearest = i;
+  int accepted = 0;
+  for (size_t k = 0; k < attempts && accepted < wanted; ++k) {
+    const Submap& submap = SubmapOf(matches[k].block, estimates);
+    const CorrelativeMatch& best = matches[k].match;
+    const LoopKeyframe& anchor = keyframes_[submap.anchor];
+    Verification v = VerifyClosure(query_cloud, q.id, submap.points_anchor, anchor.id,
+                                   PoseFromPlanar(best.x, best.y, best.yaw), config_.drift_max_correction_m,
+                                   graph::EdgeKind::kLoop, check, registration_);
+    LoopCandidate candidate;
+    candidate.from_id = anchor.id;
+    candidate.to_id = q.id;
+    if (v.verified) {
+      // The edge starts at the submap's keyframe nearest to where the query was found (its pose
+      // in the anchor's frame from the estimates, which hold within a submap): a short, local
+      // relation. The information is unchanged: it is of the query-side perturbation.
+      const Pose3 T_anchor_query = v.edge.T_from_to;
+      size_t nearest = submap.anchor;
+      double nearest_distance = T_anchor_query.translation.norm();
+      for (size_t i = submap.first; i < submap.first + m; ++i) {
+        const Pose3& T_anchor_i = submap.T_anchor_keyframes[i - submap.first];
+        const double d = (T_anchor_i.translation - T_anchor_query.translation).norm();
+        if (d < nearest_distance) {
+          nearest_distance = d;
+          nearest = i;
+        }
       }
+      if (nearest != submap.anchor) {
+        const Pose3& T_anchor_nearest = submap.T_anchor_keyframes[nearest - submap.first];
+        const uint64_t from_id = keyframes_[nearest].id;
+        v.edge.id = LoopEdgeId(from_id, q.id);
+        v.edge.from_id = from_id;
+        v.edge.T_from_to = T_anchor_nearest.Inverse() * T_anchor_query;
+        candidate.from_id = from_id;
+      }
+      ++accepted;
     }
-    if (nearest != best_submap->anchor) {
-      const Pose3& T_anchor_nearest = best_submap->T_anchor_keyframes[nearest - best_submap->first];
-      const uint64_t from_id = keyframes_[nearest].id;
-      v.edge.id = LoopEdgeId(from_id, q.id);
-      v.edge.from_id = from_id;
-      v.edge.T_from_to = T_anchor_nearest.Inverse() * T_anchor_query;
-      candidate.from_id = from_id;
+    candidate.distance_m = matches[k].distance_m;
+    candidate.verified = v.verified;
+    candidate.reason = absl::StrFormat("submap search (score %.2f)%s%s", best.score, v.verified ? "" : ": ", v.reason);
+    candidate.registration = v.registration;
+    candidate.edge = v.edge;
+    // Two submaps may lead to the same nearest keyframe: one verdict per pair.
+    const bool duplicate = std::any_of(out.begin(), out.end(), [&](const LoopCandidate& o) {
+      return o.from_id == candidate.from_id && o.to_id == candidate.to_id;
+    });
+    if (duplicate) {
+      accepted -= candidate.verified ? 1 : 0;
+      continue;
     }
+    out.push_back(std::move(candidate));
   }
-  candidate.distance_m = best_distance;
-  candidate.verified = v.verified;
-  candidate.reason = absl::StrFormat("submap search (score %.2f)%s%s", best.score, v.verified ? "" : ": ", v.reason);
-  candidate.registration = v.registration;
-  candidate.edge = v.edge;
-  out.push_back(std::move(candidate));
   return out;
 }
 

@@ -78,8 +78,14 @@ struct LoopClosureConfig {
   int drift_search_every = 2;  // every n-th keyframe searches
   // Planar trajectories: every loop closure comes from the submap search, run at every
   // keyframe, and none from registering proximity candidates from the estimates' guess (which
-  // in a corridor of look-alike doors converges to the nearest alignment, not the best one).
-  bool planar_submaps_only = false;
+  // in a corridor of look-alike doors converges to the nearest alignment, not the best one):
+  // the best-scoring correlative matches are verified (submap_matches_verified). False:
+  // proximity candidates registered from the estimates, and the submap search on every
+  // drift_search_every-th keyframe.
+  bool planar_submaps_only = true;
+  // How many of the reachable submaps' correlative matches, best score first, are verified:
+  // below the best, look-alikes (ACES, 3: one closure 17 m off kept).
+  int submap_matches_verified = 1;
   int submap_keyframes = 15;
   int drift_max_submaps = 8;
   double drift_min_verified_overlap = 0.85;
@@ -177,6 +183,7 @@ class LoopCloser {
     uint64_t last_used = 0;
   };
   const Submap& SubmapOf(size_t block, const std::vector<Pose3>& estimates) const;
+
 
   LoopClosureConfig config_;
   registration::RegistrationConfig registration_;

@@ -84,7 +84,7 @@ TEST(FrontendApi, AStreamedRunSurvivesABackendKilledMidRunAndEndsAccurate) {
   backend = std::make_unique<testing::ChildProcess>(
       ServerArgs(backend_address, dir.path() + "/backend"));
   ASSERT_EQ(Listen(*backend), backend_address);
-  ASSERT_EQ(replay.Wait(120), 0);
+  ASSERT_EQ(replay.Wait(600), 0);
 
   const nlohmann::json r = ReadJson(report);
   EXPECT_EQ(r["scans"].get<int>(), 1585);

@@ -2,6 +2,7 @@
 
 #include <gtest/gtest.h>
 
+#include <cmath>
 #include <optional>
 #include <random>
 
@@ -18,6 +19,14 @@ registration::RegistrationConfig Planar() {
   c.planar = true;
   c.max_correspondence_m = 0.5;
   c.robust_kernel_m = 0.1;
+  return c;
+}
+
+// The proximity search with registration from the estimates' guess (planar trajectories' loop
+// closures come from the submap search by default).
+LoopClosureConfig EstimateRegistration() {
+  LoopClosureConfig c;
+  c.planar_submaps_only = false;
   return c;
 }
 
@@ -51,7 +60,7 @@ Loop MakeLoop(const Pose3& drift) {
 TEST(LoopCloser, FindsAndVerifiesTheRevisitDespiteDrift) {
   const Pose3 drift = PoseFromPlanar(0.4, -0.3, 0.05);
   Loop loop = MakeLoop(drift);
-  LoopClosureConfig config;
+  LoopClosureConfig config = EstimateRegistration();
   config.max_distance_m = 3.0;
   LoopCloser closer(config, Planar());
   for (auto& k : loop.keyframes) closer.AddKeyframe(k);
@@ -77,7 +86,7 @@ TEST(LoopCloser, TheProximityFiltersDecideWhatIsVerified) {
   Loop loop = MakeLoop(PoseFromPlanar(2.5, 0.0, 0.0));
   // E below the drift: the revisit is out of reach.
   {
-    LoopClosureConfig config;
+    LoopClosureConfig config = EstimateRegistration();
     config.max_distance_m = 1.0;
     config.max_drift_per_m = 0.05;
     LoopCloser closer(config, Planar());
@@ -90,7 +99,7 @@ TEST(LoopCloser, TheProximityFiltersDecideWhatIsVerified) {
   {
     // With 20 % drift allowed it is left to place recognition: of the keyframes far enough
     // along the path (10 m), those farther than E by the current estimates.
-    LoopClosureConfig config;
+    LoopClosureConfig config = EstimateRegistration();
     config.max_distance_m = 1.0;
     config.max_drift_per_m = 0.2;
     LoopCloser closer(config, Planar());
@@ -107,7 +116,7 @@ TEST(LoopCloser, TheProximityFiltersDecideWhatIsVerified) {
   }
   // The backend's optimised poses remove the drift: then E = 1 m finds it.
   {
-    LoopClosureConfig config;
+    LoopClosureConfig config = EstimateRegistration();
     config.max_distance_m = 1.0;
     LoopCloser closer(config, Planar());
     for (auto& k : loop.keyframes) closer.AddKeyframe(k);
@@ -119,7 +128,7 @@ TEST(LoopCloser, TheProximityFiltersDecideWhatIsVerified) {
   }
   // S = 2: odd keyframes are never candidates; separation: nothing within 10 m of path.
   {
-    LoopClosureConfig config;
+    LoopClosureConfig config = EstimateRegistration();
     config.max_distance_m = 20.0;
     config.min_view_overlap = 0.0;
     config.sample_every = 2;
@@ -139,6 +148,51 @@ TEST(LoopCloser, TheProximityFiltersDecideWhatIsVerified) {
   LoopCloser closer(off, Planar());
   for (auto& k : loop.keyframes) closer.AddKeyframe(k);
   EXPECT_TRUE(closer.Search({}).empty());
+}
+
+// The default for planar trajectories: two laps of a circle in the room, the second drifting
+// away; at the end of the second lap the submap search matches the keyframe against the first
+// lap's submaps (correlative, best score first) and verifies closures that measure the true
+// relative pose, not the drifted estimate's.
+TEST(LoopCloser, PlanarSubmapSearchClosesTheSecondLapOnTheFirst) {
+  std::vector<LoopKeyframe> keyframes;
+  std::vector<Pose3> truths;
+  double travelled = 0.0;
+  const int per_lap = 32;
+  for (int k = 0; k <= 2 * per_lap; ++k) {
+    const double a = 2 * M_PI * k / per_lap;
+    const Pose3 truth = PoseFromPlanar(2.5 * std::cos(a), 2.0 * std::sin(a), a + M_PI / 2);
+    if (k > 0) travelled += (truth.translation - truths.back().translation).norm();
+    // The odometry drifts during the second lap: 1.2 m and 3 degrees by its end.
+    const double f = std::max(0, k - per_lap) / static_cast<double>(per_lap);
+    LoopKeyframe kf;
+    kf.id = 1000 + k;
+    kf.stamp_ns = int64_t{k} * 1'000'000'000;
+    kf.T_map_odometry = PoseFromPlanar(1.0 * f, -0.7 * f, 0.05 * f) * truth;
+    kf.path_length_m = travelled;
+    kf.points_base = PlanarRoomFrom(truth);
+    keyframes.push_back(std::move(kf));
+    truths.push_back(truth);
+  }
+  LoopClosureConfig config;
+  ASSERT_TRUE(config.planar_submaps_only);
+  LoopCloser closer(config, Planar());
+  for (auto& k : keyframes) closer.AddKeyframe(k);
+  const std::vector<LoopCandidate> candidates = closer.Search({});
+  size_t verified = 0;
+  for (const LoopCandidate& c : candidates) {
+    if (!c.verified) continue;
+    ++verified;
+    EXPECT_EQ(c.to_id, 1000u + 2 * per_lap);
+    EXPECT_NE(c.reason.find("submap search"), std::string::npos) << c.reason;
+    const size_t from = c.from_id - 1000;
+    ASSERT_LT(from, static_cast<size_t>(per_lap)) << "a closure with the first lap";
+    const Pose3 truth = truths[from].Inverse() * truths.back();
+    EXPECT_POSE_NEAR(c.edge.T_from_to, truth, 0.05, 0.5) << "from keyframe " << from;
+    EXPECT_TRUE(graph::ValidateEdgeContent(c.edge).ok());
+  }
+  EXPECT_GE(verified, 1u);
+  EXPECT_LE(verified, static_cast<size_t>(config.max_verified));
 }
 
 // Place recognition gives closures without a proximity prior: one is a revisit only when the
