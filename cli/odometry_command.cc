@@ -14,6 +14,7 @@
 #include "absl/strings/str_cat.h"
 #include "absl/strings/str_format.h"
 #include "cli/commands.h"
+#include "cli/source_options.h"
 #include "common/eval/trajectory_error.h"
 #include "common/graph/g2o_io.h"
 #include "common/io/scan_source.h"
@@ -122,13 +123,7 @@ class OdometryRun {
 };
 
 int RunOdometry(const OdometryArgs& args) {
-  io::ScanSourceOptions source_options;
-  source_options.use_wheel_odometry = args.use_wheel_odometry;
-  source_options.max_range_m = args.max_range_m;
-  auto format = io::ParseSourceFormat(args.format);
-  if (!format.ok()) return Fail(absl::StrCat("--format: ", format.status().message()));
-  source_options.format = *format;
-  auto source = io::ScanSource::Open(args.run, source_options);
+  auto source = OpenRecording(args.run, args.format, args.use_wheel_odometry, args.max_range_m);
   if (!source.ok()) return Fail(std::string(source.status().message()));
   const bool planar = (*source)->planar();
 

@@ -21,6 +21,7 @@
 
 #include "absl/strings/str_format.h"
 #include "cli/commands.h"
+#include "cli/source_options.h"
 #include "cli/sibling_tool.h"
 #include "client/pose_graph_client.h"
 #include "client/scan_packing.h"
@@ -140,13 +141,7 @@ graph::Node TumNode(int64_t stamp_ns, const v1::Pose& pose) {
 }
 
 int RunReplay(const ReplayArgs& args) {
-  io::ScanSourceOptions source_options;
-  source_options.use_wheel_odometry = args.use_wheel_odometry;
-  source_options.max_range_m = args.max_range_m;
-  auto format = io::ParseSourceFormat(args.format);
-  if (!format.ok()) return Fail(absl::StrCat("--format: ", format.status().message()));
-  source_options.format = *format;
-  auto opened = io::ScanSource::Open(args.source, source_options);
+  auto opened = OpenRecording(args.source, args.format, args.use_wheel_odometry, args.max_range_m);
   if (!opened.ok()) return Fail(std::string(opened.status().message()));
   const io::ScanSource& source = **opened;
   if (args.list) return ListSource(source);
