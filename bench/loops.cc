@@ -1,5 +1,5 @@
 // Loop-closure outliers: every .g2o file of a folder, relaxed clean and then with 10 %, 30 %
-// and 50 % false loop closures (from the seeded generator in server/graph/synthetic_graph.h),
+// and 50 % false loop closures (from the seeded generator in common/graph/synthetic_graph.h),
 // robustly. How many a fraction f means (--fraction-of):
 //  - edges (default): f times the file's edge count, false loops *added* on top of every edge:
 //    a stress far beyond the literature's (MIT: 413 false loops against its 20 true ones, an
