@@ -286,11 +286,9 @@ std::vector<LoopCandidate> LoopCloser::SearchSubmaps(const std::vector<Pose3>& e
                    [](const Match& a, const Match& b) { return a.match.score > b.match.score; });
   const size_t attempts = std::min<size_t>(static_cast<size_t>(std::max(1, config_.submap_matches_verified)),
                                           matches.size());
-  const int wanted = static_cast<int>(attempts);
   LoopClosureConfig check = config_;
   check.min_verified_overlap = std::max(config_.min_verified_overlap, config_.drift_min_verified_overlap);
-  int accepted = 0;
-  for (size_t k = 0; k < attempts && accepted < wanted; ++k) {
+  for (size_t k = 0; k < attempts; ++k) {
     const Submap& submap = SubmapOf(matches[k].block, estimates);
     const CorrelativeMatch& best = matches[k].match;
     const LoopKeyframe& anchor = keyframes_[submap.anchor];
@@ -323,7 +321,6 @@ std::vector<LoopCandidate> LoopCloser::SearchSubmaps(const std::vector<Pose3>& e
         v.edge.T_from_to = T_anchor_nearest.Inverse() * T_anchor_query;
         candidate.from_id = from_id;
       }
-      ++accepted;
     }
     candidate.distance_m = matches[k].distance_m;
     candidate.verified = v.verified;
@@ -334,11 +331,7 @@ std::vector<LoopCandidate> LoopCloser::SearchSubmaps(const std::vector<Pose3>& e
     const bool duplicate = std::any_of(out.begin(), out.end(), [&](const LoopCandidate& o) {
       return o.from_id == candidate.from_id && o.to_id == candidate.to_id;
     });
-    if (duplicate) {
-      accepted -= candidate.verified ? 1 : 0;
-      continue;
-    }
-    out.push_back(std::move(candidate));
+    if (!duplicate) out.push_back(std::move(candidate));
   }
   return out;
 }
