@@ -73,6 +73,27 @@ list(APPEND CMAKE_MODULE_PATH ${OPENVDB_FIND_MODULE_DIR})
 find_package(OpenVDB REQUIRED)
 find_package(octomap REQUIRED)
 find_package(CycloneDDS REQUIRED)
+# ROS 1 bags: Debian's rosbag_storage and message libraries. Their catkin CMake files and
+# pkg-config entries do not resolve outside a ROS workspace (pluginlib's ROS 2 layout), so the
+# libraries are found one by one; bag.h reaches pluginlib, class_loader and rcutils headers.
+set(TETHER_ROS1_LIBRARIES)
+foreach(lib rosbag_storage roslz4 rostime cpp_common roscpp_serialization console_bridge boost_filesystem)
+  find_library(TETHER_ROS1_${lib} NAMES ${lib} REQUIRED)
+  list(APPEND TETHER_ROS1_LIBRARIES ${TETHER_ROS1_${lib}})
+endforeach()
+find_path(TETHER_ROS1_BAG_INCLUDE rosbag/bag.h REQUIRED)
+find_path(TETHER_ROS1_MSGS_INCLUDE sensor_msgs/PointCloud2.h REQUIRED)
+find_path(TETHER_ROS1_TF2_MSGS_INCLUDE tf2_msgs/TFMessage.h REQUIRED)
+find_path(TETHER_ROS1_NAV_MSGS_INCLUDE nav_msgs/Odometry.h REQUIRED)
+set(TETHER_ROS1_HEADER_DIRS)
+foreach(dir pluginlib class_loader rcutils rcpputils ament_index_cpp)
+  find_path(TETHER_ROS1_${dir}_DIR ${dir}/ PATH_SUFFIXES ${dir} NO_CMAKE_PATH REQUIRED)
+  list(APPEND TETHER_ROS1_HEADER_DIRS ${TETHER_ROS1_${dir}_DIR})
+endforeach()
+add_library(tether_ros1 INTERFACE)
+target_include_directories(tether_ros1 SYSTEM INTERFACE ${TETHER_ROS1_HEADER_DIRS})
+target_link_libraries(tether_ros1 INTERFACE ${TETHER_ROS1_LIBRARIES})
+find_library(TETHER_LZ4_LIBRARY NAMES lz4 REQUIRED)
 
 # Bottom to top: nothing includes a folder listed after its own (tests/layering).
 add_subdirectory(common)

@@ -12,6 +12,8 @@
 # "skipped","scans_per_second","replay_s","plot","frontend_flags"}, then one summary line per log: every
 # replay's mean translation error, the worst, and the spread.
 # A replay that fails prints its line with "error" and the script goes on; it exits 1 at the end.
+# A log named NAME.bag replays the same log from its ROS 1 bag (laser2d/bags/NAME.orig.bag)
+# against the same relations: "aces.bag intel.bag fr079.bag".
 # Usage: bench/real_data.sh [BUILD_DIR] ["logs"] [RUNS] [OUT_DIR] ["FRONTEND_FLAGS"]
 set -euo pipefail
 build_dir=${1:-build}
@@ -32,6 +34,10 @@ trap 'stop_services; rm -rf "$work"' EXIT
 failed=0
 
 for log in $logs; do
+  case "$log" in
+    *.bag) name=${log%.bag}; recording="$data/bags/$name.orig.bag" ;;
+    *) name=$log; recording="$data/$log.clf.bz2" ;;
+  esac
   summary="$work/summary_$log"
   : >"$summary"
   for run in $(seq 1 "$runs"); do
@@ -39,8 +45,8 @@ for log in $logs; do
     mkdir -p "$dir"
     start_server_and_frontend "$dir" "$build_dir" "$dir/server" "$dir/frontend" "${frontend_flags[@]}"
     start=$(date +%s.%N)
-    if ! "$tether" replay "$data/$log.clf.bz2" --frontend "$FRONTEND_ADDRESS" \
-      --backend "$BACKEND_ADDRESS" --map "$log" --out "$dir/est.tum" \
+    if ! "$tether" replay "$recording" --frontend "$FRONTEND_ADDRESS" \
+      --backend "$BACKEND_ADDRESS" --map "$name" --out "$dir/est.tum" \
       --graph-out "$dir/graph.g2o" --report "$dir/replay.json" >"$dir/replay.out" 2>&1; then
       stop_services
       python3 -c 'import json,sys; print(json.dumps({"bench":"real_data","log":sys.argv[1],"run":int(sys.argv[2]),"error":sys.argv[3][-300:]}))' \
@@ -51,7 +57,7 @@ for log in $logs; do
     stop_services
     replay_s=$(echo "$(date +%s.%N) - $start" | bc)
     plot="$out_dir/${log}_run$run.png"
-    "$tether" eval "$dir/est.tum" --relations "$data/$log.relations" --json "$dir/eval.json" \
+    "$tether" eval "$dir/est.tum" --relations "$data/$name.relations" --json "$dir/eval.json" \
       >"$dir/eval.out"
     python3 - "$log" "$run" "$dir" "$summary" "$plot" "$replay_s" "${5:-}" <<'EOF'
 import json, sys

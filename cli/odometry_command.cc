@@ -24,18 +24,15 @@ namespace tether::cli {
 namespace {
 
 struct OdometryArgs {
-  std::string run;
+  RecordingArgs recording;
   std::string out;
   std::string graph;
   std::string report;
-  bool use_wheel_odometry = true;
   bool deskew = true;
   int max_scans = 0;
   double voxel_m = odometry::DefaultConfig3d().voxel_m;
   double voxel_m_2d = odometry::DefaultConfigPlanar().voxel_m;
-  double max_range_m = 40.0;  // CARMEN logs: readings at or beyond this are no return
   std::string method = "gicp";
-  std::string format = "auto";
 };
 
 // Accumulates every scan's pose as TUM text and the per-scan statistics both inputs report.
@@ -123,7 +120,7 @@ class OdometryRun {
 };
 
 int RunOdometry(const OdometryArgs& args) {
-  auto source = OpenRecording(args.run, args.format, args.use_wheel_odometry, args.max_range_m);
+  auto source = OpenRecording(args.recording);
   if (!source.ok()) return Fail(std::string(source.status().message()));
   const bool planar = (*source)->planar();
 
@@ -148,14 +145,14 @@ int RunOdometry(const OdometryArgs& args) {
   }
   io::Trajectory truth;
   if ((*source)->format() == io::SourceFormat::kRunFolder &&
-      std::filesystem::exists(args.run + "/groundtruth.tum")) {
-    auto loaded = io::LoadTrajectory(args.run + "/groundtruth.tum");
+      std::filesystem::exists(args.recording.path + "/groundtruth.tum")) {
+    auto loaded = io::LoadTrajectory(args.recording.path + "/groundtruth.tum");
     if (!loaded.ok()) return Fail(std::string(loaded.status().message()));
     truth = std::move(*loaded);
   } else if ((*source)->format() == io::SourceFormat::kKitti && !(*source)->ground_truth_path().empty()) {
     // KITTI's poses.txt: camera 0 in the first camera frame, stamped by the sequence's times.txt.
     auto loaded = io::LoadTrajectory((*source)->ground_truth_path(), io::TrajectoryFormat::kKitti,
-                                     args.run + "/times.txt");
+                                     args.recording.path + "/times.txt");
     if (!loaded.ok()) return Fail(std::string(loaded.status().message()));
     truth = std::move(*loaded);
   }
@@ -168,25 +165,16 @@ void AddOdometryCommand(CLI::App* app, Action* action) {
   auto args = std::make_shared<OdometryArgs>();
   CLI::App* cmd = app->add_subcommand(
       "odometry", "LiDAR keyframe odometry over a recording, without services or loop closure");
-  cmd->add_option("run", args->run,
-                  "robot folder (RUN/robot_0), CARMEN log, KITTI sequence or folder of scans")
-      ->required()
-      ->check(CLI::ExistingPath);
+  AddRecordingOptions(cmd, &args->recording, "predict with constant velocity instead of the wheel odometry");
   cmd->add_option("--out", args->out, "TUM trajectory of every scan")->required();
   cmd->add_option("--graph", args->graph, "keyframe graph as g2o");
   cmd->add_option("--report", args->report, "JSON summary (with the edges' NEES on simulated runs)");
-  cmd->add_flag("!--no-wheel-odometry", args->use_wheel_odometry,
-                "predict with constant velocity instead of the wheel odometry");
   cmd->add_option("--max-scans", args->max_scans)->check(CLI::Range(0, 10000000));
   cmd->add_flag("!--no-deskew", args->deskew,
                 "register scans measured at capture time (--raw-scans runs) as they are");
   cmd->add_option("--voxel", args->voxel_m, "3D voxel, m")->check(CLI::Range(0.01, 10.0));
   cmd->add_option("--voxel-2d", args->voxel_m_2d, "2D voxel, m")->check(CLI::Range(0.005, 10.0));
-  cmd->add_option("--max-range", args->max_range_m, "CARMEN: no-return threshold, m")
-      ->check(CLI::PositiveNumber);
   cmd->add_option("--method", args->method)->check(CLI::IsMember({"gicp", "plane"}));
-  cmd->add_option("--format", args->format, "the source's layout (default: recognised from the path)")
-      ->check(CLI::IsMember({"auto", "run", "carmen", "kitti", "scans"}));
   cmd->callback([args, action] { *action = [args] { return RunOdometry(*args); }; });
 }
 

@@ -34,7 +34,7 @@ namespace tether::cli {
 namespace {
 
 struct ReplayArgs {
-  std::string source;
+  RecordingArgs recording;
   std::string frontend = "127.0.0.1:50052";
   std::string backend = "127.0.0.1:50051";
   std::string map = "replay";
@@ -45,7 +45,6 @@ struct ReplayArgs {
   std::string report;
   double rate = 0.0;  // 0: as fast as the frontend takes them
   bool compress = false;
-  bool use_wheel_odometry = true;
   bool optimize = true;
   int max_scans = 0;
   size_t min_points = 10;  // the frontend's default minimum
@@ -53,8 +52,6 @@ struct ReplayArgs {
   bool loop_closure = true;
   uint32_t loop_sample = 0;
   double loop_distance_m = 0.0, loop_overlap = 0.0, loop_separation_m = 0.0;
-  double max_range_m = 40.0;
-  std::string format = "auto";
   bool list = false;  // print what the source holds and stop
 };
 
@@ -77,6 +74,7 @@ int ListSource(const io::ScanSource& source) {
               T.translation.x(), T.translation.y(), T.translation.z(), rpy[0] * 180 / M_PI,
               rpy[1] * 180 / M_PI, rpy[2] * 180 / M_PI);
   std::printf("  wheel odometry: %s\n", source.has_wheel_odometry() ? "yes" : "no");
+  for (const std::string& note : source.notes()) std::printf("  %s\n", note.c_str());
   if (!source.ground_truth_path().empty()) {
     std::printf("  ground truth: %s\n", source.ground_truth_path().c_str());
   }
@@ -141,10 +139,11 @@ graph::Node TumNode(int64_t stamp_ns, const v1::Pose& pose) {
 }
 
 int RunReplay(const ReplayArgs& args) {
-  auto opened = OpenRecording(args.source, args.format, args.use_wheel_odometry, args.max_range_m);
+  auto opened = OpenRecording(args.recording);
   if (!opened.ok()) return Fail(std::string(opened.status().message()));
   const io::ScanSource& source = **opened;
   if (args.list) return ListSource(source);
+  for (const std::string& note : source.notes()) std::fprintf(stderr, "%s\n", note.c_str());
   const std::string trajectory = args.trajectory.empty() ? source.name() : args.trajectory;
   size_t total = source.size();
   if (args.max_scans > 0) total = std::min<size_t>(total, static_cast<size_t>(args.max_scans));
@@ -321,7 +320,7 @@ int RunReplay(const ReplayArgs& args) {
       args.out.empty() ? "" : "; wrote ", args.out.c_str());
   if (!args.report.empty()) {
     nlohmann::json report = {
-        {"source", args.source},
+        {"source", args.recording.path},
         {"map", args.map},
         {"trajectory", trajectory},
         {"scans", results},
@@ -415,10 +414,7 @@ void AddLoopsCommand(CLI::App* app, Action* action) {
 void AddReplayCommand(CLI::App* app, Action* action) {
   auto args = std::make_shared<ReplayArgs>();
   CLI::App* cmd = app->add_subcommand("replay", RemoteCommandDescription("replay"));
-  cmd->add_option("source", args->source,
-                  "robot folder (RUN/robot_0), CARMEN log, KITTI sequence or folder of scans")
-      ->required()
-      ->check(CLI::ExistingPath);
+  AddRecordingOptions(cmd, &args->recording, "send no odometry");
   cmd->add_option("--frontend", args->frontend, "tether-frontend HOST:PORT (or A,B,... by map shard)");
   cmd->add_option("--map", args->map, "map to build");
   cmd->add_option("--trajectory", args->trajectory, "trajectory name (default: the source's)");
@@ -432,7 +428,6 @@ void AddReplayCommand(CLI::App* app, Action* action) {
   cmd->add_option("--rate", args->rate, "playback speed relative to the recording (0: unpaced)")
       ->check(CLI::Range(0.0, 1000.0));
   cmd->add_flag("--compress", args->compress, "zstd-compress point clouds on the wire");
-  cmd->add_flag("!--no-wheel-odometry", args->use_wheel_odometry, "send no odometry");
   cmd->add_flag("!--no-optimize", args->optimize, "deliver to the backend without relaxing");
   cmd->add_option("--max-scans", args->max_scans)->check(CLI::Range(0, 100000000));
   cmd->add_flag("!--no-loop-closure", args->loop_closure, "odometry only for this trajectory");
@@ -445,10 +440,6 @@ void AddReplayCommand(CLI::App* app, Action* action) {
       ->check(CLI::Range(-1.0, 1.0));
   cmd->add_option("--loop-separation", args->loop_separation_m, "path between candidates, m")
       ->check(CLI::Range(0.0, 1e6));
-  cmd->add_option("--max-range", args->max_range_m, "CARMEN: no-return threshold, m")
-      ->check(CLI::PositiveNumber);
-  cmd->add_option("--format", args->format, "the source's layout (default: recognised from the path)")
-      ->check(CLI::IsMember({"auto", "run", "carmen", "kitti", "scans"}));
   cmd->add_flag("--list", args->list, "print what the source holds (scans, stamps, extrinsic) and stop");
   cmd->callback([args, action] { *action = [args] { return RunReplay(*args); }; });
 }

@@ -74,7 +74,20 @@ add_library(tether_edge_row STATIC store/edge_row.cc)
 target_link_libraries(tether_edge_row PUBLIC tether_graph tether_sqlite PRIVATE tether_absl_strings)
 tether_target_warnings(tether_edge_row)
 
+# ROS messages as plain structs, their conversions to scans, and CDR (no ROS libraries).
+add_library(tether_ros_messages STATIC io/ros_messages.cc io/cdr.cc)
+target_link_libraries(tether_ros_messages PUBLIC tether_common tether_absl_statusor PRIVATE tether_absl_strings)
+tether_target_warnings(tether_ros_messages)
+
+# Bags: ROS 1 through rosbag_storage, rosbag2 sqlite3 and MCAP files of our own reading.
+add_library(tether_bag STATIC io/bag_reader.cc io/ros1_bag.cc io/rosbag2_sqlite.cc io/mcap_reader.cc)
+target_link_libraries(tether_bag PUBLIC tether_ros_messages PRIVATE tether_ros1 SQLite::SQLite3 PkgConfig::ZSTD
+                                 ${TETHER_LZ4_LIBRARY} tether_io tether_absl_strings)
+tether_target_warnings(tether_bag)
+
 # Recorded and simulated runs, scan by scan, for the CLI, the benches and the tests.
-add_library(tether_scan_source STATIC io/scan_source.cc)
-target_link_libraries(tether_scan_source PUBLIC tether_io tether_eval tether_absl_statusor PRIVATE nlohmann_json::nlohmann_json tether_absl_strings)
+add_library(tether_scan_source STATIC io/scan_source.cc io/bag_source.cc)
+target_link_libraries(tether_scan_source PUBLIC tether_io tether_eval tether_absl_statusor
+                                         PRIVATE tether_bag nlohmann_json::nlohmann_json tether_absl_strings
+                                                 tether_absl_str_format)
 tether_target_warnings(tether_scan_source)

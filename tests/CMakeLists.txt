@@ -58,6 +58,9 @@ tether_test(eval_test
 tether_test(scan_source_test
   SOURCES unit/scan_source_test.cc
   LIBS tether_scan_source tether_sim tether_odometry)
+tether_test(bag_test
+  SOURCES unit/bag_test.cc
+  LIBS tether_scan_source tether_bag tether_ros1 SQLite::SQLite3 PkgConfig::ZSTD ${TETHER_LZ4_LIBRARY})
 tether_test(sim_test
   SOURCES unit/simulator_test.cc
   LIBS tether_sim nlohmann_json::nlohmann_json)

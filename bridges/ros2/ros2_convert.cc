@@ -3,12 +3,12 @@
 #include <cmath>
 #include <cstring>
 
-#include "absl/strings/str_cat.h"
+#include "common/io/ros_messages.h"
 
 namespace tether::dds {
 
 namespace {
-constexpr uint8_t kFloat32 = 7, kFloat64 = 8;
+constexpr uint8_t kFloat32 = 7;
 char kX[] = "x", kY[] = "y", kZ[] = "z";
 }  // namespace
 
@@ -44,56 +44,18 @@ geometry_msgs_msg_dds__Pose_ ToRos(const Pose3& pose) {
 }
 
 absl::StatusOr<std::vector<Eigen::Vector3f>> PointsFromCloud(const sensor_msgs_msg_dds__PointCloud2_& cloud) {
-  if (cloud.is_bigendian) return absl::InvalidArgumentError("PointCloud2: big-endian data is not supported");
-  struct Field {
-    uint32_t offset = 0;
-    uint8_t datatype = 0;
-    bool found = false;
-  } xyz[3];
+  // The layout as the shared conversion reads it; the data stays in the DDS sample.
+  io::ros::PointCloud2 layout;
+  layout.height = cloud.height;
+  layout.width = cloud.width;
+  layout.is_bigendian = cloud.is_bigendian;
+  layout.point_step = cloud.point_step;
+  layout.row_step = cloud.row_step;
   for (uint32_t i = 0; i < cloud.fields._length; ++i) {
     const sensor_msgs_msg_dds__PointField_& f = cloud.fields._buffer[i];
-    const int axis = f.name == nullptr ? -1 : std::strcmp(f.name, "x") == 0 ? 0 : std::strcmp(f.name, "y") == 0 ? 1 : std::strcmp(f.name, "z") == 0 ? 2 : -1;
-    if (axis < 0) continue;
-    if (f.datatype != kFloat32 && f.datatype != kFloat64) {
-      return absl::InvalidArgumentError(absl::StrCat("PointCloud2: field ", f.name, " has datatype ",
-                                                     static_cast<int>(f.datatype), ", not FLOAT32 or FLOAT64"));
-    }
-    xyz[axis] = {f.offset, f.datatype, true};
+    layout.fields.push_back({f.name == nullptr ? "" : f.name, f.offset, f.datatype, f.count});
   }
-  for (const Field& f : xyz) {
-    if (!f.found) return absl::InvalidArgumentError("PointCloud2: needs x, y and z fields");
-    if (f.offset + (f.datatype == kFloat64 ? 8u : 4u) > cloud.point_step) {
-      return absl::InvalidArgumentError("PointCloud2: a field lies beyond point_step");
-    }
-  }
-  const uint64_t rows = cloud.height, columns = cloud.width;
-  if (rows > 0 && (static_cast<uint64_t>(cloud.row_step) * (rows - 1) + columns * cloud.point_step > cloud.data._length ||
-                   columns * cloud.point_step > cloud.row_step)) {
-    return absl::InvalidArgumentError(absl::StrCat("PointCloud2: ", cloud.data._length, " bytes of data for ", rows, " x ",
-                                                   columns, " points of ", cloud.point_step, " bytes"));
-  }
-  std::vector<Eigen::Vector3f> points;
-  points.reserve(rows * columns);
-  for (uint64_t r = 0; r < rows; ++r) {
-    const uint8_t* row = cloud.data._buffer + r * cloud.row_step;
-    for (uint64_t c = 0; c < columns; ++c) {
-      const uint8_t* point = row + c * cloud.point_step;
-      Eigen::Vector3f p;
-      for (int axis = 0; axis < 3; ++axis) {
-        if (xyz[axis].datatype == kFloat32) {
-          float v;
-          std::memcpy(&v, point + xyz[axis].offset, sizeof v);
-          p[axis] = v;
-        } else {
-          double v;
-          std::memcpy(&v, point + xyz[axis].offset, sizeof v);
-          p[axis] = static_cast<float>(v);
-        }
-      }
-      if (p.allFinite()) points.push_back(p);
-    }
-  }
-  return points;
+  return io::ros::PointsFromCloudData(layout, cloud.data._buffer, cloud.data._length);
 }
 
 void FillCloud(const std::vector<Eigen::Vector3f>& points, int64_t stamp_ns, CloudStorage* storage,

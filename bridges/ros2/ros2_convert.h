@@ -21,9 +21,7 @@ builtin_interfaces_msg_dds__Time_ ToStamp(int64_t stamp_ns);
 Pose3 FromRos(const geometry_msgs_msg_dds__Pose_& pose);
 geometry_msgs_msg_dds__Pose_ ToRos(const Pose3& pose);
 
-// The finite x, y, z of every point of an organised or unorganised cloud with FLOAT32 or
-// FLOAT64 x/y/z fields. InvalidArgument for layouts it cannot read (big-endian, missing
-// fields, data shorter than the header claims).
+// The cloud's points through the conversion the bags share (io::ros::PointsFromCloudData).
 absl::StatusOr<std::vector<Eigen::Vector3f>> PointsFromCloud(const sensor_msgs_msg_dds__PointCloud2_& cloud);
 
 // A PointCloud2 of x, y, z FLOAT32 fields; `frame_id` and `data` must outlive `out`.

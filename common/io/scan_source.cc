@@ -11,6 +11,8 @@
 
 #include "absl/strings/str_cat.h"
 #include "absl/strings/str_join.h"
+#include "common/io/bag_reader.h"
+#include "common/io/bag_source.h"
 #include "common/io/point_cloud_io.h"
 
 namespace tether::io {
@@ -322,8 +324,9 @@ std::string LayoutsMissing(const fs::path& path) {
   return absl::StrCat(
       path.string(), " matches no layout: a run folder needs meta.json and scans/; a KITTI "
       "sequence velodyne/ and times.txt; a scan folder .pcd, .ply or .bin files (in it or in "
-      "scans/) with a times.txt or stamped names; a CARMEN log ends in .clf or .clf.bz2 "
-      "(--format run|kitti|scans|carmen forces one)");
+      "scans/) with a times.txt or stamped names; a CARMEN log ends in .clf or .clf.bz2; a bag "
+      "is a .bag, .db3 or .mcap file or a rosbag2 folder with metadata.yaml "
+      "(--format run|kitti|scans|carmen|bag forces one)");
 }
 
 }  // namespace
@@ -334,7 +337,8 @@ absl::StatusOr<SourceFormat> ParseSourceFormat(std::string_view name) {
   if (name == "carmen") return SourceFormat::kCarmen;
   if (name == "kitti") return SourceFormat::kKitti;
   if (name == "scans") return SourceFormat::kScanFolder;
-  return absl::InvalidArgumentError("format must be auto, run, carmen, kitti or scans");
+  if (name == "bag") return SourceFormat::kBag;
+  return absl::InvalidArgumentError("format must be auto, run, carmen, kitti, scans or bag");
 }
 
 const char* SourceFormatName(SourceFormat format) {
@@ -344,6 +348,7 @@ const char* SourceFormatName(SourceFormat format) {
     case SourceFormat::kCarmen: return "CARMEN log";
     case SourceFormat::kKitti: return "KITTI sequence";
     case SourceFormat::kScanFolder: return "scan folder";
+    case SourceFormat::kBag: return "bag";
   }
   return "?";
 }
@@ -381,6 +386,8 @@ absl::StatusOr<std::unique_ptr<ScanSource>> ScanSource::Open(const std::string& 
   if (format == SourceFormat::kAuto) {
     if (IsCarmenLogPath(path)) {
       format = SourceFormat::kCarmen;
+    } else if (BagReader::LooksLikeBag(path)) {
+      format = SourceFormat::kBag;
     } else if (!fs::is_directory(p)) {
       return absl::InvalidArgumentError(
           fs::exists(p) ? LayoutsMissing(p) : absl::StrCat(path, ": no such file or folder"));
@@ -402,6 +409,7 @@ absl::StatusOr<std::unique_ptr<ScanSource>> ScanSource::Open(const std::string& 
     case SourceFormat::kRunFolder: return RunFolderSource::Open(p, options);
     case SourceFormat::kKitti: return OpenKitti(p);
     case SourceFormat::kScanFolder: return OpenScanFolder(p);
+    case SourceFormat::kBag: return OpenBagSource(path, options);
     case SourceFormat::kAuto: break;
   }
   return absl::InternalError("unreachable");

@@ -8,7 +8,10 @@
 //  - scan folder: .pcd / .ply / .bin files (directly or in scans/), sorted naturally (numeric
 //    runs compared as numbers), stamped by a times.txt beside them (one line per scan, seconds)
 //    or by their names (1630577758.569490.pcd: seconds; 1630577758569490000.ply: nanoseconds,
-//    or micro- / milliseconds by the digit count).
+//    or micro- / milliseconds by the digit count);
+//  - bag: a ROS 1 .bag, a ROS 2 bag (rosbag2 folder, .db3 or .mcap; bag_reader.h) with
+//    sensor_msgs/LaserScan or PointCloud2 scans, nav_msgs/Odometry (or odom -> base on /tf) as
+//    wheel odometry, and the sensor's extrinsic from /tf_static (or /tf).
 
 #include <cstdint>
 #include <memory>
@@ -40,8 +43,8 @@ struct SourceScan {
   std::optional<Pose3> T_odom_base;
 };
 
-enum class SourceFormat { kAuto, kRunFolder, kCarmen, kKitti, kScanFolder };
-// "auto", "run", "carmen", "kitti", "scans".
+enum class SourceFormat { kAuto, kRunFolder, kCarmen, kKitti, kScanFolder, kBag };
+// "auto", "run", "carmen", "kitti", "scans", "bag".
 absl::StatusOr<SourceFormat> ParseSourceFormat(std::string_view name);
 const char* SourceFormatName(SourceFormat format);
 
@@ -50,6 +53,8 @@ struct ScanSourceOptions {
   bool use_wheel_odometry = true;
   double max_range_m = 40.0;  // CARMEN logs: readings at or beyond this are no return
   double min_range_m = 0.05;
+  // Bags: the topics and the robot's frame; empty picks them from the bag (bag_source.h).
+  std::string points_topic, scan_topic, odom_topic, base_frame;
 };
 
 class ScanSource {
@@ -72,6 +77,8 @@ class ScanSource {
   const std::string& name() const { return name_; }
   // The recording's own ground truth, when it has one (KITTI's poses.txt); else empty.
   const std::string& ground_truth_path() const { return ground_truth_path_; }
+  // What the source found and chose, a line each (a bag's topics, frames and their origin).
+  const std::vector<std::string>& notes() const { return notes_; }
 
  protected:
   ScanSource() = default;
@@ -81,6 +88,7 @@ class ScanSource {
   bool has_wheel_odometry_ = false;
   Pose3 T_base_sensor_;
   std::string ground_truth_path_;
+  std::vector<std::string> notes_;
 };
 
 // A stamp from a file name's stem: "1630577758.569490" (seconds) or a run of 10 (seconds), 13

@@ -239,8 +239,8 @@ TEST(ScanSources, ARunAsKittiSequenceAndAsStampedPcdFolderGivesTheSameTrajectory
   ASSERT_TRUE(as_pcds.ok()) << as_pcds.status();
   EXPECT_EQ((*as_pcds)->format(), SourceFormat::kScanFolder);
 
-  const auto odometry = [](const ScanSource& source, const Pose3& T_base_sensor) {
-    odometry::KeyframeOdometry pipeline(odometry::DefaultConfig3d(), T_base_sensor);
+  const auto odometry = [](const ScanSource& source, const Pose3& extrinsic) {
+    odometry::KeyframeOdometry pipeline(odometry::DefaultConfig3d(), extrinsic);
     std::vector<std::pair<int64_t, Pose3>> poses;
     for (size_t k = 0; k < source.size(); ++k) {
       auto scan = source.Read(k);
