@@ -3,7 +3,9 @@
 // ("auto" recognises it from the path), wheel odometry on or off, the laser's no-return range,
 // and for bags the topics and the robot's frame. One set of flags for both commands.
 
+#include <cmath>
 #include <memory>
+#include <vector>
 #include <string>
 
 #include <CLI/CLI.hpp>
@@ -20,6 +22,8 @@ struct RecordingArgs {
   bool use_wheel_odometry = true;
   double max_range_m = 40.0;  // laser readings at or beyond this are no return
   std::string points_topic, scan_topic, odom_topic, base_frame;
+  std::vector<double> sensor_mount;  // x y z (m) roll pitch yaw (deg); empty: the recording's
+  std::string odometry_at = "interpolated";
 };
 
 // The recording positional and the flags that choose how it is read. `odometry_help` says what
@@ -40,6 +44,12 @@ inline void AddRecordingOptions(CLI::App* cmd, RecordingArgs* args, const std::s
   cmd->add_option("--odom-topic", args->odom_topic, "bags: the nav_msgs/Odometry topic of the wheel odometry");
   cmd->add_option("--base-frame", args->base_frame,
                   "bags: the robot's frame, whose poses are estimated (default: the odometry's child frame)");
+  cmd->add_option("--sensor-mount", args->sensor_mount,
+                  "the sensor's pose on the robot, X Y Z (m) ROLL PITCH YAW (deg), replacing the recording's own")
+      ->expected(6);
+  cmd->add_option("--odometry-at", args->odometry_at,
+                  "bags: a scan's odometry interpolated at its stamp, or the latest sample before it")
+      ->check(CLI::IsMember({"interpolated", "latest"}));
 }
 
 inline absl::StatusOr<std::unique_ptr<io::ScanSource>> OpenRecording(const RecordingArgs& args) {
@@ -50,6 +60,15 @@ inline absl::StatusOr<std::unique_ptr<io::ScanSource>> OpenRecording(const Recor
   options.scan_topic = args.scan_topic;
   options.odom_topic = args.odom_topic;
   options.base_frame = args.base_frame;
+  options.odometry_latest_before_scan = args.odometry_at == "latest";
+  if (!args.sensor_mount.empty()) {
+    const std::vector<double>& m = args.sensor_mount;
+    const double deg = M_PI / 180;
+    options.T_base_sensor = Pose3{Eigen::Quaterniond(Eigen::AngleAxisd(m[5] * deg, Eigen::Vector3d::UnitZ()) *
+                                                     Eigen::AngleAxisd(m[4] * deg, Eigen::Vector3d::UnitY()) *
+                                                     Eigen::AngleAxisd(m[3] * deg, Eigen::Vector3d::UnitX())),
+                                  Eigen::Vector3d(m[0], m[1], m[2])};
+  }
   auto parsed = io::ParseSourceFormat(args.format);
   if (!parsed.ok()) return absl::InvalidArgumentError(absl::StrCat("--format: ", parsed.status().message()));
   options.format = *parsed;

@@ -60,7 +60,7 @@ tether_test(scan_source_test
   LIBS tether_scan_source tether_sim tether_odometry)
 tether_test(bag_test
   SOURCES unit/bag_test.cc
-  LIBS tether_scan_source tether_bag tether_ros1 SQLite::SQLite3 PkgConfig::ZSTD ${TETHER_LZ4_LIBRARY})
+  LIBS tether_scan_source tether_bag tether_odometry tether_ros1 SQLite::SQLite3 PkgConfig::ZSTD ${TETHER_LZ4_LIBRARY})
 tether_test(sim_test
   SOURCES unit/simulator_test.cc
   LIBS tether_sim nlohmann_json::nlohmann_json)
@@ -73,6 +73,10 @@ tether_test(odometry_test
 tether_test(frontend_test
   SOURCES unit/frontend_engine_test.cc unit/scan_store_test.cc
   LIBS tether_frontend_engine tether_sim)
+tether_api_test(bag_replay_api_test
+  SOURCES api/bag_replay_api_test.cc
+  LIBS tether_scan_source tether_ros_messages SQLite::SQLite3 PkgConfig::ZSTD ${TETHER_LZ4_LIBRARY}
+  BINARIES server frontend cli)
 tether_api_test(frontend_api_test
   SOURCES api/frontend_api_test.cc
   LIBS tether_client tether_loops tether_io nlohmann_json::nlohmann_json PkgConfig::ZSTD

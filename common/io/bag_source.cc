@@ -109,7 +109,10 @@ class BagSource final : public ScanSource {
       return absl::InternalError(scan_topic_.name + ": not a scan");
     }
     if (has_wheel_odometry_) {
-      if (auto T = ros::InterpolatePose(odometry_, out.stamp_ns, kOdometryHoldNs)) out.T_odom_base = T_odom_child_base(*T);
+      const std::optional<Pose3> T = options_.odometry_latest_before_scan
+                                         ? ros::LatestPose(odometry_, out.stamp_ns, kOdometryHoldNs)
+                                         : ros::InterpolatePose(odometry_, out.stamp_ns, kOdometryHoldNs);
+      if (T) out.T_odom_base = T_odom_child_base(*T);
     }
     return out;
   }

@@ -201,4 +201,11 @@ std::optional<Pose3> InterpolatePose(const std::map<int64_t, Pose3>& samples, in
   return p;
 }
 
+std::optional<Pose3> LatestPose(const std::map<int64_t, Pose3>& samples, int64_t stamp_ns, int64_t max_age_ns) {
+  auto after = samples.upper_bound(stamp_ns);
+  if (after != samples.begin() && stamp_ns - std::prev(after)->first <= max_age_ns) return std::prev(after)->second;
+  if (after != samples.end() && after->first - stamp_ns <= max_age_ns) return after->second;
+  return std::nullopt;
+}
+
 }  // namespace tether::io::ros

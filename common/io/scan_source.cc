@@ -404,15 +404,22 @@ absl::StatusOr<std::unique_ptr<ScanSource>> ScanSource::Open(const std::string& 
       return absl::InvalidArgumentError(LayoutsMissing(p));
     }
   }
+  absl::StatusOr<std::unique_ptr<ScanSource>> source = absl::InternalError("unreachable");
   switch (format) {
-    case SourceFormat::kCarmen: return CarmenSource::Open(path, options);
-    case SourceFormat::kRunFolder: return RunFolderSource::Open(p, options);
-    case SourceFormat::kKitti: return OpenKitti(p);
-    case SourceFormat::kScanFolder: return OpenScanFolder(p);
-    case SourceFormat::kBag: return OpenBagSource(path, options);
+    case SourceFormat::kCarmen: source = CarmenSource::Open(path, options); break;
+    case SourceFormat::kRunFolder: source = RunFolderSource::Open(p, options); break;
+    case SourceFormat::kKitti: source = OpenKitti(p); break;
+    case SourceFormat::kScanFolder: source = OpenScanFolder(p); break;
+    case SourceFormat::kBag: source = OpenBagSource(path, options); break;
     case SourceFormat::kAuto: break;
   }
-  return absl::InternalError("unreachable");
+  if (source.ok() && options.T_base_sensor) {
+    const Pose3& given = *options.T_base_sensor;
+    (*source)->notes_.push_back(absl::StrCat("sensor mount given: x ", given.translation.x(), " y ", given.translation.y(),
+                                             " z ", given.translation.z(), " m (the recording's own ignored)"));
+    (*source)->T_base_sensor_ = given;
+  }
+  return source;
 }
 
 }  // namespace tether::io

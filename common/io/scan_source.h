@@ -55,6 +55,11 @@ struct ScanSourceOptions {
   double min_range_m = 0.05;
   // Bags: the topics and the robot's frame; empty picks them from the bag (bag_source.h).
   std::string points_topic, scan_topic, odom_topic, base_frame;
+  // The sensor's pose on the robot when the recording's own is missing or wrong (any format).
+  std::optional<Pose3> T_base_sensor;
+  // Bags: the odometry of a scan read between the samples bracketing its stamp, or the last
+  // sample before it (as CARMEN's logger attached it).
+  bool odometry_latest_before_scan = false;
 };
 
 class ScanSource {

@@ -11,14 +11,19 @@
 #include <map>
 #include <sstream>
 
+#include "absl/strings/str_format.h"
+
 #include <nav_msgs/Odometry.h>
 #include <rosbag/bag.h>
 #include <sensor_msgs/LaserScan.h>
+#include <sensor_msgs/PointCloud2.h>
 #include <tf2_msgs/TFMessage.h>
 
 #include "common/io/bag_reader.h"
 #include "common/io/cdr.h"
+#include "common/io/point_cloud_io.h"
 #include "common/io/scan_source.h"
+#include "frontend/odometry/keyframe_odometry.h"
 #include "tests/test_util.h"
 #include "tests/unit/bag_writers.h"
 
@@ -178,11 +183,25 @@ TEST_P(WrittenBag, ReadsScansOdometryAndExtrinsicAsWritten) {
 INSTANTIATE_TEST_SUITE_P(EveryContainer, WrittenBag,
                          ::testing::Values("ros1-none", "ros1-bz2", "ros1-lz4", "sqlite3", "mcap-none", "mcap-zstd",
                                            "mcap-lz4"),
-                         [](const ::testing::TestParamInfo<std::string>& info) {
-                           std::string name = info.param;
+                         [](const ::testing::TestParamInfo<std::string>& param) {
+                           std::string name = param.param;
                            std::replace(name.begin(), name.end(), '-', '_');
                            return name;
                          });
+
+TEST(BagSource, OdometryCanBeTheLatestSampleBeforeEachScan) {
+  TempDir dir;
+  const std::string path = WriteRecording("mcap-zstd", dir.path());
+  ScanSourceOptions options;
+  options.odometry_latest_before_scan = true;
+  auto source = ScanSource::Open(path, options);
+  ASSERT_TRUE(source.ok()) << source.status();
+  for (int k = 0; k < kScans; ++k) {
+    auto scan = (*source)->Read(k);
+    ASSERT_TRUE(scan.ok() && scan->T_odom_base.has_value());
+    EXPECT_POSE_NEAR(*scan->T_odom_base, TruthOdomBase(OdometryStamp(k)), 1e-9, 1e-5) << "scan " << k;
+  }
+}
 
 TEST(BagSource, WithoutAnOdometryTopicTheMovingTfLinkIsTheOdometry) {
   TempDir dir;
@@ -389,6 +408,105 @@ TEST(SharedBags, EvoSqliteTfMatchesItsMetadata) {
     ASSERT_NE((*bag)->FindTopic(topic), nullptr) << topic;
     EXPECT_EQ((*bag)->FindTopic(topic)->count, n) << topic;
     EXPECT_EQ(DecodeAll(**bag, topic), n) << topic;
+  }
+}
+
+// The first scans of a shared real 3D sequence (a scan folder with times.txt) written as a
+// KITTI sequence, a folder of PCDs named by their stamps, a run folder, an MCAP file and a ROS 1
+// bag: every form gives the same stamps and the same odometry.
+TEST(SharedBags, ARealSequenceInEveryLayoutGivesTheSameTrajectory) {
+  REQUIRE_SHARED_DATA(data);
+  constexpr size_t kKept = 12;
+  ScanSourceOptions no_wheels;
+  no_wheels.use_wheel_odometry = false;
+  auto folder = ScanSource::Open(data + "/lidar3d/hku_mb", no_wheels);
+  ASSERT_TRUE(folder.ok()) << folder.status();
+  ASSERT_EQ((*folder)->format(), SourceFormat::kScanFolder);
+  ASSERT_GE((*folder)->size(), kKept);
+
+  TempDir dir;
+  const fs::path root(dir.path());
+  fs::create_directories(root / "kitti" / "velodyne");
+  fs::create_directories(root / "stamped");
+  fs::create_directories(root / "run" / "scans");
+  std::ofstream times(root / "kitti" / "times.txt");
+  std::ofstream(root / "run" / "meta.json")
+      << R"({"sensor": {"type": "lidar_3d"}, "T_base_sensor": {"x": 0, "y": 0, "z": 0, "qw": 1, "qx": 0, "qy": 0, "qz": 0}})";
+  std::vector<tether::testing::WrittenMessage> clouds;
+  rosbag::Bag ros1((root / "clouds.bag").string(), rosbag::bagmode::Write);
+  ros1.setCompression(rosbag::compression::LZ4);
+  for (size_t k = 0; k < kKept; ++k) {
+    auto scan = (*folder)->Read(k);
+    ASSERT_TRUE(scan.ok()) << scan.status();
+    const int64_t ns = scan->stamp_ns;
+    times << absl::StrFormat("%d.%09d\n", ns / 1'000'000'000, ns % 1'000'000'000);
+    std::ofstream bin(root / "kitti" / "velodyne" / absl::StrFormat("%06d.bin", k), std::ios::binary);
+    std::ofstream pcd(root / "stamped" / absl::StrFormat("%d.%09d.pcd", ns / 1'000'000'000, ns % 1'000'000'000));
+    pcd << "VERSION 0.7\nFIELDS x y z\nSIZE 4 4 4\nTYPE F F F\nCOUNT 1 1 1\nWIDTH " << scan->points.size()
+        << "\nHEIGHT 1\nPOINTS " << scan->points.size() << "\nDATA ascii\n";
+    pcd.precision(9);
+    for (const Eigen::Vector3f& p : scan->points) {
+      const float xyzr[4] = {p.x(), p.y(), p.z(), 0.0f};
+      bin.write(reinterpret_cast<const char*>(xyzr), sizeof xyzr);
+      pcd << p.x() << " " << p.y() << " " << p.z() << "\n";
+    }
+    PointCloud ply;
+    ply.stamp_ns = ns;
+    ply.points = scan->points;
+    ASSERT_TRUE(WritePly((root / "run" / "scans" / absl::StrFormat("%06d.ply", k)).string(), ply).ok());
+    clouds.push_back({"/points", "sensor_msgs/msg/PointCloud2", ns, tether::testing::CdrPointCloud({ns, "lidar"}, scan->points)});
+    sensor_msgs::PointCloud2 cloud;
+    cloud.header.stamp = RosTime(ns);
+    cloud.header.frame_id = "lidar";
+    cloud.height = 1;
+    cloud.width = static_cast<uint32_t>(scan->points.size());
+    for (uint32_t i = 0; i < 3; ++i) {
+      sensor_msgs::PointField f;
+      f.name = std::string(1, static_cast<char>('x' + i));
+      f.offset = 4 * i;
+      f.datatype = 7;
+      f.count = 1;
+      cloud.fields.push_back(f);
+    }
+    cloud.point_step = 12;
+    cloud.row_step = 12 * cloud.width;
+    cloud.data.resize(cloud.row_step);
+    std::memcpy(cloud.data.data(), scan->points.data(), cloud.data.size());
+    ros1.write("/points", RosTime(ns), cloud);
+  }
+  times.close();
+  ros1.close();
+  tether::testing::McapWriter::Write((root / "clouds.mcap").string(), clouds, "zstd", 4);
+
+  const auto trajectory = [&](const std::string& path) {
+    std::vector<std::pair<int64_t, Pose3>> poses;
+    auto source = ScanSource::Open(path, no_wheels);
+    EXPECT_TRUE(source.ok()) << path << ": " << source.status();
+    if (!source.ok()) return poses;
+    EXPECT_POSE_NEAR((*source)->T_base_sensor(), Pose3::Identity(), 0.0, 0.0);
+    odometry::KeyframeOdometry pipeline(odometry::DefaultConfig3d(), (*source)->T_base_sensor());
+    for (size_t k = 0; k < std::min(kKept, (*source)->size()); ++k) {
+      auto scan = (*source)->Read(k);
+      EXPECT_TRUE(scan.ok()) << scan.status();
+      if (!scan.ok()) break;
+      odometry::ScanInput input;
+      input.stamp_ns = scan->stamp_ns;
+      for (const auto& p : scan->points) input.points_sensor.push_back(p.cast<double>());
+      poses.emplace_back(scan->stamp_ns, pipeline.Process(input).T_map_base);
+    }
+    return poses;
+  };
+  const auto reference = trajectory(data + "/lidar3d/hku_mb");
+  ASSERT_EQ(reference.size(), kKept);
+  ASSERT_GT((reference.back().second.translation - reference.front().second.translation).norm(), 0.5)
+      << "the kept scans must move the sensor";
+  for (const char* form : {"kitti", "stamped", "run", "clouds.mcap", "clouds.bag"}) {
+    const auto poses = trajectory((root / form).string());
+    ASSERT_EQ(poses.size(), reference.size()) << form;
+    for (size_t k = 0; k < poses.size(); ++k) {
+      EXPECT_EQ(poses[k].first, reference[k].first) << form << " scan " << k;
+      EXPECT_POSE_NEAR(poses[k].second, reference[k].second, 1e-9, 1e-7) << form << " scan " << k;
+    }
   }
 }
 
