@@ -5,6 +5,8 @@
 // once: every Schema, Channel and Statistics record is kept, every Message is noted where it
 // lies (its chunk and its offset in the chunk's records), and read again from there later.
 
+#include <algorithm>
+#include <cstring>
 #include <fstream>
 #include <list>
 #include <map>
@@ -35,6 +37,9 @@ enum Opcode : uint8_t {
 constexpr uint64_t kNotInChunk = ~0ull;
 // Decompressed chunks kept for reading messages again in file order.
 constexpr size_t kCachedChunks = 2;
+// The largest chunk read: recorders write chunks of a few MB (rosbag2's default 768 kB, MCAP's
+// 4 MB); a larger claim is a damaged header.
+constexpr uint64_t kMaxChunkBytes = uint64_t{1} << 30;
 
 // Little-endian fields of one record body; a read past the end marks it failed.
 class Fields {
@@ -75,6 +80,21 @@ class Fields {
 
 absl::StatusOr<std::vector<uint8_t>> Decompress(const std::string& compression, const uint8_t* data, size_t size,
                                                 uint64_t uncompressed_size) {
+  // The header's size is checked against the compressed frame's own before anything is
+  // allocated for it: a damaged header must not ask for gigabytes.
+  if (uncompressed_size > kMaxChunkBytes) {
+    return absl::DataLossError(absl::StrCat("chunk claims ", uncompressed_size, " bytes, beyond the ", kMaxChunkBytes, " read"));
+  }
+  if (compression.empty() && uncompressed_size != size) {
+    return absl::DataLossError(absl::StrCat("uncompressed chunk of ", size, " bytes claims ", uncompressed_size));
+  }
+  if (compression == "zstd") {
+    const unsigned long long framed = ZSTD_getFrameContentSize(data, size);
+    if (framed == ZSTD_CONTENTSIZE_ERROR) return absl::DataLossError("zstd chunk: not a zstd frame");
+    if (framed != ZSTD_CONTENTSIZE_UNKNOWN && framed != uncompressed_size) {
+      return absl::DataLossError(absl::StrCat("zstd chunk holds ", framed, " bytes, its header says ", uncompressed_size));
+    }
+  }
   std::vector<uint8_t> out;
   if (compression.empty()) {
     out.assign(data, data + size);
@@ -298,18 +318,12 @@ class McapReader final : public BagReader {
       if (!record.ok()) return record.status();
       const uint64_t length = record->second.size();
       if (record->first == kFooter) break;
-      if (record->first == kChunk) {
-        // Walk it as one record (it decompresses and notes its messages).
-        std::vector<uint8_t> framed(9 + length);
-        framed[0] = kChunk;
-        std::memcpy(framed.data() + 1, &length, 8);
-        std::memcpy(framed.data() + 9, record->second.data(), length);
-        if (auto s = Walk(framed.data(), framed.size(), kNotInChunk, offset); !s.ok()) return s;
-      } else if (record->first != kDataEnd) {
+      if (record->first != kDataEnd) {
+        // Walked as a one-record section (a chunk decompresses and notes its messages there).
         std::vector<uint8_t> framed(9 + length);
         framed[0] = record->first;
         std::memcpy(framed.data() + 1, &length, 8);
-        std::memcpy(framed.data() + 9, record->second.data(), length);
+        std::copy(record->second.begin(), record->second.end(), framed.begin() + 9);
         if (auto s = Walk(framed.data(), framed.size(), kNotInChunk, offset); !s.ok()) return s;
       }
       offset += 9 + length;

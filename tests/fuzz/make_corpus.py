@@ -92,3 +92,69 @@ write("request_validation_fuzz", "nodes_edge.bin", blob(1, b"lab") + node(0, 0.0
 write("request_validation_fuzz", "policy.json",
       '{"tokens": [{"identity": "robot", "token": "0123456789abcdef"}],'
       ' "grants": [{"identity": "robot", "maps": "m*", "role": "write"}]}')
+
+# Bags: an MCAP file (a chunk of CDR messages and one message outside chunks, a summary with
+# statistics) and CDR messages alone, the type chosen by the first byte.
+def cdr_header(stamp_s, frame):
+    b = struct.pack("<iI", stamp_s, 0)
+    return b + cdr_string(frame, len(b))
+
+
+def cdr_string(s, at):
+    b = s.encode() + b"\0"
+    return struct.pack("<I", len(b)) + b
+
+
+def pad(data, n):  # aligns what follows to n, counted after the 4-byte encapsulation
+    return data + b"\0" * ((n - len(data) % n) % n)
+
+
+def cdr_odometry():
+    body = cdr_header(10, "odom")
+    body += cdr_string("base_link", len(body))
+    body = pad(body, 8) + struct.pack("<7d", 1, 2, 0, 0, 0, 0, 1) + struct.pack("<78d", *([0.0] * 78))
+    return b"\0\1\0\0" + body
+
+
+def cdr_laser():
+    body = cdr_header(10, "laser")
+    body = pad(body, 4) + struct.pack("<7f", -1.5, 1.5, 0.5, 0, 0, 0.1, 30)
+    body += struct.pack("<I4f", 4, 1, 2, 3, 4) + struct.pack("<I", 0)
+    return b"\0\1\0\0" + body
+
+
+def cdr_tf():
+    body = struct.pack("<I", 1) + cdr_header(10, "base_link")
+    body += cdr_string("laser", len(body))
+    body = pad(body, 8) + struct.pack("<7d", 0.1, 0, 0.2, 0, 0, 0, 1)
+    return b"\0\1\0\0" + body
+
+
+def mcap_string(s):
+    return struct.pack("<I", len(s)) + s.encode()
+
+
+def mcap_record(opcode, body):
+    return bytes([opcode]) + struct.pack("<Q", len(body)) + body
+
+
+messages = [(1, "/odom", "nav_msgs/msg/Odometry", cdr_odometry()),
+            (2, "/scan", "sensor_msgs/msg/LaserScan", cdr_laser()),
+            (3, "/tf_static", "tf2_msgs/msg/TFMessage", cdr_tf())]
+definitions = b""
+for cid, topic, kind, _ in messages:
+    definitions += mcap_record(0x03, struct.pack("<H", cid) + mcap_string(kind) + mcap_string("ros2msg") + mcap_string(""))
+    definitions += mcap_record(0x04, struct.pack("<HH", cid, cid) + mcap_string(topic) + mcap_string("cdr") + struct.pack("<I", 0))
+inner = definitions
+for cid, _, _, data in messages[:2]:
+    inner += mcap_record(0x05, struct.pack("<HIQQ", cid, 0, 10**10, 10**10) + data)
+chunk = struct.pack("<QQQI", 0, 0, len(inner), 0) + mcap_string("") + struct.pack("<Q", len(inner)) + inner
+mcap = b"\x89MCAP0\r\n" + mcap_record(0x01, mcap_string("ros2") + mcap_string("seed")) + mcap_record(0x06, chunk)
+mcap += mcap_record(0x05, struct.pack("<HIQQ", 3, 0, 10**10, 10**10) + messages[2][3])
+mcap += mcap_record(0x0F, struct.pack("<I", 0)) + definitions
+counts = b"".join(struct.pack("<HQ", cid, 1) for cid, _, _, _ in messages)
+mcap += mcap_record(0x0B, struct.pack("<QHIIIIQQ", 3, 3, 3, 0, 0, 1, 0, 0) + struct.pack("<I", len(counts)) + counts)
+mcap += mcap_record(0x02, struct.pack("<QQI", 0, 0, 0)) + b"\x89MCAP0\r\n"
+write("bag_reader_fuzz", "seed.mcap", mcap)
+for number, (_, _, kind, data) in enumerate(messages):
+    write("bag_reader_fuzz", kind.split("/")[-1] + ".cdr", bytes([number]) + data)
