@@ -138,31 +138,49 @@ graph::Node TumNode(int64_t stamp_ns, const v1::Pose& pose) {
   return n;
 }
 
-int RunReplay(const ReplayArgs& args) {
-  auto opened = OpenRecording(args.recording);
-  if (!opened.ok()) return Fail(std::string(opened.status().message()));
-  const io::ScanSource& source = **opened;
-  if (args.list) return ListSource(source);
-  for (const std::string& note : source.notes()) std::fprintf(stderr, "%s\n", note.c_str());
-  const std::string trajectory = args.trajectory.empty() ? source.name() : args.trajectory;
-  size_t total = source.size();
-  if (args.max_scans > 0) total = std::min<size_t>(total, static_cast<size_t>(args.max_scans));
-
-  const std::string frontend = client::AddressOfMap(args.frontend, args.map);
-  auto stub = client::ConnectFrontend(frontend);
-  if (!stub) return Fail("cannot connect to the frontend at " + frontend);
-
-  const auto start = std::chrono::steady_clock::now();
-  auto elapsed = [&] {
-    return std::chrono::duration<double>(std::chrono::steady_clock::now() - start).count();
-  };
-  grpc::ClientContext context;
-  auto stream = stub->StreamScans(&context);
-  // The writer paces the scans; the main thread reads the results.
-  std::atomic<size_t> sent{0}, skipped{0};
+// What streaming the scans through the frontend gave back.
+struct StreamTally {
+  size_t sent = 0, skipped = 0, results = 0;
+  size_t keyframes = 0, degenerate = 0, rejected = 0, loop_candidates = 0, loops_verified = 0;
   // Stamps that step back or repeat the previous scan's: real logs have them (clock jitter);
   // the scans go as recorded, in the source's order, and are counted.
-  std::atomic<size_t> stamps_stepping_back{0}, stamps_repeated{0};
+  size_t stamps_stepping_back = 0, stamps_repeated = 0;
+  std::map<std::string, size_t> loop_refusals;  // by reason, numbers stripped
+  double registration_s = 0.0;
+  double stream_s = 0.0;
+  std::vector<graph::Node> odometry_poses;  // the frontend's odometry estimate of each scan
+};
+
+// The frontend's answer to one scan, added to the tally.
+void Count(const v1::ScanResult& result, StreamTally* tally) {
+  ++tally->results;
+  tally->keyframes += result.new_keyframe() ? 1 : 0;
+  for (const v1::LoopClosure& l : result.loop_closures()) {
+    ++tally->loop_candidates;
+    tally->loops_verified += l.verified() ? 1 : 0;
+    if (!l.verified()) {
+      std::string reason = l.reason();
+      reason.erase(std::remove_if(reason.begin(), reason.end(), [](char c) { return std::isdigit(c) || c == '.'; }),
+                   reason.end());
+      ++tally->loop_refusals[reason];
+    }
+  }
+  if (result.has_registration()) {
+    tally->degenerate += result.registration().degenerate() ? 1 : 0;
+    tally->rejected += result.registration().accepted() ? 0 : 1;
+    tally->registration_s += result.registration().seconds();
+  }
+}
+
+// Streams the first `total` scans: a writer thread paces and sends them, this thread reads the
+// results. Fails on a source error, the stream's end or a missing answer.
+absl::StatusOr<StreamTally> StreamScans(const ReplayArgs& args, const io::ScanSource& source,
+                                        const std::string& trajectory, size_t total, v1::Frontend::Stub& stub) {
+  const auto start = std::chrono::steady_clock::now();
+  auto elapsed = [&] { return std::chrono::duration<double>(std::chrono::steady_clock::now() - start).count(); };
+  grpc::ClientContext context;
+  auto stream = stub.StreamScans(&context);
+  std::atomic<size_t> sent{0}, skipped{0}, stepping_back{0}, repeated{0};
   absl::Status source_error;
   // Each scan's stamp, written by the writer before it sends the scan, read once its result is
   // back (atomics: the two threads share no lock).
@@ -183,15 +201,14 @@ int RunReplay(const ReplayArgs& args) {
       if (sent == 0) {
         first_stamp = scan->stamp_ns;
       } else if (scan->stamp_ns < previous_stamp) {
-        ++stamps_stepping_back;
+        ++stepping_back;
       } else if (scan->stamp_ns == previous_stamp) {
-        ++stamps_repeated;
+        ++repeated;
       }
       previous_stamp = scan->stamp_ns;
-      stamps[k] = scan->stamp_ns;  // written before the scan is sent, read after its result
+      stamps[k] = scan->stamp_ns;
       if (args.rate > 0) {
-        const double due_s = (scan->stamp_ns - first_stamp) * 1e-9 / args.rate;
-        const double wait_s = due_s - elapsed();
+        const double wait_s = (scan->stamp_ns - first_stamp) * 1e-9 / args.rate - elapsed();
         if (wait_s > 0) std::this_thread::sleep_for(std::chrono::duration<double>(wait_s));
       }
       v1::Scan message;
@@ -206,152 +223,156 @@ int RunReplay(const ReplayArgs& args) {
   });
 
   Progress progress(total);
+  StreamTally tally;
   v1::ScanResult result;
-  size_t results = 0, keyframes = 0, degenerate = 0, rejected = 0;
-  size_t loop_candidates = 0, loops_verified = 0;
-  std::map<std::string, size_t> loop_refusals;  // by reason, numbers stripped
-  double registration_s = 0.0;
-  std::vector<graph::Node> odometry_poses;  // the frontend's odometry estimate of each scan
   while (stream->Read(&result)) {
-    ++results;
     if (result.scan_id() < total) {
-      odometry_poses.push_back(TumNode(stamps[result.scan_id()].load(), result.t_map_base()));
+      tally.odometry_poses.push_back(TumNode(stamps[result.scan_id()].load(), result.t_map_base()));
     }
-    keyframes += result.new_keyframe() ? 1 : 0;
-    for (const v1::LoopClosure& l : result.loop_closures()) {
-      ++loop_candidates;
-      loops_verified += l.verified() ? 1 : 0;
-      if (!l.verified()) {
-        std::string reason = l.reason();
-        reason.erase(std::remove_if(reason.begin(), reason.end(),
-                                    [](char c) { return std::isdigit(c) || c == '.'; }),
-                     reason.end());
-        ++loop_refusals[reason];
-      }
-    }
-    if (result.has_registration()) {
-      degenerate += result.registration().degenerate() ? 1 : 0;
-      rejected += result.registration().accepted() ? 0 : 1;
-      registration_s += result.registration().seconds();
-    }
-    progress.Update(results + skipped, elapsed());
+    Count(result, &tally);
+    progress.Update(tally.results + skipped, elapsed());
   }
   writer.join();
   const grpc::Status status = stream->Finish();
-  const double stream_s = elapsed();
-  progress.Update(results + skipped, stream_s, true);
-  if (!source_error.ok()) return Fail(std::string(source_error.message()));
-  if (!status.ok()) return Fail("frontend: " + status.error_message());
-  if (results != sent) {
-    return Fail(absl::StrFormat("frontend answered %zu of %zu scans", results, sent.load()));
+  tally.stream_s = elapsed();
+  tally.sent = sent;
+  tally.skipped = skipped;
+  tally.stamps_stepping_back = stepping_back;
+  tally.stamps_repeated = repeated;
+  progress.Update(tally.results + tally.skipped, tally.stream_s, true);
+  if (!source_error.ok()) return source_error;
+  if (!status.ok()) return absl::UnavailableError("frontend: " + status.error_message());
+  if (tally.results != tally.sent) {
+    return absl::DataLossError(absl::StrFormat("frontend answered %zu of %zu scans", tally.results, tally.sent));
   }
+  return tally;
+}
 
+// Has the frontend deliver everything to the backend (and relax the map, unless told not to).
+absl::StatusOr<v1::FlushResponse> FlushMap(const ReplayArgs& args, v1::Frontend::Stub& stub) {
   v1::FlushRequest flush;
   flush.set_map(args.map);
   flush.set_optimize(args.optimize);
   flush.set_timeout_s(120);
   v1::FlushResponse flushed;
-  {
-    grpc::ClientContext flush_context;
-    flush_context.set_deadline(std::chrono::system_clock::now() + std::chrono::seconds(600));
-    const grpc::Status s = stub->Flush(&flush_context, flush, &flushed);
-    if (!s.ok()) return Fail("frontend flush: " + s.error_message());
+  grpc::ClientContext context;
+  context.set_deadline(std::chrono::system_clock::now() + std::chrono::seconds(600));
+  const grpc::Status s = stub.Flush(&context, flush, &flushed);
+  if (!s.ok()) return absl::UnavailableError("frontend flush: " + s.error_message());
+  return flushed;
+}
+
+// Writes --out (the optimised pose of every scan), --odometry-out and --graph-out.
+absl::Status WriteOutputs(const ReplayArgs& args, const v1::GetScanPosesResponse& poses, const StreamTally& tally) {
+  std::vector<graph::Node> scan_poses;  // the source's own stamps, exact to the nanosecond
+  for (const v1::ScanPose& p : poses.poses()) scan_poses.push_back(TumNode(p.stamp_ns(), p.t_map_base()));
+  if (!args.out.empty()) {
+    const std::string tum = "# stamp x y z qx qy qz qw (T_map_base, optimised keyframes)\n" + graph::WriteTum(scan_poses);
+    if (auto s = graph::WriteTextFile(args.out, tum); !s.ok()) return s;
   }
+  if (!args.odometry_out.empty()) {
+    const std::string tum = "# stamp x y z qx qy qz qw (T_map_base, the frontend's odometry)\n" +
+                            graph::WriteTum(tally.odometry_poses);
+    if (auto s = graph::WriteTextFile(args.odometry_out, tum); !s.ok()) return s;
+  }
+  if (!args.graph_out.empty()) {
+    // The backend's graph: the frontend owns scans, the server owns graphs.
+    auto backend = client::PoseGraphClient::Connect(client::AddressOfMap(args.backend, args.map));
+    if (!backend.ok()) return backend.status();
+    v1::ExportGraphRequest request;
+    request.set_map(args.map);
+    request.set_format(v1::EXPORT_FORMAT_G2O);
+    auto text = (*backend)->Export(request);
+    if (!text.ok()) return absl::Status(text.status().code(), "backend export: " + std::string(text.status().message()));
+    if (auto s = graph::WriteTextFile(args.graph_out, *text); !s.ok()) return s;
+  }
+  return absl::OkStatus();
+}
+
+nlohmann::json Report(const ReplayArgs& args, const std::string& trajectory, const StreamTally& tally,
+                      const v1::FlushResponse& flushed, const v1::GetScanPosesResponse& poses, double seconds) {
+  size_t optimized = 0;
+  for (const v1::ScanPose& p : poses.poses()) optimized += p.optimized() ? 1 : 0;
+  return {{"source", args.recording.path},
+          {"map", args.map},
+          {"trajectory", trajectory},
+          {"scans", tally.results},
+          {"skipped", tally.skipped},
+          {"skipped_reason", absl::StrFormat("fewer than %zu points", args.min_points)},
+          {"stamps_stepping_back", tally.stamps_stepping_back},
+          {"stamps_repeated", tally.stamps_repeated},
+          {"keyframes", tally.keyframes},
+          {"degenerate", tally.degenerate},
+          {"prediction_used", tally.rejected},
+          {"loop_candidates", tally.loop_candidates},
+          {"loops_verified", tally.loops_verified},
+          {"loops_rejected_by_backend", flushed.rejected_edge_ids_size()},
+          {"loop_refusals", tally.loop_refusals},
+          {"rejected_edge_ids", std::vector<uint64_t>(flushed.rejected_edge_ids().begin(), flushed.rejected_edge_ids().end())},
+          {"stream_seconds", tally.stream_s},
+          {"scans_per_second", tally.results / std::max(tally.stream_s, 1e-9)},
+          {"registration_ms_mean", 1e3 * tally.registration_s / std::max<size_t>(1, tally.results - 1)},
+          {"nodes_delivered", flushed.nodes_delivered()},
+          {"edges_delivered", flushed.edges_delivered()},
+          {"optimized", flushed.optimized()},
+          {"revision", flushed.revision()},
+          {"final_chi2", flushed.final_chi2()},
+          {"optimize_seconds", flushed.seconds()},
+          {"poses", poses.poses_size()},
+          {"poses_optimized", optimized},
+          {"seconds", seconds}};
+}
+
+int RunReplay(const ReplayArgs& args) {
+  const auto start = std::chrono::steady_clock::now();
+  auto opened = OpenRecording(args.recording);
+  if (!opened.ok()) return Fail(std::string(opened.status().message()));
+  const io::ScanSource& source = **opened;
+  if (args.list) return ListSource(source);
+  for (const std::string& note : source.notes()) std::fprintf(stderr, "%s\n", note.c_str());
+  const std::string trajectory = args.trajectory.empty() ? source.name() : args.trajectory;
+  size_t total = source.size();
+  if (args.max_scans > 0) total = std::min<size_t>(total, static_cast<size_t>(args.max_scans));
+
+  const std::string frontend = client::AddressOfMap(args.frontend, args.map);
+  auto stub = client::ConnectFrontend(frontend);
+  if (!stub) return Fail("cannot connect to the frontend at " + frontend);
+  auto tally = StreamScans(args, source, trajectory, total, *stub);
+  if (!tally.ok()) return Fail(std::string(tally.status().message()));
+  auto flushed = FlushMap(args, *stub);
+  if (!flushed.ok()) return Fail(std::string(flushed.status().message()));
 
   v1::GetScanPosesRequest poses_request;
   poses_request.set_map(args.map);
   poses_request.set_trajectory(trajectory);
   v1::GetScanPosesResponse poses;
   {
-    grpc::ClientContext poses_context;
-    poses_context.set_deadline(std::chrono::system_clock::now() + std::chrono::seconds(60));
-    const grpc::Status s = stub->GetScanPoses(&poses_context, poses_request, &poses);
+    grpc::ClientContext context;
+    context.set_deadline(std::chrono::system_clock::now() + std::chrono::seconds(60));
+    const grpc::Status s = stub->GetScanPoses(&context, poses_request, &poses);
     if (!s.ok()) return Fail("frontend poses: " + s.error_message());
   }
-  // The source's own stamps, exact to the nanosecond.
-  std::vector<graph::Node> scan_poses;
-  size_t optimized = 0;
-  for (const v1::ScanPose& p : poses.poses()) {
-    scan_poses.push_back(TumNode(p.stamp_ns(), p.t_map_base()));
-    optimized += p.optimized() ? 1 : 0;
-  }
-  const std::string tum = "# stamp x y z qx qy qz qw (T_map_base, optimised keyframes)\n" +
-                          graph::WriteTum(scan_poses);
-  const std::string odometry_tum =
-      "# stamp x y z qx qy qz qw (T_map_base, the frontend's odometry)\n" +
-      graph::WriteTum(odometry_poses);
-  if (!args.out.empty()) {
-    if (auto s = graph::WriteTextFile(args.out, tum); !s.ok()) return Fail(std::string(s.message()));
-  }
-  if (!args.odometry_out.empty()) {
-    if (auto s = graph::WriteTextFile(args.odometry_out, odometry_tum); !s.ok()) {
-      return Fail(std::string(s.message()));
-    }
-  }
-  if (!args.graph_out.empty()) {
-    // The backend's graph: the frontend owns scans, the server owns graphs.
-    auto backend = client::PoseGraphClient::Connect(client::AddressOfMap(args.backend, args.map));
-    if (!backend.ok()) return Fail(std::string(backend.status().message()));
-    v1::ExportGraphRequest request;
-    request.set_map(args.map);
-    request.set_format(v1::EXPORT_FORMAT_G2O);
-    auto text = (*backend)->Export(request);
-    if (!text.ok()) return Fail("backend export: " + std::string(text.status().message()));
-    if (auto s = graph::WriteTextFile(args.graph_out, *text); !s.ok()) {
-      return Fail(std::string(s.message()));
-    }
-  }
-  const double seconds = elapsed();
+  if (auto s = WriteOutputs(args, poses, *tally); !s.ok()) return Fail(std::string(s.message()));
+
+  const double seconds = std::chrono::duration<double>(std::chrono::steady_clock::now() - start).count();
   std::printf(
       "replayed %zu scans of %s (%zu skipped with fewer than %zu points) in %.2f s: %.1f scans/s, "
       "%zu keyframes, %zu degenerate, %zu registrations replaced by the prediction; "
       "%zu loop-closure candidates, %zu verified, %d rejected by the backend; "
       "backend revision %llu%s%s%s\n",
-      results, trajectory.c_str(), skipped.load(), args.min_points, stream_s,
-      results / std::max(stream_s, 1e-9), keyframes, degenerate, rejected, loop_candidates,
-      loops_verified, flushed.rejected_edge_ids_size(),
-      static_cast<unsigned long long>(flushed.revision()),
-      stamps_stepping_back + stamps_repeated == 0
+      tally->results, trajectory.c_str(), tally->skipped, args.min_points, tally->stream_s,
+      tally->results / std::max(tally->stream_s, 1e-9), tally->keyframes, tally->degenerate, tally->rejected,
+      tally->loop_candidates, tally->loops_verified, flushed->rejected_edge_ids_size(),
+      static_cast<unsigned long long>(flushed->revision()),
+      tally->stamps_stepping_back + tally->stamps_repeated == 0
           ? ""
-          : absl::StrFormat("; %zu stamps stepped back and %zu repeated the previous scan's "
-                            "(sent as recorded)",
-                            stamps_stepping_back.load(), stamps_repeated.load())
+          : absl::StrFormat("; %zu stamps stepped back and %zu repeated the previous scan's (sent as recorded)",
+                            tally->stamps_stepping_back, tally->stamps_repeated)
                 .c_str(),
       args.out.empty() ? "" : "; wrote ", args.out.c_str());
   if (!args.report.empty()) {
-    nlohmann::json report = {
-        {"source", args.recording.path},
-        {"map", args.map},
-        {"trajectory", trajectory},
-        {"scans", results},
-        {"skipped", skipped.load()},
-        {"skipped_reason", absl::StrFormat("fewer than %zu points", args.min_points)},
-        {"stamps_stepping_back", stamps_stepping_back.load()},
-        {"stamps_repeated", stamps_repeated.load()},
-        {"keyframes", keyframes},
-        {"degenerate", degenerate},
-        {"prediction_used", rejected},
-        {"loop_candidates", loop_candidates},
-        {"loops_verified", loops_verified},
-        {"loops_rejected_by_backend", flushed.rejected_edge_ids_size()},
-        {"loop_refusals", loop_refusals},
-        {"rejected_edge_ids", std::vector<uint64_t>(flushed.rejected_edge_ids().begin(),
-                                                    flushed.rejected_edge_ids().end())},
-        {"stream_seconds", stream_s},
-        {"scans_per_second", results / std::max(stream_s, 1e-9)},
-        {"registration_ms_mean", 1e3 * registration_s / std::max<size_t>(1, results - 1)},
-        {"nodes_delivered", flushed.nodes_delivered()},
-        {"edges_delivered", flushed.edges_delivered()},
-        {"optimized", flushed.optimized()},
-        {"revision", flushed.revision()},
-        {"final_chi2", flushed.final_chi2()},
-        {"optimize_seconds", flushed.seconds()},
-        {"poses", poses.poses_size()},
-        {"poses_optimized", optimized},
-        {"seconds", seconds}};
-    if (auto s = graph::WriteTextFile(args.report, report.dump(2) + "\n"); !s.ok()) {
-      return Fail(std::string(s.message()));
-    }
+    const nlohmann::json report = Report(args, trajectory, *tally, *flushed, poses, seconds);
+    if (auto s = graph::WriteTextFile(args.report, report.dump(2) + "\n"); !s.ok()) return Fail(std::string(s.message()));
   }
   return 0;
 }
