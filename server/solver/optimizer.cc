@@ -551,23 +551,20 @@ std::vector<uint64_t> IsolatedLoopsOffPrediction(const PoseGraph& graph, const P
   return off;
 }
 
-}  // namespace
-
-absl::StatusOr<OptimizeSummary> Optimize(PoseGraph* graph, const OptimizerOptions& options) {
-  if (graph->nodes.empty()) return absl::FailedPreconditionError("the graph has no nodes");
-  if (auto s = ValidateForSolve(*graph); !s.ok()) return s;
-  if (options.merge_gate.min_links > 1) {
-    bool handled = false;
-    auto merged = OptimizeThroughMergeGate(graph, options, &handled);
-    if (handled) return merged;
-  }
-  OptimizeSummary summary;
-  summary.nodes = graph->nodes.size();
-  summary.edges = graph->edges.size();
-
-  // Pairwise-inconsistent loop closures never enter the problem.
+// What the pairwise filter (pcm+gnc) keeps out of the problem, and the scale the rest is
+// judged on.
+struct FilterVerdict {
   std::unordered_set<uint64_t> pairwise_rejected;
   std::unordered_set<uint64_t> prediction_rejected;  // isolated ones the rest predicts far off
+  double filter_scale = 1.0;                          // < 1: on the data's scale
+};
+
+// Pairwise-inconsistent loop closures never enter the problem.
+FilterVerdict FilterLoopClosures(const PoseGraph* graph, const OptimizerOptions& options, OptimizeSummary* summary_out) {
+  OptimizeSummary& summary = *summary_out;
+  FilterVerdict verdict;
+  std::unordered_set<uint64_t>& pairwise_rejected = verdict.pairwise_rejected;
+  std::unordered_set<uint64_t>& prediction_rejected = verdict.prediction_rejected;
   // Where the loop closures' pairwise spread says their information understates their
   // precision by far (pairwise_consistency.h), everything after the filter judges on the data's
   // scale, not the stated one:
@@ -579,7 +576,7 @@ absl::StatusOr<OptimizeSummary> Optimize(PoseGraph* graph, const OptimizerOption
   //    in the end, the map 148 m RMS off the clean optimum, chi2 gap 5220);
   //  - the final rounds' fit and first prediction, on the kept loop closures' own variance
   //    factor at each optimum (data_scale below).
-  double filter_scale = 1.0;  // < 1: on the data's scale
+  double& filter_scale = verdict.filter_scale;
   if (options.robust == RobustMode::kPcmGnc) {
     const PairwiseConsistencyOptions filter;
     const auto filter_start = std::chrono::steady_clock::now();
@@ -599,9 +596,11 @@ absl::StatusOr<OptimizeSummary> Optimize(PoseGraph* graph, const OptimizerOption
     summary.rejected_edge_ids.insert(summary.rejected_edge_ids.end(), off.begin(), off.end());
     summary.prediction_rejected = off.size();
   }
-  const bool gnc = options.robust == RobustMode::kGnc || options.robust == RobustMode::kPcmGnc;
+  return verdict;
+}
 
-  const auto init_start = std::chrono::steady_clock::now();
+// The initial guess the options ask for.
+absl::Status InitializePoses(PoseGraph* graph, const OptimizerOptions& options) {
   if (options.initialization == Initialization::kChordal && options.robust != RobustMode::kNone) {
     // Outlier-prone edges stay out of the linear (non-robust) initialisation.
     PoseGraph trusted = *graph;
@@ -616,50 +615,19 @@ absl::StatusOr<OptimizeSummary> Optimize(PoseGraph* graph, const OptimizerOption
   } else if (options.initialization == Initialization::kOdometry) {
     if (auto s = OdometryInitialize(graph, options.fixed_ids); !s.ok()) return s;
   }
-  summary.init_seconds = Seconds(init_start);
-  summary.initial_chi2 = Chi2(*graph);
+  return absl::OkStatus();
+}
 
-  const auto solve_start = std::chrono::steady_clock::now();
-  const Gauge gauge = ChooseGauge(*graph, options.fixed_ids);
-  summary.components = gauge.components.count;
-
-  const size_t n = graph->nodes.size();
-  ceres::Problem::Options problem_options;
-  problem_options.manifold_ownership = ceres::TAKE_OWNERSHIP;
-  ceres::Problem problem(problem_options);
-  std::vector<ParameterBlock> blocks = AddNodeBlocks(*graph, &problem);
-  // Robust edges get a loss wrapper (owned by the problem) that GNC re-weights between solves.
+// The graph as a Ceres problem: one block per node, one residual per edge the filter kept;
+// robust edges behind a loss wrapper that GNC re-weights between solves.
+struct Relaxation {
+  std::unique_ptr<ceres::Problem> problem;
+  std::vector<ParameterBlock> blocks;
   std::vector<std::pair<size_t, ceres::LossFunctionWrapper*>> robust_losses;  // edge index
-  for (size_t k = 0; k < graph->edges.size(); ++k) {
-    const Edge& e = graph->edges[k];
-    if (pairwise_rejected.count(e.id) || prediction_rejected.count(e.id)) continue;
-    ceres::LossFunction* loss = nullptr;
-    if (options.robust != RobustMode::kNone && IsRobustKind(e)) {
-      const double scale = std::sqrt(Chi2Threshold(e, options.robust_chi2_threshold));
-      ceres::LossFunction* inner = options.robust == RobustMode::kHuber ? static_cast<ceres::LossFunction*>(new ceres::HuberLoss(scale))
-                                   : options.robust == RobustMode::kCauchy ? static_cast<ceres::LossFunction*>(new ceres::CauchyLoss(scale))
-                                   : static_cast<ceres::LossFunction*>(new ceres::ScaledLoss(nullptr, 1.0, ceres::TAKE_OWNERSHIP));
-      auto* wrapper = new ceres::LossFunctionWrapper(inner, ceres::TAKE_OWNERSHIP);
-      robust_losses.emplace_back(k, wrapper);
-      loss = wrapper;
-    }
-    AddEdgeResidual(*graph, e, loss, &blocks, &problem);
-  }
-  for (size_t i : gauge.constant_nodes) problem.SetParameterBlockConstant(blocks[i].data());
-
   ceres::Solver::Options solver_options;
-  solver_options.linear_solver_type = ceres::SPARSE_NORMAL_CHOLESKY;
-  solver_options.sparse_linear_algebra_library_type = SparseLibraryFor(*graph);
-  solver_options.max_num_iterations = options.max_iterations;
-  solver_options.num_threads = options.num_threads;
-  solver_options.function_tolerance = options.function_tolerance;
-  solver_options.gradient_tolerance = options.gradient_tolerance;
-  solver_options.parameter_tolerance = options.parameter_tolerance;
-  solver_options.logging_type = ceres::SILENT;
-  solver_options.initial_trust_region_radius = options.initial_trust_region_radius;
 
-  const auto write_back = [&] {
-    for (size_t i = 0; i < n; ++i) {
+  void WriteBack(PoseGraph* graph) const {
+    for (size_t i = 0; i < graph->nodes.size(); ++i) {
       Node& node = graph->nodes[i];
       const auto& b = blocks[i];
       if (node.planar) {
@@ -669,302 +637,437 @@ absl::StatusOr<OptimizeSummary> Optimize(PoseGraph* graph, const OptimizerOption
         node.T_map_node.rotation = Eigen::Quaterniond(b[6], b[3], b[4], b[5]).normalized();
       }
     }
+  }
+};
+
+std::unique_ptr<Relaxation> BuildRelaxation(const PoseGraph& graph, const OptimizerOptions& options,
+                                            const FilterVerdict& filter, const Gauge& gauge) {
+  auto relaxation = std::make_unique<Relaxation>();
+  ceres::Problem::Options problem_options;
+  problem_options.manifold_ownership = ceres::TAKE_OWNERSHIP;
+  relaxation->problem = std::make_unique<ceres::Problem>(problem_options);
+  ceres::Problem& problem = *relaxation->problem;
+  relaxation->blocks = AddNodeBlocks(graph, &problem);
+  for (size_t k = 0; k < graph.edges.size(); ++k) {
+    const Edge& e = graph.edges[k];
+    if (filter.pairwise_rejected.count(e.id) || filter.prediction_rejected.count(e.id)) continue;
+    ceres::LossFunction* loss = nullptr;
+    if (options.robust != RobustMode::kNone && IsRobustKind(e)) {
+      const double scale = std::sqrt(Chi2Threshold(e, options.robust_chi2_threshold));
+      ceres::LossFunction* inner = options.robust == RobustMode::kHuber ? static_cast<ceres::LossFunction*>(new ceres::HuberLoss(scale))
+                                   : options.robust == RobustMode::kCauchy ? static_cast<ceres::LossFunction*>(new ceres::CauchyLoss(scale))
+                                   : static_cast<ceres::LossFunction*>(new ceres::ScaledLoss(nullptr, 1.0, ceres::TAKE_OWNERSHIP));
+      auto* wrapper = new ceres::LossFunctionWrapper(inner, ceres::TAKE_OWNERSHIP);
+      relaxation->robust_losses.emplace_back(k, wrapper);
+      loss = wrapper;
+    }
+    AddEdgeResidual(graph, e, loss, &relaxation->blocks, &problem);
+  }
+  for (size_t i : gauge.constant_nodes) problem.SetParameterBlockConstant(relaxation->blocks[i].data());
+
+  ceres::Solver::Options& solver_options = relaxation->solver_options;
+  solver_options.linear_solver_type = ceres::SPARSE_NORMAL_CHOLESKY;
+  solver_options.sparse_linear_algebra_library_type = SparseLibraryFor(graph);
+  solver_options.max_num_iterations = options.max_iterations;
+  solver_options.num_threads = options.num_threads;
+  solver_options.function_tolerance = options.function_tolerance;
+  solver_options.gradient_tolerance = options.gradient_tolerance;
+  solver_options.parameter_tolerance = options.parameter_tolerance;
+  solver_options.logging_type = ceres::SILENT;
+  solver_options.initial_trust_region_radius = options.initial_trust_region_radius;
+  return relaxation;
+}
+
+  // GNC with Geman-McClure: rho_mu(r2) = mu c2 r2 / (mu c2 + r2). Each step fixes the weights
+  // w = (mu c2 / (mu c2 + r2))^2 at the current residuals, solves the weighted problem, and
+  // lowers mu by 1.4 until mu = 1, where rho is Geman-McClure itself.
+void RelaxWithGnc(PoseGraph* graph, Relaxation* relaxation, const OptimizerOptions& options, double filter_scale,
+                  OptimizeSummary* summary_out, ceres::Solver::Summary* ceres_summary_out, int* iterations) {
+  OptimizeSummary& summary = *summary_out;
+  ceres::Solver::Summary& ceres_summary = *ceres_summary_out;
+  int& total_iterations = *iterations;
+  auto& robust_losses = relaxation->robust_losses;
+  ceres::Problem& problem = *relaxation->problem;
+  const ceres::Solver::Options& solver_options = relaxation->solver_options;
+  const auto write_back = [&] { relaxation->WriteBack(graph); };
+  std::vector<double> weights(robust_losses.size(), 1.0);
+  // The kernel's bound, on the filter's scale (1 unless the pairwise filter narrowed).
+  const auto kernel_bound = [&](const Edge& e) {
+    return Chi2Threshold(e, options.robust_chi2_threshold) * filter_scale;
   };
-  ceres::Solver::Summary ceres_summary;
-  int total_iterations = 0;
-  if (gnc && !robust_losses.empty()) {
-    // GNC with Geman-McClure: rho_mu(r2) = mu c2 r2 / (mu c2 + r2). Each step fixes the weights
-    // w = (mu c2 / (mu c2 + r2))^2 at the current residuals, solves the weighted problem, and
-    // lowers mu by 1.4 until mu = 1, where rho is Geman-McClure itself.
-    std::vector<double> weights(robust_losses.size(), 1.0);
-    // The kernel's bound, on the filter's scale (1 unless the pairwise filter narrowed).
-    const auto kernel_bound = [&](const Edge& e) {
-      return Chi2Threshold(e, options.robust_chi2_threshold) * filter_scale;
-    };
-    const auto gnc_start = std::chrono::steady_clock::now();
-    double mu = 1.0;
-    for (size_t r = 0; r < robust_losses.size(); ++r) {
-      const Edge& e = graph->edges[robust_losses[r].first];
-      mu = std::max(mu, 2.0 * EdgeChi2(*graph, e) / kernel_bound(e));
-    }
-    for (;;) {
-      for (size_t r = 0; r < robust_losses.size(); ++r) {
-        const Edge& e = graph->edges[robust_losses[r].first];
-        const double c2 = kernel_bound(e);
-        const double r2 = EdgeChi2(*graph, e);
-        weights[r] = std::pow(mu * c2 / (mu * c2 + r2), 2);
-        robust_losses[r].second->Reset(new ceres::ScaledLoss(nullptr, weights[r], ceres::TAKE_OWNERSHIP),
-                                       ceres::TAKE_OWNERSHIP);
-      }
-      ceres::Solver::Options step_options = solver_options;
-      if (mu > 1.0) step_options.function_tolerance = options.gnc_step_function_tolerance;
-      ceres::Solve(step_options, &problem, &ceres_summary);
-      total_iterations += static_cast<int>(ceres_summary.iterations.size()) - 1;
-      write_back();
-      ++summary.gnc_steps;
-      if (mu <= 1.0 || summary.gnc_steps > 100) break;
-      mu = std::max(1.0, mu / 1.4);
-    }
+  const auto gnc_start = std::chrono::steady_clock::now();
+  double mu = 1.0;
+  for (size_t r = 0; r < robust_losses.size(); ++r) {
+    const Edge& e = graph->edges[robust_losses[r].first];
+    mu = std::max(mu, 2.0 * EdgeChi2(*graph, e) / kernel_bound(e));
+  }
+  for (;;) {
     for (size_t r = 0; r < robust_losses.size(); ++r) {
       const Edge& e = graph->edges[robust_losses[r].first];
       const double c2 = kernel_bound(e);
-      // An outlier lies beyond the chi2 bound (Geman-McClure weight below 1/4), the same rule
-      // as for Huber and Cauchy; a weight-1/2 cut would also drop inliers in the distribution's
-      // tail (chi2 above 0.41 of the bound), which the benchmarks' true loops reach.
-      if (EdgeChi2(*graph, e) > c2) summary.rejected_edge_ids.push_back(e.id);
+      const double r2 = EdgeChi2(*graph, e);
+      weights[r] = std::pow(mu * c2 / (mu * c2 + r2), 2);
+      robust_losses[r].second->Reset(new ceres::ScaledLoss(nullptr, weights[r], ceres::TAKE_OWNERSHIP),
+                                     ceres::TAKE_OWNERSHIP);
     }
-    summary.gnc_seconds = Seconds(gnc_start);
-  } else {
-    ceres::Solve(solver_options, &problem, &ceres_summary);
-    total_iterations = static_cast<int>(ceres_summary.iterations.size()) - 1;
+    ceres::Solver::Options step_options = solver_options;
+    if (mu > 1.0) step_options.function_tolerance = options.gnc_step_function_tolerance;
+    ceres::Solve(step_options, &problem, &ceres_summary);
+    total_iterations += static_cast<int>(ceres_summary.iterations.size()) - 1;
     write_back();
-    if (options.robust != RobustMode::kNone) {
-      for (const auto& [k, loss] : robust_losses) {
-        const Edge& e = graph->edges[k];
-        if (EdgeChi2(*graph, e) > Chi2Threshold(e, options.robust_chi2_threshold)) {
-          summary.rejected_edge_ids.push_back(e.id);
+    ++summary.gnc_steps;
+    if (mu <= 1.0 || summary.gnc_steps > 100) break;
+    mu = std::max(1.0, mu / 1.4);
+  }
+  for (size_t r = 0; r < robust_losses.size(); ++r) {
+    const Edge& e = graph->edges[robust_losses[r].first];
+    const double c2 = kernel_bound(e);
+    // An outlier lies beyond the chi2 bound (Geman-McClure weight below 1/4), the same rule
+    // as for Huber and Cauchy; a weight-1/2 cut would also drop inliers in the distribution's
+    // tail (chi2 above 0.41 of the bound), which the benchmarks' true loops reach.
+    if (EdgeChi2(*graph, e) > c2) summary.rejected_edge_ids.push_back(e.id);
+  }
+  summary.gnc_seconds = Seconds(gnc_start);
+}
+
+// One solve; with Huber or Cauchy, the robust edges beyond their bound are the outliers.
+void RelaxOnce(PoseGraph* graph, Relaxation* relaxation, const OptimizerOptions& options, OptimizeSummary* summary_out,
+               ceres::Solver::Summary* ceres_summary_out, int* iterations) {
+  OptimizeSummary& summary = *summary_out;
+  ceres::Solver::Summary& ceres_summary = *ceres_summary_out;
+  int& total_iterations = *iterations;
+  auto& robust_losses = relaxation->robust_losses;
+  ceres::Problem& problem = *relaxation->problem;
+  const ceres::Solver::Options& solver_options = relaxation->solver_options;
+  const auto write_back = [&] { relaxation->WriteBack(graph); };
+  ceres::Solve(solver_options, &problem, &ceres_summary);
+  total_iterations = static_cast<int>(ceres_summary.iterations.size()) - 1;
+  write_back();
+  if (options.robust != RobustMode::kNone) {
+    for (const auto& [k, loss] : robust_losses) {
+      const Edge& e = graph->edges[k];
+      if (EdgeChi2(*graph, e) > Chi2Threshold(e, options.robust_chi2_threshold)) {
+        summary.rejected_edge_ids.push_back(e.id);
+      }
+    }
+  }
+}
+
+// What the rounds after GNC carry from one optimum to the next.
+struct RoundState {
+  std::unordered_set<uint64_t> outliers;
+  std::unordered_set<uint64_t> snooped_out;  // dropped by data snooping: out but for a second chance
+  std::unordered_set<uint64_t> tried;        // tested on prediction once
+  std::unordered_set<uint64_t> loo_tested;   // left out once to measure the rise in chi2
+  std::unordered_set<uint64_t> readmitted;   // taken back on a second chance (one each)
+  bool final_check = false;                  // the last round changed nothing: second chances
+};
+
+// A round's verdicts at one optimum.
+struct RoundJudgement {
+  std::unordered_set<uint64_t> predicted;  // rejected loop closures the inliers predict within the bound
+  double data_scale = 1.0;
+  double fit_tail[2] = {0.0, 0.0};  // [planar]: the chi2 tail over every loop closure
+};
+
+// The bound's scale for edge `e`: what the pairwise filter removed is judged on its scale.
+double ScaleFor(const FilterVerdict& filter, const Edge& e, double scale) {
+  return filter.pairwise_rejected.count(e.id) ? std::min(scale, filter.filter_scale) : scale;
+}
+
+  // Loop closures are judged against this optimum: in when they fit the bound, out when
+  // they exceed it (a false one that slipped through and still does not fit).
+  // The scale of the bounds each loop closure's fit and first prediction are judged on:
+  // the stated information's (1), or where the pairwise filter found the loop closures far
+  // more precise than stated, their own variance factor (below 1), from 1000 of them with
+  // the 99.9th percentile's estimate too. Parking-garage states ~20000 times its spread,
+  // and with the stated bounds the rounds took back the false loop closures the filter had
+  // removed, the map bending to fit them (10 % false: 331 of 513 kept, chi2 gap 5531; on
+  // the data's spread: none kept, 51 of 4615 true lost, gap 0.57; with GNC on the filter's
+  // scale as well, 55 lost, gap 0.118, and with the 99.9th percentile's estimate 30, gap
+  // 0.076: the file's true loop closures are heavy-tailed, their largest chi2 at the clean
+  // optimum 2.4 times the 99.9th percentile, which is 3.2 times the 99th). On the stated
+  // bounds where the filter did not narrow: manhattan, whose information is about right
+  // (factor 0.4-0.75), lost a true loop closure on the data's spread with 10 % false ones
+  // (chi2 gap 2.4).
+RoundJudgement JudgeAtOptimum(const PoseGraph* graph, const PoseGraph& inliers, const OptimizerOptions& options,
+                              const OptimizerOptions& plain, const FilterVerdict& filter, RoundState* state) {
+  RoundJudgement verdict;
+  std::unordered_set<uint64_t>& predicted = verdict.predicted;
+  const std::unordered_set<uint64_t>& outliers = state->outliers;
+  std::unordered_set<uint64_t>& snooped_out = state->snooped_out;
+  std::unordered_set<uint64_t>& tried = state->tried;
+  std::unordered_set<uint64_t>& loo_tested = state->loo_tested;
+  std::unordered_set<uint64_t>& readmitted = state->readmitted;
+  const bool final_check = state->final_check;
+  const double filter_scale = filter.filter_scale;
+  const auto scale_for = [&](const Edge& e, double scale) { return ScaleFor(filter, e, scale); };
+  double& data_scale = verdict.data_scale;
+  // Where the filter narrowed, the kept loop closures' own tails widen two verdicts
+  // (SpreadScale::TailValue at the family's level, never beyond the stated bound; neither
+  // elsewhere nor below 1000 kept loop closures): a loop closure fits within their chi2's
+  // tail over every loop closure, and the tests of w (snooping, the left-out rise) drop only
+  // beyond their w's tail too. Parking-garage, 10 % false: of the 30 true loop closures
+  // lost on the percentiles' factor alone, 27 were dropped by the tests of w, and the
+  // rounds had not settled after sixteen (the factor swinging between 1.5e-4 and 3.4e-4);
+  // with the tails none is lost at 10 or 50 %. The prediction keeps its bounds: with the
+  // chi2 tail there too, 5 false loop closures the filter had removed came back at 10 %
+  // (the map 71 m off the clean optimum).
+  double (&fit_tail)[2] = verdict.fit_tail;
+  {
+    std::vector<size_t> in_problem, tested, kept_loops;
+    for (size_t k = 0; k < graph->edges.size(); ++k) {
+      const Edge& e = graph->edges[k];
+      const bool testable = IsTestableLoop(e);
+      if (!outliers.count(e.id)) {
+        in_problem.push_back(k);
+        if (testable) kept_loops.push_back(k);
+      } else if (testable && (!tried.count(e.id) || (final_check && !readmitted.count(e.id)))) {
+        tested.push_back(k);
+      }
+    }
+    // The poses' covariance costs two elimination-tree paths per tested edge: only the
+    // kMaxPredicted rejected edges that fit best (by chi2) are tested, the
+    // plausible ones (a false loop closure misses by metres, one in a drifted region by
+    // the drift).
+    constexpr size_t kMaxPredicted = 512;
+    if (tested.size() > kMaxPredicted) {
+      std::nth_element(tested.begin(), tested.begin() + kMaxPredicted, tested.end(), [&](size_t a, size_t b) {
+        return EdgeChi2(*graph, graph->edges[a]) < EdgeChi2(*graph, graph->edges[b]);
+      });
+      tested.resize(kMaxPredicted);
+    }
+    const Gauge inlier_gauge = ChooseGauge(inliers, options.fixed_ids);
+    // The kept loop closures' standardised errors and the rejected ones' prediction, both at
+    // this optimum, from one factorisation.
+    EdgeTests edge_tests = StandardisedAndPredictedEdgeChi2(*graph, in_problem, inlier_gauge.constant_nodes,
+                                                            kept_loops, tested, options.num_threads);
+    absl::StatusOr<std::vector<double>>& w = edge_tests.standardised;
+    if (!w.ok()) w = std::vector<double>();
+    // How far the information misstates the kept loop closures' spread, from their w: the
+    // scale of the tests below, whose statistics are w or the exact rise w linearises. Edges
+    // no other checks (w = 0) take no part in it.
+    std::vector<std::pair<double, bool>> positive;
+    std::vector<size_t> positive_of(w->size(), SIZE_MAX);
+    for (size_t t = 0; t < w->size(); ++t) {
+      if ((*w)[t] <= 0.0) continue;
+      positive_of[t] = positive.size();
+      positive.emplace_back((*w)[t], graph->edges[kept_loops[t]].planar);
+    }
+    const SpreadScale w_scale(positive);
+    const double variance_factor = w_scale.Factor();
+    const bool tails = filter_scale < 1.0;
+    // The w tail at a family's level, by planar-ness (0 without tails).
+    const auto w_tail = [&](size_t tests) {
+      return tails ? std::array<double, 2>{FamilyTailBound(w_scale, false, tests), FamilyTailBound(w_scale, true, tests)}
+                   : std::array<double, 2>{0.0, 0.0};
+    };
+    if (tails) {
+      data_scale = std::min(1.0, w_scale.FactorWithTail());
+      std::vector<std::pair<double, bool>> kept_chi2;
+      for (const size_t k : kept_loops) kept_chi2.emplace_back(EdgeChi2(*graph, graph->edges[k]), graph->edges[k].planar);
+      const SpreadScale chi2_scale(kept_chi2);
+      const size_t testable_loops = kept_loops.size() + static_cast<size_t>(std::count_if(
+          graph->edges.begin(), graph->edges.end(), [&](const Edge& e) { return outliers.count(e.id) && IsTestableLoop(e); }));
+      for (const bool planar : {false, true}) fit_tail[planar] = FamilyTailBound(chi2_scale, planar, testable_loops);
+    }
+    std::vector<double> w_factor(w->size());
+    for (size_t t = 0; t < w->size(); ++t) w_factor[t] = w_scale.Without(positive_of[t]);
+    if (!tried.empty() && !w->empty()) {
+      // Pope's tau test: the standardised errors w over the variance factor against the
+      // family-wise bound. A factor fitted to all kept loops does not shrink as the largest
+      // are dropped.
+      const double bound_planar = FamilyChi2Bound(true, tried.size());
+      const double bound_3d = FamilyChi2Bound(false, tried.size());
+      const std::array<double, 2> snoop_tail = w_tail(tried.size());
+      for (size_t t = 0; t < kept_loops.size(); ++t) {
+        const Edge& e = graph->edges[kept_loops[t]];
+        if (!tried.count(e.id)) continue;  // only what prediction took back is snooped
+        if ((*w)[t] / w_factor[t] > (e.planar ? bound_planar : bound_3d) && (*w)[t] > snoop_tail[e.planar])
+          snooped_out.insert(e.id);
+      }
+    }
+    // Kept loop closures that stand out from the data's own spread are tested exactly:
+    // the rise in the optimal cost they cause, chi2 with them minus chi2 relaxed without
+    // them, is their likelihood-ratio statistic, over the same variance factor. It catches
+    // what the linearised tests cannot: a false loop closure that a weakly constrained
+    // region bends to fit (intel, 10 % false loops: its own chi2 1.0, the rise 226, and
+    // the map metres off).
+    bool left_out = false;
+    const std::array<double, 2> rise_tail = w_tail(kept_loops.size());
+    for (const size_t t : LeaveOneOutCandidates(*graph, kept_loops, *w, w_factor, loo_tested)) {
+      const Edge& e = graph->edges[kept_loops[t]];
+      loo_tested.insert(e.id);
+      auto rise = LeaveOneOutChi2Rise(inliers, e.id, plain);
+      const double factor = w->empty() ? 1.0 : w_factor[t];
+      if (rise.ok() && *rise / factor > FamilyChi2Bound(e.planar, kept_loops.size()) &&
+          *rise > rise_tail[e.planar]) {
+        snooped_out.insert(e.id);
+        left_out = true;
+      }
+    }
+    // A graph with few loop closures whose optimum fails the global test (WorstLeftOutLoop).
+    if (!left_out && kept_loops.size() <= kMaxExhaustiveLeftOut) {
+      if (auto worst = WorstLeftOutLoop(*graph, inliers, inlier_gauge, kept_loops, plain)) snooped_out.insert(*worst);
+    }
+    const absl::StatusOr<std::vector<double>>& d2 = edge_tests.predicted;
+    if (d2.ok()) {
+      // Family-wise over the edges tested: at 99.9 % each, one true loop closure in a
+      // thousand tests would stay out by chance, and a drifted region's true ones come in
+      // clusters whose members each miss by a little (manhattan: 17-33 against 16.3; the
+      // nearest false loop closure 200). What comes back is data-snooped at the next optimum.
+      const double admit_planar = FamilyChi2Bound(true, tested.size());
+      const double admit_3d = FamilyChi2Bound(false, tested.size());
+      // A second chance (at the optimum the rounds settled on) is judged on the data's own
+      // spread where it is narrower than stated: intel's information understates its
+      // precision 15-40 times, and false loop closures fit those bounds. A first chance on
+      // data_scale; on the data's scale a second one too (the tail-free factor would be
+      // stricter than the first: parking-garage, 50 % false, 22 -> 20 true lost).
+      const double second_scale = filter_scale < 1.0 ? data_scale : std::min(1.0, variance_factor);
+      for (size_t t = 0; t < tested.size(); ++t) {
+        const Edge& e = graph->edges[tested[t]];
+        const bool second_chance = tried.count(e.id) > 0;
+        const double scale = scale_for(e, second_chance ? second_scale : data_scale);
+        if ((*d2)[t] / scale <= (e.planar ? admit_planar : admit_3d)) {
+          predicted.insert(e.id);
+          tried.insert(e.id);
+          if (second_chance) {
+            snooped_out.erase(e.id);
+            readmitted.insert(e.id);
+            loo_tested.erase(e.id);
+          }
         }
       }
     }
   }
-  if (gnc && !robust_losses.empty()) {
-    // GNC decides which edges are outliers; its poses can still sit in a poorer basin than the
-    // inliers' optimum (seen on intel with 10 % false loops: every outlier found, poses metres
-    // off). The inliers, chordally initialised with their loop closures, relax to that optimum,
-    // in warm-started (live) solves too: relaxed from GNC's poses, a live 3D map could stay in a
-    // wrong basin (simulated office seed 9: in 2 of 4 runs an ATE of 2.5-3.5 m with every kept
-    // edge within 0.2 m and 0.3 deg of the truth, the inliers' chi2 1.1e7 at that optimum).
-    // Live solves need the rounds as much: GNC's verdict is at the 95 % bound, one true closure
-    // in twenty, at the poses of a graph still missing the closures it rejected (simulated
-    // office runs, bench/loop_recall: 3D seed 9 recall 67 -> 91 %, precision 80 -> 99.5 %, the
-    // kept imprecise closures 0.2-0.3 m off in height along a degenerate direction; 2D seed 5
-    // any-partner recall 82 -> 88 % with the loop closer's earlier 70 % bar).
-    // Rejected edges that fit that optimum within the bound (true loop closures GNC or the
-    // pairwise filter were unsure of) are then taken back, kept ones that do not fit are
-    // dropped, and the graph relaxed again, until nothing changes (at most sixteen rounds).
-    // Each rejected edge is also tested once against the inliers' prediction, and taken back
-    // when they predict it within the family-wise bound given their own uncertainty
-    // (edge_prediction.h: true loop closures in a region that drifted without them; manhattan
-    // with 50 % false loops lost 175 true ones without it, 4 with it); what was taken back so
-    // is data-snooped at every later optimum and dropped when its standardised error exceeds
-    // the family-wise bound (intel: the false loops a weakly constrained graph predicts within
-    // the bound, 50 times it). Kept loop closures that stand out from the data's spread are
-    // left out one at a time and dropped when the rise in chi2 says so. When a round changes
-    // nothing, every rejected loop closure gets one second chance on prediction at that
-    // optimum: true ones dropped while false ones bent the graph (MIT with as many false loop
-    // closures as true ones ended with 2 false kept and 4 true lost before it and the capped
-    // redundancy in edge_prediction.cc).
-    std::unordered_set<uint64_t> outliers(summary.rejected_edge_ids.begin(),
-                                          summary.rejected_edge_ids.end());
-    OptimizerOptions plain = options;
-    plain.robust = RobustMode::kNone;
-    plain.initialization = Initialization::kChordal;
-    std::unordered_set<uint64_t> snooped_out;  // dropped by data snooping: out but for a second chance
-    std::unordered_set<uint64_t> tried;        // tested on prediction once
-    std::unordered_set<uint64_t> loo_tested;   // left out once to measure the rise in chi2
-    std::unordered_set<uint64_t> readmitted;   // taken back on a second chance (one each)
-    bool final_check = false;                  // the last round changed nothing: second chances
-    const auto scale_for = [&](const Edge& e, double scale) {
-      return pairwise_rejected.count(e.id) ? std::min(scale, filter_scale) : scale;
-    };
-    const auto rounds_start = std::chrono::steady_clock::now();
-    for (int round = 0; round < 16; ++round) {
-      ++summary.rounds;
-      PoseGraph inliers = *graph;
-      inliers.edges.erase(std::remove_if(inliers.edges.begin(), inliers.edges.end(),
-                                         [&](const Edge& e) { return outliers.count(e.id) > 0; }),
-                          inliers.edges.end());
-      auto final_solve = Optimize(&inliers, plain);
-      if (!final_solve.ok()) break;
-      for (size_t i = 0; i < graph->nodes.size(); ++i) {
-        graph->nodes[i].T_map_node = inliers.nodes[i].T_map_node;
+  return verdict;
+}
+
+// Loop closures in when they fit this optimum's bounds, out when not; how many changed side.
+size_t UpdateOutliers(const PoseGraph* graph, const OptimizerOptions& options, const FilterVerdict& filter,
+                      const RoundJudgement& verdict, RoundState* state) {
+  std::unordered_set<uint64_t>& outliers = state->outliers;
+  const std::unordered_set<uint64_t>& snooped_out = state->snooped_out;
+  const std::unordered_set<uint64_t>& predicted = verdict.predicted;
+  const double data_scale = verdict.data_scale;
+  const double (&fit_tail)[2] = verdict.fit_tail;
+  const auto scale_for = [&](const Edge& e, double scale) { return ScaleFor(filter, e, scale); };
+  size_t changed = 0;
+  for (const Edge& e : graph->edges) {
+    if (!IsRobustKind(e)) continue;
+    const double chi2 = EdgeChi2(*graph, e);
+    const bool fits = (chi2 <= OutlierChi2(e, options.outlier_chi2_threshold) * scale_for(e, data_scale) ||
+                       chi2 <= fit_tail[e.planar] || predicted.count(e.id) > 0) &&
+                      !snooped_out.count(e.id);
+    if (fits == (outliers.count(e.id) > 0)) {
+      if (fits) {
+        outliers.erase(e.id);
+      } else {
+        outliers.insert(e.id);
       }
-      total_iterations += final_solve->iterations;
-      summary.init_seconds += final_solve->init_seconds;
-      ceres_summary.termination_type =
-          final_solve->converged ? ceres::CONVERGENCE : ceres::NO_CONVERGENCE;
-      plain.initialization = Initialization::kNone;  // later rounds start from this optimum
-      // Loop closures are judged against this optimum: in when they fit the bound, out when
-      // they exceed it (a false one that slipped through and still does not fit).
-      std::unordered_set<uint64_t> predicted;
-      // The scale of the bounds each loop closure's fit and first prediction are judged on:
-      // the stated information's (1), or where the pairwise filter found the loop closures far
-      // more precise than stated, their own variance factor (below 1), from 1000 of them with
-      // the 99.9th percentile's estimate too. Parking-garage states ~20000 times its spread,
-      // and with the stated bounds the rounds took back the false loop closures the filter had
-      // removed, the map bending to fit them (10 % false: 331 of 513 kept, chi2 gap 5531; on
-      // the data's spread: none kept, 51 of 4615 true lost, gap 0.57; with GNC on the filter's
-      // scale as well, 55 lost, gap 0.118, and with the 99.9th percentile's estimate 30, gap
-      // 0.076: the file's true loop closures are heavy-tailed, their largest chi2 at the clean
-      // optimum 2.4 times the 99.9th percentile, which is 3.2 times the 99th). On the stated
-      // bounds where the filter did not narrow: manhattan, whose information is about right
-      // (factor 0.4-0.75), lost a true loop closure on the data's spread with 10 % false ones
-      // (chi2 gap 2.4).
-      double data_scale = 1.0;
-      // Where the filter narrowed, the kept loop closures' own tails widen two verdicts
-      // (SpreadScale::TailValue at the family's level, never beyond the stated bound; neither
-      // elsewhere nor below 1000 kept loop closures): a loop closure fits within their chi2's
-      // tail over every loop closure, and the tests of w (snooping, the left-out rise) drop only
-      // beyond their w's tail too. Parking-garage, 10 % false: of the 30 true loop closures
-      // lost on the percentiles' factor alone, 27 were dropped by the tests of w, and the
-      // rounds had not settled after sixteen (the factor swinging between 1.5e-4 and 3.4e-4);
-      // with the tails none is lost at 10 or 50 %. The prediction keeps its bounds: with the
-      // chi2 tail there too, 5 false loop closures the filter had removed came back at 10 %
-      // (the map 71 m off the clean optimum).
-      double fit_tail[2] = {0.0, 0.0};  // [planar]: the chi2 tail over every loop closure
-      {
-        std::vector<size_t> in_problem, tested, kept_loops;
-        for (size_t k = 0; k < graph->edges.size(); ++k) {
-          const Edge& e = graph->edges[k];
-          const bool testable = IsTestableLoop(e);
-          if (!outliers.count(e.id)) {
-            in_problem.push_back(k);
-            if (testable) kept_loops.push_back(k);
-          } else if (testable && (!tried.count(e.id) || (final_check && !readmitted.count(e.id)))) {
-            tested.push_back(k);
-          }
-        }
-        // The poses' covariance costs two elimination-tree paths per tested edge: only the
-        // kMaxPredicted rejected edges that fit best (by chi2) are tested, the
-        // plausible ones (a false loop closure misses by metres, one in a drifted region by
-        // the drift).
-        constexpr size_t kMaxPredicted = 512;
-        if (tested.size() > kMaxPredicted) {
-          std::nth_element(tested.begin(), tested.begin() + kMaxPredicted, tested.end(), [&](size_t a, size_t b) {
-            return EdgeChi2(*graph, graph->edges[a]) < EdgeChi2(*graph, graph->edges[b]);
-          });
-          tested.resize(kMaxPredicted);
-        }
-        const Gauge inlier_gauge = ChooseGauge(inliers, options.fixed_ids);
-        // The kept loop closures' standardised errors and the rejected ones' prediction, both at
-        // this optimum, from one factorisation.
-        EdgeTests edge_tests = StandardisedAndPredictedEdgeChi2(*graph, in_problem, inlier_gauge.constant_nodes,
-                                                                kept_loops, tested, options.num_threads);
-        absl::StatusOr<std::vector<double>>& w = edge_tests.standardised;
-        if (!w.ok()) w = std::vector<double>();
-        // How far the information misstates the kept loop closures' spread, from their w: the
-        // scale of the tests below, whose statistics are w or the exact rise w linearises. Edges
-        // no other checks (w = 0) take no part in it.
-        std::vector<std::pair<double, bool>> positive;
-        std::vector<size_t> positive_of(w->size(), SIZE_MAX);
-        for (size_t t = 0; t < w->size(); ++t) {
-          if ((*w)[t] <= 0.0) continue;
-          positive_of[t] = positive.size();
-          positive.emplace_back((*w)[t], graph->edges[kept_loops[t]].planar);
-        }
-        const SpreadScale w_scale(positive);
-        const double variance_factor = w_scale.Factor();
-        const bool tails = filter_scale < 1.0;
-        // The w tail at a family's level, by planar-ness (0 without tails).
-        const auto w_tail = [&](size_t tests) {
-          return tails ? std::array<double, 2>{FamilyTailBound(w_scale, false, tests), FamilyTailBound(w_scale, true, tests)}
-                       : std::array<double, 2>{0.0, 0.0};
-        };
-        if (tails) {
-          data_scale = std::min(1.0, w_scale.FactorWithTail());
-          std::vector<std::pair<double, bool>> kept_chi2;
-          for (const size_t k : kept_loops) kept_chi2.emplace_back(EdgeChi2(*graph, graph->edges[k]), graph->edges[k].planar);
-          const SpreadScale chi2_scale(kept_chi2);
-          const size_t testable_loops = kept_loops.size() + static_cast<size_t>(std::count_if(
-              graph->edges.begin(), graph->edges.end(), [&](const Edge& e) { return outliers.count(e.id) && IsTestableLoop(e); }));
-          for (const bool planar : {false, true}) fit_tail[planar] = FamilyTailBound(chi2_scale, planar, testable_loops);
-        }
-        std::vector<double> w_factor(w->size());
-        for (size_t t = 0; t < w->size(); ++t) w_factor[t] = w_scale.Without(positive_of[t]);
-        if (!tried.empty() && !w->empty()) {
-          // Pope's tau test: the standardised errors w over the variance factor against the
-          // family-wise bound. A factor fitted to all kept loops does not shrink as the largest
-          // are dropped.
-          const double bound_planar = FamilyChi2Bound(true, tried.size());
-          const double bound_3d = FamilyChi2Bound(false, tried.size());
-          const std::array<double, 2> snoop_tail = w_tail(tried.size());
-          for (size_t t = 0; t < kept_loops.size(); ++t) {
-            const Edge& e = graph->edges[kept_loops[t]];
-            if (!tried.count(e.id)) continue;  // only what prediction took back is snooped
-            if ((*w)[t] / w_factor[t] > (e.planar ? bound_planar : bound_3d) && (*w)[t] > snoop_tail[e.planar])
-              snooped_out.insert(e.id);
-          }
-        }
-        // Kept loop closures that stand out from the data's own spread are tested exactly:
-        // the rise in the optimal cost they cause, chi2 with them minus chi2 relaxed without
-        // them, is their likelihood-ratio statistic, over the same variance factor. It catches
-        // what the linearised tests cannot: a false loop closure that a weakly constrained
-        // region bends to fit (intel, 10 % false loops: its own chi2 1.0, the rise 226, and
-        // the map metres off).
-        bool left_out = false;
-        const std::array<double, 2> rise_tail = w_tail(kept_loops.size());
-        for (const size_t t : LeaveOneOutCandidates(*graph, kept_loops, *w, w_factor, loo_tested)) {
-          const Edge& e = graph->edges[kept_loops[t]];
-          loo_tested.insert(e.id);
-          auto rise = LeaveOneOutChi2Rise(inliers, e.id, plain);
-          const double factor = w->empty() ? 1.0 : w_factor[t];
-          if (rise.ok() && *rise / factor > FamilyChi2Bound(e.planar, kept_loops.size()) &&
-              *rise > rise_tail[e.planar]) {
-            snooped_out.insert(e.id);
-            left_out = true;
-          }
-        }
-        // A graph with few loop closures whose optimum fails the global test (WorstLeftOutLoop).
-        if (!left_out && kept_loops.size() <= kMaxExhaustiveLeftOut) {
-          if (auto worst = WorstLeftOutLoop(*graph, inliers, inlier_gauge, kept_loops, plain)) snooped_out.insert(*worst);
-        }
-        const absl::StatusOr<std::vector<double>>& d2 = edge_tests.predicted;
-        if (d2.ok()) {
-          // Family-wise over the edges tested: at 99.9 % each, one true loop closure in a
-          // thousand tests would stay out by chance, and a drifted region's true ones come in
-          // clusters whose members each miss by a little (manhattan: 17-33 against 16.3; the
-          // nearest false loop closure 200). What comes back is data-snooped at the next optimum.
-          const double admit_planar = FamilyChi2Bound(true, tested.size());
-          const double admit_3d = FamilyChi2Bound(false, tested.size());
-          // A second chance (at the optimum the rounds settled on) is judged on the data's own
-          // spread where it is narrower than stated: intel's information understates its
-          // precision 15-40 times, and false loop closures fit those bounds. A first chance on
-          // data_scale; on the data's scale a second one too (the tail-free factor would be
-          // stricter than the first: parking-garage, 50 % false, 22 -> 20 true lost).
-          const double second_scale = filter_scale < 1.0 ? data_scale : std::min(1.0, variance_factor);
-          for (size_t t = 0; t < tested.size(); ++t) {
-            const Edge& e = graph->edges[tested[t]];
-            const bool second_chance = tried.count(e.id) > 0;
-            const double scale = scale_for(e, second_chance ? second_scale : data_scale);
-            if ((*d2)[t] / scale <= (e.planar ? admit_planar : admit_3d)) {
-              predicted.insert(e.id);
-              tried.insert(e.id);
-              if (second_chance) {
-                snooped_out.erase(e.id);
-                readmitted.insert(e.id);
-                loo_tested.erase(e.id);
-              }
-            }
-          }
-        }
-      }
-      size_t changed = 0;
-      for (const Edge& e : graph->edges) {
-        if (!IsRobustKind(e)) continue;
-        const double chi2 = EdgeChi2(*graph, e);
-        const bool fits = (chi2 <= OutlierChi2(e, options.outlier_chi2_threshold) * scale_for(e, data_scale) ||
-                           chi2 <= fit_tail[e.planar] || predicted.count(e.id) > 0) &&
-                          !snooped_out.count(e.id);
-        if (fits == (outliers.count(e.id) > 0)) {
-          if (fits) {
-            outliers.erase(e.id);
-          } else {
-            outliers.insert(e.id);
-          }
-          ++changed;
-        }
-      }
-      if (changed == 0 && final_check) break;
-      final_check = changed == 0;
-      // A round at the same optimum with nothing to give a second chance to repeats this one.
-      if (final_check && std::none_of(graph->edges.begin(), graph->edges.end(), [&](const Edge& e) {
-            return outliers.count(e.id) && IsTestableLoop(e) && !readmitted.count(e.id);
-          })) {
-        break;
-      }
+      ++changed;
     }
-    summary.rejected_edge_ids.assign(outliers.begin(), outliers.end());
-    summary.rounds_seconds = Seconds(rounds_start);
+  }
+  return changed;
+}
+
+  // GNC decides which edges are outliers; its poses can still sit in a poorer basin than the
+  // inliers' optimum (seen on intel with 10 % false loops: every outlier found, poses metres
+  // off). The inliers, chordally initialised with their loop closures, relax to that optimum,
+  // in warm-started (live) solves too: relaxed from GNC's poses, a live 3D map could stay in a
+  // wrong basin (simulated office seed 9: in 2 of 4 runs an ATE of 2.5-3.5 m with every kept
+  // edge within 0.2 m and 0.3 deg of the truth, the inliers' chi2 1.1e7 at that optimum).
+  // Live solves need the rounds as much: GNC's verdict is at the 95 % bound, one true closure
+  // in twenty, at the poses of a graph still missing the closures it rejected (simulated
+  // office runs, bench/loop_recall: 3D seed 9 recall 67 -> 91 %, precision 80 -> 99.5 %, the
+  // kept imprecise closures 0.2-0.3 m off in height along a degenerate direction; 2D seed 5
+  // any-partner recall 82 -> 88 % with the loop closer's earlier 70 % bar).
+  // Rejected edges that fit that optimum within the bound (true loop closures GNC or the
+  // pairwise filter were unsure of) are then taken back, kept ones that do not fit are
+  // dropped, and the graph relaxed again, until nothing changes (at most sixteen rounds).
+  // Each rejected edge is also tested once against the inliers' prediction, and taken back
+  // when they predict it within the family-wise bound given their own uncertainty
+  // (edge_prediction.h: true loop closures in a region that drifted without them; manhattan
+  // with 50 % false loops lost 175 true ones without it, 4 with it); what was taken back so
+  // is data-snooped at every later optimum and dropped when its standardised error exceeds
+  // the family-wise bound (intel: the false loops a weakly constrained graph predicts within
+  // the bound, 50 times it). Kept loop closures that stand out from the data's spread are
+  // left out one at a time and dropped when the rise in chi2 says so. When a round changes
+  // nothing, every rejected loop closure gets one second chance on prediction at that
+  // optimum: true ones dropped while false ones bent the graph (MIT with as many false loop
+  // closures as true ones ended with 2 false kept and 4 true lost before it and the capped
+  // redundancy in edge_prediction.cc).
+void SettleOutliers(PoseGraph* graph, const OptimizerOptions& options, const FilterVerdict& filter,
+                    OptimizeSummary* summary, ceres::Solver::Summary* ceres_summary, int* total_iterations) {
+  RoundState state;
+  state.outliers.insert(summary->rejected_edge_ids.begin(), summary->rejected_edge_ids.end());
+  OptimizerOptions plain = options;
+  plain.robust = RobustMode::kNone;
+  plain.initialization = Initialization::kChordal;
+  const auto rounds_start = std::chrono::steady_clock::now();
+  for (int round = 0; round < 16; ++round) {
+    ++summary->rounds;
+    PoseGraph inliers = *graph;
+    inliers.edges.erase(std::remove_if(inliers.edges.begin(), inliers.edges.end(),
+                                       [&](const Edge& e) { return state.outliers.count(e.id) > 0; }),
+                        inliers.edges.end());
+    auto final_solve = Optimize(&inliers, plain);
+    if (!final_solve.ok()) break;
+    for (size_t i = 0; i < graph->nodes.size(); ++i) graph->nodes[i].T_map_node = inliers.nodes[i].T_map_node;
+    *total_iterations += final_solve->iterations;
+    summary->init_seconds += final_solve->init_seconds;
+    ceres_summary->termination_type = final_solve->converged ? ceres::CONVERGENCE : ceres::NO_CONVERGENCE;
+    plain.initialization = Initialization::kNone;  // later rounds start from this optimum
+    const RoundJudgement verdict = JudgeAtOptimum(graph, inliers, options, plain, filter, &state);
+    const size_t changed = UpdateOutliers(graph, options, filter, verdict, &state);
+    if (changed == 0 && state.final_check) break;
+    state.final_check = changed == 0;
+    // A round at the same optimum with nothing to give a second chance to repeats this one.
+    if (state.final_check && std::none_of(graph->edges.begin(), graph->edges.end(), [&](const Edge& e) {
+          return state.outliers.count(e.id) && IsTestableLoop(e) && !state.readmitted.count(e.id);
+        })) {
+      break;
+    }
+  }
+  summary->rejected_edge_ids.assign(state.outliers.begin(), state.outliers.end());
+  summary->rounds_seconds = Seconds(rounds_start);
+}
+
+}  // namespace
+
+// The stages: the pairwise filter (pcm+gnc), the initial guess, one solve or GNC, and after GNC
+// the rounds that settle which loop closures are outliers (the merge gate runs first when two
+// robots must agree before their maps are joined: OptimizeThroughMergeGate).
+absl::StatusOr<OptimizeSummary> Optimize(PoseGraph* graph, const OptimizerOptions& options) {
+  if (graph->nodes.empty()) return absl::FailedPreconditionError("the graph has no nodes");
+  if (auto s = ValidateForSolve(*graph); !s.ok()) return s;
+  if (options.merge_gate.min_links > 1) {
+    bool handled = false;
+    auto merged = OptimizeThroughMergeGate(graph, options, &handled);
+    if (handled) return merged;
+  }
+  OptimizeSummary summary;
+  summary.nodes = graph->nodes.size();
+  summary.edges = graph->edges.size();
+  const FilterVerdict filter = FilterLoopClosures(graph, options, &summary);
+  const bool gnc = options.robust == RobustMode::kGnc || options.robust == RobustMode::kPcmGnc;
+
+  const auto init_start = std::chrono::steady_clock::now();
+  if (auto s = InitializePoses(graph, options); !s.ok()) return s;
+  summary.init_seconds = Seconds(init_start);
+  summary.initial_chi2 = Chi2(*graph);
+
+  const auto solve_start = std::chrono::steady_clock::now();
+  const Gauge gauge = ChooseGauge(*graph, options.fixed_ids);
+  summary.components = gauge.components.count;
+  const std::unique_ptr<Relaxation> relaxation = BuildRelaxation(*graph, options, filter, gauge);
+  ceres::Solver::Summary ceres_summary;
+  int total_iterations = 0;
+  if (gnc && !relaxation->robust_losses.empty()) {
+    RelaxWithGnc(graph, relaxation.get(), options, filter.filter_scale, &summary, &ceres_summary, &total_iterations);
+    SettleOutliers(graph, options, filter, &summary, &ceres_summary, &total_iterations);
+  } else {
+    RelaxOnce(graph, relaxation.get(), options, &summary, &ceres_summary, &total_iterations);
   }
   summary.solve_seconds = Seconds(solve_start);
   summary.iterations = total_iterations;
