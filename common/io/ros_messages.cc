@@ -202,10 +202,16 @@ std::optional<Pose3> InterpolatePose(const std::map<int64_t, Pose3>& samples, in
 }
 
 std::optional<Pose3> LatestPose(const std::map<int64_t, Pose3>& samples, int64_t stamp_ns, int64_t max_age_ns) {
-  auto after = samples.upper_bound(stamp_ns);
-  if (after != samples.begin() && stamp_ns - std::prev(after)->first <= max_age_ns) return std::prev(after)->second;
-  if (after != samples.end() && after->first - stamp_ns <= max_age_ns) return after->second;
-  return std::nullopt;
+  if (samples.empty()) return std::nullopt;
+  const auto after = samples.upper_bound(stamp_ns);
+  if (after == samples.begin()) {  // before the first sample
+    return after->first - stamp_ns <= max_age_ns ? std::optional<Pose3>(after->second) : std::nullopt;
+  }
+  const auto latest = std::prev(after);
+  // Within the samples' span the latest one stands, however old (odometry at its own rate);
+  // past the last one only for max_age_ns.
+  if (after == samples.end() && stamp_ns - latest->first > max_age_ns) return std::nullopt;
+  return latest->second;
 }
 
 }  // namespace tether::io::ros

@@ -120,7 +120,8 @@ class TransformTree {
 std::optional<Pose3> InterpolatePose(const std::map<int64_t, Pose3>& samples, int64_t stamp_ns,
                                      int64_t max_extrapolation_ns);
 // The last sample at or before `stamp_ns` (what a driver that attaches the latest odometry to
-// each reading records), within `max_age_ns`; else the first after it within that.
+// each reading records); before the first sample or after the last, the nearest one when it
+// lies within `max_age_ns`, else nothing.
 std::optional<Pose3> LatestPose(const std::map<int64_t, Pose3>& samples, int64_t stamp_ns, int64_t max_age_ns);
 
 }  // namespace tether::io::ros

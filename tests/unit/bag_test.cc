@@ -203,6 +203,23 @@ TEST(BagSource, OdometryCanBeTheLatestSampleBeforeEachScan) {
   }
 }
 
+TEST(RosMessages, OdometryAtAScanWithinTheSamplesSpanHoweverSparse) {
+  // Samples 0.3 s apart, beyond the 0.1 s hold: inside their span a scan always has odometry.
+  const std::map<int64_t, Pose3> samples = {{0, PoseFromPlanar(0, 0, 0)}, {300'000'000, PoseFromPlanar(3, 0, 0)}};
+  const int64_t hold = 100'000'000;
+  auto latest = ros::LatestPose(samples, 250'000'000, hold);
+  ASSERT_TRUE(latest.has_value());
+  EXPECT_DOUBLE_EQ(latest->translation.x(), 0.0);
+  auto interpolated = ros::InterpolatePose(samples, 250'000'000, hold);
+  ASSERT_TRUE(interpolated.has_value());
+  EXPECT_NEAR(interpolated->translation.x(), 2.5, 1e-12);
+  // Outside the span only within the hold, for both.
+  EXPECT_TRUE(ros::LatestPose(samples, 350'000'000, hold).has_value());
+  EXPECT_FALSE(ros::LatestPose(samples, 450'000'000, hold).has_value());
+  EXPECT_TRUE(ros::LatestPose(samples, -50'000'000, hold).has_value());
+  EXPECT_FALSE(ros::InterpolatePose(samples, -150'000'000, hold).has_value());
+}
+
 TEST(BagSource, WithoutAnOdometryTopicTheMovingTfLinkIsTheOdometry) {
   TempDir dir;
   std::vector<tether::testing::WrittenMessage> messages;
