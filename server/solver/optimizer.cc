@@ -731,25 +731,15 @@ void RelaxWithGnc(PoseGraph* graph, Relaxation* relaxation, const OptimizerOptio
 }
 
 // One solve; with Huber or Cauchy, the robust edges beyond their bound are the outliers.
-void RelaxOnce(PoseGraph* graph, Relaxation* relaxation, const OptimizerOptions& options, OptimizeSummary* summary_out,
-               ceres::Solver::Summary* ceres_summary_out, int* iterations) {
-  OptimizeSummary& summary = *summary_out;
-  ceres::Solver::Summary& ceres_summary = *ceres_summary_out;
-  int& total_iterations = *iterations;
-  auto& robust_losses = relaxation->robust_losses;
-  ceres::Problem& problem = *relaxation->problem;
-  const ceres::Solver::Options& solver_options = relaxation->solver_options;
-  const auto write_back = [&] { relaxation->WriteBack(graph); };
-  ceres::Solve(solver_options, &problem, &ceres_summary);
-  total_iterations = static_cast<int>(ceres_summary.iterations.size()) - 1;
-  write_back();
-  if (options.robust != RobustMode::kNone) {
-    for (const auto& [k, loss] : robust_losses) {
-      const Edge& e = graph->edges[k];
-      if (EdgeChi2(*graph, e) > Chi2Threshold(e, options.robust_chi2_threshold)) {
-        summary.rejected_edge_ids.push_back(e.id);
-      }
-    }
+void RelaxOnce(PoseGraph* graph, Relaxation* relaxation, const OptimizerOptions& options, OptimizeSummary* summary,
+               ceres::Solver::Summary* ceres_summary, int* total_iterations) {
+  ceres::Solve(relaxation->solver_options, relaxation->problem.get(), ceres_summary);
+  *total_iterations = static_cast<int>(ceres_summary->iterations.size()) - 1;
+  relaxation->WriteBack(graph);
+  if (options.robust == RobustMode::kNone) return;
+  for (const auto& [k, loss] : relaxation->robust_losses) {
+    const Edge& e = graph->edges[k];
+    if (EdgeChi2(*graph, e) > Chi2Threshold(e, options.robust_chi2_threshold)) summary->rejected_edge_ids.push_back(e.id);
   }
 }
 
