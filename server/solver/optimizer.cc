@@ -765,170 +765,179 @@ double ScaleFor(const FilterVerdict& filter, const Edge& e, double scale) {
   return filter.pairwise_rejected.count(e.id) ? std::min(scale, filter.filter_scale) : scale;
 }
 
-  // Loop closures are judged against this optimum: in when they fit the bound, out when
-  // they exceed it (a false one that slipped through and still does not fit).
-  // The scale of the bounds each loop closure's fit and first prediction are judged on:
-  // the stated information's (1), or where the pairwise filter found the loop closures far
-  // more precise than stated, their own variance factor (below 1), from 1000 of them with
-  // the 99.9th percentile's estimate too. Parking-garage states ~20000 times its spread,
-  // and with the stated bounds the rounds took back the false loop closures the filter had
-  // removed, the map bending to fit them (10 % false: 331 of 513 kept, chi2 gap 5531; on
-  // the data's spread: none kept, 51 of 4615 true lost, gap 0.57; with GNC on the filter's
-  // scale as well, 55 lost, gap 0.118, and with the 99.9th percentile's estimate 30, gap
-  // 0.076: the file's true loop closures are heavy-tailed, their largest chi2 at the clean
-  // optimum 2.4 times the 99.9th percentile, which is 3.2 times the 99th). On the stated
-  // bounds where the filter did not narrow: manhattan, whose information is about right
-  // (factor 0.4-0.75), lost a true loop closure on the data's spread with 10 % false ones
-  // (chi2 gap 2.4).
+// The loop closures a round tests: those in the problem (kept ones testable for snooping) and
+// the rejected ones to test on prediction.
+struct EdgesUnderTest {
+  std::vector<size_t> in_problem, kept_loops, tested;  // edge indices
+};
+
+EdgesUnderTest SelectEdges(const PoseGraph& graph, const RoundState& state) {
+  EdgesUnderTest edges;
+  for (size_t k = 0; k < graph.edges.size(); ++k) {
+    const Edge& e = graph.edges[k];
+    const bool testable = IsTestableLoop(e);
+    if (!state.outliers.count(e.id)) {
+      edges.in_problem.push_back(k);
+      if (testable) edges.kept_loops.push_back(k);
+    } else if (testable && (!state.tried.count(e.id) || (state.final_check && !state.readmitted.count(e.id)))) {
+      edges.tested.push_back(k);
+    }
+  }
+  // The poses' covariance costs two elimination-tree paths per tested edge: only the
+  // kMaxPredicted rejected edges that fit best (by chi2) are tested, the plausible ones (a
+  // false loop closure misses by metres, one in a drifted region by the drift).
+  constexpr size_t kMaxPredicted = 512;
+  if (edges.tested.size() > kMaxPredicted) {
+    std::nth_element(edges.tested.begin(), edges.tested.begin() + kMaxPredicted, edges.tested.end(),
+                     [&](size_t a, size_t b) { return EdgeChi2(graph, graph.edges[a]) < EdgeChi2(graph, graph.edges[b]); });
+    edges.tested.resize(kMaxPredicted);
+  }
+  return edges;
+}
+
+// How far the information misstates the kept loop closures' spread, from their standardised
+// errors w: the scale of the tests of w and of the exact rise w linearises. Edges no other
+// checks (w = 0) take no part in it.
+struct KeptSpread {
+  KeptSpread(const PoseGraph& graph, const std::vector<size_t>& kept_loops, const std::vector<double>& w, bool with_tails)
+      : scale(Positive(graph, kept_loops, w, &positive_of)), tails(with_tails) {
+    variance_factor = scale.Factor();
+    factor_without.resize(w.size());
+    for (size_t t = 0; t < w.size(); ++t) factor_without[t] = scale.Without(positive_of[t]);
+  }
+  // The w tail at a family's level, by planar-ness (0 without tails).
+  std::array<double, 2> Tail(size_t tests) const {
+    return tails ? std::array<double, 2>{FamilyTailBound(scale, false, tests), FamilyTailBound(scale, true, tests)}
+                 : std::array<double, 2>{0.0, 0.0};
+  }
+
+  std::vector<size_t> positive_of;
+  SpreadScale scale;
+  bool tails;
+  double variance_factor = 1.0;
+  std::vector<double> factor_without;  // [t]: the factor without kept loop t's own w
+
+ private:
+  static SpreadScale Positive(const PoseGraph& graph, const std::vector<size_t>& kept_loops, const std::vector<double>& w,
+                              std::vector<size_t>* positive_of) {
+    std::vector<std::pair<double, bool>> positive;
+    positive_of->assign(w.size(), SIZE_MAX);
+    for (size_t t = 0; t < w.size(); ++t) {
+      if (w[t] <= 0.0) continue;
+      (*positive_of)[t] = positive.size();
+      positive.emplace_back(w[t], graph.edges[kept_loops[t]].planar);
+    }
+    return SpreadScale(positive);
+  }
+};
+
+// Pope's tau test on what prediction took back: the standardised errors w over the variance
+// factor against the family-wise bound. A factor fitted to all kept loops does not shrink as
+// the largest are dropped.
+void SnoopTakenBack(const PoseGraph& graph, const EdgesUnderTest& edges, const std::vector<double>& w,
+                    const KeptSpread& spread, RoundState* state) {
+  if (state->tried.empty() || w.empty()) return;
+  const double bound_planar = FamilyChi2Bound(true, state->tried.size());
+  const double bound_3d = FamilyChi2Bound(false, state->tried.size());
+  const std::array<double, 2> snoop_tail = spread.Tail(state->tried.size());
+  for (size_t t = 0; t < edges.kept_loops.size(); ++t) {
+    const Edge& e = graph.edges[edges.kept_loops[t]];
+    if (!state->tried.count(e.id)) continue;  // only what prediction took back is snooped
+    if (w[t] / spread.factor_without[t] > (e.planar ? bound_planar : bound_3d) && w[t] > snoop_tail[e.planar]) {
+      state->snooped_out.insert(e.id);
+    }
+  }
+}
+
+// Kept loop closures that stand out from the data's own spread are tested exactly: the rise in
+// the optimal cost they cause, chi2 with them minus chi2 relaxed without them, is their
+// likelihood-ratio statistic, over the same variance factor. It catches what the linearised
+// tests cannot: a false loop closure that a weakly constrained region bends to fit. A graph
+// with few loop closures whose optimum fails the global test loses its worst one
+// (WorstLeftOutLoop).
+void LeaveOutStandouts(const PoseGraph& graph, const PoseGraph& inliers, const Gauge& inlier_gauge,
+                       const EdgesUnderTest& edges, const std::vector<double>& w, const KeptSpread& spread,
+                       const OptimizerOptions& plain, RoundState* state) {
+  bool left_out = false;
+  const std::array<double, 2> rise_tail = spread.Tail(edges.kept_loops.size());
+  for (const size_t t : LeaveOneOutCandidates(graph, edges.kept_loops, w, spread.factor_without, state->loo_tested)) {
+    const Edge& e = graph.edges[edges.kept_loops[t]];
+    state->loo_tested.insert(e.id);
+    auto rise = LeaveOneOutChi2Rise(inliers, e.id, plain);
+    const double factor = w.empty() ? 1.0 : spread.factor_without[t];
+    if (rise.ok() && *rise / factor > FamilyChi2Bound(e.planar, edges.kept_loops.size()) && *rise > rise_tail[e.planar]) {
+      state->snooped_out.insert(e.id);
+      left_out = true;
+    }
+  }
+  if (!left_out && edges.kept_loops.size() <= kMaxExhaustiveLeftOut) {
+    if (auto worst = WorstLeftOutLoop(graph, inliers, inlier_gauge, edges.kept_loops, plain)) {
+      state->snooped_out.insert(*worst);
+    }
+  }
+}
+
+// Rejected loop closures the inliers predict within the family-wise bound over the edges
+// tested come back (and are data-snooped at the next optimum). A second chance, at the optimum
+// the rounds settled on, is judged on the data's own spread where it is narrower than stated.
+void AdmitPredicted(const PoseGraph& graph, const EdgesUnderTest& edges, const std::vector<double>& d2,
+                    const FilterVerdict& filter, double data_scale, double second_scale, RoundState* state,
+                    std::unordered_set<uint64_t>* predicted) {
+  const double admit_planar = FamilyChi2Bound(true, edges.tested.size());
+  const double admit_3d = FamilyChi2Bound(false, edges.tested.size());
+  for (size_t t = 0; t < edges.tested.size(); ++t) {
+    const Edge& e = graph.edges[edges.tested[t]];
+    const bool second_chance = state->tried.count(e.id) > 0;
+    const double scale = ScaleFor(filter, e, second_chance ? second_scale : data_scale);
+    if (d2[t] / scale <= (e.planar ? admit_planar : admit_3d)) {
+      predicted->insert(e.id);
+      state->tried.insert(e.id);
+      if (second_chance) {
+        state->snooped_out.erase(e.id);
+        state->readmitted.insert(e.id);
+        state->loo_tested.erase(e.id);
+      }
+    }
+  }
+}
+
+// Loop closures are judged against each optimum: in when they fit the bound, out when they
+// exceed it (a false one that slipped through and still does not fit). The bounds' scale is
+// the stated information's (1), or where the pairwise filter found the loop closures far more
+// precise than stated, their own variance factor (below 1; docs/tuning.md, the rounds' bounds).
 RoundJudgement JudgeAtOptimum(const PoseGraph* graph, const PoseGraph& inliers, const OptimizerOptions& options,
                               const OptimizerOptions& plain, const FilterVerdict& filter, RoundState* state) {
   RoundJudgement verdict;
-  std::unordered_set<uint64_t>& predicted = verdict.predicted;
-  const std::unordered_set<uint64_t>& outliers = state->outliers;
-  std::unordered_set<uint64_t>& snooped_out = state->snooped_out;
-  std::unordered_set<uint64_t>& tried = state->tried;
-  std::unordered_set<uint64_t>& loo_tested = state->loo_tested;
-  std::unordered_set<uint64_t>& readmitted = state->readmitted;
-  const bool final_check = state->final_check;
-  const double filter_scale = filter.filter_scale;
-  const auto scale_for = [&](const Edge& e, double scale) { return ScaleFor(filter, e, scale); };
-  double& data_scale = verdict.data_scale;
+  const EdgesUnderTest edges = SelectEdges(*graph, *state);
+  const Gauge inlier_gauge = ChooseGauge(inliers, options.fixed_ids);
+  // The kept loop closures' standardised errors and the rejected ones' prediction, both at
+  // this optimum, from one factorisation.
+  EdgeTests edge_tests = StandardisedAndPredictedEdgeChi2(*graph, edges.in_problem, inlier_gauge.constant_nodes,
+                                                          edges.kept_loops, edges.tested, options.num_threads);
+  const std::vector<double> w = edge_tests.standardised.ok() ? *edge_tests.standardised : std::vector<double>();
   // Where the filter narrowed, the kept loop closures' own tails widen two verdicts
   // (SpreadScale::TailValue at the family's level, never beyond the stated bound; neither
   // elsewhere nor below 1000 kept loop closures): a loop closure fits within their chi2's
   // tail over every loop closure, and the tests of w (snooping, the left-out rise) drop only
-  // beyond their w's tail too. Parking-garage, 10 % false: of the 30 true loop closures
-  // lost on the percentiles' factor alone, 27 were dropped by the tests of w, and the
-  // rounds had not settled after sixteen (the factor swinging between 1.5e-4 and 3.4e-4);
-  // with the tails none is lost at 10 or 50 %. The prediction keeps its bounds: with the
-  // chi2 tail there too, 5 false loop closures the filter had removed came back at 10 %
-  // (the map 71 m off the clean optimum).
-  double (&fit_tail)[2] = verdict.fit_tail;
-  {
-    std::vector<size_t> in_problem, tested, kept_loops;
-    for (size_t k = 0; k < graph->edges.size(); ++k) {
-      const Edge& e = graph->edges[k];
-      const bool testable = IsTestableLoop(e);
-      if (!outliers.count(e.id)) {
-        in_problem.push_back(k);
-        if (testable) kept_loops.push_back(k);
-      } else if (testable && (!tried.count(e.id) || (final_check && !readmitted.count(e.id)))) {
-        tested.push_back(k);
-      }
-    }
-    // The poses' covariance costs two elimination-tree paths per tested edge: only the
-    // kMaxPredicted rejected edges that fit best (by chi2) are tested, the
-    // plausible ones (a false loop closure misses by metres, one in a drifted region by
-    // the drift).
-    constexpr size_t kMaxPredicted = 512;
-    if (tested.size() > kMaxPredicted) {
-      std::nth_element(tested.begin(), tested.begin() + kMaxPredicted, tested.end(), [&](size_t a, size_t b) {
-        return EdgeChi2(*graph, graph->edges[a]) < EdgeChi2(*graph, graph->edges[b]);
-      });
-      tested.resize(kMaxPredicted);
-    }
-    const Gauge inlier_gauge = ChooseGauge(inliers, options.fixed_ids);
-    // The kept loop closures' standardised errors and the rejected ones' prediction, both at
-    // this optimum, from one factorisation.
-    EdgeTests edge_tests = StandardisedAndPredictedEdgeChi2(*graph, in_problem, inlier_gauge.constant_nodes,
-                                                            kept_loops, tested, options.num_threads);
-    absl::StatusOr<std::vector<double>>& w = edge_tests.standardised;
-    if (!w.ok()) w = std::vector<double>();
-    // How far the information misstates the kept loop closures' spread, from their w: the
-    // scale of the tests below, whose statistics are w or the exact rise w linearises. Edges
-    // no other checks (w = 0) take no part in it.
-    std::vector<std::pair<double, bool>> positive;
-    std::vector<size_t> positive_of(w->size(), SIZE_MAX);
-    for (size_t t = 0; t < w->size(); ++t) {
-      if ((*w)[t] <= 0.0) continue;
-      positive_of[t] = positive.size();
-      positive.emplace_back((*w)[t], graph->edges[kept_loops[t]].planar);
-    }
-    const SpreadScale w_scale(positive);
-    const double variance_factor = w_scale.Factor();
-    const bool tails = filter_scale < 1.0;
-    // The w tail at a family's level, by planar-ness (0 without tails).
-    const auto w_tail = [&](size_t tests) {
-      return tails ? std::array<double, 2>{FamilyTailBound(w_scale, false, tests), FamilyTailBound(w_scale, true, tests)}
-                   : std::array<double, 2>{0.0, 0.0};
-    };
-    if (tails) {
-      data_scale = std::min(1.0, w_scale.FactorWithTail());
-      std::vector<std::pair<double, bool>> kept_chi2;
-      for (const size_t k : kept_loops) kept_chi2.emplace_back(EdgeChi2(*graph, graph->edges[k]), graph->edges[k].planar);
-      const SpreadScale chi2_scale(kept_chi2);
-      const size_t testable_loops = kept_loops.size() + static_cast<size_t>(std::count_if(
-          graph->edges.begin(), graph->edges.end(), [&](const Edge& e) { return outliers.count(e.id) && IsTestableLoop(e); }));
-      for (const bool planar : {false, true}) fit_tail[planar] = FamilyTailBound(chi2_scale, planar, testable_loops);
-    }
-    std::vector<double> w_factor(w->size());
-    for (size_t t = 0; t < w->size(); ++t) w_factor[t] = w_scale.Without(positive_of[t]);
-    if (!tried.empty() && !w->empty()) {
-      // Pope's tau test: the standardised errors w over the variance factor against the
-      // family-wise bound. A factor fitted to all kept loops does not shrink as the largest
-      // are dropped.
-      const double bound_planar = FamilyChi2Bound(true, tried.size());
-      const double bound_3d = FamilyChi2Bound(false, tried.size());
-      const std::array<double, 2> snoop_tail = w_tail(tried.size());
-      for (size_t t = 0; t < kept_loops.size(); ++t) {
-        const Edge& e = graph->edges[kept_loops[t]];
-        if (!tried.count(e.id)) continue;  // only what prediction took back is snooped
-        if ((*w)[t] / w_factor[t] > (e.planar ? bound_planar : bound_3d) && (*w)[t] > snoop_tail[e.planar])
-          snooped_out.insert(e.id);
-      }
-    }
-    // Kept loop closures that stand out from the data's own spread are tested exactly:
-    // the rise in the optimal cost they cause, chi2 with them minus chi2 relaxed without
-    // them, is their likelihood-ratio statistic, over the same variance factor. It catches
-    // what the linearised tests cannot: a false loop closure that a weakly constrained
-    // region bends to fit (intel, 10 % false loops: its own chi2 1.0, the rise 226, and
-    // the map metres off).
-    bool left_out = false;
-    const std::array<double, 2> rise_tail = w_tail(kept_loops.size());
-    for (const size_t t : LeaveOneOutCandidates(*graph, kept_loops, *w, w_factor, loo_tested)) {
-      const Edge& e = graph->edges[kept_loops[t]];
-      loo_tested.insert(e.id);
-      auto rise = LeaveOneOutChi2Rise(inliers, e.id, plain);
-      const double factor = w->empty() ? 1.0 : w_factor[t];
-      if (rise.ok() && *rise / factor > FamilyChi2Bound(e.planar, kept_loops.size()) &&
-          *rise > rise_tail[e.planar]) {
-        snooped_out.insert(e.id);
-        left_out = true;
-      }
-    }
-    // A graph with few loop closures whose optimum fails the global test (WorstLeftOutLoop).
-    if (!left_out && kept_loops.size() <= kMaxExhaustiveLeftOut) {
-      if (auto worst = WorstLeftOutLoop(*graph, inliers, inlier_gauge, kept_loops, plain)) snooped_out.insert(*worst);
-    }
-    const absl::StatusOr<std::vector<double>>& d2 = edge_tests.predicted;
-    if (d2.ok()) {
-      // Family-wise over the edges tested: at 99.9 % each, one true loop closure in a
-      // thousand tests would stay out by chance, and a drifted region's true ones come in
-      // clusters whose members each miss by a little (manhattan: 17-33 against 16.3; the
-      // nearest false loop closure 200). What comes back is data-snooped at the next optimum.
-      const double admit_planar = FamilyChi2Bound(true, tested.size());
-      const double admit_3d = FamilyChi2Bound(false, tested.size());
-      // A second chance (at the optimum the rounds settled on) is judged on the data's own
-      // spread where it is narrower than stated: intel's information understates its
-      // precision 15-40 times, and false loop closures fit those bounds. A first chance on
-      // data_scale; on the data's scale a second one too (the tail-free factor would be
-      // stricter than the first: parking-garage, 50 % false, 22 -> 20 true lost).
-      const double second_scale = filter_scale < 1.0 ? data_scale : std::min(1.0, variance_factor);
-      for (size_t t = 0; t < tested.size(); ++t) {
-        const Edge& e = graph->edges[tested[t]];
-        const bool second_chance = tried.count(e.id) > 0;
-        const double scale = scale_for(e, second_chance ? second_scale : data_scale);
-        if ((*d2)[t] / scale <= (e.planar ? admit_planar : admit_3d)) {
-          predicted.insert(e.id);
-          tried.insert(e.id);
-          if (second_chance) {
-            snooped_out.erase(e.id);
-            readmitted.insert(e.id);
-            loo_tested.erase(e.id);
-          }
-        }
-      }
-    }
+  // beyond their w's tail too; the prediction keeps its bounds (docs/tuning.md).
+  const bool tails = filter.filter_scale < 1.0;
+  const KeptSpread spread(*graph, edges.kept_loops, w, tails);
+  if (tails) {
+    verdict.data_scale = std::min(1.0, spread.scale.FactorWithTail());
+    std::vector<std::pair<double, bool>> kept_chi2;
+    for (const size_t k : edges.kept_loops) kept_chi2.emplace_back(EdgeChi2(*graph, graph->edges[k]), graph->edges[k].planar);
+    const SpreadScale chi2_scale(kept_chi2);
+    const size_t testable_loops = edges.kept_loops.size() + static_cast<size_t>(std::count_if(
+        graph->edges.begin(), graph->edges.end(), [&](const Edge& e) { return state->outliers.count(e.id) && IsTestableLoop(e); }));
+    for (const bool planar : {false, true}) verdict.fit_tail[planar] = FamilyTailBound(chi2_scale, planar, testable_loops);
+  }
+  SnoopTakenBack(*graph, edges, w, spread, state);
+  LeaveOutStandouts(*graph, inliers, inlier_gauge, edges, w, spread, plain, state);
+  if (edge_tests.predicted.ok()) {
+    // A first chance on data_scale; on the data's scale a second one too (the tail-free
+    // factor would be stricter than the first).
+    const double second_scale = tails ? verdict.data_scale : std::min(1.0, spread.variance_factor);
+    AdmitPredicted(*graph, edges, *edge_tests.predicted, filter, verdict.data_scale, second_scale, state, &verdict.predicted);
   }
   return verdict;
 }
