@@ -801,7 +801,102 @@ std::vector<std::pair<uint64_t, Pose3>> PoseList(const std::unordered_map<uint64
   return {poses.begin(), poses.end()};
 }
 
+
+// The solver's options for a solve asked with `options`, started as `used` says.
+solver::OptimizerOptions SolverOptionsFor(const OptimizeOptions& options, InitChoice used, int threads,
+                                          int default_max_iterations) {
+  solver::OptimizerOptions solver_options;
+  solver_options.num_threads = threads;
+  solver_options.max_iterations = options.max_iterations > 0 ? options.max_iterations : default_max_iterations;
+  solver_options.initialization = used == InitChoice::kChordal    ? solver::Initialization::kChordal
+                                  : used == InitChoice::kOdometry ? solver::Initialization::kOdometry
+                                                                  : solver::Initialization::kNone;
+  solver_options.robust = options.robust;
+  solver_options.merge_gate.min_links = options.min_inter_robot_links;
+  return solver_options;
+}
+
+// What the store keeps of a solve of revision `revision`.
+store::OptimizationRecord RecordOfSolve(const solver::OptimizeSummary& summary, uint64_t revision, InitChoice used,
+                                        const OptimizeOptions& options) {
+  store::OptimizationRecord record;
+  record.revision = revision;
+  record.initial_chi2 = summary.initial_chi2;
+  record.final_chi2 = summary.final_chi2;
+  record.iterations = summary.iterations;
+  record.seconds = summary.init_seconds + summary.solve_seconds;
+  record.termination = summary.termination;
+  record.converged = summary.converged;
+  record.nodes = summary.nodes;
+  record.edges = summary.edges;
+  record.components = summary.components;
+  record.initialization = static_cast<int>(used);
+  record.robust = static_cast<int>(options.robust);
+  record.inlier_chi2 = summary.inlier_chi2;
+  record.rejected_edge_ids = summary.rejected_edge_ids;
+  record.held_edge_ids = summary.held_edge_ids;
+  record.min_inter_robot_links = options.min_inter_robot_links;
+  for (const solver::ComponentLink& link : summary.merges) {
+    record.merges.push_back({link.trajectories_a, link.trajectories_b, link.edges, link.consistent, link.merged, link.reason});
+  }
+  return record;
+}
+
+// The solved poses of `working`, each trajectory's latest solved node, and the update for the
+// watchers: every pose after a cold start, those that moved after a warm one, every anchor.
+struct SolvedPoses {
+  std::unordered_map<uint64_t, Pose3> solved;
+  std::unordered_map<std::string, uint64_t> latest_solved;
+  std::shared_ptr<PoseUpdate> update;
+};
+SolvedPoses CollectSolved(const graph::PoseGraph& working, const std::vector<Pose3>& before, bool warm,
+                          uint64_t revision, const std::map<std::string, bool>& trajectories,
+                          const std::map<std::string, Node>& first_node, const std::vector<uint64_t>& held_edge_ids) {
+  SolvedPoses out;
+  out.solved.reserve(working.nodes.size());
+  out.update = std::make_shared<PoseUpdate>();
+  out.update->cause = PoseUpdate::Cause::kSolved;
+  out.update->solved_revision = revision;
+  for (size_t i = 0; i < working.nodes.size(); ++i) {
+    const Node& n = working.nodes[i];
+    out.solved.emplace(n.id, n.T_map_node);
+    out.latest_solved[n.trajectory] = n.id;
+    if (!warm || PoseMoved(before[i], n.T_map_node)) {
+      out.update->poses.push_back({n.id, n.trajectory, n.stamp_ns, n.T_map_node, true});
+    }
+  }
+  out.update->anchors = Anchors(working, trajectories, first_node, held_edge_ids, [&](uint64_t id) -> const Pose3* {
+    auto it = out.solved.find(id);
+    return it == out.solved.end() ? nullptr : &it->second;
+  });
+  return out;
+}
+
 }  // namespace
+
+// Brings the solver's copy up to date, with the map's lock held: appends what was added since,
+// starting from the current estimates; copies it whole after edges were removed or for a cold
+// start.
+void MapManager::SyncSolverGraph(MapState& state, bool warm) {
+  graph::PoseGraph& working = state.solver_graph;
+  const store::MapRecord& r = state.record;
+  const bool follow = warm && state.synced_epoch == state.structure_epoch &&
+                      state.synced_nodes <= r.graph.nodes.size() && state.synced_edges <= r.graph.edges.size();
+  size_t first_new_node = state.synced_nodes, first_new_edge = state.synced_edges;
+  if (!follow) {
+    working = r.graph;
+    first_new_node = warm ? 0 : working.nodes.size();
+    first_new_edge = working.edges.size();
+  }
+  for (size_t i = first_new_node; i < r.graph.nodes.size(); ++i) {
+    if (i >= working.nodes.size()) working.AddNode(r.graph.nodes[i]);
+    if (warm) working.nodes[i].T_map_node = *state.estimate.Estimate(r.graph, r.optimized, r.graph.nodes[i].id);
+  }
+  for (size_t i = first_new_edge; i < r.graph.edges.size(); ++i) working.edges.push_back(r.graph.edges[i]);
+  state.synced_nodes = working.nodes.size();
+  state.synced_edges = working.edges.size();
+  state.synced_epoch = state.structure_epoch;
+}
 
 void MapManager::SolverLoop(std::shared_ptr<MapState> st) {
   const auto persist_interval = std::chrono::duration<double>(options_.live_persist_interval_s);
@@ -887,26 +982,8 @@ void MapManager::SolverLoop(std::shared_ptr<MapState> st) {
         for (auto& p : batch) p.done(last);
         continue;
       }
-      // Bring the solver's copy up to date: append what was added since, starting from the
-      // current estimates; copy it whole after edges were removed or for a cold start.
-      const store::MapRecord& r = st->record;
-      const bool follow = warm && st->synced_epoch == st->structure_epoch &&
-                          st->synced_nodes <= r.graph.nodes.size() && st->synced_edges <= r.graph.edges.size();
-      size_t first_new_node = st->synced_nodes, first_new_edge = st->synced_edges;
-      if (!follow) {
-        working = r.graph;
-        first_new_node = warm ? 0 : working.nodes.size();
-        first_new_edge = working.edges.size();
-      }
-      for (size_t i = first_new_node; i < r.graph.nodes.size(); ++i) {
-        if (i >= working.nodes.size()) working.AddNode(r.graph.nodes[i]);
-        if (warm) working.nodes[i].T_map_node = *st->estimate.Estimate(r.graph, r.optimized, r.graph.nodes[i].id);
-      }
-      for (size_t i = first_new_edge; i < r.graph.edges.size(); ++i) working.edges.push_back(r.graph.edges[i]);
-      st->synced_nodes = working.nodes.size();
-      st->synced_edges = working.edges.size();
-      st->synced_epoch = st->structure_epoch;
-      trajectories = r.trajectories;
+      SyncSolverGraph(*st, warm);
+      trajectories = st->record.trajectories;
       first_node = st->first_node;
     }
 
@@ -917,15 +994,8 @@ void MapManager::SolverLoop(std::shared_ptr<MapState> st) {
     if (used == InitChoice::kDefault) {
       used = last.revision == 0 ? InitChoice::kChordal : InitChoice::kWarmStart;
     }
-    solver::OptimizerOptions solver_options;
-    solver_options.num_threads = options_.solver_threads;
-    solver_options.max_iterations =
-        options.max_iterations > 0 ? options.max_iterations : options_.default_max_iterations;
-    solver_options.initialization = used == InitChoice::kChordal    ? solver::Initialization::kChordal
-                                    : used == InitChoice::kOdometry ? solver::Initialization::kOdometry
-                                                                    : solver::Initialization::kNone;
-    solver_options.robust = options.robust;
-    solver_options.merge_gate.min_links = options.min_inter_robot_links;
+    const solver::OptimizerOptions solver_options =
+        SolverOptionsFor(options, used, options_.solver_threads, options_.default_max_iterations);
     const Clock::time_point solve_started = Clock::now();
     auto summary = solver::Optimize(&working, solver_options);
     if (live) {
@@ -939,46 +1009,12 @@ void MapManager::SolverLoop(std::shared_ptr<MapState> st) {
       std::lock_guard<std::mutex> lock(st->mutex);
       st->synced_epoch = UINT64_MAX;  // the copy holds a failed solve's poses
     } else {
-      store::OptimizationRecord record;
-      record.revision = revision;
-      record.initial_chi2 = summary->initial_chi2;
-      record.final_chi2 = summary->final_chi2;
-      record.iterations = summary->iterations;
-      record.seconds = summary->init_seconds + summary->solve_seconds;
-      record.termination = summary->termination;
-      record.converged = summary->converged;
-      record.nodes = summary->nodes;
-      record.edges = summary->edges;
-      record.components = summary->components;
-      record.initialization = static_cast<int>(used);
-      record.robust = static_cast<int>(options.robust);
-      record.inlier_chi2 = summary->inlier_chi2;
-      record.rejected_edge_ids = summary->rejected_edge_ids;
-      record.held_edge_ids = summary->held_edge_ids;
-      record.min_inter_robot_links = options.min_inter_robot_links;
-      for (const solver::ComponentLink& link : summary->merges) {
-        record.merges.push_back({link.trajectories_a, link.trajectories_b, link.edges, link.consistent,
-                                 link.merged, link.reason});
-      }
+      const store::OptimizationRecord record = RecordOfSolve(*summary, revision, used, options);
       // Off the lock: the solved poses, those that moved, every trajectory's anchor.
-      std::unordered_map<uint64_t, Pose3> solved;
-      solved.reserve(working.nodes.size());
-      std::unordered_map<std::string, uint64_t> latest_solved;
-      auto update = std::make_shared<PoseUpdate>();
-      update->cause = PoseUpdate::Cause::kSolved;
-      update->solved_revision = revision;
-      for (size_t i = 0; i < working.nodes.size(); ++i) {
-        const Node& n = working.nodes[i];
-        solved.emplace(n.id, n.T_map_node);
-        latest_solved[n.trajectory] = n.id;
-        if (!warm || PoseMoved(before[i], n.T_map_node)) {
-          update->poses.push_back({n.id, n.trajectory, n.stamp_ns, n.T_map_node, true});
-        }
-      }
-      update->anchors = Anchors(working, trajectories, first_node, record.held_edge_ids, [&](uint64_t id) -> const Pose3* {
-        auto it = solved.find(id);
-        return it == solved.end() ? nullptr : &it->second;
-      });
+      SolvedPoses collected = CollectSolved(working, before, warm, revision, trajectories, first_node, record.held_edge_ids);
+      std::unordered_map<uint64_t, Pose3>& solved = collected.solved;
+      const std::unordered_map<std::string, uint64_t>& latest_solved = collected.latest_solved;
+      const std::shared_ptr<PoseUpdate>& update = collected.update;
       {
         std::lock_guard<std::mutex> lock(st->mutex);
         const auto now = std::chrono::steady_clock::now();

@@ -190,6 +190,7 @@ class MapManager {
   MapManager(std::unique_ptr<store::SqliteStore> store, const ManagerOptions& options);
   absl::StatusOr<std::shared_ptr<MapState>> Find(const std::string& name);
   void SolverLoop(std::shared_ptr<MapState> state);
+  void SyncSolverGraph(MapState& state, bool warm);
   absl::StatusOr<WriteResult> ApplyWrite(MapState& state, store::MapWrite write,
                                          uint32_t unchanged);
   // Offers the map's queued pose updates to its subscribers, in order; call without its lock.
