@@ -898,6 +898,43 @@ void MapManager::SyncSolverGraph(MapState& state, bool warm) {
   state.synced_epoch = state.structure_epoch;
 }
 
+// Makes a solve the map's: stored (a live one at most every persist interval), its poses
+// swapped in (the old ones left in *solved, freed off the lock), the nodes added meanwhile
+// recomposed, the update queued for the watchers. Takes the map's lock.
+absl::StatusOr<store::OptimizationRecord> MapManager::AdoptSolve(
+    MapState& state, const store::OptimizationRecord& record, std::unordered_map<uint64_t, Pose3>* solved,
+    const std::unordered_map<std::string, uint64_t>& latest_solved, const std::shared_ptr<PoseUpdate>& update, bool live) {
+  const auto persist_interval = std::chrono::duration<double>(options_.live_persist_interval_s);
+  absl::StatusOr<store::OptimizationRecord> result = absl::InternalError("solve produced no result");
+  std::lock_guard<std::mutex> lock(state.mutex);
+  const auto now = std::chrono::steady_clock::now();
+  if (state.deleted) {
+    result = absl::NotFoundError("map was deleted during the solve");
+  } else if (live && now - state.last_persisted < persist_interval) {
+    state.unpersisted_solve = true;  // written when the interval is up or the map idles
+    result = record;
+  } else if (auto s = store_->SaveOptimization(state.record.name, record, PoseList(*solved)); !s.ok()) {
+    result = s;
+  } else {
+    state.unpersisted_solve = false;
+    state.last_persisted = now;
+    result = record;
+  }
+  if (result.ok()) {
+    state.record.last_optimization = record;
+    state.record.optimized.swap(*solved);  // the old poses are freed off the lock
+    // Nodes added while the solve ran move with the poses they were composed from.
+    const store::MapRecord& r = state.record;
+    for (uint64_t id : state.estimate.Recompose(r.graph, r.optimized, latest_solved)) {
+      if (const Node* n = r.graph.FindNode(id)) update->poses.push_back(LatestPose(r, state.estimate, *n));
+    }
+    update->map_revision = r.revision;
+    update->sequence = state.next_sequence++;
+    if (!state.subscribers.empty()) state.outbox.push_back(update);
+  }
+  return result;
+}
+
 void MapManager::SolverLoop(std::shared_ptr<MapState> st) {
   const auto persist_interval = std::chrono::duration<double>(options_.live_persist_interval_s);
   // Writes the latest live solve's poses to the store; with the map's lock held.
@@ -1012,37 +1049,7 @@ void MapManager::SolverLoop(std::shared_ptr<MapState> st) {
       const store::OptimizationRecord record = RecordOfSolve(*summary, revision, used, options);
       // Off the lock: the solved poses, those that moved, every trajectory's anchor.
       SolvedPoses collected = CollectSolved(working, before, warm, revision, trajectories, first_node, record.held_edge_ids);
-      std::unordered_map<uint64_t, Pose3>& solved = collected.solved;
-      const std::unordered_map<std::string, uint64_t>& latest_solved = collected.latest_solved;
-      const std::shared_ptr<PoseUpdate>& update = collected.update;
-      {
-        std::lock_guard<std::mutex> lock(st->mutex);
-        const auto now = std::chrono::steady_clock::now();
-        if (st->deleted) {
-          result = absl::NotFoundError("map was deleted during the solve");
-        } else if (live && now - st->last_persisted < persist_interval) {
-          st->unpersisted_solve = true;  // written when the interval is up or the map idles
-          result = record;
-        } else if (auto s = store_->SaveOptimization(st->record.name, record, PoseList(solved)); !s.ok()) {
-          result = s;
-        } else {
-          st->unpersisted_solve = false;
-          st->last_persisted = now;
-          result = record;
-        }
-        if (result.ok()) {
-          st->record.last_optimization = record;
-          st->record.optimized.swap(solved);  // the old poses are freed off the lock
-          // Nodes added while the solve ran move with the poses they were composed from.
-          const store::MapRecord& r = st->record;
-          for (uint64_t id : st->estimate.Recompose(r.graph, r.optimized, latest_solved)) {
-            if (const Node* n = r.graph.FindNode(id)) update->poses.push_back(LatestPose(r, st->estimate, *n));
-          }
-          update->map_revision = r.revision;
-          update->sequence = st->next_sequence++;
-          if (!st->subscribers.empty()) st->outbox.push_back(update);
-        }
-      }
+      result = AdoptSolve(*st, record, &collected.solved, collected.latest_solved, collected.update, live);
       Publish(*st);
     }
     for (auto& p : batch) p.done(result);

@@ -191,6 +191,10 @@ class MapManager {
   absl::StatusOr<std::shared_ptr<MapState>> Find(const std::string& name);
   void SolverLoop(std::shared_ptr<MapState> state);
   void SyncSolverGraph(MapState& state, bool warm);
+  absl::StatusOr<store::OptimizationRecord> AdoptSolve(MapState& state, const store::OptimizationRecord& record,
+                                                       std::unordered_map<uint64_t, Pose3>* solved,
+                                                       const std::unordered_map<std::string, uint64_t>& latest_solved,
+                                                       const std::shared_ptr<PoseUpdate>& update, bool live);
   absl::StatusOr<WriteResult> ApplyWrite(MapState& state, store::MapWrite write,
                                          uint32_t unchanged);
   // Offers the map's queued pose updates to its subscribers, in order; call without its lock.
