@@ -57,26 +57,38 @@ absl::Status Check(const grpc::Status& s, const std::string& what) {
   return absl::Status(client::FromGrpc(s).code(), what + ": " + s.error_message());
 }
 
-absl::StatusOr<nlohmann::json> Stream(client::PoseGraphClient& client, const std::string& name, const std::string& map,
-                                      const graph::PoseGraph& input, size_t limit, v1::RobustMode robust, bool live_on,
-                                      bool replace) {
-  graph::PoseGraph g = input;
+// The graph as the stream sends it: nodes by id (the first `limit`), each edge with the step of
+// its later node.
+struct StreamPlan {
+  graph::PoseGraph nodes_by_id;
+  std::vector<std::vector<const graph::Edge*>> edges_at;
+  graph::PoseGraph streamed;  // what the map holds at the end
+};
+
+StreamPlan PlanSteps(const graph::PoseGraph& input, size_t limit) {
+  StreamPlan plan;
+  graph::PoseGraph& g = plan.nodes_by_id;
+  g = input;
   std::sort(g.nodes.begin(), g.nodes.end(), [](const graph::Node& a, const graph::Node& b) { return a.id < b.id; });
   if (limit > 0 && g.nodes.size() > limit) g.nodes.resize(limit);
   g.RebuildIndex();
-  // Each edge joins the step of its later node.
   std::map<uint64_t, size_t> step_of;
   for (size_t i = 0; i < g.nodes.size(); ++i) step_of[g.nodes[i].id] = i;
-  std::vector<std::vector<const graph::Edge*>> edges_at(g.nodes.size());
-  graph::PoseGraph streamed;
-  for (const graph::Node& n : g.nodes) streamed.AddNode(n);
+  plan.edges_at.resize(g.nodes.size());
+  for (const graph::Node& n : g.nodes) plan.streamed.AddNode(n);
   for (const graph::Edge& e : g.edges) {
     auto a = step_of.find(e.from_id), b = step_of.find(e.to_id);
     if (a == step_of.end() || b == step_of.end()) continue;
-    edges_at[std::max(a->second, b->second)].push_back(&e);
-    streamed.edges.push_back(e);
+    plan.edges_at[std::max(a->second, b->second)].push_back(&e);
+    plan.streamed.edges.push_back(e);
   }
+  return plan;
+}
 
+// A new map (--replace deletes an old one first) with live relaxation as asked, and its one
+// trajectory.
+absl::Status PrepareMap(client::PoseGraphClient& client, const std::string& map, v1::RobustMode robust, bool live_on,
+                        bool replace, bool planar) {
   if (replace) {
     grpc::ClientContext ctx;
     v1::DeleteMapRequest request;
@@ -98,25 +110,27 @@ absl::StatusOr<nlohmann::json> Stream(client::PoseGraphClient& client, const std
       return absl::AlreadyExistsError(absl::StrCat("map '", map, "' exists: the stream needs a new map (--replace deletes it first)"));
     }
   }
-  {
-    grpc::ClientContext ctx;
-    v1::AddTrajectoryRequest request;
-    request.set_map(map);
-    request.set_name("robot");
-    request.set_planar(g.planar());
-    v1::AddTrajectoryResponse response;
-    if (auto s = Check(client.stub().AddTrajectory(&ctx, request, &response), "AddTrajectory"); !s.ok()) return s;
-  }
+  grpc::ClientContext ctx;
+  v1::AddTrajectoryRequest request;
+  request.set_map(map);
+  request.set_name("robot");
+  request.set_planar(planar);
+  v1::AddTrajectoryResponse response;
+  return Check(client.stub().AddTrajectory(&ctx, request, &response), "AddTrajectory");
+}
 
-  client::PoseWatcher watcher(client.stub(), map);
-  struct Step {
-    Clock::time_point acknowledged;
-    uint64_t revision = 0;
-    bool loop = false;  // closes a cycle: waits for a solve
-  };
+struct Step {
+  Clock::time_point acknowledged;
+  uint64_t revision = 0;
+  bool loop = false;  // closes a cycle: waits for a solve
+};
+
+// One write per node on a StreamWrites stream: sent ahead, acknowledged in order on the reading
+// side, each step's acknowledgement time and revision noted.
+absl::StatusOr<std::vector<Step>> SendSteps(client::PoseGraphClient& client, const std::string& map, const StreamPlan& plan,
+                                            Clock::time_point* start) {
+  const graph::PoseGraph& g = plan.nodes_by_id;
   std::vector<Step> steps(g.nodes.size());
-  // One write per node on a StreamWrites stream: sent ahead, acknowledged in order on the
-  // reading side. The latencies count from each write's own acknowledgement.
   grpc::ClientContext stream_context;
   auto stream = client.stub().StreamWrites(&stream_context);
   absl::Status stream_error;
@@ -137,7 +151,7 @@ absl::StatusOr<nlohmann::json> Stream(client::PoseGraphClient& client, const std
       }
     }
   });
-  const Clock::time_point start = Clock::now();
+  *start = Clock::now();
   for (size_t i = 0; i < g.nodes.size(); ++i) {
     v1::WriteRequest request;
     request.set_map(map);
@@ -149,13 +163,13 @@ absl::StatusOr<nlohmann::json> Stream(client::PoseGraphClient& client, const std
     node->set_stamp_ns(static_cast<int64_t>(i) * 100'000'000);
     wire::ToProto(n.T_map_node, node->mutable_t_map_node());
     bool loop = false;
-    for (const graph::Edge* e : edges_at[i]) {
+    for (const graph::Edge* e : plan.edges_at[i]) {
       wire::ToProto(*e, request.add_edges());
       // Only the first edge to the previous node is odometry that composition places exactly.
       const bool to_previous = i > 0 && e->kind == graph::EdgeKind::kOdometry &&
                                ((e->from_id == g.nodes[i - 1].id && e->to_id == n.id) ||
                                 (e->to_id == g.nodes[i - 1].id && e->from_id == n.id));
-      if (!to_previous || edges_at[i].size() > 1) loop = true;
+      if (!to_previous || plan.edges_at[i].size() > 1) loop = true;
     }
     steps[i].loop = loop;
     if (!stream->Write(request)) break;
@@ -164,23 +178,16 @@ absl::StatusOr<nlohmann::json> Stream(client::PoseGraphClient& client, const std
   acknowledgements.join();
   if (auto s = Check(stream->Finish(), "StreamWrites"); !s.ok()) return s;
   if (!stream_error.ok()) return stream_error;
-  uint64_t last_loop_revision = 0;
   for (const Step& step : steps) {
     if (step.revision == 0) return absl::InternalError("a write was not acknowledged");
-    if (step.loop) last_loop_revision = std::max(last_loop_revision, step.revision);
   }
-  const Clock::time_point written = Clock::now();
-  if (live_on && last_loop_revision > 0 && !watcher.WaitForSolved(last_loop_revision, 600)) {
-    return absl::DeadlineExceededError("no solve of the last loop closure within 600 s");
-  }
-  const Clock::time_point finished = Clock::now();
+  return steps;
+}
 
-  // Each step's latency: the first update reflecting it.
-  const std::vector<client::PoseWatcher::Received> seen = watcher.received();
-  std::vector<double> odometry_ms, loop_ms;
-  std::set<uint64_t> solves;
-  for (const auto& s : seen) solves.insert(s.solved_revision);
-  solves.erase(0);
+// Each step's latency: from its acknowledgement to the first update reflecting it (composed
+// for odometry steps, solved for loop closures).
+void MeasureLatencies(const std::vector<client::PoseWatcher::Received>& seen, const std::vector<Step>& steps,
+                      std::vector<double>* odometry_ms, std::vector<double>* loop_ms) {
   size_t cursor_any = 0, cursor_solved = 0;
   for (const Step& step : steps) {
     // Updates arrive with non-decreasing revisions; walk each cursor forward.
@@ -189,8 +196,35 @@ absl::StatusOr<nlohmann::json> Stream(client::PoseGraphClient& client, const std
     const size_t k = step.loop ? cursor_solved : cursor_any;
     if (k >= seen.size()) continue;  // never seen (an odometry step at the very end)
     const double ms = std::max(0.0, std::chrono::duration<double, std::milli>(seen[k].at - step.acknowledged).count());
-    (step.loop ? loop_ms : odometry_ms).push_back(ms);
+    (step.loop ? loop_ms : odometry_ms)->push_back(ms);
   }
+}
+
+absl::StatusOr<nlohmann::json> Stream(client::PoseGraphClient& client, const std::string& name, const std::string& map,
+                                      const graph::PoseGraph& input, size_t limit, v1::RobustMode robust, bool live_on,
+                                      bool replace) {
+  const StreamPlan plan = PlanSteps(input, limit);
+  if (auto s = PrepareMap(client, map, robust, live_on, replace, plan.nodes_by_id.planar()); !s.ok()) return s;
+  client::PoseWatcher watcher(client.stub(), map);
+  Clock::time_point start;
+  auto steps = SendSteps(client, map, plan, &start);
+  if (!steps.ok()) return steps.status();
+  uint64_t last_loop_revision = 0;
+  for (const Step& step : *steps) {
+    if (step.loop) last_loop_revision = std::max(last_loop_revision, step.revision);
+  }
+  const Clock::time_point written = Clock::now();
+  if (live_on && last_loop_revision > 0 && !watcher.WaitForSolved(last_loop_revision, 600)) {
+    return absl::DeadlineExceededError("no solve of the last loop closure within 600 s");
+  }
+  const Clock::time_point finished = Clock::now();
+
+  const std::vector<client::PoseWatcher::Received> seen = watcher.received();
+  std::vector<double> odometry_ms, loop_ms;
+  MeasureLatencies(seen, *steps, &odometry_ms, &loop_ms);
+  std::set<uint64_t> solves;
+  for (const auto& s : seen) solves.insert(s.solved_revision);
+  solves.erase(0);
 
   v1::MapInfo info;
   {
@@ -200,7 +234,7 @@ absl::StatusOr<nlohmann::json> Stream(client::PoseGraphClient& client, const std
     if (auto s = Check(client.stub().GetMap(&ctx, request, &info), "GetMap"); !s.ok()) return s;
   }
   // The batch optimum of the same graph: chordal initialisation, then the same solver.
-  graph::PoseGraph batch = streamed;
+  graph::PoseGraph batch = plan.streamed;
   solver::OptimizerOptions batch_options;
   batch_options.initialization = solver::Initialization::kChordal;
   batch_options.num_threads = 2;
@@ -208,11 +242,11 @@ absl::StatusOr<nlohmann::json> Stream(client::PoseGraphClient& client, const std
   if (!batch_summary.ok()) return batch_summary.status();
   const double final_chi2 = info.last_optimization().final_chi2();
   const double batch_chi2 = batch_summary->final_chi2;
-  nlohmann::json line = {
+  return nlohmann::json{
       {"file", name},
-      {"nodes", g.nodes.size()},
-      {"edges", streamed.edges.size()},
-      {"writes", steps.size()},
+      {"nodes", plan.nodes_by_id.nodes.size()},
+      {"edges", plan.streamed.edges.size()},
+      {"writes", steps->size()},
       {"total_s", std::chrono::duration<double>(finished - start).count()},
       {"write_s", std::chrono::duration<double>(written - start).count()},
       {"odometry_latency_ms", LatencyStats(odometry_ms)},
@@ -225,9 +259,7 @@ absl::StatusOr<nlohmann::json> Stream(client::PoseGraphClient& client, const std
       {"batch_chi2", batch_chi2},
       {"chi2_gap", batch_chi2 > 0 ? (final_chi2 - batch_chi2) / batch_chi2 : 0.0},
   };
-  return line;
 }
-
 
 }  // namespace
 
