@@ -325,59 +325,32 @@ ScanQuality QualityOf(const odometry::ScanOutput& out, bool has_registration) {
   return q;
 }
 
-}  // namespace
 
-absl::StatusOr<ScanReply> FrontendEngine::Process(Worker* w, const ScanRequest& scan) {
-  if (scan.scan_id > kMaxScanId) {
-    return absl::InvalidArgumentError(
-        absl::StrCat("scan_id ", scan.scan_id, " is above the limit 2^40 - 1"));
-  }
-  auto found = FindOrCreateTrajectory(w, scan);
-  if (!found.ok()) return found.status();
-  Trajectory* t = *found;
-  TrajectoryRecord& record = t->record;
-  const std::string name = absl::StrCat("trajectory '", scan.trajectory, "' of map '", scan.map,
-                                        "'");
-  if (static_cast<int64_t>(scan.scan_id) <= record.last_scan_id) {
-    auto stored = store_->FindScan(scan.map, scan.trajectory, scan.scan_id);
-    if (!stored.ok()) return stored.status();
-    if (!stored->has_value()) {
-      return absl::FailedPreconditionError(
-          absl::StrCat("scan ", scan.scan_id, " of ", name, " arrived after scan ",
-                       record.last_scan_id, ": scans must arrive in increasing scan_id order"));
-    }
-    return ScanReply{std::move(**stored), true, {}};
-  }
+// The scan against the trajectory it continues: the same planar-ness and extrinsic, enough
+// points. A stamp that steps back is kept: real logs' stamps jitter (the Intel log's by up to
+// 0.9 s while its odometry runs in file order), and the order is scan_id's. The odometry
+// deskews only across a positive interval.
+absl::Status CheckContinues(const TrajectoryRecord& record, const ScanRequest& scan, const std::string& name,
+                            size_t min_points) {
   if (record.planar != scan.planar) {
-    return absl::FailedPreconditionError(absl::StrCat(name, " is ", record.planar ? "planar" : "3D",
-                                                      "; this scan is ",
+    return absl::FailedPreconditionError(absl::StrCat(name, " is ", record.planar ? "planar" : "3D", "; this scan is ",
                                                       scan.planar ? "planar" : "3D"));
   }
   if (!SamePose(record.T_base_sensor, scan.T_base_sensor)) {
-    return absl::InvalidArgumentError(absl::StrCat(
-        "scan ", scan.scan_id, ": T_base_sensor differs from the one ", name,
-        " started with (the extrinsic is fixed per trajectory)"));
+    return absl::InvalidArgumentError(absl::StrCat("scan ", scan.scan_id, ": T_base_sensor differs from the one ", name,
+                                                   " started with (the extrinsic is fixed per trajectory)"));
   }
-  // A stamp that steps back is kept: real logs' stamps jitter (the Intel log's by up to 0.9 s
-  // while its odometry runs in file order), and the order is scan_id's. The odometry deskews
-  // only across a positive interval.
-  if (scan.points_sensor.size() < options_.min_points) {
-    return absl::InvalidArgumentError(absl::StrCat("scan ", scan.scan_id, " has ",
-                                                   scan.points_sensor.size(),
-                                                   " valid points; at least ",
-                                                   options_.min_points, " are needed"));
+  if (scan.points_sensor.size() < min_points) {
+    return absl::InvalidArgumentError(absl::StrCat("scan ", scan.scan_id, " has ", scan.points_sensor.size(),
+                                                   " valid points; at least ", min_points, " are needed"));
   }
+  return absl::OkStatus();
+}
 
-  odometry::ScanInput input;
-  input.stamp_ns = scan.stamp_ns;
-  input.points_sensor = scan.points_sensor;
-  input.time_offsets_s = scan.time_offsets_s;
-  input.T_odom_base = scan.T_odom_base;
-  input.node_id = NodeIdFor(scan.trajectory, scan.scan_id);
-  input.keep_points_base = options_.keep_scans;
-  const bool first = record.last_scan_id < 0;
-  odometry::ScanOutput out = t->odometry->Process(input);
-
+// What the odometry's answer to a scan changes: the scan's record, and when it started a
+// keyframe, the keyframe (with its cloud) and its odometry edge.
+ScanCommit CommitOfOdometry(const ScanRequest& scan, const TrajectoryRecord& record, const odometry::ScanOutput& out,
+                            const odometry::KeyframeOdometry& odometry, bool first, bool keep_scans) {
   ScanCommit commit;
   ScanRecord& s = commit.scan;
   s.map = scan.map;
@@ -390,7 +363,7 @@ absl::StatusOr<ScanReply> FrontendEngine::Process(Worker* w, const ScanRequest& 
   s.new_keyframe = out.new_keyframe;
   s.quality = QualityOf(out, !first);
   // The keyframe cloud is needed only when this scan started a keyframe.
-  commit.state_after = t->odometry->State(/*with_points=*/out.new_keyframe);
+  commit.state_after = odometry.State(/*with_points=*/out.new_keyframe);
   if (out.new_keyframe) {
     KeyframeRecord k;
     k.node.id = out.keyframe_id;
@@ -404,7 +377,7 @@ absl::StatusOr<ScanReply> FrontendEngine::Process(Worker* w, const ScanRequest& 
     commit.keyframe = std::move(k);
   }
   commit.state_after.reference_points.clear();
-  if (options_.keep_scans) {
+  if (keep_scans) {
     std::vector<Eigen::Vector3f> kept;
     kept.reserve(out.points_base.size());
     for (const auto& p : out.points_base) kept.push_back(p.cast<float>());
@@ -414,36 +387,76 @@ absl::StatusOr<ScanReply> FrontendEngine::Process(Worker* w, const ScanRequest& 
     commit.edge = *out.new_edge;
     commit.edge->id = out.new_edge->to_id;
   }
-  if (commit.keyframe) WaitForSettledEstimates(scan.map);
-  if (commit.keyframe) {
-    AddLoopKeyframe(t, commit.keyframe->node, commit.keyframe->points_base);
-    for (const loops::LoopCandidate& c : t->loops->Search(*OptimizedPoses(scan.map))) {
-      if (c.verified) commit.loop_edges.push_back(c.edge);
-      LoopRecord l;
-      l.trajectory = scan.trajectory;
-      l.from_id = c.from_id;
-      l.to_id = c.to_id;
-      l.verified = c.verified;
-      l.reason = c.reason;
-      l.distance_m = c.distance_m;
-      l.view_overlap = c.view_overlap;
-      l.registered_overlap = c.registration.overlap;
-      l.rmse_m = c.registration.rmse_m;
-      l.edge_id = c.verified ? c.edge.id : 0;
-      commit.loop_records.push_back(std::move(l));
-    }
+  return commit;
+}
+
+// A proximity candidate as the store and the API keep it.
+LoopRecord RecordOfCandidate(const loops::LoopCandidate& c, const std::string& trajectory) {
+  LoopRecord l;
+  l.trajectory = trajectory;
+  l.from_id = c.from_id;
+  l.to_id = c.to_id;
+  l.verified = c.verified;
+  l.reason = c.reason;
+  l.distance_m = c.distance_m;
+  l.view_overlap = c.view_overlap;
+  l.registered_overlap = c.registration.overlap;
+  l.rmse_m = c.registration.rmse_m;
+  l.edge_id = c.verified ? c.edge.id : 0;
+  return l;
+}
+
+}  // namespace
+
+absl::StatusOr<ScanReply> FrontendEngine::Process(Worker* w, const ScanRequest& scan) {
+  if (scan.scan_id > kMaxScanId) {
+    return absl::InvalidArgumentError(absl::StrCat("scan_id ", scan.scan_id, " is above the limit 2^40 - 1"));
   }
-  // The keyframe cloud in double precision, once: descriptor, verification and the index.
+  auto found = FindOrCreateTrajectory(w, scan);
+  if (!found.ok()) return found.status();
+  Trajectory* t = *found;
+  TrajectoryRecord& record = t->record;
+  const std::string name = absl::StrCat("trajectory '", scan.trajectory, "' of map '", scan.map, "'");
+  if (static_cast<int64_t>(scan.scan_id) <= record.last_scan_id) {  // a retry: the stored answer
+    auto stored = store_->FindScan(scan.map, scan.trajectory, scan.scan_id);
+    if (!stored.ok()) return stored.status();
+    if (!stored->has_value()) {
+      return absl::FailedPreconditionError(absl::StrCat("scan ", scan.scan_id, " of ", name, " arrived after scan ",
+                                                        record.last_scan_id,
+                                                        ": scans must arrive in increasing scan_id order"));
+    }
+    return ScanReply{std::move(**stored), true, {}};
+  }
+  if (auto s = CheckContinues(record, scan, name, options_.min_points); !s.ok()) return s;
+
+  // Odometry.
+  odometry::ScanInput input;
+  input.stamp_ns = scan.stamp_ns;
+  input.points_sensor = scan.points_sensor;
+  input.time_offsets_s = scan.time_offsets_s;
+  input.T_odom_base = scan.T_odom_base;
+  input.node_id = NodeIdFor(scan.trajectory, scan.scan_id);
+  input.keep_points_base = options_.keep_scans;
+  const bool first = record.last_scan_id < 0;
+  const odometry::ScanOutput out = t->odometry->Process(input);
+  ScanCommit commit = CommitOfOdometry(scan, record, out, *t->odometry, first, options_.keep_scans);
+
+  // A new keyframe: the loop search, then place recognition among the other trajectories.
   std::optional<loops::ScanContext> descriptor;
   std::shared_ptr<const std::vector<Eigen::Vector3d>> keyframe_points;
-  if (commit.keyframe && options_.places.enabled) {
-    keyframe_points = std::make_shared<const std::vector<Eigen::Vector3d>>(ToDouble(commit.keyframe->points_base));
-    descriptor = loops::MakeScanContext(*keyframe_points, record.planar, options_.places);
-    for (graph::Edge& e :
-         RecognisePlace(*t, *commit.keyframe, *keyframe_points, *descriptor, &commit.loop_records)) {
-      commit.loop_edges.push_back(std::move(e));
+  if (commit.keyframe) {
+    SearchLoops(t, scan, &commit);
+    if (options_.places.enabled) {
+      // The keyframe cloud in double precision, once: descriptor, verification and the index.
+      keyframe_points = std::make_shared<const std::vector<Eigen::Vector3d>>(ToDouble(commit.keyframe->points_base));
+      descriptor = loops::MakeScanContext(*keyframe_points, record.planar, options_.places);
+      for (graph::Edge& e : RecognisePlace(*t, *commit.keyframe, *keyframe_points, *descriptor, &commit.loop_records)) {
+        commit.loop_edges.push_back(std::move(e));
+      }
     }
   }
+
+  // Commit, then what depends on it being durable.
   if (auto st = store_->Commit(commit); !st.ok()) {
     // The odometry moved on but the store did not: reload the trajectory from the store.
     w->trajectories.erase(std::make_pair(scan.map, scan.trajectory));
@@ -455,16 +468,8 @@ absl::StatusOr<ScanReply> FrontendEngine::Process(Worker* w, const ScanRequest& 
     std::lock_guard<std::mutex> lock(settle_mutex_);
     ++loop_commits_[scan.map];
   }
-  if (descriptor) {
-    // Indexed once durable: a match must name a node the backend will receive.
-    std::lock_guard<std::mutex> lock(places_mutex_);
-    if (auto places = PlacesOf(scan.map); places.ok() && !(*places)->index.Contains(commit.keyframe->node.id)) {
-      (*places)->index.Add(commit.keyframe->node.id, scan.trajectory, std::move(*descriptor));
-      (*places)->clouds[commit.keyframe->node.id] = std::move(keyframe_points);
-      (*places)->viewpoints[scan.trajectory] = record.T_base_sensor.translation;
-    }
-  }
-  if (out.new_keyframe) {
+  if (descriptor) IndexPlace(scan, record, commit.keyframe->node.id, std::move(*descriptor), std::move(keyframe_points));
+  if (out.new_keyframe) {  // delivery
     {
       std::lock_guard<std::mutex> lock(delivery_mutex_);
       ++work_generation_;
@@ -472,6 +477,27 @@ absl::StatusOr<ScanReply> FrontendEngine::Process(Worker* w, const ScanRequest& 
     delivery_wakeup_.notify_all();
   }
   return ScanReply{std::move(commit.scan), false, std::move(commit.loop_records)};
+}
+
+void FrontendEngine::SearchLoops(Trajectory* t, const ScanRequest& scan, ScanCommit* commit) {
+  WaitForSettledEstimates(scan.map);
+  AddLoopKeyframe(t, commit->keyframe->node, commit->keyframe->points_base);
+  for (const loops::LoopCandidate& c : t->loops->Search(*OptimizedPoses(scan.map))) {
+    if (c.verified) commit->loop_edges.push_back(c.edge);
+    commit->loop_records.push_back(RecordOfCandidate(c, scan.trajectory));
+  }
+}
+
+// Indexed once durable: a match must name a node the backend will receive.
+void FrontendEngine::IndexPlace(const ScanRequest& scan, const TrajectoryRecord& record, uint64_t node_id,
+                                loops::ScanContext descriptor,
+                                std::shared_ptr<const std::vector<Eigen::Vector3d>> keyframe_points) {
+  std::lock_guard<std::mutex> lock(places_mutex_);
+  if (auto places = PlacesOf(scan.map); places.ok() && !(*places)->index.Contains(node_id)) {
+    (*places)->index.Add(node_id, scan.trajectory, std::move(descriptor));
+    (*places)->clouds[node_id] = std::move(keyframe_points);
+    (*places)->viewpoints[scan.trajectory] = record.T_base_sensor.translation;
+  }
 }
 
 absl::StatusOr<ScanStore::DeliveryCounts> FrontendEngine::Deliveries() { return store_->CountDeliveries(""); }

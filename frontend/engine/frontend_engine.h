@@ -165,6 +165,10 @@ class FrontendEngine {
                  std::unique_ptr<BackendSink> sink);
   void WorkerLoop(Worker* worker);
   absl::StatusOr<ScanReply> Process(Worker* worker, const ScanRequest& scan);
+  // The new keyframe's loop search (after the backend's estimates settle), into `commit`.
+  void SearchLoops(Trajectory* t, const ScanRequest& scan, ScanCommit* commit);
+  void IndexPlace(const ScanRequest& scan, const TrajectoryRecord& record, uint64_t node_id,
+                  loops::ScanContext descriptor, std::shared_ptr<const std::vector<Eigen::Vector3d>> keyframe_points);
   absl::StatusOr<Trajectory*> FindOrCreateTrajectory(Worker* worker, const ScanRequest& scan);
   void AddLoopKeyframe(Trajectory* t, const graph::Node& node,
                        const std::vector<Eigen::Vector3f>& points);
