@@ -18,19 +18,10 @@
 #include "frontend/service/frontend_service.h"
 #include "rpc/serve.h"
 
-int main(int argc, char** argv) {
-  CLI::App app{"tether-frontend: scan registration and keyframes for tether-server"};
-  std::string listen = "127.0.0.1:50052";
-  std::string backend;
-  std::string data_dir;
-  tether::frontend::EngineOptions options;
-  int max_message_mb = 64;
-  app.add_option("--listen", listen, "address to listen on (port 0: pick a free port)");
-  app.add_option("--backend", backend,
-                 "tether-server address HOST:PORT, or the servers of map shards 0..N-1 as A,B,...")
-      ->required();
-  app.add_option("--data-dir", data_dir, "folder holding the scan and keyframe store")
-      ->required();
+namespace {
+
+// The engine's settings as flags: workers, scans kept, place recognition, the loop search.
+void AddEngineOptions(CLI::App& app, tether::frontend::EngineOptions& options) {
   app.add_option("--workers", options.workers, "trajectories registered in parallel")
       ->check(CLI::Range(1, 64));
   app.add_option("--registration-threads", options.registration_threads,
@@ -79,6 +70,43 @@ int main(int argc, char** argv) {
   app.add_option("--settle-timeout", options.settle_timeout_s,
                  "longest a loop search waits for the backend's relaxation, s")
       ->check(CLI::Range(0.1, 3600.0));
+}
+
+// Queue depths for the metrics endpoint: scans waiting for or in registration, the outbox to
+// the backend, the loop searches that ran on unsettled estimates.
+std::string EngineGauges(tether::frontend::FrontendEngine* e) {
+  std::string out =
+      "# TYPE tether_frontend_scans_in_flight gauge\n# TYPE tether_frontend_backend_reachable gauge\n"
+      "# TYPE tether_frontend_outbox gauge\n# TYPE tether_frontend_delivered_total counter\n"
+      "# TYPE tether_frontend_unsettled_loop_searches_total counter\n";
+  out += "tether_frontend_scans_in_flight " + std::to_string(e->InFlight()) + "\n";
+  out += std::string("tether_frontend_backend_reachable ") + (e->BackendReachable() ? "1" : "0") + "\n";
+  out += "tether_frontend_unsettled_loop_searches_total " + std::to_string(e->UnsettledSearches()) + "\n";
+  if (auto d = e->Deliveries(); d.ok()) {
+    out += "tether_frontend_outbox{kind=\"node\"} " + std::to_string(d->nodes_pending) + "\n";
+    out += "tether_frontend_outbox{kind=\"edge\"} " + std::to_string(d->edges_pending) + "\n";
+    out += "tether_frontend_delivered_total{kind=\"node\"} " + std::to_string(d->nodes_delivered) + "\n";
+    out += "tether_frontend_delivered_total{kind=\"edge\"} " + std::to_string(d->edges_delivered) + "\n";
+  }
+  return out;
+}
+
+}  // namespace
+
+int main(int argc, char** argv) {
+  CLI::App app{"tether-frontend: scan registration and keyframes for tether-server"};
+  std::string listen = "127.0.0.1:50052";
+  std::string backend;
+  std::string data_dir;
+  tether::frontend::EngineOptions options;
+  int max_message_mb = 64;
+  app.add_option("--listen", listen, "address to listen on (port 0: pick a free port)");
+  app.add_option("--backend", backend,
+                 "tether-server address HOST:PORT, or the servers of map shards 0..N-1 as A,B,...")
+      ->required();
+  app.add_option("--data-dir", data_dir, "folder holding the scan and keyframe store")
+      ->required();
+  AddEngineOptions(app, options);
   app.add_option("--max-message-mb", max_message_mb, "largest gRPC message accepted, MiB")
       ->check(CLI::Range(1, 1024));
   tether::wire::ServeOptions serve;
@@ -117,22 +145,7 @@ int main(int argc, char** argv) {
 
   tether::wire::ServiceMetrics metrics;
   // Queue depths: scans waiting for or in registration, and the outbox to the backend.
-  metrics.SetGauges([e = engine->get()] {
-    std::string out =
-        "# TYPE tether_frontend_scans_in_flight gauge\n# TYPE tether_frontend_backend_reachable gauge\n"
-        "# TYPE tether_frontend_outbox gauge\n# TYPE tether_frontend_delivered_total counter\n"
-        "# TYPE tether_frontend_unsettled_loop_searches_total counter\n";
-    out += "tether_frontend_scans_in_flight " + std::to_string(e->InFlight()) + "\n";
-    out += std::string("tether_frontend_backend_reachable ") + (e->BackendReachable() ? "1" : "0") + "\n";
-    out += "tether_frontend_unsettled_loop_searches_total " + std::to_string(e->UnsettledSearches()) + "\n";
-    if (auto d = e->Deliveries(); d.ok()) {
-      out += "tether_frontend_outbox{kind=\"node\"} " + std::to_string(d->nodes_pending) + "\n";
-      out += "tether_frontend_outbox{kind=\"edge\"} " + std::to_string(d->edges_pending) + "\n";
-      out += "tether_frontend_delivered_total{kind=\"node\"} " + std::to_string(d->nodes_delivered) + "\n";
-      out += "tether_frontend_delivered_total{kind=\"edge\"} " + std::to_string(d->edges_delivered) + "\n";
-    }
-    return out;
-  });
+  metrics.SetGauges([e = engine->get()] { return EngineGauges(e); });
   serve.metrics = &metrics;
   auto server = tether::wire::StartServer(serve, {service.get()});
   if (!server.ok()) {
