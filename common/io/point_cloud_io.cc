@@ -4,6 +4,7 @@
 #include <cctype>
 #include <cmath>
 #include <cstring>
+#include <functional>
 #include <filesystem>
 #include <fstream>
 #include <sstream>
@@ -52,68 +53,22 @@ bool LzfDecompress(const unsigned char* in, size_t in_size, unsigned char* out, 
 
 }  // namespace
 
-absl::StatusOr<PointCloud> ReadPcd(const std::string& path) {
-  auto data = Slurp(path);
-  if (!data.ok()) return data.status();
-  const auto fail = [&](const std::string& why) {
-    return absl::InvalidArgumentError(absl::StrCat(path, ": ", why));
-  };
+namespace {
+
+// A PCD header: its fields and where the data starts.
+struct PcdHeader {
   std::vector<std::string> fields;
   std::vector<int> sizes, counts;
   std::vector<char> types;
-  size_t points = 0, offset = 0;
-  std::string data_kind;
-  int line_number = 0;
-  while (offset < data->size() && data_kind.empty()) {
-    size_t end = data->find('\n', offset);
-    if (end == std::string::npos) return fail("header has no DATA line");
-    std::istringstream line(data->substr(offset, end - offset));
-    offset = end + 1;
-    ++line_number;
-    std::string key;
-    line >> key;
-    if (key.empty() || key[0] == '#') continue;
-    std::string word;
-    if (key == "FIELDS") {
-      while (line >> word) fields.push_back(word);
-    } else if (key == "SIZE") {
-      int v;
-      while (line >> v) sizes.push_back(v);
-    } else if (key == "TYPE") {
-      while (line >> word) types.push_back(word[0]);
-    } else if (key == "COUNT") {
-      int v;
-      while (line >> v) counts.push_back(v);
-    } else if (key == "POINTS") {
-      line >> points;
-    } else if (key == "DATA") {
-      line >> data_kind;
-    }
-  }
-  if (counts.empty()) counts.assign(fields.size(), 1);
-  if (fields.empty() || sizes.size() != fields.size() || types.size() != fields.size() ||
-      counts.size() != fields.size()) {
-    return fail("FIELDS, SIZE, TYPE and COUNT disagree");
-  }
-  std::vector<size_t> field_offset(fields.size());
-  size_t stride = 0;
-  for (size_t k = 0; k < fields.size(); ++k) {
-    field_offset[k] = stride;
-    stride += static_cast<size_t>(sizes[k]) * counts[k];
-  }
-  int ix = -1, iy = -1, iz = -1;
-  for (size_t k = 0; k < fields.size(); ++k) {
-    if (fields[k] == "x") ix = int(k);
-    if (fields[k] == "y") iy = int(k);
-    if (fields[k] == "z") iz = int(k);
-  }
-  if (ix < 0 || iy < 0 || iz < 0) return fail("no x, y, z fields");
-  for (int k : {ix, iy, iz}) {
-    if (types[k] != 'F' || (sizes[k] != 4 && sizes[k] != 8)) return fail("x, y, z must be float");
-  }
-  PointCloud cloud;
-  cloud.points.reserve(points);
-  const auto value = [&](const unsigned char* p, int k) {
+  size_t points = 0;
+  size_t data_offset = 0;  // the first byte after the DATA line
+  std::string data_kind;   // ascii, binary, binary_compressed
+  int x = -1, y = -1, z = -1;  // the coordinates' fields
+  std::vector<size_t> field_offset;  // within a point (binary)
+  size_t stride = 0;                 // bytes per point (binary)
+
+  // Field k's value at p, as a float.
+  float Value(const unsigned char* p, int k) const {
     if (sizes[k] == 8) {
       double v;
       std::memcpy(&v, p, 8);
@@ -122,32 +77,97 @@ absl::StatusOr<PointCloud> ReadPcd(const std::string& path) {
     float v;
     std::memcpy(&v, p, 4);
     return v;
-  };
+  }
+};
+
+absl::StatusOr<PcdHeader> ReadPcdHeader(const std::string& data, const std::function<absl::Status(const std::string&)>& fail) {
+  PcdHeader h;
+  size_t offset = 0;
+  while (offset < data.size() && h.data_kind.empty()) {
+    size_t end = data.find('\n', offset);
+    if (end == std::string::npos) return fail("header has no DATA line");
+    std::istringstream line(data.substr(offset, end - offset));
+    offset = end + 1;
+    std::string key;
+    line >> key;
+    if (key.empty() || key[0] == '#') continue;
+    std::string word;
+    if (key == "FIELDS") {
+      while (line >> word) h.fields.push_back(word);
+    } else if (key == "SIZE") {
+      int v;
+      while (line >> v) h.sizes.push_back(v);
+    } else if (key == "TYPE") {
+      while (line >> word) h.types.push_back(word[0]);
+    } else if (key == "COUNT") {
+      int v;
+      while (line >> v) h.counts.push_back(v);
+    } else if (key == "POINTS") {
+      line >> h.points;
+    } else if (key == "DATA") {
+      line >> h.data_kind;
+    }
+  }
+  h.data_offset = offset;
+  if (h.counts.empty()) h.counts.assign(h.fields.size(), 1);
+  if (h.fields.empty() || h.sizes.size() != h.fields.size() || h.types.size() != h.fields.size() ||
+      h.counts.size() != h.fields.size()) {
+    return fail("FIELDS, SIZE, TYPE and COUNT disagree");
+  }
+  h.field_offset.resize(h.fields.size());
+  for (size_t k = 0; k < h.fields.size(); ++k) {
+    h.field_offset[k] = h.stride;
+    h.stride += static_cast<size_t>(h.sizes[k]) * h.counts[k];
+  }
+  for (size_t k = 0; k < h.fields.size(); ++k) {
+    if (h.fields[k] == "x") h.x = int(k);
+    if (h.fields[k] == "y") h.y = int(k);
+    if (h.fields[k] == "z") h.z = int(k);
+  }
+  if (h.x < 0 || h.y < 0 || h.z < 0) return fail("no x, y, z fields");
+  for (int k : {h.x, h.y, h.z}) {
+    if (h.types[k] != 'F' || (h.sizes[k] != 4 && h.sizes[k] != 8)) return fail("x, y, z must be float");
+  }
+  return h;
+}
+
+}  // namespace
+
+absl::StatusOr<PointCloud> ReadPcd(const std::string& path) {
+  auto data = Slurp(path);
+  if (!data.ok()) return data.status();
+  const auto fail = [&](const std::string& why) { return absl::InvalidArgumentError(absl::StrCat(path, ": ", why)); };
+  auto header = ReadPcdHeader(*data, fail);
+  if (!header.ok()) return header.status();
+  const PcdHeader& h = *header;
+  const size_t offset = h.data_offset, points = h.points, stride = h.stride;
+  PointCloud cloud;
+  cloud.points.reserve(points);
   const auto keep = [&](float x, float y, float z) {
     if (std::isfinite(x) && std::isfinite(y) && std::isfinite(z)) cloud.points.emplace_back(x, y, z);
   };
-  if (data_kind == "ascii") {
+  if (h.data_kind == "ascii") {
     std::istringstream body(data->substr(offset));
     size_t values_per_point = 0;
-    for (int c : counts) values_per_point += c;
-    std::vector<size_t> first_value(fields.size());
-    for (size_t k = 0, v = 0; k < fields.size(); v += counts[k], ++k) first_value[k] = v;
+    for (int c : h.counts) values_per_point += c;
+    std::vector<size_t> first_value(h.fields.size());
+    for (size_t k = 0, v = 0; k < h.fields.size(); v += h.counts[k], ++k) first_value[k] = v;
     std::vector<std::string> tokens(values_per_point);
     for (size_t i = 0; i < points; ++i) {
       for (auto& t : tokens)
         if (!(body >> t)) return fail(absl::StrCat("point ", i, " is incomplete"));
       const auto f = [&](int k) { return std::strtof(tokens[first_value[k]].c_str(), nullptr); };
-      keep(f(ix), f(iy), f(iz));
+      keep(f(h.x), f(h.y), f(h.z));
     }
-  } else if (data_kind == "binary") {
+  } else if (h.data_kind == "binary") {
     if (data->size() < offset + points * stride) return fail("truncated binary data");
     const auto* base = reinterpret_cast<const unsigned char*>(data->data() + offset);
     for (size_t i = 0; i < points; ++i) {
       const unsigned char* p = base + i * stride;
-      keep(value(p + field_offset[ix], ix), value(p + field_offset[iy], iy),
-           value(p + field_offset[iz], iz));
+      keep(h.Value(p + h.field_offset[h.x], h.x), h.Value(p + h.field_offset[h.y], h.y),
+           h.Value(p + h.field_offset[h.z], h.z));
     }
-  } else if (data_kind == "binary_compressed") {
+  } else if (h.data_kind == "binary_compressed") {
     uint32_t compressed = 0, raw = 0;
     if (data->size() < offset + 8) return fail("truncated compressed header");
     std::memcpy(&compressed, data->data() + offset, 4);
@@ -156,24 +176,24 @@ absl::StatusOr<PointCloud> ReadPcd(const std::string& path) {
       return fail("compressed sizes do not match the header");
     }
     std::vector<unsigned char> soa(raw);
-    if (!LzfDecompress(reinterpret_cast<const unsigned char*>(data->data() + offset + 8),
-                       compressed, soa.data(), soa.size())) {
+    if (!LzfDecompress(reinterpret_cast<const unsigned char*>(data->data() + offset + 8), compressed, soa.data(),
+                       soa.size())) {
       return fail("corrupt LZF data");
     }
     // Decompressed data is field-major: all x, then all y, ...
-    std::vector<size_t> field_start(fields.size());
-    for (size_t k = 0, start = 0; k < fields.size(); ++k) {
+    std::vector<size_t> field_start(h.fields.size());
+    for (size_t k = 0, start = 0; k < h.fields.size(); ++k) {
       field_start[k] = start;
-      start += points * static_cast<size_t>(sizes[k]) * counts[k];
+      start += points * static_cast<size_t>(h.sizes[k]) * h.counts[k];
     }
     for (size_t i = 0; i < points; ++i) {
       const auto at = [&](int k) {
-        return value(soa.data() + field_start[k] + i * static_cast<size_t>(sizes[k]) * counts[k], k);
+        return h.Value(soa.data() + field_start[k] + i * static_cast<size_t>(h.sizes[k]) * h.counts[k], k);
       };
-      keep(at(ix), at(iy), at(iz));
+      keep(at(h.x), at(h.y), at(h.z));
     }
   } else {
-    return fail(absl::StrCat("DATA ", data_kind, " is not supported"));
+    return fail(absl::StrCat("DATA ", h.data_kind, " is not supported"));
   }
   return cloud;
 }
