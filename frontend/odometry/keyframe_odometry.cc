@@ -135,19 +135,24 @@ Pose3 KeyframeOdometry::FuseWithWheels(const Pose3& T_reference_wheels, ScanOutp
   return T_registration * PoseFromPlanar(step[0], step[1], step[2]);
 }
 
-ScanOutput KeyframeOdometry::Process(const ScanInput& scan) {
-  const bool planar = config_.registration.planar;
-  // Prediction: wheel odometry's increment, else the last increment again.
+// Prediction: wheel odometry's increment, else the last increment again.
+Pose3 KeyframeOdometry::Predict(const ScanInput& scan) const {
   Pose3 predicted;
   if (scan.T_odom_base && T_odom_last_) {
     predicted = T_map_last_ * (T_odom_last_->Inverse() * *scan.T_odom_base);
   } else {
     predicted = T_map_last_ * (T_map_before_last_.Inverse() * T_map_last_);
   }
-  if (planar) {
+  if (config_.registration.planar) {
     const Eigen::Vector3d xyt = PlanarFromPose(predicted);
     predicted = PoseFromPlanar(xyt[0], xyt[1], xyt[2]);
   }
+  return predicted;
+}
+
+// The scan's points in the base frame, deskewed when they carry capture times.
+std::vector<Eigen::Vector3d> KeyframeOdometry::PointsInBase(const ScanInput& scan, const Pose3& predicted) const {
+  const bool planar = config_.registration.planar;
   // Deskew: the base moves by `increment` from the last scan's start to this one's; a point
   // measured t seconds into the scan is moved back by the fraction t / dt of it (rotation by
   // slerp, translation linearly: first order over one scan period).
@@ -157,7 +162,6 @@ ScanOutput KeyframeOdometry::Process(const ScanInput& scan) {
   const Pose3 increment = T_map_last_.Inverse() * predicted;
   const double dt = deskew ? (scan.stamp_ns - last_stamp_ns_) * 1e-9 : 1.0;
 
-  // Points in the base frame, downsampled.
   std::vector<Eigen::Vector3d> base_points;
   base_points.reserve(scan.points_sensor.size());
   for (size_t i = 0; i < scan.points_sensor.size(); ++i) {
@@ -170,6 +174,13 @@ ScanOutput KeyframeOdometry::Process(const ScanInput& scan) {
     if (planar) q.z() = 0.0;  // a 2D scan lives in the base's plane
     base_points.push_back(q);
   }
+  return base_points;
+}
+
+ScanOutput KeyframeOdometry::Process(const ScanInput& scan) {
+  const bool planar = config_.registration.planar;
+  const Pose3 predicted = Predict(scan);
+  std::vector<Eigen::Vector3d> base_points = PointsInBase(scan, predicted);
   auto cloud = std::make_unique<registration::PreparedCloud>(
       registration::VoxelDownsample(base_points, config_.voxel_m),
       config_.registration.covariance_neighbors, config_.registration.num_threads, planar,

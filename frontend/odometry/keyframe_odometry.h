@@ -125,6 +125,8 @@ class KeyframeOdometry {
   const graph::PoseGraph& graph() const { return graph_; }
 
  private:
+  Pose3 Predict(const ScanInput& scan) const;
+  std::vector<Eigen::Vector3d> PointsInBase(const ScanInput& scan, const Pose3& predicted) const;
   void AddKeyframe(uint64_t id, int64_t stamp_ns, const Pose3& T_map_base,
                    std::unique_ptr<registration::PreparedCloud> cloud);
   // Wheel odometry's standard deviations (translation per axis, heading) for a motion of
