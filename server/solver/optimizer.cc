@@ -354,6 +354,104 @@ namespace {
 // the components it merges are placed rigidly by their first consistent link, and everything
 // but the held edges is then solved from there. `handled` is false when no inter-robot edge
 // joins two components (the ordinary solve applies).
+// Odometry chi2 (and its degrees of freedom) of each component: a merge on links that agree
+// with each other but not with the world (a look-alike place seen again and again) has to bend
+// the robots' own maps.
+struct ComponentChi2 {
+  std::vector<double> chi2;
+  std::vector<size_t> dof;
+};
+ComponentChi2 OdometryChi2ByComponent(const PoseGraph& g, const graph::ComponentInfo& components) {
+  ComponentChi2 out{std::vector<double>(components.count, 0.0), std::vector<size_t>(components.count, 0)};
+  for (const Edge& e : g.edges) {
+    if (e.kind != EdgeKind::kOdometry) continue;
+    const int c = components.component_of_node[g.node_index.at(e.from_id)];
+    out.chi2[c] += EdgeChi2(g, e);
+    out.dof[c] += e.planar ? 3 : 6;
+  }
+  return out;
+}
+
+// Places merged components: moves the side of each merging edge that is not yet placed so that
+// the edge holds exactly. The group holding the earliest node stays where it is: it keeps the
+// map's frame (the gauge of the merged solve is that node).
+void PlaceMergedComponents(PoseGraph* working, const graph::ComponentInfo& components,
+                           const std::vector<uint64_t>& merging_edge_ids,
+                           const std::unordered_map<uint64_t, const Edge*>& edge_by_id) {
+  std::vector<int> group(components.count);
+  std::iota(group.begin(), group.end(), 0);
+  std::vector<size_t> first_node(components.count, working->nodes.size());
+  for (size_t i = 0; i < working->nodes.size(); ++i) {
+    first_node[components.component_of_node[i]] = std::min(first_node[components.component_of_node[i]], i);
+  }
+  const std::function<int(int)> find = [&](int c) { return group[c] == c ? c : group[c] = find(group[c]); };
+  for (uint64_t id : merging_edge_ids) {
+    const Edge& e = *edge_by_id.at(id);
+    size_t a = working->node_index.at(e.from_id), b = working->node_index.at(e.to_id);
+    int ga = find(components.component_of_node[a]), gb = find(components.component_of_node[b]);
+    if (ga == gb) continue;
+    // T_map_b := T_map_a * T_a_b moves b's group; swap roles when b's group holds the frame.
+    Pose3 T_a_b = e.T_from_to;
+    if (first_node[gb] < first_node[ga]) {
+      std::swap(a, b);
+      std::swap(ga, gb);
+      T_a_b = T_a_b.Inverse();
+    }
+    const Pose3 move = working->nodes[a].T_map_node * T_a_b * working->nodes[b].T_map_node.Inverse();
+    for (size_t i = 0; i < working->nodes.size(); ++i) {
+      if (find(components.component_of_node[i]) == gb) working->nodes[i].T_map_node = move * working->nodes[i].T_map_node;
+    }
+    group[gb] = ga;
+    first_node[ga] = std::min(first_node[ga], first_node[gb]);
+  }
+}
+
+// Undoes merges that bend a robot's map: its odometry chi2 may grow by what the links' own
+// degrees of freedom explain plus three standard deviations of a chi2 of its dimension.
+// Whether any was undone.
+bool UndoBendingMerges(const ComponentChi2& before, const ComponentChi2& after, const std::vector<uint64_t>& lowest,
+                       bool planar, std::vector<ComponentLink>* links) {
+  bool undone = false;
+  for (ComponentLink& link : *links) {
+    if (!link.merged) continue;
+    double growth = 0.0, allowed = static_cast<double>(link.consistent) * (planar ? 3 : 6);
+    for (uint64_t name : {link.component_a, link.component_b}) {
+      int c = -1;
+      for (int k = 0; k < static_cast<int>(lowest.size()); ++k)
+        if (lowest[k] == name) c = k;
+      if (c < 0) continue;
+      growth += after.chi2[c] - before.chi2[c];
+      allowed += 3.0 * std::sqrt(2.0 * static_cast<double>(before.dof[c]));
+    }
+    if (growth <= allowed) continue;
+    link.merged = false;
+    link.reason = absl::StrCat("not merged: the ", link.consistent,
+                               " mutually consistent inter-robot edges would bend the robots' maps (odometry chi2 +",
+                               absl::StrFormat("%.0f", growth), ", at most ", absl::StrFormat("%.0f", allowed),
+                               " expected)");
+    undone = true;
+  }
+  return undone;
+}
+
+// Holds every link of the pairs no longer merged.
+void HoldUndoneLinks(const PoseGraph& judged, const graph::ComponentInfo& components, const std::vector<uint64_t>& lowest,
+                     const std::unordered_map<uint64_t, const Edge*>& edge_by_id, MergeGateResult* gate) {
+  std::set<std::pair<uint64_t, uint64_t>> undone_pairs;
+  for (const ComponentLink& link : gate->links)
+    if (!link.merged) undone_pairs.insert({link.component_a, link.component_b});
+  std::vector<uint64_t> still_merging;
+  for (uint64_t id : gate->merging_edge_ids) {
+    const Edge& e = *edge_by_id.at(id);
+    uint64_t ca = lowest[components.component_of_node[judged.node_index.at(e.from_id)]];
+    uint64_t cb = lowest[components.component_of_node[judged.node_index.at(e.to_id)]];
+    if (ca > cb) std::swap(ca, cb);
+    (undone_pairs.count({ca, cb}) ? gate->held_edge_ids : still_merging).push_back(id);
+  }
+  gate->merging_edge_ids = still_merging;
+  std::sort(gate->held_edge_ids.begin(), gate->held_edge_ids.end());
+}
+
 absl::StatusOr<OptimizeSummary> OptimizeThroughMergeGate(PoseGraph* graph, const OptimizerOptions& options,
                                                          bool* handled) {
   *handled = false;
@@ -382,54 +480,13 @@ absl::StatusOr<OptimizeSummary> OptimizeThroughMergeGate(PoseGraph* graph, const
   }
   std::unordered_map<uint64_t, const Edge*> edge_by_id;
   for (const Edge& e : judged.edges) edge_by_id[e.id] = &e;
-  // Odometry chi2 of each component: a merge on links that agree with each other but not with
-  // the world (a look-alike place seen again and again) has to bend the robots' own maps.
-  const auto odometry_chi2 = [&](const PoseGraph& g) {
-    std::vector<double> chi2(components.count, 0.0);
-    std::vector<size_t> dof(components.count, 0);
-    for (const Edge& e : g.edges) {
-      if (e.kind != EdgeKind::kOdometry) continue;
-      const int c = components.component_of_node[g.node_index.at(e.from_id)];
-      chi2[c] += EdgeChi2(g, e);
-      dof[c] += e.planar ? 3 : 6;
-    }
-    return std::make_pair(chi2, dof);
-  };
-  const auto before_chi2 = odometry_chi2(judged);
+  const ComponentChi2 before_chi2 = OdometryChi2ByComponent(judged, components);
 
   PoseGraph working;
   absl::StatusOr<OptimizeSummary> summary = absl::InternalError("no merged solve");
   for (int attempt = 0; attempt <= static_cast<int>(gate.links.size()); ++attempt) {
     working = judged;
-    // Place merged components: move the side of each merging edge that is not yet placed so
-    // that the edge holds exactly. The group holding the earliest node stays where it is: it
-    // keeps the map's frame (the gauge of the merged solve is that node).
-    std::vector<int> group(components.count);
-    std::iota(group.begin(), group.end(), 0);
-    std::vector<size_t> first_node(components.count, working.nodes.size());
-    for (size_t i = 0; i < working.nodes.size(); ++i) {
-      first_node[components.component_of_node[i]] = std::min(first_node[components.component_of_node[i]], i);
-    }
-    const std::function<int(int)> find = [&](int c) { return group[c] == c ? c : group[c] = find(group[c]); };
-    for (uint64_t id : gate.merging_edge_ids) {
-      const Edge& e = *edge_by_id.at(id);
-      size_t a = working.node_index.at(e.from_id), b = working.node_index.at(e.to_id);
-      int ga = find(components.component_of_node[a]), gb = find(components.component_of_node[b]);
-      if (ga == gb) continue;
-      // T_map_b := T_map_a * T_a_b moves b's group; swap roles when b's group holds the frame.
-      Pose3 T_a_b = e.T_from_to;
-      if (first_node[gb] < first_node[ga]) {
-        std::swap(a, b);
-        std::swap(ga, gb);
-        T_a_b = T_a_b.Inverse();
-      }
-      const Pose3 move = working.nodes[a].T_map_node * T_a_b * working.nodes[b].T_map_node.Inverse();
-      for (size_t i = 0; i < working.nodes.size(); ++i) {
-        if (find(components.component_of_node[i]) == gb) working.nodes[i].T_map_node = move * working.nodes[i].T_map_node;
-      }
-      group[gb] = ga;
-      first_node[ga] = std::min(first_node[ga], first_node[gb]);
-    }
+    PlaceMergedComponents(&working, components, gate.merging_edge_ids, edge_by_id);
     const std::unordered_set<uint64_t> held(gate.held_edge_ids.begin(), gate.held_edge_ids.end());
     working.edges.erase(std::remove_if(working.edges.begin(), working.edges.end(),
                                        [&](const Edge& e) { return held.count(e.id) > 0; }),
@@ -437,44 +494,9 @@ absl::StatusOr<OptimizeSummary> OptimizeThroughMergeGate(PoseGraph* graph, const
     inner.initialization = Initialization::kNone;  // from the placed solutions of the components
     summary = Optimize(&working, inner);
     if (!summary.ok()) return summary.status();
-    // Undo merges that bend a robot's map: its odometry chi2 may grow by what the links' own
-    // degrees of freedom explain plus three standard deviations of a chi2 of its dimension.
-    const auto after_chi2 = odometry_chi2(working);
-    bool undone = false;
-    for (ComponentLink& link : gate.links) {
-      if (!link.merged) continue;
-      double growth = 0.0, allowed = static_cast<double>(link.consistent) * (graph->nodes.front().planar ? 3 : 6);
-      for (uint64_t name : {link.component_a, link.component_b}) {
-        int c = -1;
-        for (int k = 0; k < components.count; ++k)
-          if (lowest[k] == name) c = k;
-        if (c < 0) continue;
-        growth += after_chi2.first[c] - before_chi2.first[c];
-        allowed += 3.0 * std::sqrt(2.0 * static_cast<double>(before_chi2.second[c]));
-      }
-      if (growth <= allowed) continue;
-      link.merged = false;
-      link.reason = absl::StrCat("not merged: the ", link.consistent,
-                                 " mutually consistent inter-robot edges would bend the robots' maps (odometry chi2 +",
-                                 absl::StrFormat("%.0f", growth), ", at most ", absl::StrFormat("%.0f", allowed),
-                                 " expected)");
-      undone = true;
-    }
-    if (!undone) break;
-    // Hold every link of the undone pairs and solve again.
-    std::set<std::pair<uint64_t, uint64_t>> undone_pairs;
-    for (const ComponentLink& link : gate.links)
-      if (!link.merged) undone_pairs.insert({link.component_a, link.component_b});
-    std::vector<uint64_t> still_merging;
-    for (uint64_t id : gate.merging_edge_ids) {
-      const Edge& e = *edge_by_id.at(id);
-      uint64_t ca = lowest[components.component_of_node[judged.node_index.at(e.from_id)]];
-      uint64_t cb = lowest[components.component_of_node[judged.node_index.at(e.to_id)]];
-      if (ca > cb) std::swap(ca, cb);
-      (undone_pairs.count({ca, cb}) ? gate.held_edge_ids : still_merging).push_back(id);
-    }
-    gate.merging_edge_ids = still_merging;
-    std::sort(gate.held_edge_ids.begin(), gate.held_edge_ids.end());
+    const ComponentChi2 after_chi2 = OdometryChi2ByComponent(working, components);
+    if (!UndoBendingMerges(before_chi2, after_chi2, lowest, graph->nodes.front().planar, &gate.links)) break;
+    HoldUndoneLinks(judged, components, lowest, edge_by_id, &gate);  // and solve again
   }
   for (size_t i = 0; i < graph->nodes.size(); ++i) graph->nodes[i].T_map_node = working.nodes[i].T_map_node;
   summary->edges = graph->edges.size();
