@@ -9,11 +9,12 @@
 # One JSON line per replay: {"bench":"real_data","log","run","relations","translation_m":
 # {"mean","median","max"},"rotation_deg":{"mean","median"},"scans","keyframes",
 # "loops_verified","loops_rejected_by_backend","stamps_stepping_back","stamps_repeated",
-# "skipped","scans_per_second","replay_s","plot","frontend_flags"}, then one summary line per log: every
+# "skipped","scans_per_second","replay_s","plot","frontend_flags","replay_flags"}, then one summary line per log: every
 # replay's mean translation error, the worst, and the spread.
 # A replay that fails prints its line with "error" and the script goes on; it exits 1 at the end.
 # A log named NAME.bag replays the same log from its ROS 1 bag (laser2d/bags/NAME.orig.bag)
-# against the same relations: "aces.bag intel.bag fr079.bag".
+# against the same relations: "aces.bag intel.bag fr079.bag". REPLAY_FLAGS (environment) go
+# to every `tether replay` (a study of how a recording is read: "--odometry-at latest").
 # Usage: bench/real_data.sh [BUILD_DIR] ["logs"] [RUNS] [OUT_DIR] ["FRONTEND_FLAGS"]
 set -euo pipefail
 build_dir=${1:-build}
@@ -21,6 +22,7 @@ logs=${2:-"aces intel fr079"}
 runs=${3:-3}
 out_dir=${4:-out/real_data}
 read -r -a frontend_flags <<<"${5:-}"
+read -r -a replay_flags <<<"${REPLAY_FLAGS:-}"
 data=$(cd "$(dirname "$0")/.." && pwd)/../shared/data/laser2d
 tether="$build_dir/cli/tether"
 if [[ ! -d "$data" ]]; then
@@ -45,7 +47,7 @@ for log in $logs; do
     mkdir -p "$dir"
     start_server_and_frontend "$dir" "$build_dir" "$dir/server" "$dir/frontend" "${frontend_flags[@]}"
     start=$(date +%s.%N)
-    if ! "$tether" replay "$recording" --frontend "$FRONTEND_ADDRESS" \
+    if ! "$tether" replay "$recording" "${replay_flags[@]}" --frontend "$FRONTEND_ADDRESS" \
       --backend "$BACKEND_ADDRESS" --map "$name" --out "$dir/est.tum" \
       --graph-out "$dir/graph.g2o" --report "$dir/replay.json" >"$dir/replay.out" 2>&1; then
       stop_services
@@ -60,7 +62,7 @@ for log in $logs; do
     "$tether" eval "$dir/est.tum" --relations "$data/$name.relations" --json "$dir/eval.json" \
       >"$dir/eval.out"
     python3 - "$log" "$run" "$dir" "$summary" "$plot" "$replay_s" "${5:-}" <<'EOF'
-import json, sys
+import json, os, sys
 log, run, folder, summary, plot, replay_s, flags = sys.argv[1], int(sys.argv[2]), sys.argv[3], sys.argv[4], sys.argv[5], float(sys.argv[6]), sys.argv[7]
 ev = json.load(open(folder + "/eval.json"))["relations"]
 rp = json.load(open(folder + "/replay.json"))
@@ -75,14 +77,14 @@ line = {"bench": "real_data", "log": log, "run": run,
         "stamps_stepping_back": rp.get("stamps_stepping_back", 0),
         "stamps_repeated": rp.get("stamps_repeated", 0), "skipped": rp["skipped"],
         "scans_per_second": rp["scans_per_second"], "replay_s": round(replay_s, 1), "plot": plot,
-        "frontend_flags": flags}
+        "frontend_flags": flags, "replay_flags": os.environ.get("REPLAY_FLAGS", "")}
 print(json.dumps(line), flush=True)
 with open(summary, "a") as f:
     f.write(json.dumps(line) + "\n")
 EOF
     mean=$(python3 -c 'import json,sys; print("%.3f" % json.load(open(sys.argv[1]))["relations"]["translation_m"]["mean"])' "$dir/eval.json")
     /usr/bin/python3 "$(dirname "$0")/plot_map.py" "$dir/est.tum" "$dir/graph.g2o" "$plot" \
-      "$log, replay $run: mean relation error $mean m${5:+ ($5)}"
+      "$log, replay $run: mean relation error $mean m${5:+ ($5)}${REPLAY_FLAGS:+ ($REPLAY_FLAGS)}"
     cp "$dir/est.tum" "$out_dir/${log}_run$run.tum"
     cp "$dir/graph.g2o" "$out_dir/${log}_run$run.g2o"
   done
