@@ -1,4 +1,5 @@
 #include "rpc/auth.h"
+#include "rpc/wire.h"
 
 #include <cmath>
 
@@ -96,6 +97,15 @@ absl::Status Authorizer::CheckCaller(grpc::ServerContextBase& context) const {
 
 bool Authorizer::MayRead(const std::string& identity, const std::string& map) const {
   return !policy_ || policy_->Allows(identity, map, auth::Role::kRead);
+}
+
+grpc::ServerUnaryReactor* RefuseUnlessAllowed(const Authorizer& authorizer, grpc::CallbackServerContext* context,
+                                              const std::string& map, auth::Role role) {
+  const absl::Status denied = authorizer.Check(*context, map, role);
+  if (denied.ok()) return nullptr;
+  grpc::ServerUnaryReactor* reactor = context->DefaultReactor();
+  reactor->Finish(ToGrpcStatus(denied));
+  return reactor;
 }
 
 }  // namespace tether::wire

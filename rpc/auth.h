@@ -70,4 +70,10 @@ class Authorizer {
   routing::MapShard shard_;
 };
 
+// The preamble of a unary call on one map: nothing when the caller may act on `map` with
+// `role`; else the call's reactor, finished with the refusal, for the handler to return:
+//   if (auto* refused = RefuseUnlessAllowed(authorizer, context, request->map(), role)) return refused;
+grpc::ServerUnaryReactor* RefuseUnlessAllowed(const Authorizer& authorizer, grpc::CallbackServerContext* context,
+                                              const std::string& map, auth::Role role);
+
 }  // namespace tether::wire

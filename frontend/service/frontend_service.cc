@@ -186,11 +186,8 @@ FrontendService::~FrontendService() {
 grpc::ServerUnaryReactor* FrontendService::SubmitScan(grpc::CallbackServerContext* context,
                                                       const v1::Scan* request,
                                                       v1::ScanResult* response) {
+  if (auto* refused = wire::RefuseUnlessAllowed(*authorizer_, context, request->map(), auth::Role::kWrite)) return refused;
   grpc::ServerUnaryReactor* reactor = context->DefaultReactor();
-  if (auto denied = authorizer_->Check(*context, request->map(), auth::Role::kWrite); !denied.ok()) {
-    reactor->Finish(wire::ToGrpcStatus(denied));
-    return reactor;
-  }
   absl::StatusOr<ScanRequest> scan = DecodeScan(*request, max_points_, engine_->options().loops);
   if (!scan.ok()) {
     reactor->Finish(wire::ToGrpcStatus(scan.status()));
@@ -305,11 +302,8 @@ grpc::ServerWriteReactor<v1::ExportedScan>* FrontendService::ExportScans(
 grpc::ServerUnaryReactor* FrontendService::Flush(grpc::CallbackServerContext* context,
                                                  const v1::FlushRequest* request,
                                                  v1::FlushResponse* response) {
+  if (auto* refused = wire::RefuseUnlessAllowed(*authorizer_, context, request->map(), auth::Role::kWrite)) return refused;
   grpc::ServerUnaryReactor* reactor = context->DefaultReactor();
-  if (auto denied = authorizer_->Check(*context, request->map(), auth::Role::kWrite); !denied.ok()) {
-    reactor->Finish(wire::ToGrpcStatus(denied));
-    return reactor;
-  }
   if (auto s = graph::ValidateMapName(request->map()); !s.ok()) {
     reactor->Finish(wire::ToGrpcStatus(s));
     return reactor;
@@ -337,11 +331,8 @@ grpc::ServerUnaryReactor* FrontendService::Flush(grpc::CallbackServerContext* co
 grpc::ServerUnaryReactor* FrontendService::GetScanPoses(grpc::CallbackServerContext* context,
                                                         const v1::GetScanPosesRequest* request,
                                                         v1::GetScanPosesResponse* response) {
+  if (auto* refused = wire::RefuseUnlessAllowed(*authorizer_, context, request->map(), auth::Role::kRead)) return refused;
   grpc::ServerUnaryReactor* reactor = context->DefaultReactor();
-  if (auto denied = authorizer_->Check(*context, request->map(), auth::Role::kRead); !denied.ok()) {
-    reactor->Finish(wire::ToGrpcStatus(denied));
-    return reactor;
-  }
   RunBlocking(reactor, [this, request, response]() -> absl::Status {
     auto poses = engine_->GetScanPoses(request->map(), request->trajectory());
     if (!poses.ok()) return poses.status();
@@ -361,11 +352,8 @@ grpc::ServerUnaryReactor* FrontendService::GetScanPoses(grpc::CallbackServerCont
 grpc::ServerUnaryReactor* FrontendService::GetLoopClosures(
     grpc::CallbackServerContext* context, const v1::GetLoopClosuresRequest* request,
     v1::GetLoopClosuresResponse* response) {
+  if (auto* refused = wire::RefuseUnlessAllowed(*authorizer_, context, request->map(), auth::Role::kRead)) return refused;
   grpc::ServerUnaryReactor* reactor = context->DefaultReactor();
-  if (auto denied = authorizer_->Check(*context, request->map(), auth::Role::kRead); !denied.ok()) {
-    reactor->Finish(wire::ToGrpcStatus(denied));
-    return reactor;
-  }
   RunBlocking(reactor, [this, request, response]() -> absl::Status {
     auto loops = engine_->GetLoopClosures(request->map(), request->trajectory());
     if (!loops.ok()) return loops.status();

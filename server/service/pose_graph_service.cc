@@ -180,7 +180,7 @@ class ExportReactor final : public grpc::ServerWriteReactor<v1::ExportGraphRespo
 grpc::ServerUnaryReactor* PoseGraphService::CreateMap(grpc::CallbackServerContext* context,
                                                       const v1::CreateMapRequest* request,
                                                       v1::CreateMapResponse* response) {
-  if (auto denied = authorizer_->Check(*context, request->name(), auth::Role::kWrite); !denied.ok()) return Finish(context, denied);
+  if (auto* refused = wire::RefuseUnlessAllowed(*authorizer_, context, request->name(), auth::Role::kWrite)) return refused;
   bool created = false;
   std::optional<maps::LiveSettings> live;
   if (request->has_settings()) {
@@ -199,7 +199,7 @@ grpc::ServerUnaryReactor* PoseGraphService::CreateMap(grpc::CallbackServerContex
 grpc::ServerUnaryReactor* PoseGraphService::UpdateMapSettings(grpc::CallbackServerContext* context,
                                                               const v1::UpdateMapSettingsRequest* request,
                                                               v1::MapInfo* response) {
-  if (auto denied = authorizer_->Check(*context, request->map(), auth::Role::kAdmin); !denied.ok()) return Finish(context, denied);
+  if (auto* refused = wire::RefuseUnlessAllowed(*authorizer_, context, request->map(), auth::Role::kAdmin)) return refused;
   auto live = FromProto(request->settings().live());
   if (!live.ok()) return Finish(context, live.status());
   auto summary = manager_->UpdateLiveSettings(request->map(), *live);
@@ -210,7 +210,7 @@ grpc::ServerUnaryReactor* PoseGraphService::UpdateMapSettings(grpc::CallbackServ
 grpc::ServerUnaryReactor* PoseGraphService::GetMap(grpc::CallbackServerContext* context,
                                                    const v1::GetMapRequest* request,
                                                    v1::MapInfo* response) {
-  if (auto denied = authorizer_->Check(*context, request->name(), auth::Role::kRead); !denied.ok()) return Finish(context, denied);
+  if (auto* refused = wire::RefuseUnlessAllowed(*authorizer_, context, request->name(), auth::Role::kRead)) return refused;
   auto summary = manager_->GetMap(request->name());
   if (summary.ok()) ToProto(*summary, response);
   return Finish(context, summary.status());
@@ -232,7 +232,7 @@ grpc::ServerUnaryReactor* PoseGraphService::ListMaps(grpc::CallbackServerContext
 grpc::ServerUnaryReactor* PoseGraphService::DeleteMap(grpc::CallbackServerContext* context,
                                                       const v1::DeleteMapRequest* request,
                                                       v1::DeleteMapResponse*) {
-  if (auto denied = authorizer_->Check(*context, request->name(), auth::Role::kAdmin); !denied.ok()) return Finish(context, denied);
+  if (auto* refused = wire::RefuseUnlessAllowed(*authorizer_, context, request->name(), auth::Role::kAdmin)) return refused;
   absl::Status deleted = manager_->DeleteMap(request->name());
   if (absl::IsNotFound(deleted) && request->allow_missing()) deleted = absl::OkStatus();
   return Finish(context, deleted);
@@ -241,7 +241,7 @@ grpc::ServerUnaryReactor* PoseGraphService::DeleteMap(grpc::CallbackServerContex
 grpc::ServerUnaryReactor* PoseGraphService::AddTrajectory(
     grpc::CallbackServerContext* context, const v1::AddTrajectoryRequest* request,
     v1::AddTrajectoryResponse* response) {
-  if (auto denied = authorizer_->Check(*context, request->map(), auth::Role::kWrite); !denied.ok()) return Finish(context, denied);
+  if (auto* refused = wire::RefuseUnlessAllowed(*authorizer_, context, request->map(), auth::Role::kWrite)) return refused;
   auto result = manager_->AddTrajectory(request->map(), request->name(), request->planar());
   if (result.ok()) {
     response->set_revision(result->revision);
@@ -253,7 +253,7 @@ grpc::ServerUnaryReactor* PoseGraphService::AddTrajectory(
 grpc::ServerUnaryReactor* PoseGraphService::AddNodes(grpc::CallbackServerContext* context,
                                                      const v1::AddNodesRequest* request,
                                                      v1::AddNodesResponse* response) {
-  if (auto denied = authorizer_->Check(*context, request->map(), auth::Role::kWrite); !denied.ok()) return Finish(context, denied);
+  if (auto* refused = wire::RefuseUnlessAllowed(*authorizer_, context, request->map(), auth::Role::kWrite)) return refused;
   if (auto s = CheckWriteSize(request->nodes_size() + request->edges_size(), options_.max_items_per_write); !s.ok()) {
     return Finish(context, s);
   }
@@ -273,7 +273,7 @@ grpc::ServerUnaryReactor* PoseGraphService::AddNodes(grpc::CallbackServerContext
 grpc::ServerUnaryReactor* PoseGraphService::AddEdges(grpc::CallbackServerContext* context,
                                                      const v1::AddEdgesRequest* request,
                                                      v1::AddEdgesResponse* response) {
-  if (auto denied = authorizer_->Check(*context, request->map(), auth::Role::kWrite); !denied.ok()) return Finish(context, denied);
+  if (auto* refused = wire::RefuseUnlessAllowed(*authorizer_, context, request->map(), auth::Role::kWrite)) return refused;
   if (auto s = CheckWriteSize(request->edges_size(), options_.max_items_per_write); !s.ok()) return Finish(context, s);
   std::vector<graph::Edge> edges;
   if (auto s = ConvertEach(request->edges(), &edges); !s.ok()) return Finish(context, s);
@@ -389,12 +389,8 @@ grpc::ServerUnaryReactor* PoseGraphService::MergeMaps(grpc::CallbackServerContex
                                                       const v1::MergeMapsRequest* request,
                                                       v1::MergeMapsResponse* response) {
   // The source disappears into the target: admin on the source, write on the target.
-  if (auto denied = authorizer_->Check(*context, request->target(), auth::Role::kWrite); !denied.ok()) {
-    return Finish(context, denied);
-  }
-  if (auto denied = authorizer_->Check(*context, request->source(), auth::Role::kAdmin); !denied.ok()) {
-    return Finish(context, denied);
-  }
+  if (auto* refused = wire::RefuseUnlessAllowed(*authorizer_, context, request->target(), auth::Role::kWrite)) return refused;
+  if (auto* refused = wire::RefuseUnlessAllowed(*authorizer_, context, request->source(), auth::Role::kAdmin)) return refused;
   if (auto s = CheckWriteSize(request->links_size(), options_.max_items_per_write); !s.ok()) return Finish(context, s);
   std::vector<graph::Edge> links;
   if (auto s = ConvertEach(request->links(), &links); !s.ok()) return Finish(context, s);
@@ -424,7 +420,7 @@ grpc::ServerUnaryReactor* PoseGraphService::MergeMaps(grpc::CallbackServerContex
 grpc::ServerUnaryReactor* PoseGraphService::RemoveEdges(grpc::CallbackServerContext* context,
                                                         const v1::RemoveEdgesRequest* request,
                                                         v1::RemoveEdgesResponse* response) {
-  if (auto denied = authorizer_->Check(*context, request->map(), auth::Role::kWrite); !denied.ok()) return Finish(context, denied);
+  if (auto* refused = wire::RefuseUnlessAllowed(*authorizer_, context, request->map(), auth::Role::kWrite)) return refused;
   if (auto s = CheckWriteSize(request->edge_ids_size(), options_.max_items_per_write); !s.ok()) return Finish(context, s);
   const std::vector<uint64_t> ids(request->edge_ids().begin(), request->edge_ids().end());
   auto result = manager_->RemoveEdges(request->map(), ids);
@@ -439,7 +435,7 @@ grpc::ServerUnaryReactor* PoseGraphService::RemoveEdges(grpc::CallbackServerCont
 grpc::ServerUnaryReactor* PoseGraphService::Optimize(grpc::CallbackServerContext* context,
                                                      const v1::OptimizeRequest* request,
                                                      v1::OptimizeResponse* response) {
-  if (auto denied = authorizer_->Check(*context, request->map(), auth::Role::kWrite); !denied.ok()) return Finish(context, denied);
+  if (auto* refused = wire::RefuseUnlessAllowed(*authorizer_, context, request->map(), auth::Role::kWrite)) return refused;
   grpc::ServerUnaryReactor* reactor = context->DefaultReactor();
   maps::OptimizeOptions options;
   options.initialization = FromProto(request->initialization());
@@ -469,7 +465,7 @@ grpc::ServerUnaryReactor* PoseGraphService::Optimize(grpc::CallbackServerContext
 grpc::ServerUnaryReactor* PoseGraphService::GetPoses(grpc::CallbackServerContext* context,
                                                      const v1::GetPosesRequest* request,
                                                      v1::GetPosesResponse* response) {
-  if (auto denied = authorizer_->Check(*context, request->map(), auth::Role::kRead); !denied.ok()) return Finish(context, denied);
+  if (auto* refused = wire::RefuseUnlessAllowed(*authorizer_, context, request->map(), auth::Role::kRead)) return refused;
   uint32_t page_size = request->page_size() == 0 ? options_.default_page_size : request->page_size();
   if (page_size > options_.max_page_size) {
     return Finish(context, absl::InvalidArgumentError(absl::StrCat(
