@@ -42,38 +42,28 @@ absl::StatusOr<TriangleMesh> ReadMeshPly(const std::string& path) {
   const auto fail = [&](const std::string& why) {
     return absl::InvalidArgumentError(absl::StrCat(path, ": ", why));
   };
-  std::istringstream header(ply->header);
-  std::string line, element;
-  bool binary = false;
+  auto header = ParsePlyHeader(*ply, path);
+  if (!header.ok()) return header.status();
+  const bool binary = header->binary;
   size_t vertex_count = 0, face_count = 0, vertex_properties = 0;
-  while (std::getline(header, line)) {
-    std::istringstream words(line);
-    std::string w;
-    words >> w;
-    if (w == "format") {
-      std::string kind;
-      words >> kind;
-      if (kind == "binary_little_endian") binary = true;
-      else if (kind != "ascii") return fail(absl::StrCat("format ", kind, " is not supported"));
-    } else if (w == "element") {
-      size_t n = 0;
-      words >> element >> n;
-      if (element == "vertex") vertex_count = n;
-      else if (element == "face") face_count = n;
-      else if (n > 0) return fail(absl::StrCat("element ", element, " is not supported"));
-    } else if (w == "property" && element == "vertex") {
-      std::string type, name;
-      words >> type >> name;
-      if (type != "float" || vertex_properties >= 3 || name != std::string(1, "xyz"[vertex_properties])) {
-        return fail("vertices must be exactly float x, y, z");
+  for (const PlyElement& e : header->elements) {
+    if (e.name == "vertex") {
+      vertex_count = e.count;
+      for (const PlyProperty& p : e.properties) {
+        if (p.is_list || p.type != "float" || vertex_properties >= 3 || p.name != std::string(1, "xyz"[vertex_properties])) {
+          return fail("vertices must be exactly float x, y, z");
+        }
+        ++vertex_properties;
       }
-      ++vertex_properties;
-    } else if (w == "property" && element == "face") {
-      std::string list, count_type, index_type;
-      words >> list >> count_type >> index_type;
-      if (list != "list" || count_type != "uchar" || (index_type != "int" && index_type != "uint")) {
-        return fail("faces must be 'list uchar int vertex_indices'");
+    } else if (e.name == "face") {
+      face_count = e.count;
+      for (const PlyProperty& p : e.properties) {
+        if (!p.is_list || p.count_type != "uchar" || (p.type != "int" && p.type != "uint")) {
+          return fail("faces must be 'list uchar int vertex_indices'");
+        }
       }
+    } else if (e.count > 0) {
+      return fail(absl::StrCat("element ", e.name, " is not supported"));
     }
   }
   if (vertex_properties != 3) return fail("vertices must have float x, y, z");

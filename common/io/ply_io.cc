@@ -1,6 +1,7 @@
 #include "common/io/ply_io.h"
 
 #include <cstdio>
+#include <cstdlib>
 #include <cstring>
 #include <fstream>
 #include <sstream>
@@ -55,25 +56,12 @@ absl::StatusOr<PlyFile> ReadPlyFile(const std::string& path) {
   return ply;
 }
 
-absl::StatusOr<PointCloud> ReadPly(const std::string& path) {
-  auto ply = ReadPlyFile(path);
-  if (!ply.ok()) return ply.status();
-  const std::string& data = ply->data;
-  const auto fail = [&](const std::string& why) {
-    return absl::InvalidArgumentError(absl::StrCat(path, ": ", why));
-  };
-  std::istringstream header(ply->header);
+absl::StatusOr<PlyHeader> ParsePlyHeader(const PlyFile& ply, const std::string& path) {
+  const auto fail = [&](const std::string& why) { return absl::InvalidArgumentError(absl::StrCat(path, ": ", why)); };
+  std::istringstream header(ply.header);
   std::string line;
-  bool binary = false, in_vertex = false;
-  size_t count = 0, record = 0;
-  struct Property {
-    std::string name;
-    size_t offset, size;
-    bool is_double;
-  };
-  std::vector<Property> props;
-  PointCloud cloud;
   size_t line_number = 0;
+  PlyHeader h;
   while (std::getline(header, line)) {
     ++line_number;
     std::istringstream words(line);
@@ -82,33 +70,75 @@ absl::StatusOr<PointCloud> ReadPly(const std::string& path) {
     if (w == "format") {
       std::string kind;
       words >> kind;
-      if (kind == "binary_little_endian") binary = true;
+      if (kind == "binary_little_endian") h.binary = true;
       else if (kind != "ascii") return fail(absl::StrCat("header line ", line_number, ": format ", kind, " is not supported"));
     } else if (w == "comment") {
-      std::string key;
-      words >> key;
-      if (key == "stamp_ns") words >> cloud.stamp_ns;
+      std::string key, value;
+      words >> key >> value;
+      h.comments.emplace_back(key, value);
     } else if (w == "element") {
-      std::string name;
-      words >> name;
-      in_vertex = name == "vertex";
-      if (in_vertex) words >> count;
-      else if (!props.empty() || count == 0) {
-        // Elements after the vertices (faces) are ignored; before them they would shift data.
-        if (count == 0) return fail("an element precedes the vertices");
+      PlyElement e;
+      words >> e.name >> e.count;
+      h.elements.push_back(std::move(e));
+    } else if (w == "property") {
+      if (h.elements.empty()) return fail(absl::StrCat("header line ", line_number, ": a property outside an element"));
+      PlyProperty p;
+      words >> p.type;
+      if (p.type == "list") {
+        p.is_list = true;
+        words >> p.count_type >> p.type;
       }
-    } else if (w == "property" && in_vertex) {
-      std::string type, name;
-      words >> type >> name;
-      if (type == "list") return fail("list properties on vertices are not supported");
-      const size_t size = (type == "double" || type == "float64") ? 8
-                          : (type == "float" || type == "float32" || type == "int" ||
-                             type == "uint" || type == "int32" || type == "uint32") ? 4
-                          : (type == "short" || type == "ushort" || type == "int16" ||
-                             type == "uint16") ? 2 : 1;
-      props.push_back({name, record, size, size == 8});
-      record += size;
+      words >> p.name;
+      h.elements.back().properties.push_back(std::move(p));
     }
+  }
+  return h;
+}
+
+size_t PlyTypeSize(const std::string& type) {
+  if (type == "double" || type == "float64") return 8;
+  if (type == "float" || type == "float32" || type == "int" || type == "uint" || type == "int32" || type == "uint32") return 4;
+  if (type == "short" || type == "ushort" || type == "int16" || type == "uint16") return 2;
+  return 1;
+}
+
+absl::StatusOr<PointCloud> ReadPly(const std::string& path) {
+  auto ply = ReadPlyFile(path);
+  if (!ply.ok()) return ply.status();
+  const std::string& data = ply->data;
+  const auto fail = [&](const std::string& why) {
+    return absl::InvalidArgumentError(absl::StrCat(path, ": ", why));
+  };
+  auto header = ParsePlyHeader(*ply, path);
+  if (!header.ok()) return header.status();
+  const bool binary = header->binary;
+  PointCloud cloud;
+  for (const auto& [key, value] : header->comments) {
+    if (key == "stamp_ns") cloud.stamp_ns = std::strtoll(value.c_str(), nullptr, 10);
+  }
+  // The vertices; elements after them (faces) are ignored, before them they would shift data.
+  const PlyElement* vertices = nullptr;
+  for (const PlyElement& e : header->elements) {
+    if (e.name == "vertex") {
+      vertices = &e;
+      break;
+    }
+    if (e.count > 0) return fail("an element precedes the vertices");
+  }
+  if (vertices == nullptr) return fail("vertices lack x, y or z");
+  const size_t count = vertices->count;
+  struct Property {
+    std::string name;
+    size_t offset, size;
+    bool is_double;
+  };
+  std::vector<Property> props;
+  size_t record = 0;
+  for (const PlyProperty& p : vertices->properties) {
+    if (p.is_list) return fail("list properties on vertices are not supported");
+    const size_t size = PlyTypeSize(p.type);
+    props.push_back({p.name, record, size, size == 8});
+    record += size;
   }
   int ix = -1, iy = -1, iz = -1, it = -1, iring = -1;
   for (size_t k = 0; k < props.size(); ++k) {

@@ -33,4 +33,28 @@ struct PlyFile {
 absl::StatusOr<PlyFile> ReadPlyFile(const std::string& path);
 absl::StatusOr<PointCloud> ReadPly(const std::string& path);
 
+// A PLY header, parsed once for every reader (point clouds here, meshes in mesh_io.h): the
+// format, the comments, the elements in file order with their properties.
+struct PlyProperty {
+  std::string name;
+  std::string type;  // a scalar's type, or a list's element type
+  bool is_list = false;
+  std::string count_type;  // lists: the type of their length
+};
+struct PlyElement {
+  std::string name;
+  size_t count = 0;
+  std::vector<PlyProperty> properties;
+};
+struct PlyHeader {
+  bool binary = false;  // binary_little_endian; else ascii
+  std::vector<std::pair<std::string, std::string>> comments;  // "comment KEY VALUE"
+  std::vector<PlyElement> elements;
+};
+// InvalidArgument (prefixed with `path`) for a format other than ascii or binary_little_endian
+// and for a property outside an element.
+absl::StatusOr<PlyHeader> ParsePlyHeader(const PlyFile& ply, const std::string& path);
+// The size in bytes of a PLY scalar type (char .. double and their int8 .. float64 names).
+size_t PlyTypeSize(const std::string& type);
+
 }  // namespace tether::io
