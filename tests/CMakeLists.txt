@@ -134,3 +134,12 @@ add_test(NAME Layering.IncludesRunDownwardsOnly
          COMMAND ${DEBIAN_PYTHON3} ${CMAKE_CURRENT_SOURCE_DIR}/layering/check_includes.py ${PROJECT_SOURCE_DIR})
 add_test(NAME Layering.TheCheckerReportsEveryWrongInclude
          COMMAND ${DEBIAN_PYTHON3} ${CMAKE_CURRENT_SOURCE_DIR}/layering/check_includes.py --self-test)
+
+# The Python client (client/python) against a real tether-server, on Debian's python3 with its
+# grpcio, protobuf and numpy (scripts/bootstrap).
+find_program(TETHER_DEBIAN_PYTHON python3 PATHS /usr/bin NO_DEFAULT_PATH REQUIRED)
+add_test(NAME PythonClient.AgainstARealServer
+         COMMAND ${TETHER_DEBIAN_PYTHON} ${CMAKE_CURRENT_SOURCE_DIR}/python/test_client.py -v)
+set_tests_properties(PythonClient.AgainstARealServer PROPERTIES
+  ENVIRONMENT "PYTHONPATH=${CMAKE_BINARY_DIR}/python;TETHER_SERVER_BINARY=$<TARGET_FILE:tether_server>"
+  TIMEOUT 300)

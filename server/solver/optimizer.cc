@@ -187,8 +187,11 @@ class SpreadScale {
     if (m < 10) return 1.0;
     double factor = std::max(median_.Quantile(0.5, i), q90_.Quantile(0.9, i));
     if (m >= 100) factor = std::max(factor, q99_.Quantile(0.99, i));
-    return std::max(factor, 1e-300);
+    return std::max(factor, kMinVarianceFactor);
   }
+  // Below this the values are rounding, not a spread (a noise-free graph's are ~1e-16; the
+  // most precise shared graph's factor is 3e-5): tests over the factor would magnify rounding.
+  static constexpr double kMinVarianceFactor = 1e-9;
 
  private:
   struct Sorted {

@@ -7,6 +7,7 @@
 
 #include <gtest/gtest.h>
 
+#include "absl/strings/str_cat.h"
 #include "common/graph/g2o_io.h"
 #include "common/graph/information.h"
 #include "common/graph/synthetic_graph.h"
@@ -68,6 +69,41 @@ INSTANTIATE_TEST_SUITE_P(
                       ShapeCase{SyntheticGraphOptions::Shape::kSphere, Initialization::kOdometry, 6, 6},
                       ShapeCase{SyntheticGraphOptions::Shape::kManhattan, Initialization::kChordal, 3, 3},
                       ShapeCase{SyntheticGraphOptions::Shape::kManhattan, Initialization::kNone, 3, 3}));
+
+// A graph whose measurements agree exactly (noise-free, as a simulator or a very precise
+// sensor gives): the robust modes keep every loop closure, and reject the one false one added.
+TEST(Optimize, RobustModesKeepEveryLoopClosureOfANoiseFreeGraph) {
+  std::string text;
+  const int side = 4, laps = 3, n = 4 * side * laps + 1;
+  double x = 0, y = 0, th = 0;
+  for (int k = 0; k < n; ++k) {
+    text += absl::StrCat("VERTEX_SE2 ", k, " ", x * 1.02, " ", y * 1.02, " ", th + 0.002 * k, "\n");
+    const double turn = (k + 1) % side == 0 ? M_PI / 2 : 0.0;
+    x += std::cos(th);
+    y += std::sin(th);
+    th += turn;
+  }
+  const std::string info = " 500 0 0 500 0 2000\n";
+  for (int k = 0; k + 1 < n; ++k) {
+    text += absl::StrCat("EDGE_SE2 ", k, " ", k + 1, " 1 0 ", (k + 1) % side == 0 ? M_PI / 2 : 0.0, info);
+  }
+  for (int k = 4 * side; k < n; ++k) text += absl::StrCat("EDGE_SE2 ", k - 4 * side, " ", k, " 0 0 0", info);
+  for (const bool with_false_one : {false, true}) {
+    const std::string file = with_false_one ? text + absl::StrCat("EDGE_SE2 0 ", 2 * side, " 5 0 0", info) : text;
+    for (const RobustMode robust : {RobustMode::kGnc, RobustMode::kPcmGnc}) {
+      auto g2o = graph::ReadG2o(file, "square");
+      ASSERT_TRUE(g2o.ok()) << g2o.status();
+      OptimizerOptions options;
+      options.robust = robust;
+      options.initialization = Initialization::kChordal;
+      auto summary = Optimize(&g2o->graph, options);
+      ASSERT_TRUE(summary.ok()) << summary.status();
+      EXPECT_EQ(summary->rejected_edge_ids.size(), with_false_one ? 1u : 0u)
+          << "robust mode " << static_cast<int>(robust) << (with_false_one ? ", one false loop closure" : "");
+      EXPECT_LT(summary->inlier_chi2, 1e-6);
+    }
+  }
+}
 
 TEST(Optimize, DisconnectedTrajectoriesEachKeepTheirGauge) {
   SyntheticGraphOptions o;

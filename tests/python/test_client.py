@@ -1,0 +1,155 @@
+"""The Python client against a real tether-server on loopback: maps, a g2o import, a robust
+solve, poses as numpy, exports, a watch ended by the map's deletion, refused calls' errors.
+TETHER_SERVER_BINARY names the server; PYTHONPATH holds build/python."""
+
+import math
+import os
+import shutil
+import subprocess
+import tempfile
+import threading
+import unittest
+
+import numpy as np
+
+import tether
+
+
+def write_square_loop(path, laps=3, side=4, outlier=False):
+    """A planar robot driving `laps` times around a square of `side` poses a side, 1 m apart,
+    with drifting odometry and loop closures at every corner it revisits (and, with `outlier`,
+    one loop closure 5 m off)."""
+    poses = []
+    x = y = th = 0.0
+    for k in range(4 * side * laps + 1):
+        poses.append((x, y, th))
+        turn = math.pi / 2 if (k + 1) % side == 0 else 0.0
+        x += math.cos(th)
+        y += math.sin(th)
+        th += turn
+    info = "500 0 0 500 0 2000"
+    with open(path, "w") as f:
+        for i, (px, py, pth) in enumerate(poses):
+            # The initial guess drifts: 2 % of the distance and a little heading.
+            f.write(f"VERTEX_SE2 {i} {px * 1.02:.6f} {py * 1.02:.6f} {pth + 0.002 * i:.6f}\n")
+        for i in range(len(poses) - 1):
+            turn = math.pi / 2 if (i + 1) % side == 0 else 0.0
+            f.write(f"EDGE_SE2 {i} {i + 1} 1 0 {turn:.9f} {info}\n")
+        lap = 4 * side
+        for i in range(lap, len(poses)):
+            f.write(f"EDGE_SE2 {i - lap} {i} 0 0 0 {info}\n")
+        if outlier:
+            f.write(f"EDGE_SE2 0 {2 * side} 5 0 0 {info}\n")
+    return len(poses)
+
+
+class ServerTest(unittest.TestCase):
+    @classmethod
+    def setUpClass(cls):
+        cls.dir = tempfile.mkdtemp(prefix="tether-python-")
+        binary = os.environ["TETHER_SERVER_BINARY"]
+        cls.server = subprocess.Popen([binary, "--listen", "127.0.0.1:0", "--data-dir", cls.dir + "/maps"],
+                                      stdout=subprocess.PIPE, stderr=subprocess.DEVNULL, text=True)
+        line = cls.server.stdout.readline()
+        if not line.startswith("listening on "):
+            cls.server.kill()
+            raise RuntimeError("tether-server did not start: " + line)
+        cls.address = line.split()[-1]
+        cls.client = tether.Client(cls.address)
+
+    @classmethod
+    def tearDownClass(cls):
+        cls.client.close()
+        cls.server.terminate()
+        cls.server.wait(timeout=30)
+        shutil.rmtree(cls.dir, ignore_errors=True)
+
+    def test_maps_are_created_listed_and_deleted(self):
+        self.assertTrue(self.client.create_map("lab"))
+        self.assertFalse(self.client.create_map("lab"))  # a retry is harmless
+        self.assertIn("lab", [m.name for m in self.client.list_maps()])
+        self.client.delete_map("lab")
+        self.assertNotIn("lab", [m.name for m in self.client.list_maps()])
+        self.client.delete_map("lab", allow_missing=True)
+
+    def test_an_imported_graph_relaxes_and_comes_back_as_numpy(self):
+        path = os.path.join(self.dir, "square.g2o")
+        n = write_square_loop(path, outlier=True)
+        self.assertGreater(self.client.import_g2o("square", path), 0)
+        summary = self.client.optimize("square", robust="pcm+gnc")
+        self.assertTrue(summary.converged)
+        self.assertGreater(summary.iterations, 0)
+        self.assertLess(summary.inlier_chi2, 1.0)  # the data is consistent but for the outlier
+        self.assertEqual(len(summary.rejected_edges), 1)
+        ids, T = self.client.poses("square")
+        self.assertEqual(ids.shape, (n,))
+        self.assertEqual(T.shape, (n, 4, 4))
+        self.assertEqual(ids.dtype, np.uint64)
+        # Relaxed, every lap's corner lands on the first lap's: the loop closures hold.
+        by_id = {int(i): T[k] for k, i in enumerate(ids)}
+        for k in range(16, n):
+            np.testing.assert_allclose(by_id[k][:2, 3], by_id[k - 16][:2, 3], atol=1e-3)
+        np.testing.assert_allclose(by_id[4][:2, 3], [4.0, 0.0], atol=1e-3)
+        np.testing.assert_allclose(by_id[0], np.eye(4), atol=1e-9)
+        self.client.delete_map("square")
+
+    def test_exports_write_the_graph_and_a_trajectory(self):
+        path = os.path.join(self.dir, "export.g2o")
+        n = write_square_loop(path, laps=1)
+        self.client.import_g2o("export", path)
+        self.client.optimize("export")
+        out = os.path.join(self.dir, "out.g2o")
+        self.client.export("export", out, format="g2o")
+        with open(out) as f:
+            text = f.read()
+        self.assertEqual(text.count("VERTEX_SE2"), n)
+        tum = os.path.join(self.dir, "out.tum")
+        self.client.export("export", tum, format="tum")
+        with open(tum) as f:
+            rows = [line for line in f if line.strip() and not line.startswith("#")]
+        self.assertEqual(len(rows), n)
+        with self.assertRaises(ValueError):
+            self.client.export("export", tum, format="ply")
+        self.client.delete_map("export")
+
+    def test_a_refused_call_raises_with_the_status_code(self):
+        with self.assertRaises(tether.Error) as refused:
+            self.client.optimize("no-such-map")
+        self.assertEqual(refused.exception.code, "NOT_FOUND")
+        self.assertIn("no-such-map", refused.exception.message)
+        with self.assertRaises(tether.Error) as invalid:
+            self.client.create_map("not a name!")
+        self.assertEqual(invalid.exception.code, "INVALID_ARGUMENT")
+        with self.assertRaises(tether.Error):
+            next(iter(self.client.watch_poses("no-such-map")))
+
+    def test_a_watch_starts_with_a_snapshot_and_ends_when_the_map_is_deleted(self):
+        path = os.path.join(self.dir, "watched.g2o")
+        n = write_square_loop(path, laps=1)
+        self.client.import_g2o("watched", path)
+        updates = []
+        ended = threading.Event()
+
+        def watch():
+            for update in self.client.watch_poses("watched"):
+                updates.append(update)
+            ended.set()
+
+        watcher = threading.Thread(target=watch)
+        watcher.start()
+        for _ in range(100):  # the snapshot first
+            if updates:
+                break
+            threading.Event().wait(0.05)
+        self.assertTrue(updates, "no snapshot")
+        self.assertEqual(updates[0].cause, "snapshot")
+        self.assertEqual(updates[0].ids.shape, (n,))
+        self.client.optimize("watched")
+        self.client.delete_map("watched")
+        self.assertTrue(ended.wait(30), "the watch did not end with the map")
+        watcher.join()
+        self.assertIn("solved", [u.cause for u in updates])
+
+
+if __name__ == "__main__":
+    unittest.main()
