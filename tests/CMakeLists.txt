@@ -141,5 +141,5 @@ find_program(TETHER_DEBIAN_PYTHON python3 PATHS /usr/bin NO_DEFAULT_PATH REQUIRE
 add_test(NAME PythonClient.AgainstARealServer
          COMMAND ${TETHER_DEBIAN_PYTHON} ${CMAKE_CURRENT_SOURCE_DIR}/python/test_client.py -v)
 set_tests_properties(PythonClient.AgainstARealServer PROPERTIES
-  ENVIRONMENT "PYTHONPATH=${CMAKE_BINARY_DIR}/python;TETHER_SERVER_BINARY=$<TARGET_FILE:tether_server>"
+  ENVIRONMENT "PYTHONPATH=${CMAKE_BINARY_DIR}/python;TETHER_SERVER_BINARY=$<TARGET_FILE:tether_server>;TETHER_FRONTEND_BINARY=$<TARGET_FILE:tether_frontend>"
   TIMEOUT 300)

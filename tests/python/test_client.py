@@ -1,6 +1,7 @@
-"""The Python client against a real tether-server on loopback: maps, a g2o import, a robust
-solve, poses as numpy, exports, a watch ended by the map's deletion, refused calls' errors.
-TETHER_SERVER_BINARY names the server; PYTHONPATH holds build/python."""
+"""The Python client against a real tether-server (and tether-frontend) on loopback: maps, a
+g2o import, a robust solve, poses as numpy, exports, a watch ended by the map's deletion,
+refused calls' errors, scans streamed from numpy through the frontend. TETHER_SERVER_BINARY and
+TETHER_FRONTEND_BINARY name the services; PYTHONPATH holds build/python."""
 
 import math
 import os
@@ -149,6 +150,92 @@ class ServerTest(unittest.TestCase):
         self.assertTrue(ended.wait(30), "the watch did not end with the map")
         watcher.join()
         self.assertIn("solved", [u.cause for u in updates])
+
+
+class PoseConversionTest(unittest.TestCase):
+    def test_a_matrix_survives_the_pose_message(self):
+        from tether.v1 import common_pb2
+        rng = np.random.default_rng(3)
+        for _ in range(200):
+            q = rng.normal(size=4)
+            q /= np.linalg.norm(q)
+            m = common_pb2.Pose(x=1.5, y=-2.0, z=0.25, qx=q[0], qy=q[1], qz=q[2], qw=q[3])
+            T = tether._matrix(m)
+            np.testing.assert_allclose(T[:3, :3] @ T[:3, :3].T, np.eye(3), atol=1e-12)
+            back = common_pb2.Pose()
+            tether._pose_message(T, back)
+            np.testing.assert_allclose(tether._matrix(back), T, atol=1e-12)
+
+
+def room_scan(x, yaw):
+    """A planar laser's view of a 12 x 8 m room with two pillars from (x, 0, yaw): every 2 cm of
+    wall and pillar within 10 m, in the sensor's frame, float32 (no occlusion)."""
+    world = []
+    for a in np.arange(-6, 6, 0.02):
+        world += [(a, -4), (a, 4)]
+    for b in np.arange(-4, 4, 0.02):
+        world += [(-6, b), (6, b)]
+    for t in np.arange(0, 2 * math.pi, 0.02):
+        world += [(-2 + 0.5 * math.cos(t), 1 + 0.5 * math.sin(t)), (3 + 0.3 * math.cos(t), -1.5 + 0.3 * math.sin(t))]
+    w = np.array(world)
+    c, s = math.cos(yaw), math.sin(yaw)
+    local = (w - [x, 0.0]) @ np.array([[c, -s], [s, c]])  # R^T (p - t), row vectors
+    local = local[np.linalg.norm(local, axis=1) < 10.0]
+    return np.hstack([local, np.zeros((len(local), 1))]).astype(np.float32)
+
+
+class FrontendTest(unittest.TestCase):
+    @classmethod
+    def setUpClass(cls):
+        cls.dir = tempfile.mkdtemp(prefix="tether-python-frontend-")
+        cls.server = subprocess.Popen([os.environ["TETHER_SERVER_BINARY"], "--listen", "127.0.0.1:0", "--data-dir",
+                                       cls.dir + "/maps"], stdout=subprocess.PIPE, stderr=subprocess.DEVNULL, text=True)
+        backend = cls.server.stdout.readline().split()[-1]
+        cls.frontend = subprocess.Popen([os.environ["TETHER_FRONTEND_BINARY"], "--listen", "127.0.0.1:0", "--backend",
+                                         backend, "--data-dir", cls.dir + "/frontend"],
+                                        stdout=subprocess.PIPE, stderr=subprocess.DEVNULL, text=True)
+        line = cls.frontend.stdout.readline()
+        if not line.startswith("listening on "):
+            raise RuntimeError("tether-frontend did not start: " + line)
+        cls.client = tether.FrontendClient(line.split()[-1])
+
+    @classmethod
+    def tearDownClass(cls):
+        cls.client.close()
+        for p in (cls.frontend, cls.server):
+            p.terminate()
+            p.wait(timeout=30)
+        shutil.rmtree(cls.dir, ignore_errors=True)
+
+    def test_scans_from_numpy_come_back_as_poses(self):
+        truth = [(0.1 * k, 0.02 * k) for k in range(30)]  # 10 cm and about 1 degree a scan
+        for k, (x, yaw) in enumerate(truth):
+            r = self.client.submit_scan("room", "robot", scan_id=k, stamp_ns=(k + 1) * 100_000_000,
+                                        points=room_scan(x, yaw), planar=True)
+            self.assertEqual(r.scan_id, k)
+            self.assertEqual(r.T_map_base.shape, (4, 4))
+        # A resent scan gets the stored answer.
+        again = self.client.submit_scan("room", "robot", scan_id=29, stamp_ns=3_000_000_000,
+                                        points=room_scan(*truth[29]), planar=True)
+        self.assertTrue(again.already_processed)
+        flushed = self.client.flush("room")
+        self.assertTrue(flushed.optimized)
+        self.assertGreater(flushed.nodes_delivered, 1)
+        ids, T, stamps = self.client.scan_poses("room", "robot")
+        self.assertEqual(list(ids), list(range(30)))
+        self.assertEqual(list(stamps), [(k + 1) * 100_000_000 for k in range(30)])
+        for k, (x, yaw) in enumerate(truth):
+            np.testing.assert_allclose(T[k][:2, 3], [x, 0.0], atol=0.02)
+            self.assertAlmostEqual(math.atan2(T[k][1, 0], T[k][0, 0]), yaw, delta=0.01)
+
+    def test_a_refused_scan_raises_and_the_next_one_goes_on(self):
+        with self.assertRaises(tether.Error) as refused:
+            self.client.submit_scan("room2", "robot", scan_id=0, stamp_ns=1, points=np.zeros((3, 3)), planar=True)
+        self.assertEqual(refused.exception.code, "INVALID_ARGUMENT")  # too few points
+        r = self.client.submit_scan("room2", "robot", scan_id=0, stamp_ns=1, points=room_scan(0, 0), planar=True)
+        self.assertEqual(r.scan_id, 0)
+        with self.assertRaises(ValueError):
+            self.client.submit_scan("room2", "robot", scan_id=1, stamp_ns=2, points=np.zeros((5, 2)))
 
 
 if __name__ == "__main__":

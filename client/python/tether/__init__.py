@@ -1,4 +1,5 @@
-"""Tether's Python client: the pose-graph server (`Client`) over gRPC.
+"""Tether's Python client: the pose-graph server (`Client`) and the frontend
+(`FrontendClient`) over gRPC.
 
     import tether
     c = tether.Client("127.0.0.1:50051")
@@ -7,6 +8,10 @@
     s = c.optimize("lab", robust="pcm+gnc")     # s.final_chi2, s.iterations, s.converged, s.rejected_edges
     ids, T = c.poses("lab")                     # numpy: ids (N,), T (N, 4, 4) in the map frame
     c.export("lab", "out.g2o", format="g2o")    # g2o | tum | kitti | open3d
+    f = tether.FrontendClient("127.0.0.1:50052")
+    r = f.submit_scan("lab", "robot_0", scan_id=0, stamp_ns=t, points=xyz)   # (n, 3) float32
+    f.flush("lab")                              # delivered to the server and relaxed
+    ids, T, stamps = f.scan_poses("lab", "robot_0")
 
 Every failed call raises `tether.Error`, carrying the gRPC status code's name and the server's
 message. The message stubs are generated at build time from proto/tether/v1 (build/python).
@@ -21,10 +26,13 @@ from typing import Iterator, List, Optional, Sequence, Tuple
 import grpc
 import numpy as np
 
+from tether.v1 import frontend_pb2 as fe
+from tether.v1 import frontend_pb2_grpc as fe_grpc
 from tether.v1 import pose_graph_pb2 as pb
 from tether.v1 import pose_graph_pb2_grpc as pb_grpc
 
-__all__ = ["Client", "Error", "MapInfo", "OptimizeSummary", "PoseUpdate"]
+__all__ = ["Client", "Error", "FlushResult", "FrontendClient", "MapInfo", "OptimizeSummary", "PoseUpdate",
+           "ScanResult"]
 
 _ROBUST = {
     "none": pb.ROBUST_MODE_NONE,
@@ -112,6 +120,19 @@ def _poses(entries) -> Tuple[np.ndarray, np.ndarray]:
     return ids, T
 
 
+def _channel(target: str, tls_ca: Optional[str], token_file: Optional[str]):
+    """A channel to `target` (TLS when `tls_ca` is given) and the metadata every call sends."""
+    metadata: Sequence[Tuple[str, str]] = ()
+    if token_file is not None:
+        with open(token_file) as f:
+            metadata = (("authorization", "Bearer " + f.readline().strip()),)
+    if tls_ca is not None:
+        with open(tls_ca, "rb") as f:
+            credentials = grpc.ssl_channel_credentials(root_certificates=f.read())
+        return grpc.secure_channel(target, credentials), metadata
+    return grpc.insecure_channel(target), metadata
+
+
 class Client:
     """The pose-graph server (tether-server). `target` is HOST:PORT. With `tls_ca` (a PEM file)
     the channel is TLS, verified against it; `token_file` holds a bearer token sent with every
@@ -120,16 +141,7 @@ class Client:
     def __init__(self, target: str, tls_ca: Optional[str] = None, token_file: Optional[str] = None,
                  timeout_s: float = 60.0):
         self._timeout_s = timeout_s
-        self._metadata: Sequence[Tuple[str, str]] = ()
-        if token_file is not None:
-            with open(token_file) as f:
-                self._metadata = (("authorization", "Bearer " + f.readline().strip()),)
-        if tls_ca is not None:
-            with open(tls_ca, "rb") as f:
-                credentials = grpc.ssl_channel_credentials(root_certificates=f.read())
-            self._channel = grpc.secure_channel(target, credentials)
-        else:
-            self._channel = grpc.insecure_channel(target)
+        self._channel, self._metadata = _channel(target, tls_ca, token_file)
         self._stub = pb_grpc.PoseGraphStub(self._channel)
 
     def close(self) -> None:
@@ -253,3 +265,117 @@ class Client:
             _raise(e)
         finally:
             stream.cancel()
+
+
+def _pose_message(T: np.ndarray, out) -> None:
+    """A 4x4 homogeneous matrix into a Pose message (x y z qx qy qz qw)."""
+    R = np.asarray(T, dtype=float)[:3, :3]
+    t = np.asarray(T, dtype=float)[:3, 3]
+    # The quaternion of R (Shepperd's method: the largest of w, x, y, z first).
+    trace = R[0, 0] + R[1, 1] + R[2, 2]
+    candidates = [trace, R[0, 0], R[1, 1], R[2, 2]]
+    k = int(np.argmax(candidates))
+    if k == 0:
+        w = 0.5 * np.sqrt(1.0 + trace)
+        x, y, z = (R[2, 1] - R[1, 2]) / (4 * w), (R[0, 2] - R[2, 0]) / (4 * w), (R[1, 0] - R[0, 1]) / (4 * w)
+    elif k == 1:
+        x = 0.5 * np.sqrt(1.0 + R[0, 0] - R[1, 1] - R[2, 2])
+        w, y, z = (R[2, 1] - R[1, 2]) / (4 * x), (R[0, 1] + R[1, 0]) / (4 * x), (R[0, 2] + R[2, 0]) / (4 * x)
+    elif k == 2:
+        y = 0.5 * np.sqrt(1.0 - R[0, 0] + R[1, 1] - R[2, 2])
+        w, x, z = (R[0, 2] - R[2, 0]) / (4 * y), (R[0, 1] + R[1, 0]) / (4 * y), (R[1, 2] + R[2, 1]) / (4 * y)
+    else:
+        z = 0.5 * np.sqrt(1.0 - R[0, 0] - R[1, 1] + R[2, 2])
+        w, x, y = (R[1, 0] - R[0, 1]) / (4 * z), (R[0, 2] + R[2, 0]) / (4 * z), (R[1, 2] + R[2, 1]) / (4 * z)
+    out.x, out.y, out.z = float(t[0]), float(t[1]), float(t[2])
+    out.qx, out.qy, out.qz, out.qw = float(x), float(y), float(z), float(w)
+
+
+@dataclasses.dataclass
+class ScanResult:
+    scan_id: int
+    T_map_base: np.ndarray  # (4, 4): the frontend's odometry estimate at the scan
+    keyframe_node_id: int
+    new_keyframe: bool
+    already_processed: bool  # a resent scan: the stored answer
+    loop_closures: int       # candidates checked from this scan's keyframe
+    loops_verified: int
+
+
+@dataclasses.dataclass
+class FlushResult:
+    nodes_delivered: int
+    edges_delivered: int
+    optimized: bool
+    revision: int
+    final_chi2: float
+    rejected_edges: List[int]
+
+
+class FrontendClient:
+    """The frontend (tether-frontend): scans in, registered and loop-closed, their optimised
+    poses out. One SubmitScan call per scan, so that a refused scan raises at once (a
+    StreamScans stream ends only when its writer half-closes it). TLS and tokens as Client."""
+
+    def __init__(self, target: str, tls_ca: Optional[str] = None, token_file: Optional[str] = None,
+                 timeout_s: float = 60.0):
+        self._timeout_s = timeout_s
+        self._channel, self._metadata = _channel(target, tls_ca, token_file)
+        self._stub = fe_grpc.FrontendStub(self._channel)
+
+    def close(self) -> None:
+        self._channel.close()
+
+    def __enter__(self) -> "FrontendClient":
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.close()
+
+    def submit_scan(self, map: str, trajectory: str, scan_id: int, stamp_ns: int, points: np.ndarray,
+                    planar: bool = False, T_odom_base: Optional[np.ndarray] = None,
+                    T_base_sensor: Optional[np.ndarray] = None) -> ScanResult:
+        """Registers one scan: `points` (n, 3) in the sensor frame (float32), `scan_id`
+        increasing per trajectory, `T_odom_base` (4, 4) the wheel odometry at the scan if the
+        robot has it, `T_base_sensor` the sensor's mount (fixed per trajectory)."""
+        xyz = np.ascontiguousarray(points, dtype=np.float32)
+        if xyz.ndim != 2 or xyz.shape[1] != 3:
+            raise ValueError("points must be an (n, 3) array")
+        scan = fe.Scan(map=map, trajectory=trajectory, scan_id=scan_id, stamp_ns=stamp_ns, planar=planar)
+        scan.points.data = xyz.tobytes()
+        scan.points.point_count = xyz.shape[0]
+        if T_odom_base is not None:
+            scan.has_odometry = True
+            _pose_message(T_odom_base, scan.T_odom_base)
+        if T_base_sensor is not None:
+            _pose_message(T_base_sensor, scan.T_base_sensor)
+        try:
+            r = self._stub.SubmitScan(scan, timeout=self._timeout_s, metadata=self._metadata)
+        except grpc.RpcError as e:
+            _raise(e)
+        return ScanResult(r.scan_id, _matrix(r.T_map_base), r.keyframe_node_id, r.new_keyframe, r.already_processed,
+                          len(r.loop_closures), sum(1 for l in r.loop_closures if l.verified))
+
+    def flush(self, map: str, optimize: bool = True, timeout_s: float = 120.0) -> FlushResult:
+        """Has everything the frontend holds of `map` delivered to the server and (unless told
+        not to) the map relaxed there, robustly."""
+        try:
+            r = self._stub.Flush(fe.FlushRequest(map=map, optimize=optimize, timeout_s=timeout_s),
+                                 timeout=timeout_s + 60, metadata=self._metadata)
+        except grpc.RpcError as e:
+            _raise(e)
+        return FlushResult(r.nodes_delivered, r.edges_delivered, r.optimized, r.revision, r.final_chi2,
+                           list(r.rejected_edge_ids))
+
+    def scan_poses(self, map: str, trajectory: str) -> Tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Every scan's pose, from its keyframe's latest (optimised) pose: scan ids (N,), T
+        (N, 4, 4) and stamps in ns (N,)."""
+        try:
+            r = self._stub.GetScanPoses(fe.GetScanPosesRequest(map=map, trajectory=trajectory),
+                                        timeout=self._timeout_s, metadata=self._metadata)
+        except grpc.RpcError as e:
+            _raise(e)
+        ids = np.array([p.scan_id for p in r.poses], dtype=np.uint64)
+        T = np.array([_matrix(p.T_map_base) for p in r.poses]).reshape(len(ids), 4, 4)
+        stamps = np.array([p.stamp_ns for p in r.poses], dtype=np.int64)
+        return ids, T, stamps
