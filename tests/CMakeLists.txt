@@ -143,3 +143,7 @@ add_test(NAME PythonClient.AgainstARealServer
 set_tests_properties(PythonClient.AgainstARealServer PROPERTIES
   ENVIRONMENT "PYTHONPATH=${CMAKE_BINARY_DIR}/python;TETHER_SERVER_BINARY=$<TARGET_FILE:tether_server>;TETHER_FRONTEND_BINARY=$<TARGET_FILE:tether_frontend>"
   TIMEOUT 300)
+add_test(NAME PythonClient.ExamplesRun
+         COMMAND ${CMAKE_CURRENT_SOURCE_DIR}/python/examples_test.sh ${CMAKE_BINARY_DIR} ${TETHER_DEBIAN_PYTHON})
+set_tests_properties(PythonClient.ExamplesRun PROPERTIES TIMEOUT 300)
+
