@@ -152,6 +152,64 @@ class ServerTest(unittest.TestCase):
         self.assertIn("solved", [u.cause for u in updates])
 
 
+class SecuredServerTest(unittest.TestCase):
+    """TLS and bearer tokens, as the CLI's --tls-ca and --token-file: an admin token may write,
+    a reader's may not, a call without one is not let in."""
+
+    @classmethod
+    def setUpClass(cls):
+        cls.dir = tempfile.mkdtemp(prefix="tether-python-tls-")
+        ec = "-newkey ec -pkeyopt ec_paramgen_curve:prime256v1 -nodes"
+        for command in [
+            f"openssl req -x509 {ec} -keyout ca.key -out ca.pem -days 2 -subj /CN=tether-test-ca",
+            f"openssl req {ec} -keyout server.key -out server.csr -subj /CN=server",
+            "printf 'subjectAltName=DNS:localhost,IP:127.0.0.1' > server.ext",
+            "openssl x509 -req -in server.csr -CA ca.pem -CAkey ca.key -CAcreateserial -days 2 -out server.pem "
+            "-extfile server.ext",
+        ]:
+            subprocess.run(command, shell=True, cwd=cls.dir, check=True, capture_output=True)
+        with open(cls.dir + "/policy.json", "w") as f:
+            f.write('{"tokens": [{"identity": "ops", "token": "ops-token-0123456789"},'
+                    ' {"identity": "viewer", "token": "viewer-token-0123456789"}],'
+                    ' "grants": [{"identity": "ops", "maps": "*", "role": "admin"},'
+                    ' {"identity": "viewer", "maps": "*", "role": "read"}]}')
+        for who in ("ops", "viewer"):
+            with open(f"{cls.dir}/{who}.token", "w") as f:
+                f.write(f"{who}-token-0123456789\n")
+        cls.server = subprocess.Popen(
+            [os.environ["TETHER_SERVER_BINARY"], "--listen", "127.0.0.1:0", "--data-dir", cls.dir + "/maps",
+             "--tls-cert", cls.dir + "/server.pem", "--tls-key", cls.dir + "/server.key", "--auth",
+             cls.dir + "/policy.json"], stdout=subprocess.PIPE, stderr=subprocess.DEVNULL, text=True)
+        line = cls.server.stdout.readline()
+        if not line.startswith("listening on "):
+            cls.server.kill()
+            raise RuntimeError("tether-server did not start: " + line)
+        cls.target = "localhost:" + line.split()[-1].rsplit(":", 1)[1]
+
+    @classmethod
+    def tearDownClass(cls):
+        cls.server.terminate()
+        cls.server.wait(timeout=30)
+        shutil.rmtree(cls.dir, ignore_errors=True)
+
+    def client(self, who=None):
+        return tether.Client(self.target, tls_ca=self.dir + "/ca.pem",
+                             token_file=None if who is None else f"{self.dir}/{who}.token", timeout_s=10)
+
+    def test_tokens_decide_what_a_caller_may_do(self):
+        with self.client("ops") as ops:
+            self.assertTrue(ops.create_map("secured"))
+        with self.client("viewer") as viewer:
+            self.assertIn("secured", [m.name for m in viewer.list_maps()])
+            with self.assertRaises(tether.Error) as refused:
+                viewer.delete_map("secured")
+            self.assertEqual(refused.exception.code, "PERMISSION_DENIED")
+        with self.client() as anonymous:
+            with self.assertRaises(tether.Error) as unknown:
+                anonymous.list_maps()
+            self.assertEqual(unknown.exception.code, "UNAUTHENTICATED")
+
+
 class PoseConversionTest(unittest.TestCase):
     def test_a_matrix_survives_the_pose_message(self):
         from tether.v1 import common_pb2
