@@ -55,7 +55,8 @@ namespace {
 
 // One StreamScans call. Reads run ahead of processing by at most `max_in_flight` scans (the
 // stream's backpressure); results are written as the workers finish them. The call finishes
-// once reading has ended, nothing is in flight and every result is written.
+// once reading has ended (or an error ended it), nothing is in flight and every result is
+// written.
 class ScanStreamReactor final : public grpc::ServerBidiReactor<v1::Scan, v1::ScanResult> {
  public:
   ScanStreamReactor(FrontendEngine* engine, size_t max_points, size_t max_in_flight,
@@ -145,7 +146,11 @@ class ScanStreamReactor final : public grpc::ServerBidiReactor<v1::Scan, v1::Sca
   }
 
   void MaybeFinishLocked() {
-    if (finished_ || !reads_done_ || reading_ || in_flight_ > 0 || writing_ || !outgoing_.empty()) {
+    // Reading must have ended, unless an error ends the call: a read still pending then (the
+    // client's next scan, or its half-close) is not waited for, so that a client waiting for
+    // this scan's answer hears the error; the read completes with ok = false.
+    const bool reading_over = error_.ok() ? reads_done_ && !reading_ : true;
+    if (finished_ || !reading_over || in_flight_ > 0 || writing_ || !outgoing_.empty()) {
       return;
     }
     finished_ = true;

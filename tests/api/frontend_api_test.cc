@@ -331,6 +331,26 @@ TEST_F(FrontendService, AStreamEndsAtAMalformedScanAfterAnsweringTheScansBeforeI
   EXPECT_EQ(answered, (std::vector<uint64_t>{0, 1, 2}));
 }
 
+// A client that waits for each scan's answer before sending the next (the Python client):
+// a scan the engine refuses ends the stream with its error at once, not at the half-close.
+TEST_F(FrontendService, AScanRefusedInProcessingEndsTheStreamWithoutWaitingForTheClient) {
+  grpc::ClientContext context;
+  context.set_deadline(std::chrono::system_clock::now() + std::chrono::seconds(60));
+  auto stream = stub_->StreamScans(&context);
+  v1::ScanResult result;
+  ASSERT_TRUE(stream->Write(Scan(0, 0.0f)));
+  ASSERT_TRUE(stream->Read(&result));
+  EXPECT_EQ(result.scan_id(), 0u);
+  v1::Scan sparse = Scan(1, 0.1f);
+  sparse.mutable_points()->set_point_count(3);
+  sparse.mutable_points()->set_data(PackPoints({{1, 0, 0}, {0, 1, 0}, {1, 1, 0}}));
+  ASSERT_TRUE(stream->Write(sparse));
+  EXPECT_FALSE(stream->Read(&result));  // no answer: the call ends
+  const grpc::Status status = stream->Finish();
+  EXPECT_EQ(status.error_code(), grpc::StatusCode::INVALID_ARGUMENT) << status.error_message();
+  EXPECT_THAT(status.error_message(), HasSubstr("valid points"));
+}
+
 TEST_F(FrontendService, DrainsOnSigtermAndARestartContinuesTheTrajectory) {
   v1::ScanResult result;
   ASSERT_TRUE(Submitted(Scan(0, 0.0f), &result));

@@ -21,6 +21,8 @@ from __future__ import annotations
 
 import dataclasses
 import os
+import queue
+import threading
 from typing import Iterator, List, Optional, Sequence, Tuple
 
 import grpc
@@ -312,19 +314,55 @@ class FlushResult:
     rejected_edges: List[int]
 
 
+class _ScanStream:
+    """One StreamScans call of a trajectory: each scan sent, its answer read back in order."""
+
+    def __init__(self, stub, metadata):
+        self._requests: "queue.Queue" = queue.Queue()
+        self._results = stub.StreamScans(iter(self._requests.get, None), metadata=metadata)
+
+    def submit(self, scan):
+        self._requests.put(scan)
+        try:
+            return next(self._results)
+        except grpc.RpcError as e:
+            _raise(e)
+        except StopIteration:
+            raise Error("UNAVAILABLE", "the frontend ended the scan stream") from None
+
+    def close(self) -> None:
+        self._requests.put(None)  # half-close; then read to the stream's end
+        try:
+            for _ in self._results:
+                pass
+        except grpc.RpcError:
+            pass
+
+
 class FrontendClient:
     """The frontend (tether-frontend): scans in, registered and loop-closed, their optimised
-    poses out. One SubmitScan call per scan, so that a refused scan raises at once (a
-    StreamScans stream ends only when its writer half-closes it). TLS and tokens as Client."""
+    poses out. Each trajectory's scans go over one StreamScans call, opened by its first scan
+    and closed by flush() or close(); a refused scan raises and ends that call (the next scan
+    opens another). TLS and tokens as Client."""
 
     def __init__(self, target: str, tls_ca: Optional[str] = None, token_file: Optional[str] = None,
                  timeout_s: float = 60.0):
         self._timeout_s = timeout_s
         self._channel, self._metadata = _channel(target, tls_ca, token_file)
         self._stub = fe_grpc.FrontendStub(self._channel)
+        self._streams = {}
+        self._lock = threading.Lock()
 
     def close(self) -> None:
+        for key in list(self._streams):
+            self._close_stream(key)
         self._channel.close()
+
+    def _close_stream(self, key) -> None:
+        with self._lock:
+            stream = self._streams.pop(key, None)
+        if stream is not None:
+            stream.close()
 
     def __enter__(self) -> "FrontendClient":
         return self
@@ -349,16 +387,25 @@ class FrontendClient:
             _pose_message(T_odom_base, scan.T_odom_base)
         if T_base_sensor is not None:
             _pose_message(T_base_sensor, scan.T_base_sensor)
+        key = (map, trajectory)
+        with self._lock:
+            stream = self._streams.get(key)
+            if stream is None:
+                stream = self._streams[key] = _ScanStream(self._stub, self._metadata)
         try:
-            r = self._stub.SubmitScan(scan, timeout=self._timeout_s, metadata=self._metadata)
-        except grpc.RpcError as e:
-            _raise(e)
+            r = stream.submit(scan)
+        except Error:
+            with self._lock:
+                self._streams.pop(key, None)  # the call is over
+            raise
         return ScanResult(r.scan_id, _matrix(r.T_map_base), r.keyframe_node_id, r.new_keyframe, r.already_processed,
                           len(r.loop_closures), sum(1 for l in r.loop_closures if l.verified))
 
     def flush(self, map: str, optimize: bool = True, timeout_s: float = 120.0) -> FlushResult:
-        """Has everything the frontend holds of `map` delivered to the server and (unless told
-        not to) the map relaxed there, robustly."""
+        """Ends the map's scan streams, has everything the frontend holds of `map` delivered to
+        the server and (unless told not to) the map relaxed there, robustly."""
+        for key in [k for k in self._streams if k[0] == map]:
+            self._close_stream(key)
         try:
             r = self._stub.Flush(fe.FlushRequest(map=map, optimize=optimize, timeout_s=timeout_s),
                                  timeout=timeout_s + 60, metadata=self._metadata)
