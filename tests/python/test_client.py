@@ -145,6 +145,8 @@ class ServerTest(unittest.TestCase):
         self.assertTrue(updates, "no snapshot")
         self.assertEqual(updates[0].cause, "snapshot")
         self.assertEqual(updates[0].ids.shape, (n,))
+        self.assertEqual(list(updates[0].anchors), ["default"])  # the imported graph's trajectory
+        self.assertEqual(updates[0].anchors["default"].shape, (4, 4))
         self.client.optimize("watched")
         self.client.delete_map("watched")
         self.assertTrue(ended.wait(30), "the watch did not end with the map")

@@ -23,7 +23,7 @@ import dataclasses
 import os
 import queue
 import threading
-from typing import Iterator, List, Optional, Sequence, Tuple
+from typing import Dict, Iterator, List, Optional, Sequence, Tuple
 
 import grpc
 import numpy as np
@@ -99,6 +99,7 @@ class PoseUpdate:
     solved_revision: int
     ids: np.ndarray  # (N,) uint64: the nodes that changed (all of them in a snapshot)
     T: np.ndarray    # (N, 4, 4) their poses in the map frame
+    anchors: Dict[str, np.ndarray]  # trajectory -> T_map_odom (4, 4): its odometry frame in the map
 
 
 def _matrix(pose) -> np.ndarray:
@@ -257,7 +258,9 @@ class Client:
             for u in stream:
                 received += 1
                 ids, T = _poses(u.poses)
-                yield PoseUpdate(u.sequence, causes.get(u.cause, "unknown"), u.map_revision, u.solved_revision, ids, T)
+                anchors = {a.trajectory: _matrix(a.T_map_odom) for a in u.anchors}
+                yield PoseUpdate(u.sequence, causes.get(u.cause, "unknown"), u.map_revision, u.solved_revision, ids, T,
+                                 anchors)
         except grpc.RpcError as e:
             # After the snapshot, the map's deletion or the server's shutdown ends the watch; a
             # map that never existed (nothing received) is an error.
