@@ -97,11 +97,19 @@ class BagSource final : public ScanSource {
       out.laser = ros::ReadingFromLaserScan(*laser, options_.min_range_m, options_.max_range_m);
       out.points = ros::ReturnsOf(*out.laser);
     } else if (const auto* cloud = std::get_if<ros::PointCloud2>(&*message)) {
-      auto points = ros::PointsFromCloud(*cloud);
-      if (!points.ok()) {
-        return absl::Status(points.status().code(), absl::StrCat(scan_topic_.name, " message ", k, ": ", points.status().message()));
+      auto timed = ros::TimedPointsFromCloud(*cloud);
+      if (!timed.ok()) {
+        return absl::Status(timed.status().code(), absl::StrCat(scan_topic_.name, " message ", k, ": ", timed.status().message()));
       }
-      out.points = std::move(*points);
+      out.points = std::move(timed->points);
+      // Capture times go with the scan when they lie within a second after its header stamp,
+      // as the frontend deskews them; times before the stamp (a driver that stamps the scan's
+      // end) or a header without a stamp leave the points as measured.
+      const std::vector<float>& t = timed->time_offsets_s;
+      if (cloud->header.stamp_ns != 0 && !t.empty() &&
+          std::all_of(t.begin(), t.end(), [](float v) { return v >= 0.0f && v <= 1.0f; })) {
+        out.time_offsets_s = std::move(timed->time_offsets_s);
+      }
       if (planar_) {
         for (Eigen::Vector3f& p : out.points) p.z() = 0.0f;
       }

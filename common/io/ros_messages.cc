@@ -23,28 +23,80 @@ bool IsReadableType(const std::string& type) {
   return t == kLaserScanType || t == kPointCloud2Type || t == kOdometryType || t == kTfMessageType;
 }
 
-absl::StatusOr<std::vector<Eigen::Vector3f>> PointsFromCloudData(const PointCloud2& cloud,
-                                                                 const uint8_t* data, size_t size) {
+namespace {
+
+struct FieldAt {
+  uint32_t offset = 0;
+  uint8_t datatype = 0;
+  bool found = false;
+};
+
+// PointField datatypes 1..8: INT8 UINT8 INT16 UINT16 INT32 UINT32 FLOAT32 FLOAT64.
+size_t DatatypeSize(uint8_t datatype) {
+  static constexpr size_t kSizes[9] = {0, 1, 1, 2, 2, 4, 4, 4, 8};
+  return datatype < 9 ? kSizes[datatype] : 0;
+}
+
+double ReadNumber(const uint8_t* p, uint8_t datatype) {
+  switch (datatype) {
+    case 1: { int8_t v; std::memcpy(&v, p, 1); return v; }
+    case 2: { uint8_t v; std::memcpy(&v, p, 1); return v; }
+    case 3: { int16_t v; std::memcpy(&v, p, 2); return v; }
+    case 4: { uint16_t v; std::memcpy(&v, p, 2); return v; }
+    case 5: { int32_t v; std::memcpy(&v, p, 4); return v; }
+    case 6: { uint32_t v; std::memcpy(&v, p, 4); return v; }
+    case 7: { float v; std::memcpy(&v, p, 4); return v; }
+    case 8: { double v; std::memcpy(&v, p, 8); return v; }
+    default: return 0.0;
+  }
+}
+
+// The clouds' per-point time fields and how each maps to seconds after the header stamp.
+struct TimeField {
+  const char* name;
+  double scale;     // to seconds
+  bool absolute;    // seconds since the epoch, not since the stamp
+};
+constexpr TimeField kTimeFields[] = {
+    {"t", 1e-9, false},            // Ouster: ns since the scan's stamp
+    {"offset_time", 1e-9, false},  // Livox: ns
+    {"time", 1.0, false},          // Velodyne: s relative to the stamp
+    {"timestamp", 1.0, true},      // Hesai, RoboSense: absolute s
+};
+
+// Reads x, y, z (and the time field when `time` is given and the cloud has one) of every point
+// with finite coordinates.
+absl::Status ReadCloud(const PointCloud2& cloud, const uint8_t* data, size_t size, std::vector<Eigen::Vector3f>* points,
+                       std::vector<float>* times) {
   if (cloud.is_bigendian) return absl::InvalidArgumentError("PointCloud2: big-endian data is not supported");
-  struct Field {
-    uint32_t offset = 0;
-    uint8_t datatype = 0;
-    bool found = false;
-  } xyz[3];
+  FieldAt xyz[3];
+  FieldAt time;
+  const TimeField* time_kind = nullptr;
   for (const PointField& f : cloud.fields) {
     const int axis = f.name == "x" ? 0 : f.name == "y" ? 1 : f.name == "z" ? 2 : -1;
-    if (axis < 0) continue;
+    if (axis < 0) {
+      for (const TimeField& t : kTimeFields) {
+        if (times != nullptr && time_kind == nullptr && f.name == t.name && DatatypeSize(f.datatype) > 0) {
+          time = {f.offset, f.datatype, true};
+          time_kind = &t;
+        }
+      }
+      continue;
+    }
     if (f.datatype != kFloat32 && f.datatype != kFloat64) {
       return absl::InvalidArgumentError(absl::StrCat("PointCloud2: field ", f.name, " has datatype ",
                                                      static_cast<int>(f.datatype), ", not FLOAT32 or FLOAT64"));
     }
     xyz[axis] = {f.offset, f.datatype, true};
   }
-  for (const Field& f : xyz) {
+  for (const FieldAt& f : xyz) {
     if (!f.found) return absl::InvalidArgumentError("PointCloud2: needs x, y and z fields");
-    if (static_cast<uint64_t>(f.offset) + (f.datatype == kFloat64 ? 8u : 4u) > cloud.point_step) {
+    if (static_cast<uint64_t>(f.offset) + DatatypeSize(f.datatype) > cloud.point_step) {
       return absl::InvalidArgumentError("PointCloud2: a field lies beyond point_step");
     }
+  }
+  if (time.found && static_cast<uint64_t>(time.offset) + DatatypeSize(time.datatype) > cloud.point_step) {
+    time.found = false;  // a time field that does not fit is ignored, as other extra fields are
   }
   const uint64_t rows = cloud.height, columns = cloud.width;
   if (rows > 0 && (static_cast<uint64_t>(cloud.row_step) * (rows - 1) + columns * cloud.point_step > size ||
@@ -52,32 +104,45 @@ absl::StatusOr<std::vector<Eigen::Vector3f>> PointsFromCloudData(const PointClou
     return absl::InvalidArgumentError(absl::StrCat("PointCloud2: ", size, " bytes of data for ", rows, " x ",
                                                    columns, " points of ", cloud.point_step, " bytes"));
   }
-  std::vector<Eigen::Vector3f> points;
-  points.reserve(rows * columns);
+  const double stamp_s = static_cast<double>(cloud.header.stamp_ns) * 1e-9;
+  points->reserve(rows * columns);
   for (uint64_t r = 0; r < rows; ++r) {
     const uint8_t* row = data + r * cloud.row_step;
     for (uint64_t c = 0; c < columns; ++c) {
       const uint8_t* point = row + c * cloud.point_step;
       Eigen::Vector3f p;
-      for (int axis = 0; axis < 3; ++axis) {
-        if (xyz[axis].datatype == kFloat32) {
-          float v;
-          std::memcpy(&v, point + xyz[axis].offset, sizeof v);
-          p[axis] = v;
-        } else {
-          double v;
-          std::memcpy(&v, point + xyz[axis].offset, sizeof v);
-          p[axis] = static_cast<float>(v);
-        }
+      for (int axis = 0; axis < 3; ++axis) p[axis] = static_cast<float>(ReadNumber(point + xyz[axis].offset, xyz[axis].datatype));
+      if (!p.allFinite()) continue;
+      points->push_back(p);
+      if (time.found) {
+        const double v = ReadNumber(point + time.offset, time.datatype) * time_kind->scale;
+        times->push_back(static_cast<float>(time_kind->absolute ? v - stamp_s : v));
       }
-      if (p.allFinite()) points.push_back(p);
     }
   }
+  return absl::OkStatus();
+}
+
+}  // namespace
+
+absl::StatusOr<std::vector<Eigen::Vector3f>> PointsFromCloudData(const PointCloud2& cloud,
+                                                                 const uint8_t* data, size_t size) {
+  std::vector<Eigen::Vector3f> points;
+  if (auto s = ReadCloud(cloud, data, size, &points, nullptr); !s.ok()) return s;
   return points;
 }
 
 absl::StatusOr<std::vector<Eigen::Vector3f>> PointsFromCloud(const PointCloud2& cloud) {
   return PointsFromCloudData(cloud, cloud.data.data(), cloud.data.size());
+}
+
+absl::StatusOr<TimedPoints> TimedPointsFromCloud(const PointCloud2& cloud) {
+  TimedPoints out;
+  if (auto s = ReadCloud(cloud, cloud.data.data(), cloud.data.size(), &out.points, &out.time_offsets_s); !s.ok()) {
+    return s;
+  }
+  if (out.time_offsets_s.size() != out.points.size()) out.time_offsets_s.clear();
+  return out;
 }
 
 LaserReading ReadingFromLaserScan(const LaserScan& scan, double min_range_m, double max_range_m) {

@@ -81,6 +81,15 @@ bool IsReadableType(const std::string& type);  // one of the four above
 // FLOAT64 x/y/z fields (any other fields are skipped). InvalidArgument for layouts it cannot
 // read: big-endian data, missing fields, data shorter than the header claims.
 absl::StatusOr<std::vector<Eigen::Vector3f>> PointsFromCloud(const PointCloud2& cloud);
+// Points with their capture times where the cloud has a per-point time field: "t" (Ouster,
+// uint32 ns after the stamp), "offset_time" (Livox, uint32 ns), "time" (Velodyne, float32 s
+// relative to the stamp), "timestamp" (Hesai, RoboSense: float64 absolute s); as seconds
+// after the header stamp, one per point, or none.
+struct TimedPoints {
+  std::vector<Eigen::Vector3f> points;
+  std::vector<float> time_offsets_s;
+};
+absl::StatusOr<TimedPoints> TimedPointsFromCloud(const PointCloud2& cloud);
 // The same for a cloud whose data lives elsewhere (the DDS bridge's messages).
 absl::StatusOr<std::vector<Eigen::Vector3f>> PointsFromCloudData(const PointCloud2& layout,
                                                                  const uint8_t* data, size_t size);

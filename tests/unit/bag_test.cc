@@ -258,6 +258,50 @@ TEST(BagSource, PointCloudsAreTakenWithTheirExtraFieldsSkipped) {
   EXPECT_FLOAT_EQ(scan->points[49].z(), 0.98f);
 }
 
+// Per-point capture times in the drivers' conventions become seconds after the stamp, the
+// frontend's deskew input; times before the stamp leave the points as measured.
+TEST(BagSource, PointCloudTimeFieldsBecomeTimeOffsets) {
+  struct Case {
+    const char* field;
+    uint8_t datatype;
+    double scale;     // the field's unit per second
+    bool absolute;
+    double first_s;   // the first point's time after the stamp
+    bool kept;
+  };
+  const Case cases[] = {{"t", 6, 1e9, false, 0.0, true},            // Ouster
+                        {"offset_time", 6, 1e9, false, 0.0, true},  // Livox
+                        {"time", 7, 1.0, false, 0.0, true},         // Velodyne
+                        {"timestamp", 8, 1.0, true, 0.0, true},     // Hesai, RoboSense
+                        {"time", 7, 1.0, false, -0.1, false}};      // stamped at the scan's end
+  for (const Case& c : cases) {
+    TempDir dir;
+    std::vector<Eigen::Vector3f> points;
+    std::vector<double> times;
+    for (int i = 0; i < 50; ++i) {
+      points.emplace_back(1.0f + 0.1f * i, 2.0f, 0.5f);
+      const double t = c.first_s + 0.002 * i;  // a 0.1 s sweep
+      times.push_back(c.absolute ? ScanStamp(0) * 1e-9 + t : t * c.scale);
+    }
+    const std::string path = (fs::path(dir.path()) / "timed.mcap").string();
+    tether::testing::McapWriter::Write(
+        path, {{"/points", "sensor_msgs/msg/PointCloud2", ScanStamp(0),
+                tether::testing::CdrTimedPointCloud({ScanStamp(0), "lidar"}, points, c.field, c.datatype, times)}},
+        "", 10);
+    auto source = ScanSource::Open(path, {});
+    ASSERT_TRUE(source.ok()) << source.status();
+    auto scan = (*source)->Read(0);
+    ASSERT_TRUE(scan.ok()) << scan.status();
+    ASSERT_EQ(scan->points.size(), 50u);
+    if (!c.kept) {
+      EXPECT_TRUE(scan->time_offsets_s.empty()) << c.field;
+      continue;
+    }
+    ASSERT_EQ(scan->time_offsets_s.size(), 50u) << c.field;
+    for (int i = 0; i < 50; ++i) EXPECT_NEAR(scan->time_offsets_s[i], 0.002 * i, 1e-6) << c.field << " point " << i;
+  }
+}
+
 TEST(BagSource, ErrorsNameWhatTheBagHas) {
   TempDir dir;
   const std::string path = WriteRecording("mcap-zstd", dir.path());

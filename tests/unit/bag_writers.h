@@ -111,6 +111,47 @@ inline std::vector<uint8_t> CdrPointCloud(const io::ros::Header& header, const s
   return w.bytes();
 }
 
+// A PointCloud2 of x, y, z FLOAT32 and a per-point time field `time_name` of `datatype` (6
+// UINT32, 7 FLOAT32, 8 FLOAT64) holding `times` as that type.
+inline std::vector<uint8_t> CdrTimedPointCloud(const io::ros::Header& header, const std::vector<Eigen::Vector3f>& points,
+                                               const std::string& time_name, uint8_t datatype,
+                                               const std::vector<double>& times) {
+  const uint32_t time_size = datatype == 8 ? 8 : 4;
+  const uint32_t step = 12 + time_size;
+  CdrWriter w;
+  w.Header(header.stamp_ns, header.frame_id);
+  w.Put<uint32_t>(1);
+  w.Put<uint32_t>(static_cast<uint32_t>(points.size()));
+  w.Put<uint32_t>(4);
+  const std::string names[] = {"x", "y", "z", time_name};
+  for (uint32_t i = 0; i < 4; ++i) {
+    w.String(names[i]);
+    w.Put<uint32_t>(4 * i);
+    w.Put<uint8_t>(i < 3 ? 7 : datatype);
+    w.Put<uint32_t>(1);
+  }
+  w.Put<uint8_t>(0);
+  w.Put<uint32_t>(step);
+  w.Put<uint32_t>(static_cast<uint32_t>(step * points.size()));
+  w.Put<uint32_t>(static_cast<uint32_t>(step * points.size()));
+  for (size_t k = 0; k < points.size(); ++k) {
+    uint8_t record[20] = {};
+    std::memcpy(record, points[k].data(), 12);
+    if (datatype == 6) {
+      const uint32_t v = static_cast<uint32_t>(times[k]);
+      std::memcpy(record + 12, &v, 4);
+    } else if (datatype == 7) {
+      const float v = static_cast<float>(times[k]);
+      std::memcpy(record + 12, &v, 4);
+    } else {
+      std::memcpy(record + 12, &times[k], 8);
+    }
+    for (uint32_t b = 0; b < step; ++b) w.Put<uint8_t>(record[b]);
+  }
+  w.Put<uint8_t>(1);
+  return w.bytes();
+}
+
 struct WrittenMessage {
   std::string topic;
   std::string type;  // ROS 2 name, "sensor_msgs/msg/LaserScan"
