@@ -36,14 +36,14 @@ absl::Status WriteMeshPly(const std::string& path, const TriangleMesh& mesh,
 }
 
 absl::StatusOr<TriangleMesh> ReadMeshPly(const std::string& path) {
-  auto ply = ReadPlyFile(path);
-  if (!ply.ok()) return ply.status();
+  auto document = ReadPlyDocument(path);
+  if (!document.ok()) return document.status();
+  const PlyFile* ply = &document->file;
+  const PlyHeader* header = &document->header;
   const std::string& data = ply->data;
   const auto fail = [&](const std::string& why) {
     return absl::InvalidArgumentError(absl::StrCat(path, ": ", why));
   };
-  auto header = ParsePlyHeader(*ply, path);
-  if (!header.ok()) return header.status();
   const bool binary = header->binary;
   size_t vertex_count = 0, face_count = 0, vertex_properties = 0;
   for (const PlyElement& e : header->elements) {

@@ -95,6 +95,14 @@ absl::StatusOr<PlyHeader> ParsePlyHeader(const PlyFile& ply, const std::string& 
   return h;
 }
 
+absl::StatusOr<PlyDocument> ReadPlyDocument(const std::string& path) {
+  auto file = ReadPlyFile(path);
+  if (!file.ok()) return file.status();
+  auto header = ParsePlyHeader(*file, path);
+  if (!header.ok()) return header.status();
+  return PlyDocument{std::move(*file), std::move(*header)};
+}
+
 size_t PlyTypeSize(const std::string& type) {
   if (type == "double" || type == "float64") return 8;
   if (type == "float" || type == "float32" || type == "int" || type == "uint" || type == "int32" || type == "uint32") return 4;
@@ -103,14 +111,14 @@ size_t PlyTypeSize(const std::string& type) {
 }
 
 absl::StatusOr<PointCloud> ReadPly(const std::string& path) {
-  auto ply = ReadPlyFile(path);
-  if (!ply.ok()) return ply.status();
+  auto document = ReadPlyDocument(path);
+  if (!document.ok()) return document.status();
+  const PlyFile* ply = &document->file;
+  const PlyHeader* header = &document->header;
   const std::string& data = ply->data;
   const auto fail = [&](const std::string& why) {
     return absl::InvalidArgumentError(absl::StrCat(path, ": ", why));
   };
-  auto header = ParsePlyHeader(*ply, path);
-  if (!header.ok()) return header.status();
   const bool binary = header->binary;
   PointCloud cloud;
   for (const auto& [key, value] : header->comments) {

@@ -54,6 +54,12 @@ struct PlyHeader {
 // InvalidArgument (prefixed with `path`) for a format other than ascii or binary_little_endian
 // and for a property outside an element.
 absl::StatusOr<PlyHeader> ParsePlyHeader(const PlyFile& ply, const std::string& path);
+// A PLY file read and its header parsed, for the readers.
+struct PlyDocument {
+  PlyFile file;
+  PlyHeader header;
+};
+absl::StatusOr<PlyDocument> ReadPlyDocument(const std::string& path);
 // The size in bytes of a PLY scalar type (char .. double and their int8 .. float64 names).
 size_t PlyTypeSize(const std::string& type);
 
