@@ -13,17 +13,22 @@
 # replay's mean translation error, the worst, and the spread.
 # A replay that fails prints its line with "error" and the script goes on; it exits 1 at the end.
 # A log named NAME.bag replays the same log from its ROS 1 bag (laser2d/bags/NAME.orig.bag)
-# against the same relations: "aces.bag intel.bag fr079.bag". REPLAY_FLAGS (environment) go
+# against the same relations: "aces.bag intel.bag fr079.bag".
+# The real 3D keyframe sequences (lidar3d/hku_mb, lidar3d/riverside02; LiDAR alone, no wheels)
+# are compared with the source's own poses (another system's result: a reference, not truth):
+# ATE RMSE after SE(3) alignment of `tether odometry` (odometry only) and of the replay through
+# both services (with loop closures): {"ate_m":{"odometry","with_loops"},"ate_percent_of_path"}. REPLAY_FLAGS (environment) go
 # to every `tether replay` (a study of how a recording is read: "--odometry-at latest").
 # Usage: bench/real_data.sh [BUILD_DIR] ["logs"] [RUNS] [OUT_DIR] ["FRONTEND_FLAGS"]
 set -euo pipefail
 build_dir=${1:-build}
-logs=${2:-"aces intel fr079"}
+logs=${2:-"aces intel fr079 hku_mb riverside02"}
 runs=${3:-3}
 out_dir=${4:-out/real_data}
 read -r -a frontend_flags <<<"${5:-}"
 read -r -a replay_flags <<<"${REPLAY_FLAGS:-}"
-data=$(cd "$(dirname "$0")/.." && pwd)/../shared/data/laser2d
+shared=$(cd "$(dirname "$0")/.." && pwd)/../shared/data
+data=$shared/laser2d
 tether="$build_dir/cli/tether"
 if [[ ! -d "$data" ]]; then
   echo "real_data: $data is absent (the shared data folder beside the repository)" >&2
@@ -36,8 +41,10 @@ trap 'stop_services; rm -rf "$work"' EXIT
 failed=0
 
 for log in $logs; do
+  sequence=""
   case "$log" in
     *.bag) name=${log%.bag}; recording="$data/bags/$name.orig.bag" ;;
+    hku_mb | riverside02) name=$log; sequence="$shared/lidar3d/$log"; recording=$sequence ;;
     *) name=$log; recording="$data/$log.clf.bz2" ;;
   esac
   summary="$work/summary_$log"
@@ -59,6 +66,39 @@ for log in $logs; do
     stop_services
     replay_s=$(echo "$(date +%s.%N) - $start" | bc)
     plot="$out_dir/${log}_run$run.png"
+    if [[ -n "$sequence" ]]; then
+      reference=(--truth "$sequence/optimized_poses.txt" --truth-format kitti --truth-times "$sequence/times.txt")
+      "$tether" odometry "$sequence" --out "$dir/odometry.tum" --report "$dir/odometry.json" >"$dir/odometry.out" 2>&1
+      "$tether" eval "$dir/odometry.tum" "${reference[@]}" --json "$dir/eval_odometry.json" >"$dir/eval_odometry.out"
+      "$tether" eval "$dir/est.tum" "${reference[@]}" --json "$dir/eval.json" >"$dir/eval.out"
+      python3 - "$log" "$run" "$dir" "$summary" "$plot" "$replay_s" "$sequence" <<'EOF'
+import json, math, sys
+log, run, folder, summary, plot, replay_s, sequence = sys.argv[1], int(sys.argv[2]), sys.argv[3], sys.argv[4], sys.argv[5], float(sys.argv[6]), sys.argv[7]
+odo = json.load(open(folder + "/eval_odometry.json"))["ate"]["translation_m"]
+loops = json.load(open(folder + "/eval.json"))["ate"]["translation_m"]
+rp = json.load(open(folder + "/replay.json"))
+op = json.load(open(folder + "/odometry.json"))
+ref = [[float(v) for v in l.split()] for l in open(sequence + "/optimized_poses.txt") if l.strip()]
+path_m = sum(math.dist([a[3], a[7], a[11]], [b[3], b[7], b[11]]) for a, b in zip(ref, ref[1:]))
+line = {"bench": "real_data", "log": log, "run": run, "reference": "optimized_poses.txt",
+        "path_m": round(path_m, 1),
+        "ate_m": {"odometry": odo["rmse"], "with_loops": loops["rmse"]},
+        "ate_percent_of_path": {"odometry": 100 * odo["rmse"] / path_m, "with_loops": 100 * loops["rmse"] / path_m},
+        "scans": rp["scans"], "keyframes": rp["keyframes"], "loops_verified": rp["loops_verified"],
+        "loops_rejected_by_backend": rp["loops_rejected_by_backend"], "skipped": rp["skipped"],
+        "scans_per_second": rp["scans_per_second"], "odometry_scans_per_second": op["scans_per_second"],
+        "replay_s": round(replay_s, 1), "plot": plot}
+print(json.dumps(line), flush=True)
+with open(summary, "a") as f:
+    f.write(json.dumps(line) + "\n")
+EOF
+      ate=$(python3 -c 'import json,sys; print("%.2f" % json.load(open(sys.argv[1]))["ate"]["translation_m"]["rmse"])' "$dir/eval.json")
+      /usr/bin/python3 "$(dirname "$0")/plot_map.py" "$dir/est.tum" "$dir/graph.g2o" "$plot" \
+        "$log, replay $run: ATE $ate m against the source's poses"
+      cp "$dir/est.tum" "$out_dir/${log}_run$run.tum"
+      cp "$dir/graph.g2o" "$out_dir/${log}_run$run.g2o"
+      continue
+    fi
     "$tether" eval "$dir/est.tum" --relations "$data/$name.relations" --json "$dir/eval.json" \
       >"$dir/eval.out"
     python3 - "$log" "$run" "$dir" "$summary" "$plot" "$replay_s" "${5:-}" <<'EOF'
@@ -91,7 +131,12 @@ EOF
   python3 - "$summary" "$log" <<'EOF'
 import json, sys
 rows = [json.loads(l) for l in open(sys.argv[1])]
-if rows:
+if rows and "ate_m" in rows[0]:
+    for kind in ("odometry", "with_loops"):
+        values = [r["ate_m"][kind] for r in rows]
+        print(json.dumps({"bench": "real_data", "log": sys.argv[2], "runs": len(rows), "kind": kind,
+                          "ate_m": values, "worst_ate_m": max(values), "spread_m": max(values) - min(values)}))
+elif rows:
     means = [r["translation_m"]["mean"] for r in rows]
     print(json.dumps({"bench": "real_data", "log": sys.argv[2], "runs": len(rows),
                       "translation_mean_m": means, "worst_translation_mean_m": max(means),

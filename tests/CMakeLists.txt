@@ -69,7 +69,7 @@ tether_test(registration_test
   LIBS tether_registration tether_io)
 tether_test(odometry_test
   SOURCES unit/keyframe_odometry_test.cc
-  LIBS tether_odometry tether_sim tether_eval)
+  LIBS tether_odometry tether_sim tether_eval tether_scan_source)
 tether_test(frontend_test
   SOURCES unit/frontend_engine_test.cc unit/scan_store_test.cc
   LIBS tether_frontend_engine tether_sim)

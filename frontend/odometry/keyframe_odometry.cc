@@ -59,6 +59,7 @@ OdometryState KeyframeOdometry::State(bool with_points) const {
   state.T_odom_reference = T_odom_reference_;
   state.next_is_keyframe = next_is_keyframe_;
   state.last_stamp_ns = last_stamp_ns_;
+  state.last_interval_s = last_interval_s_;
   return state;
 }
 
@@ -79,6 +80,7 @@ void KeyframeOdometry::Restore(const OdometryState& state) {
   T_odom_reference_ = state.T_odom_reference;
   next_is_keyframe_ = state.next_is_keyframe;
   last_stamp_ns_ = state.last_stamp_ns;
+  last_interval_s_ = state.last_interval_s;
 }
 
 void KeyframeOdometry::AddKeyframe(uint64_t id, int64_t stamp_ns, const Pose3& T_map_base,
@@ -135,19 +137,65 @@ Pose3 KeyframeOdometry::FuseWithWheels(const Pose3& T_reference_wheels, ScanOutp
   return T_registration * PoseFromPlanar(step[0], step[1], step[2]);
 }
 
-// Prediction: wheel odometry's increment, else the last increment again.
-Pose3 KeyframeOdometry::Predict(const ScanInput& scan) const {
-  Pose3 predicted;
+namespace {
+
+// The increment `motion` as a twist, scaled by `factor` (rotation angle and translation alike:
+// first order, as the deskew).
+Pose3 ScaledMotion(const Pose3& motion, double factor) {
+  if (factor == 1.0) return motion;
+  const Eigen::AngleAxisd turn(motion.rotation);
+  return Pose3{Eigen::Quaterniond(Eigen::AngleAxisd(factor * turn.angle(), turn.axis())),
+               factor * motion.translation};
+}
+
+}  // namespace
+
+// Prediction: wheel odometry's increment, else constant velocity in time; the last increment
+// as it was and no motion are the alternatives.
+KeyframeOdometry::Prediction KeyframeOdometry::Predict(const ScanInput& scan) const {
+  Prediction prediction;
   if (scan.T_odom_base && T_odom_last_) {
-    predicted = T_map_last_ * (T_odom_last_->Inverse() * *scan.T_odom_base);
+    prediction.poses.push_back(T_map_last_ * (T_odom_last_->Inverse() * *scan.T_odom_base));
   } else {
-    predicted = T_map_last_ * (T_map_before_last_.Inverse() * T_map_last_);
+    const Pose3 last_increment = T_map_before_last_.Inverse() * T_map_last_;
+    const double interval_s = (scan.stamp_ns - last_stamp_ns_) * 1e-9;
+    const double ratio = last_interval_s_ > 0 && interval_s > 0 ? interval_s / last_interval_s_ : 1.0;
+    prediction.poses.push_back(T_map_last_ * ScaledMotion(last_increment, ratio));
+    if (ratio != 1.0) prediction.poses.push_back(T_map_last_ * last_increment);
+    prediction.poses.push_back(T_map_last_);
+    const double bound = config_.interval_ratio_for_alternatives;
+    prediction.interval_unlike_last = bound > 0 && (ratio > bound || ratio < 1.0 / bound);
   }
   if (config_.registration.planar) {
-    const Eigen::Vector3d xyt = PlanarFromPose(predicted);
-    predicted = PoseFromPlanar(xyt[0], xyt[1], xyt[2]);
+    for (Pose3& pose : prediction.poses) {
+      const Eigen::Vector3d xyt = PlanarFromPose(pose);
+      pose = PoseFromPlanar(xyt[0], xyt[1], xyt[2]);
+    }
   }
-  return predicted;
+  return prediction;
+}
+
+registration::RegistrationResult KeyframeOdometry::RegisterToReference(const registration::PreparedCloud& cloud,
+                                                                       const Prediction& prediction) const {
+  const auto trusted = [&](const registration::RegistrationResult& r) {
+    return r.converged && r.overlap >= config_.min_overlap && r.alignability >= config_.degenerate_ratio;
+  };
+  const Pose3 T_reference_map = T_map_reference_.Inverse();
+  registration::RegistrationResult best =
+      registration::Align(cloud, *reference_, T_reference_map * prediction.poses.front(), config_.registration);
+  if (!config_.try_alternative_predictions || (trusted(best) && !prediction.interval_unlike_last)) return best;
+  // Only a trusted result replaces the first one, the one with the most inliers: along a
+  // degenerate direction the inliers do not tell the hypotheses apart (a ring LiDAR's ground
+  // rings favour no motion), and there the motion model's own prediction is the better one.
+  double seconds = best.seconds;
+  for (size_t i = 1; i < prediction.poses.size(); ++i) {
+    registration::RegistrationResult tried =
+        registration::Align(cloud, *reference_, T_reference_map * prediction.poses[i], config_.registration);
+    seconds += tried.seconds;
+    if (trusted(tried) && (!trusted(best) || tried.inlier_ratio > best.inlier_ratio)) best = std::move(tried);
+  }
+  best.seconds = seconds;
+  return best;
 }
 
 // The scan's points in the base frame, deskewed when they carry capture times.
@@ -179,7 +227,8 @@ std::vector<Eigen::Vector3d> KeyframeOdometry::PointsInBase(const ScanInput& sca
 
 ScanOutput KeyframeOdometry::Process(const ScanInput& scan) {
   const bool planar = config_.registration.planar;
-  const Pose3 predicted = Predict(scan);
+  const Prediction prediction = Predict(scan);
+  const Pose3& predicted = prediction.poses.front();
   std::vector<Eigen::Vector3d> base_points = PointsInBase(scan, predicted);
   auto cloud = std::make_unique<registration::PreparedCloud>(
       registration::VoxelDownsample(base_points, config_.voxel_m),
@@ -187,7 +236,6 @@ ScanOutput KeyframeOdometry::Process(const ScanInput& scan) {
       config_.registration.viewpoint);
 
   ScanOutput out;
-  if (scan.keep_points_base) out.points_base = std::move(base_points);
   if (!reference_) {
     AddKeyframe(scan.node_id.value_or(graph_.nodes.size()), scan.stamp_ns, Pose3::Identity(),
                 std::move(cloud));
@@ -196,11 +244,14 @@ ScanOutput KeyframeOdometry::Process(const ScanInput& scan) {
     T_map_last_ = T_map_before_last_ = Pose3::Identity();
     T_odom_last_ = T_odom_reference_ = scan.T_odom_base;
     last_stamp_ns_ = scan.stamp_ns;
+    last_interval_s_ = 0.0;
     have_last_ = true;
+    if (scan.keep_points_base) out.points_base = std::move(base_points);
     return out;
   }
   const Pose3 guess = T_map_reference_.Inverse() * predicted;
-  out.registration = registration::Align(*cloud, *reference_, guess, config_.registration);
+  out.registration = RegisterToReference(*cloud, prediction);
+  if (scan.keep_points_base) out.points_base = std::move(base_points);
   out.registration_accepted = out.registration.overlap >= config_.min_accepted_overlap;
   Pose3 T_reference_base = out.registration_accepted ? out.registration.T_target_source : guess;
   const bool wheel_prediction = scan.T_odom_base.has_value() && T_odom_last_.has_value();
@@ -267,6 +318,7 @@ ScanOutput KeyframeOdometry::Process(const ScanInput& scan) {
   T_map_before_last_ = T_map_last_;
   T_map_last_ = out.T_map_base;
   T_odom_last_ = scan.T_odom_base;
+  last_interval_s_ = (scan.stamp_ns - last_stamp_ns_) * 1e-9;
   last_stamp_ns_ = scan.stamp_ns;
   return out;
 }

@@ -51,6 +51,15 @@ struct KeyframeConfig {
   // is replaced by the wheels. See DefaultConfigPlanar for the study. Off in 3D (not measured).
   bool fuse_wheel_odometry = false;
   double wheel_gate_chi2 = 34.5;
+  // Without wheel odometry the prediction is constant velocity in time: the last increment,
+  // as a twist, over this scan's interval; the last increment as it was and no motion are the
+  // alternatives. With `try_alternative_predictions`, a registration from the prediction that
+  // is not trusted (not converged, overlap below min_overlap, or degenerate), or one after an
+  // interval more than `interval_ratio_for_alternatives` times the last or less than its
+  // inverse (a stop; a recording that keeps only keyframes), is tried from the alternatives as
+  // well: fast turns of a handheld narrow field of view, speed changes between keyframes.
+  bool try_alternative_predictions = true;
+  double interval_ratio_for_alternatives = 2.0;
   std::string trajectory = "lidar";
 };
 
@@ -97,6 +106,7 @@ struct OdometryState {
   std::optional<Pose3> T_odom_reference;  // wheel odometry at the keyframe
   bool next_is_keyframe = false;
   int64_t last_stamp_ns = 0;
+  double last_interval_s = 0.0;  // between the last two scans (0: unknown)
 };
 
 // The information of a registration result (right perturbation, [t; theta]) in the units of
@@ -125,7 +135,15 @@ class KeyframeOdometry {
   const graph::PoseGraph& graph() const { return graph_; }
 
  private:
-  Pose3 Predict(const ScanInput& scan) const;
+  struct Prediction {
+    std::vector<Pose3> poses;  // T_map_base, the most likely first
+    bool interval_unlike_last = false;  // see KeyframeConfig::interval_ratio_for_alternatives
+  };
+  Prediction Predict(const ScanInput& scan) const;
+  // The registration against the reference keyframe from the first prediction, and from the
+  // others when it is not trusted or the interval is unlike the last.
+  registration::RegistrationResult RegisterToReference(const registration::PreparedCloud& cloud,
+                                                       const Prediction& prediction) const;
   std::vector<Eigen::Vector3d> PointsInBase(const ScanInput& scan, const Pose3& predicted) const;
   void AddKeyframe(uint64_t id, int64_t stamp_ns, const Pose3& T_map_base,
                    std::unique_ptr<registration::PreparedCloud> cloud);
@@ -149,6 +167,7 @@ class KeyframeOdometry {
   std::optional<Pose3> T_odom_reference_;
   bool next_is_keyframe_ = false;
   int64_t last_stamp_ns_ = 0;
+  double last_interval_s_ = 0.0;
 };
 
 }  // namespace tether::odometry

@@ -75,9 +75,12 @@ Statement& BindDoubles(Statement& q, int col, const std::vector<double>& v) {
 
 // State blob: T_map_reference, T_map_last, T_map_before_last, has_odom, T_odom_last,
 // next_is_keyframe, then has_odom_reference, T_odom_reference (absent from stores written
-// before the odometry fused the wheels: read as unset, the wheels join at the next keyframe).
+// before the odometry fused the wheels: read as unset, the wheels join at the next keyframe),
+// then the last interval in seconds (absent before constant velocity in time: read as unknown,
+// the next prediction repeats the last increment).
 constexpr size_t kStateDoublesBeforeWheelReference = 7 * 4 + 2;
-constexpr size_t kStateDoubles = kStateDoublesBeforeWheelReference + 8;
+constexpr size_t kStateDoublesBeforeInterval = kStateDoublesBeforeWheelReference + 8;
+constexpr size_t kStateDoubles = kStateDoublesBeforeInterval + 1;
 
 std::vector<double> PackState(const odometry::OdometryState& s) {
   std::vector<double> v;
@@ -89,6 +92,7 @@ std::vector<double> PackState(const odometry::OdometryState& s) {
   v.push_back(s.next_is_keyframe ? 1.0 : 0.0);
   v.push_back(s.T_odom_reference ? 1.0 : 0.0);
   AppendPose(s.T_odom_reference.value_or(Pose3::Identity()), &v);
+  v.push_back(s.last_interval_s);
   return v;
 }
 
@@ -99,7 +103,8 @@ odometry::OdometryState UnpackState(const std::vector<double>& v) {
   s.T_map_before_last = PoseAt(&v[14]);
   if (v[21] != 0.0) s.T_odom_last = PoseAt(&v[22]);
   s.next_is_keyframe = v[29] != 0.0;
-  if (v.size() == kStateDoubles && v[30] != 0.0) s.T_odom_reference = PoseAt(&v[31]);
+  if (v.size() >= kStateDoublesBeforeInterval && v[30] != 0.0) s.T_odom_reference = PoseAt(&v[31]);
+  if (v.size() >= kStateDoubles) s.last_interval_s = v[kStateDoublesBeforeInterval];
   return s;
 }
 
@@ -235,7 +240,10 @@ absl::StatusOr<std::optional<TrajectoryRecord>> ScanStore::LoadTrajectory(
   const std::vector<double> base_sensor = ReadDoubles(q, 1);
   const std::vector<double> state = ReadDoubles(q, 5);
   if (base_sensor.size() != 7) return Corrupt("trajectory " + name + " extrinsic");
-  if (state.size() != kStateDoubles && state.size() != kStateDoublesBeforeWheelReference) return Corrupt("trajectory " + name + " state");
+  if (state.size() != kStateDoubles && state.size() != kStateDoublesBeforeInterval &&
+      state.size() != kStateDoublesBeforeWheelReference) {
+    return Corrupt("trajectory " + name + " state");
+  }
   r.T_base_sensor = PoseAt(base_sensor.data());
   r.last_scan_id = q.Int(2);
   r.last_stamp_ns = q.Int(3);

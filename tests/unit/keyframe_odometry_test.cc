@@ -10,6 +10,7 @@
 
 #include "common/eval/trajectory_metrics.h"
 #include "common/io/point_cloud_io.h"
+#include "common/io/scan_source.h"
 #include "common/io/trajectory_io.h"
 #include "common/sim/simulator.h"
 #include "tests/test_util.h"
@@ -256,6 +257,63 @@ TEST(KeyframeOdometry, ScansMeasuredWhileMovingAreDeskewedWithThePredictedMotion
   // Measured on this run: 0.126 m as measured, 0.062 m deskewed (over 400 scans of the same
   // route 0.145 / 0.054 m, and 0.015 m when the simulator deskews with the true motion).
   EXPECT_LT(deskewed, 0.75 * raw) << "raw " << raw << " m, deskewed " << deskewed << " m";
+}
+
+// LiDAR alone over a real keyframe sequence (no wheels, no IMU): every scan's pose, and the
+// source's own reference (another system's LiDAR-inertial result with loop closures).
+struct RealSequenceRun {
+  io::Trajectory estimate, reference;
+};
+
+RealSequenceRun RunRealSequence(const std::string& folder) {
+  RealSequenceRun run;
+  auto source = io::ScanSource::Open(folder, io::ScanSourceOptions{});
+  EXPECT_TRUE(source.ok()) << source.status();
+  if (!source.ok()) return run;
+  KeyframeOdometry pipeline(DefaultConfig3d(), (*source)->T_base_sensor());
+  for (size_t k = 0; k < (*source)->size(); ++k) {
+    auto scan = (*source)->Read(k);
+    EXPECT_TRUE(scan.ok()) << scan.status();
+    if (!scan.ok()) return run;
+    ScanInput input;
+    input.stamp_ns = scan->stamp_ns;
+    for (const auto& p : scan->points) input.points_sensor.push_back(p.cast<double>());
+    run.estimate.push_back({scan->stamp_ns * 1e-9, pipeline.Process(input).T_map_base});
+  }
+  auto reference = io::LoadTrajectory(folder + "/optimized_poses.txt", io::TrajectoryFormat::kKitti,
+                                      folder + "/times.txt");
+  EXPECT_TRUE(reference.ok()) << reference.status();
+  if (reference.ok()) run.reference = std::move(*reference);
+  return run;
+}
+
+double PathLengthM(const io::Trajectory& trajectory) {
+  double length = 0.0;
+  for (size_t k = 1; k < trajectory.size(); ++k)
+    length += (trajectory[k].T_world_body.translation - trajectory[k - 1].T_world_body.translation).norm();
+  return length;
+}
+
+// Keyframe-only recordings: scans 0.1-21 s apart (stops, then metres between keyframes at
+// speed), a handheld narrow field of view turning 10 degrees between keyframes, a ring LiDAR
+// along a road that leaves the motion along it unobserved. Repeating the last increment there
+// ended 15 and 7 % of the path away (ATE RMSE over 95 and 938 m); constant velocity in time
+// with the last increment and no motion as alternatives keeps within 1.5 and 1.0 %
+// (docs/tuning.md, "Keyframe odometry on real sequences").
+TEST(KeyframeOdometry, RealKeyframeSequencesStayNearTheReference) {
+  REQUIRE_SHARED_DATA(shared);
+  for (const auto& [name, bound_fraction] : {std::pair<std::string, double>{"hku_mb", 0.03},
+                                             std::pair<std::string, double>{"riverside02", 0.015}}) {
+    SCOPED_TRACE(name);
+    const RealSequenceRun run = RunRealSequence(shared + "/lidar3d/" + name);
+    ASSERT_FALSE(run.reference.empty());
+    const eval::Association association = eval::AssociateByStamp(run.estimate, run.reference, 0.02);
+    ASSERT_EQ(association.pairs.size(), run.reference.size());
+    auto ate = eval::ComputeAte(run.estimate, run.reference, association, eval::AlignOptions{});
+    ASSERT_TRUE(ate.ok()) << ate.status();
+    const double path_m = PathLengthM(run.reference);
+    EXPECT_LT(ate->translation_m.rmse, bound_fraction * path_m) << "path " << path_m << " m";
+  }
 }
 
 TEST(KeyframeOdometry, G2oInformationScalesTheRotationByTwo) {

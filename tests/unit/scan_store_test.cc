@@ -29,6 +29,7 @@ TrajectoryRecord TrajectoryWithWheelState() {
   r.state.T_odom_last = PoseAlongX(2.1, 0.25);
   r.state.T_odom_reference = PoseAlongX(1.1, 0.12);
   r.state.next_is_keyframe = true;
+  r.state.last_interval_s = 0.1;
   return r;
 }
 
@@ -74,6 +75,20 @@ TEST(ScanStore, TheOdometryStateRoundTripsWithTheWheelsAtTheKeyframe) {
   ExpectSameStateButTheWheelReference((*read)->state, written.state);
   ASSERT_TRUE((*read)->state.T_odom_reference.has_value());
   ExpectSamePose(*(*read)->state.T_odom_reference, *written.state.T_odom_reference);
+  EXPECT_EQ((*read)->state.last_interval_s, written.state.last_interval_s);
+}
+
+// A store written before the odometry predicted with constant velocity in time holds 38
+// doubles: the wheels' reference reads back, the last interval reads as unknown.
+TEST(ScanStore, AStateWrittenBeforeTheIntervalReadsWithTheIntervalUnknown) {
+  testing::TempDir dir;
+  const TrajectoryRecord written = TrajectoryWithWheelState();
+  auto read = StoredAndReadBack(dir.path(), written, 38 * sizeof(double));
+  ASSERT_TRUE(read.ok()) << read.status();
+  ASSERT_TRUE(read->has_value());
+  ExpectSameStateButTheWheelReference((*read)->state, written.state);
+  ASSERT_TRUE((*read)->state.T_odom_reference.has_value());
+  EXPECT_EQ((*read)->state.last_interval_s, 0.0);
 }
 
 // A store written before the odometry kept the wheels' pose at the keyframe holds 30 doubles
