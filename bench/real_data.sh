@@ -17,7 +17,8 @@
 # The real 3D keyframe sequences (lidar3d/hku_mb, lidar3d/riverside02; LiDAR alone, no wheels)
 # are compared with the source's own poses (another system's result: a reference, not truth):
 # ATE RMSE after SE(3) alignment of `tether odometry` (odometry only) and of the replay through
-# both services (with loop closures): {"ate_m":{"odometry","with_loops"},"ate_percent_of_path"}. REPLAY_FLAGS (environment) go
+# both services (with loop closures): {"ate_m":{"odometry","with_loops"},"ate_percent_of_path"},
+# and the odometry edges' NEES against the same poses ({"odometry_nees"}). REPLAY_FLAGS (environment) go
 # to every `tether replay` (a study of how a recording is read: "--odometry-at latest").
 # Usage: bench/real_data.sh [BUILD_DIR] ["logs"] [RUNS] [OUT_DIR] ["FRONTEND_FLAGS"]
 set -euo pipefail
@@ -68,7 +69,8 @@ for log in $logs; do
     plot="$out_dir/${log}_run$run.png"
     if [[ -n "$sequence" ]]; then
       reference=(--truth "$sequence/optimized_poses.txt" --truth-format kitti --truth-times "$sequence/times.txt")
-      "$tether" odometry "$sequence" --out "$dir/odometry.tum" --report "$dir/odometry.json" >"$dir/odometry.out" 2>&1
+      "$tether" odometry "$sequence" --out "$dir/odometry.tum" --report "$dir/odometry.json" \
+        --truth "$sequence/optimized_poses.txt" --truth-times "$sequence/times.txt" >"$dir/odometry.out" 2>&1
       "$tether" eval "$dir/odometry.tum" "${reference[@]}" --json "$dir/eval_odometry.json" >"$dir/eval_odometry.out"
       "$tether" eval "$dir/est.tum" "${reference[@]}" --json "$dir/eval.json" >"$dir/eval.out"
       python3 - "$log" "$run" "$dir" "$summary" "$plot" "$replay_s" "$sequence" <<'EOF'
@@ -86,6 +88,8 @@ line = {"bench": "real_data", "log": log, "run": run, "reference": "optimized_po
         "ate_percent_of_path": {"odometry": 100 * odo["rmse"] / path_m, "with_loops": 100 * loops["rmse"] / path_m},
         "scans": rp["scans"], "keyframes": rp["keyframes"], "loops_verified": rp["loops_verified"],
         "loops_rejected_by_backend": rp["loops_rejected_by_backend"], "skipped": rp["skipped"],
+        "odometry_nees": {"median": op["nees"]["median"], "mean": op["nees"]["mean"], "dof": op["nees"]["dof"],
+                          "fraction_within_95": op["nees"]["fraction_within_95"]},
         "scans_per_second": rp["scans_per_second"], "odometry_scans_per_second": op["scans_per_second"],
         "replay_s": round(replay_s, 1), "plot": plot}
 print(json.dumps(line), flush=True)

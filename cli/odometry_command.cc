@@ -33,6 +33,9 @@ struct OdometryArgs {
   double voxel_m = odometry::DefaultConfig3d().voxel_m;
   double voxel_m_2d = odometry::DefaultConfigPlanar().voxel_m;
   std::string method = "gicp";
+  // A reference trajectory for the edges' NEES (TUM, or KITTI with its times file); run folders
+  // and KITTI sequences bring their own.
+  std::string truth, truth_times;
 };
 
 // Accumulates every scan's pose as TUM text and the per-scan statistics both inputs report.
@@ -79,7 +82,7 @@ class OdometryRun {
     if (!truth.empty()) {
       const graph::EdgeConsistency c = graph::EdgeNees(keyframes, TruthAtNodes(keyframes, truth));
       std::printf(
-          "odometry edges against the ground truth: NEES mean %.2f, median %.2f (%d degrees of "
+          "odometry edges against the reference: NEES mean %.2f, median %.2f (%d degrees of "
           "freedom: calibrated near %d), %.0f %% within the chi2 95 %% bound, over %zu edges\n",
           c.mean_nees, c.median_nees, c.dof, c.dof, 100.0 * c.fraction_within_95, c.edges);
       report["nees"] = {{"edges", c.edges},
@@ -144,7 +147,11 @@ int RunOdometry(const OdometryArgs& args) {
     run.Add(scan->stamp_ns * 1e-9, pipeline.Process(input));
   }
   io::Trajectory truth;
-  if ((*source)->format() == io::SourceFormat::kRunFolder &&
+  if (!args.truth.empty()) {
+    auto loaded = io::LoadTrajectory(args.truth, io::TrajectoryFormat::kAuto, args.truth_times);
+    if (!loaded.ok()) return Fail(std::string(loaded.status().message()));
+    truth = std::move(*loaded);
+  } else if ((*source)->format() == io::SourceFormat::kRunFolder &&
       std::filesystem::exists(args.recording.path + "/groundtruth.tum")) {
     auto loaded = io::LoadTrajectory(args.recording.path + "/groundtruth.tum");
     if (!loaded.ok()) return Fail(std::string(loaded.status().message()));
@@ -175,6 +182,11 @@ void AddOdometryCommand(CLI::App* app, Action* action) {
   cmd->add_option("--voxel", args->voxel_m, "3D voxel, m")->check(CLI::Range(0.01, 10.0));
   cmd->add_option("--voxel-2d", args->voxel_m_2d, "2D voxel, m")->check(CLI::Range(0.005, 10.0));
   cmd->add_option("--method", args->method)->check(CLI::IsMember({"gicp", "plane"}));
+  cmd->add_option("--truth", args->truth,
+                  "reference trajectory for the edges' NEES: TUM, or KITTI poses with --truth-times")
+      ->check(CLI::ExistingFile);
+  cmd->add_option("--truth-times", args->truth_times, "times file of a KITTI reference")
+      ->check(CLI::ExistingFile);
   cmd->callback([args, action] { *action = [args] { return RunOdometry(*args); }; });
 }
 

@@ -75,7 +75,7 @@ tether_test(frontend_test
   LIBS tether_frontend_engine tether_sim)
 tether_api_test(bag_replay_api_test
   SOURCES api/bag_replay_api_test.cc
-  LIBS tether_scan_source tether_ros_messages SQLite::SQLite3 PkgConfig::ZSTD ${TETHER_LZ4_LIBRARY}
+  LIBS tether_scan_source tether_ros_messages nlohmann_json::nlohmann_json SQLite::SQLite3 PkgConfig::ZSTD ${TETHER_LZ4_LIBRARY}
   BINARIES server frontend cli)
 tether_api_test(frontend_api_test
   SOURCES api/frontend_api_test.cc

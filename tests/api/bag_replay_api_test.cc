@@ -6,7 +6,11 @@
 #include <gmock/gmock.h>
 #include <gtest/gtest.h>
 
+#include <cstdio>
 #include <filesystem>
+#include <fstream>
+
+#include <nlohmann/json.hpp>
 
 #include "common/io/scan_source.h"
 #include "common/io/trajectory_io.h"
@@ -85,6 +89,61 @@ TEST(BagReplayApi, AnMcapOfARunGivesTheRunsTrajectory) {
     // odometry's CDR doubles (none) and the TUM text.
     EXPECT_POSE_NEAR(trajectories[1][k].T_world_body, trajectories[0][k].T_world_body, 1e-5, 1e-4) << "pose " << k;
   }
+}
+
+nlohmann::json ReadJson(const std::string& path) {
+  std::ifstream in(path);
+  return nlohmann::json::parse(in, nullptr, /*allow_exceptions=*/false);
+}
+
+// `tether odometry --truth` weighs the keyframe edges against any reference trajectory: the run
+// folder's ground truth handed over as KITTI poses with a times file gives the NEES the run
+// folder's own gives; a reference that does not exist is one line and exit 1.
+TEST(BagReplayApi, OdometryWeighsItsEdgesAgainstAReferenceTrajectoryGiven) {
+  testing::TempDir dir;
+  const std::string run = dir.path() + "/run";
+  std::string output;
+  ASSERT_EQ(testing::RunCommand(Cli("simulate --preset office --seed 2 --lidar 2d --max-scans 80 -o " + run), &output), 0)
+      << output;
+  auto truth = io::LoadTrajectory(run + "/robot_0/groundtruth.tum");
+  ASSERT_TRUE(truth.ok()) << truth.status();
+  {
+    std::ofstream poses(dir.path() + "/poses.txt"), times(dir.path() + "/times.txt");
+    for (const io::StampedPose& p : *truth) {
+      const Eigen::Matrix3d R = p.T_world_body.rotation.toRotationMatrix();
+      char line[512];
+      std::snprintf(line, sizeof line, "%.17g %.17g %.17g %.17g %.17g %.17g %.17g %.17g %.17g %.17g %.17g %.17g\n",
+                    R(0, 0), R(0, 1), R(0, 2), p.T_world_body.translation.x(), R(1, 0), R(1, 1), R(1, 2),
+                    p.T_world_body.translation.y(), R(2, 0), R(2, 1), R(2, 2), p.T_world_body.translation.z());
+      poses << line;
+      times << std::to_string(p.stamp_s) << "\n";
+    }
+  }
+  ASSERT_EQ(testing::RunCommand(Cli("odometry " + run + "/robot_0 --out " + dir.path() + "/own.tum --report " +
+                                    dir.path() + "/own.json"),
+                                &output),
+            0)
+      << output;
+  ASSERT_EQ(testing::RunCommand(Cli("odometry " + run + "/robot_0 --out " + dir.path() + "/given.tum --report " +
+                                    dir.path() + "/given.json --truth " + dir.path() + "/poses.txt --truth-times " +
+                                    dir.path() + "/times.txt"),
+                                &output),
+            0)
+      << output;
+  EXPECT_THAT(output, HasSubstr("odometry edges against the reference: NEES"));
+  const nlohmann::json own = ReadJson(dir.path() + "/own.json"), given = ReadJson(dir.path() + "/given.json");
+  ASSERT_TRUE(own.contains("nees")) << own.dump();
+  ASSERT_TRUE(given.contains("nees")) << given.dump();
+  EXPECT_GT(given["nees"]["edges"].get<int>(), 5);
+  EXPECT_EQ(given["nees"]["edges"], own["nees"]["edges"]);
+  EXPECT_NEAR(given["nees"]["median"].get<double>(), own["nees"]["median"].get<double>(),
+              1e-6 * own["nees"]["median"].get<double>());
+
+  EXPECT_NE(testing::RunCommand(Cli("odometry " + run + "/robot_0 --out " + dir.path() + "/x.tum --truth " +
+                                    dir.path() + "/absent.txt"),
+                                &output),
+            0);
+  EXPECT_THAT(output, HasSubstr("absent.txt"));
 }
 
 TEST(BagReplayApi, ABagWithoutTheNamedTopicSaysWhichTopicsItHas) {
