@@ -236,6 +236,7 @@ ScanOutput KeyframeOdometry::Process(const ScanInput& scan) {
       config_.registration.viewpoint);
 
   ScanOutput out;
+  if (scan.keep_points_base) out.points_base = std::move(base_points);
   if (!reference_) {
     AddKeyframe(scan.node_id.value_or(graph_.nodes.size()), scan.stamp_ns, Pose3::Identity(),
                 std::move(cloud));
@@ -246,12 +247,10 @@ ScanOutput KeyframeOdometry::Process(const ScanInput& scan) {
     last_stamp_ns_ = scan.stamp_ns;
     last_interval_s_ = 0.0;
     have_last_ = true;
-    if (scan.keep_points_base) out.points_base = std::move(base_points);
     return out;
   }
   const Pose3 guess = T_map_reference_.Inverse() * predicted;
   out.registration = RegisterToReference(*cloud, prediction);
-  if (scan.keep_points_base) out.points_base = std::move(base_points);
   out.registration_accepted = out.registration.overlap >= config_.min_accepted_overlap;
   Pose3 T_reference_base = out.registration_accepted ? out.registration.T_target_source : guess;
   const bool wheel_prediction = scan.T_odom_base.has_value() && T_odom_last_.has_value();
