@@ -97,15 +97,11 @@ with open(summary, "a") as f:
     f.write(json.dumps(line) + "\n")
 EOF
       ate=$(python3 -c 'import json,sys; print("%.2f" % json.load(open(sys.argv[1]))["ate"]["translation_m"]["rmse"])' "$dir/eval.json")
-      /usr/bin/python3 "$(dirname "$0")/plot_map.py" "$dir/est.tum" "$dir/graph.g2o" "$plot" \
-        "$log, replay $run: ATE $ate m against the source's poses"
-      cp "$dir/est.tum" "$out_dir/${log}_run$run.tum"
-      cp "$dir/graph.g2o" "$out_dir/${log}_run$run.g2o"
-      continue
-    fi
-    "$tether" eval "$dir/est.tum" --relations "$data/$name.relations" --json "$dir/eval.json" \
-      >"$dir/eval.out"
-    python3 - "$log" "$run" "$dir" "$summary" "$plot" "$replay_s" "${5:-}" <<'EOF'
+      title="$log, replay $run: ATE $ate m against the source's poses"
+    else
+      "$tether" eval "$dir/est.tum" --relations "$data/$name.relations" --json "$dir/eval.json" \
+        >"$dir/eval.out"
+      python3 - "$log" "$run" "$dir" "$summary" "$plot" "$replay_s" "${5:-}" <<'EOF'
 import json, os, sys
 log, run, folder, summary, plot, replay_s, flags = sys.argv[1], int(sys.argv[2]), sys.argv[3], sys.argv[4], sys.argv[5], float(sys.argv[6]), sys.argv[7]
 ev = json.load(open(folder + "/eval.json"))["relations"]
@@ -126,9 +122,10 @@ print(json.dumps(line), flush=True)
 with open(summary, "a") as f:
     f.write(json.dumps(line) + "\n")
 EOF
-    mean=$(python3 -c 'import json,sys; print("%.3f" % json.load(open(sys.argv[1]))["relations"]["translation_m"]["mean"])' "$dir/eval.json")
-    /usr/bin/python3 "$(dirname "$0")/plot_map.py" "$dir/est.tum" "$dir/graph.g2o" "$plot" \
-      "$log, replay $run: mean relation error $mean m${5:+ ($5)}${REPLAY_FLAGS:+ ($REPLAY_FLAGS)}"
+      mean=$(python3 -c 'import json,sys; print("%.3f" % json.load(open(sys.argv[1]))["relations"]["translation_m"]["mean"])' "$dir/eval.json")
+      title="$log, replay $run: mean relation error $mean m${5:+ ($5)}${REPLAY_FLAGS:+ ($REPLAY_FLAGS)}"
+    fi
+    /usr/bin/python3 "$(dirname "$0")/plot_map.py" "$dir/est.tum" "$dir/graph.g2o" "$plot" "$title"
     cp "$dir/est.tum" "$out_dir/${log}_run$run.tum"
     cp "$dir/graph.g2o" "$out_dir/${log}_run$run.g2o"
   done
