@@ -102,12 +102,13 @@ class BagSource final : public ScanSource {
         return absl::Status(timed.status().code(), absl::StrCat(scan_topic_.name, " message ", k, ": ", timed.status().message()));
       }
       out.points = std::move(timed->points);
-      // Capture times go with the scan when they lie within a second after its header stamp,
-      // as the frontend deskews them; times before the stamp (a driver that stamps the scan's
-      // end) or a header without a stamp leave the points as measured.
+      // Capture times go with the scan when they lie within a second of its header stamp,
+      // after it or before it (a driver that stamps the scan's end): the frontend moves each
+      // point by the motion predicted over its own offset, to the stamp's instant. Times
+      // farther off, or a header without a stamp, leave the points as measured.
       const std::vector<float>& t = timed->time_offsets_s;
       if (cloud->header.stamp_ns != 0 && !t.empty() &&
-          std::all_of(t.begin(), t.end(), [](float v) { return v >= 0.0f && v <= 1.0f; })) {
+          std::all_of(t.begin(), t.end(), [](float v) { return v >= -1.0f && v <= 1.0f; })) {
         out.time_offsets_s = std::move(timed->time_offsets_s);
       }
       if (planar_) {

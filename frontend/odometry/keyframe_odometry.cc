@@ -201,9 +201,10 @@ registration::RegistrationResult KeyframeOdometry::RegisterToReference(const reg
 // The scan's points in the base frame, deskewed when they carry capture times.
 std::vector<Eigen::Vector3d> KeyframeOdometry::PointsInBase(const ScanInput& scan, const Pose3& predicted) const {
   const bool planar = config_.registration.planar;
-  // Deskew: the base moves by `increment` from the last scan's start to this one's; a point
-  // measured t seconds into the scan is moved back by the fraction t / dt of it (rotation by
-  // slerp, translation linearly: first order over one scan period).
+  // Deskew: the base moves by `increment` from the last scan's stamp to this one's; a point
+  // measured t seconds after the stamp is moved back by the fraction t / dt of it (rotation by
+  // slerp, translation linearly: first order over one scan period; a negative t, before the
+  // stamp, extrapolates the same motion backwards).
   const bool deskew = reference_ && !scan.time_offsets_s.empty() &&
                       scan.time_offsets_s.size() == scan.points_sensor.size() &&
                       scan.stamp_ns > last_stamp_ns_;

@@ -75,8 +75,9 @@ struct ScanInput {
   std::optional<Pose3> T_odom_base;  // wheel odometry at the scan, when the robot has it
   // The node id this scan gets if it becomes a keyframe (default: the next index).
   std::optional<uint64_t> node_id;
-  // Empty, or per point the seconds after stamp_ns at which it was measured, in the sensor
-  // frame of that moment: the scan is then deskewed to its start with the predicted motion.
+  // Empty, or per point the seconds after stamp_ns at which it was measured (negative: before
+  // it, for a scan stamped at its end), in the sensor frame of that moment: the scan is then
+  // deskewed to the stamp's instant with the predicted motion.
   std::vector<float> time_offsets_s;
   // Hand back the whole scan, deskewed, in the base frame (ScanOutput::points_base).
   bool keep_points_base = false;

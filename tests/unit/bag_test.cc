@@ -273,7 +273,8 @@ TEST(BagSource, PointCloudTimeFieldsBecomeTimeOffsets) {
                         {"offset_time", 6, 1e9, false, 0.0, true},  // Livox
                         {"time", 7, 1.0, false, 0.0, true},         // Velodyne
                         {"timestamp", 8, 1.0, true, 0.0, true},     // Hesai, RoboSense
-                        {"time", 7, 1.0, false, -0.1, false}};      // stamped at the scan's end
+                        {"time", 7, 1.0, false, -0.1, true},        // stamped at the scan's end
+                        {"time", 7, 1.0, false, 2.0, false}};       // not this scan's times
   for (const Case& c : cases) {
     TempDir dir;
     std::vector<Eigen::Vector3f> points;
@@ -298,7 +299,9 @@ TEST(BagSource, PointCloudTimeFieldsBecomeTimeOffsets) {
       continue;
     }
     ASSERT_EQ(scan->time_offsets_s.size(), 50u) << c.field;
-    for (int i = 0; i < 50; ++i) EXPECT_NEAR(scan->time_offsets_s[i], 0.002 * i, 1e-6) << c.field << " point " << i;
+    for (int i = 0; i < 50; ++i) {
+      EXPECT_NEAR(scan->time_offsets_s[i], c.first_s + 0.002 * i, 1e-6) << c.field << " point " << i;
+    }
   }
 }
 

@@ -223,8 +223,11 @@ TEST(KeyframeOdometry, PlanarFusionWeighsTheWheelsByTheirUncertainty) {
   }
 }
 
-// ATE of the odometry over a 3D run whose points are at their capture time.
-double RawRunAte(const fs::path& robot, const sim::SimulationConfig& config, bool deskew) {
+// ATE of the odometry over a 3D run whose points are at their capture time. With
+// `stamped_at_end` every scan is stamped at its last point, as some drivers do: its points'
+// offsets are then before the stamp (negative), and the estimate is of that instant.
+double RawRunAte(const fs::path& robot, const sim::SimulationConfig& config, bool deskew,
+                 bool stamped_at_end = false) {
   auto truth = io::LoadTrajectory((robot / "groundtruth.tum").string());
   auto wheel = io::LoadTrajectory((robot / "odometry.tum").string());
   auto scans = io::ListScans((robot / "scans").string());
@@ -236,8 +239,13 @@ double RawRunAte(const fs::path& robot, const sim::SimulationConfig& config, boo
     input.stamp_ns = cloud->stamp_ns;
     for (const auto& p : cloud->points) input.points_sensor.push_back(p.cast<double>());
     if (deskew) input.time_offsets_s = cloud->time_offsets_s;
+    if (stamped_at_end) {
+      const float last = *std::max_element(cloud->time_offsets_s.begin(), cloud->time_offsets_s.end());
+      input.stamp_ns += static_cast<int64_t>(std::llround(last * 1e9));
+      for (float& t : input.time_offsets_s) t -= last;
+    }
     input.T_odom_base = (*wheel)[k].T_world_body;
-    estimate.push_back({cloud->stamp_ns * 1e-9, pipeline.Process(input).T_map_base});
+    estimate.push_back({input.stamp_ns * 1e-9, pipeline.Process(input).T_map_base});
   }
   auto ate = eval::ComputeAte(estimate, *truth, eval::AssociateByStamp(estimate, *truth, 0.01), {});
   EXPECT_TRUE(ate.ok());
@@ -257,6 +265,13 @@ TEST(KeyframeOdometry, ScansMeasuredWhileMovingAreDeskewedWithThePredictedMotion
   // Measured on this run: 0.126 m as measured, 0.062 m deskewed (over 400 scans of the same
   // route 0.145 / 0.054 m, and 0.015 m when the simulator deskews with the true motion).
   EXPECT_LT(deskewed, 0.75 * raw) << "raw " << raw << " m, deskewed " << deskewed << " m";
+  // The same scans stamped at their end: the points lie before the stamp, and are moved by
+  // the motion predicted back over their offsets (RawRunAte matches the end stamps to the
+  // truth's next scan start, within a sweep's last point). Measured: 0.138 m as measured,
+  // 0.022 m deskewed.
+  const double raw_end = RawRunAte(robot, config, false, true);
+  const double deskewed_end = RawRunAte(robot, config, true, true);
+  EXPECT_LT(deskewed_end, 0.75 * raw_end) << "raw " << raw_end << " m, deskewed " << deskewed_end << " m";
 }
 
 // LiDAR alone over a real keyframe sequence (no wheels, no IMU): every scan's pose, and the
