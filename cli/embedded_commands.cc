@@ -6,7 +6,7 @@
 #include <nlohmann/json.hpp>
 
 #include "cli/commands.h"
-#include "common/eval/trajectory_error.h"
+#include "common/eval/trajectory_metrics.h"
 #include "common/graph/g2o_io.h"
 #include "common/graph/synthetic_graph.h"
 #include "server/solver/optimizer.h"
@@ -165,7 +165,7 @@ int RunCompare(const CompareArgs& args) {
   if (!estimate.ok()) return Fail(std::string(estimate.status().message()));
   auto truth = graph::ReadG2oFile(args.truth, keep);
   if (!truth.ok()) return Fail(std::string(truth.status().message()));
-  auto error = graph::CompareToTruth(estimate->graph, truth->graph);
+  auto error = eval::CompareToTruth(estimate->graph, truth->graph);
   if (!error.ok()) return Fail(std::string(error.status().message()));
   std::printf(
       "%zu nodes matched (%zu unmatched): translation RMSE %.4f m, max %.4f m; rotation RMSE "

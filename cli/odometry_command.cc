@@ -15,7 +15,7 @@
 #include "absl/strings/str_format.h"
 #include "cli/commands.h"
 #include "cli/source_options.h"
-#include "common/eval/trajectory_error.h"
+#include "common/eval/trajectory_metrics.h"
 #include "common/graph/g2o_io.h"
 #include "common/io/scan_source.h"
 #include "frontend/odometry/keyframe_odometry.h"
@@ -80,7 +80,7 @@ class OdometryRun {
                              {"scans_per_second", scans_ / seconds},
                              {"degenerate", degenerate_}};
     if (!truth.empty()) {
-      const graph::EdgeConsistency c = graph::EdgeNees(keyframes, TruthAtNodes(keyframes, truth));
+      const eval::EdgeConsistency c = eval::EdgeNees(keyframes, TruthAtNodes(keyframes, truth));
       std::printf(
           "odometry edges against the reference: NEES mean %.2f, median %.2f (%d degrees of "
           "freedom: calibrated near %d), %.0f %% within the chi2 95 %% bound, over %zu edges\n",

@@ -19,7 +19,7 @@ target_link_libraries(tether_auth PUBLIC tether_common tether_absl_status tether
 tether_target_warnings(tether_auth)
 
 # SLAM metrics (ATE, KITTI RPE, Freiburg relations) and top-view plots.
-add_library(tether_eval STATIC eval/trajectory_metrics.cc eval/trajectory_error.cc eval/mesh_metrics.cc
+add_library(tether_eval STATIC eval/trajectory_metrics.cc eval/mesh_metrics.cc
                                eval/plot_png.cc)
 target_link_libraries(tether_eval PUBLIC tether_io tether_graph PRIVATE PNG::PNG)
 tether_target_warnings(tether_eval)

@@ -212,4 +212,72 @@ RelationsResult ComputeRelationsError(const io::Trajectory& estimate,
   return result;
 }
 
+absl::StatusOr<TrajectoryError> CompareToTruth(const graph::PoseGraph& estimate, const graph::PoseGraph& truth) {
+  io::Trajectory est, gt;
+  Association association;
+  for (const graph::Node& n : estimate.nodes) {
+    if (const graph::Node* t = truth.FindNode(n.id)) {
+      association.pairs.emplace_back(est.size(), gt.size());
+      est.push_back({0.0, n.T_map_node});
+      gt.push_back({0.0, t->T_map_node});
+    } else {
+      ++association.unmatched;
+    }
+  }
+  if (association.pairs.size() < 3) {
+    return absl::InvalidArgumentError("fewer than 3 nodes match the ground truth by id");
+  }
+  auto ate = ComputeAte(est, gt, association, AlignOptions{});
+  if (!ate.ok()) return ate.status();
+  TrajectoryError error;
+  error.matched = ate->matched;
+  error.unmatched = ate->unmatched;
+  error.rmse_translation_m = ate->translation_m.rmse;
+  error.max_translation_m = ate->translation_m.max;
+  error.rmse_rotation_deg = ate->rotation_deg.rmse;
+  error.max_rotation_deg = ate->rotation_deg.max;
+  return error;
+}
+
+EdgeConsistency EdgeNees(const graph::PoseGraph& graph,
+                         const std::unordered_map<uint64_t, Pose3>& true_T_map_node) {
+  EdgeConsistency out;
+  std::vector<double> nees;
+  bool planar = false;
+  for (const graph::Edge& e : graph.edges) {
+    if (e.kind == graph::EdgeKind::kPrior) continue;
+    auto from = true_T_map_node.find(e.from_id), to = true_T_map_node.find(e.to_id);
+    if (from == true_T_map_node.end() || to == true_T_map_node.end()) continue;
+    // g2o's error: the measurement's inverse composed with the true relative pose.
+    const Pose3 delta = e.T_from_to.Inverse() * (from->second.Inverse() * to->second);
+    Eigen::VectorXd error;
+    if (e.planar) {
+      const Eigen::Vector3d xyt = PlanarFromPose(delta);
+      error = xyt;
+      planar = true;
+    } else {
+      error = G2oSe3Error(delta);
+    }
+    if (e.information.rows() != error.size()) continue;
+    nees.push_back(error.dot(e.information * error));
+  }
+  out.edges = nees.size();
+  out.dof = planar ? 3 : 6;
+  if (nees.empty()) return out;
+  // chi2 95 % quantiles for 3 and 6 degrees of freedom.
+  const double bound = planar ? 7.8147 : 12.5916;
+  double sum = 0.0;
+  size_t within = 0;
+  for (double v : nees) {
+    sum += v;
+    within += v <= bound ? 1 : 0;
+  }
+  out.mean_nees = sum / static_cast<double>(nees.size());
+  std::vector<double> sorted = nees;
+  std::nth_element(sorted.begin(), sorted.begin() + sorted.size() / 2, sorted.end());
+  out.median_nees = sorted[sorted.size() / 2];
+  out.fraction_within_95 = static_cast<double>(within) / static_cast<double>(nees.size());
+  return out;
+}
+
 }  // namespace tether::eval

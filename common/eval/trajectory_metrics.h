@@ -4,13 +4,17 @@
 //    to the ground truth (Umeyama 1991), in SE(3) or, for planar runs, SE(2);
 //  - RPE, KITTI style: relative pose error over path segments of fixed lengths, translation in
 //    percent of the length and rotation in degrees per 100 m (Geiger et al., CVPR 2012);
-//  - the Freiburg relations metric (Kuemmerle et al., Autonomous Robots 2009).
+//  - the Freiburg relations metric (Kuemmerle et al., Autonomous Robots 2009);
+//  - the same ATE of pose-graph nodes matched by id, and the NEES of a graph's edges.
 
 #include <cstddef>
+#include <cstdint>
 #include <string>
+#include <unordered_map>
 #include <vector>
 
 #include "absl/status/statusor.h"
+#include "common/graph/pose_graph.h"
 #include "common/io/trajectory_io.h"
 
 namespace tether::eval {
@@ -81,5 +85,35 @@ struct RelationsResult {
 RelationsResult ComputeRelationsError(const io::Trajectory& estimate,
                                       const std::vector<io::Relation>& relations,
                                       double tolerance_s = 0.1);
+
+// Pose errors of a pose graph against ground truth, nodes matched by id.
+struct TrajectoryError {
+  size_t matched = 0;
+  size_t unmatched = 0;  // estimate nodes whose id the truth lacks
+  double rmse_translation_m = 0.0;
+  double max_translation_m = 0.0;
+  double rmse_rotation_deg = 0.0;
+  double max_rotation_deg = 0.0;
+};
+
+// ATE of a pose graph's nodes against the truth's nodes of the same ids (ComputeAte, SE(3)).
+absl::StatusOr<TrajectoryError> CompareToTruth(const graph::PoseGraph& estimate, const graph::PoseGraph& truth);
+
+// Consistency of the edges' information matrices with their actual errors: the normalised
+// estimation error squared e^T Omega e of each edge, e the g2o error of its measurement against
+// the true relative pose (EDGE_SE3:QUAT [t; vec(q)], EDGE_SE2 [t; yaw]). For calibrated
+// information and Gaussian errors it follows chi2 with dof = 6 (3 for planar edges): a mean
+// near dof means honest matrices, far above means overconfident ones.
+struct EdgeConsistency {
+  size_t edges = 0;
+  int dof = 0;
+  double mean_nees = 0.0;
+  double median_nees = 0.0;
+  double fraction_within_95 = 0.0;  // edges whose NEES is below the chi2(dof) 95 % quantile
+};
+
+// Edges whose endpoints both have a true pose (by node id) count; the others are skipped.
+EdgeConsistency EdgeNees(const graph::PoseGraph& graph,
+                         const std::unordered_map<uint64_t, Pose3>& true_T_map_node);
 
 }  // namespace tether::eval

@@ -1,4 +1,4 @@
-#include "common/eval/trajectory_error.h"
+#include "common/eval/trajectory_metrics.h"
 
 #include <gtest/gtest.h>
 
@@ -6,6 +6,8 @@
 
 namespace tether::graph {
 namespace {
+
+using eval::CompareToTruth;
 
 TEST(TrajectoryError, RigidlyMovedCopyHasZeroError) {
   SyntheticGraphOptions o;
