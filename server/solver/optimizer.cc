@@ -515,25 +515,20 @@ absl::StatusOr<OptimizeSummary> OptimizeThroughMergeGate(PoseGraph* graph, const
 // check, relaxed on its own (the odometry and the runs of mutually consistent loop closures).
 // An isolated loop closure that fits that optimum within the bound is predicted within it too
 // (the poses' uncertainty only widens S = I + J P J^T), so only the others are predicted.
-// Random false loop closures are mostly isolated and fill the factor GNC relaxes (cubicle,
-// 10 / 50 % false: 847 of 891 / 6359 of 8021 left isolated by the filter; the factor 40 / 757
-// GFLOP per iteration against 0.7 clean); predicted from the checked ones, none of them lies
-// within the bound (the nearest 137 / 115 against 41 / 45), and at 10 % one of cubicle's 873
-// true isolated ones lies beyond it (the rounds take back what then fits). Loop closures
-// between components of the rest (across an odometry gap) are not tested. Empty when nothing
-// is isolated or the prediction cannot be made (a rank-deficient rest).
+// Random false loop closures are mostly isolated and fill the factor GNC relaxes; a true
+// isolated one predicted beyond the bound is taken back by the rounds once it fits (docs/
+// tuning.md, "Solver: why each robust step is there"). Loop closures between components of the
+// rest (across an odometry gap) are not tested. Empty when nothing is isolated or the
+// prediction cannot be made (a rank-deficient rest).
 std::vector<uint64_t> IsolatedLoopsOffPrediction(const PoseGraph& graph, const PairwiseConsistencyResult& pcm,
                                                  const OptimizerOptions& options) {
   if (pcm.isolated_edge_ids.empty()) return {};
   const std::unordered_set<uint64_t> isolated(pcm.isolated_edge_ids.begin(), pcm.isolated_edge_ids.end());
   const std::unordered_set<uint64_t> removed(pcm.rejected_edge_ids.begin(), pcm.rejected_edge_ids.end());
   // The prediction costs a relaxation of the rest, with whatever false loop closures passed the
-  // filter in it (sphere2500, 50 % false: 764 of them, 230 s for 2 isolated ones). It runs where
-  // the isolated loop closures at least double the work of each factorisation GNC would do (the
-  // factor's work predicted from the graph, factor_density.h; the seeded false loop closures of
-  // bench/loops at 10 / 30 / 50 %: cubicle 85-1600 times, city10000 7-65, manhattan 1.5-16,
-  // kitti_00 1.0-24, torus3D 1.9-6.6), not where they hardly change it (intel, MIT, CSAIL,
-  // parking-garage: at most 1.9; sphere2500 2.5 at 10 %, 1.0-1.2 at 30-50 %).
+  // filter in it. It runs where the isolated loop closures at least double the work of each
+  // factorisation GNC would do (the factor's work predicted from the graph, factor_density.h),
+  // not where they hardly change it (the ratios per benchmark: docs/tuning.md).
   const auto work = [&](const std::function<bool(const Edge&)>& include) {
     return PredictFactorDensity(graph, include).Flops(1.0);  // the block size cancels in the ratio
   };
@@ -995,32 +990,19 @@ size_t UpdateOutliers(const PoseGraph* graph, const OptimizerOptions& options, c
   return changed;
 }
 
-  // GNC decides which edges are outliers; its poses can still sit in a poorer basin than the
-  // inliers' optimum (seen on intel with 10 % false loops: every outlier found, poses metres
-  // off). The inliers, chordally initialised with their loop closures, relax to that optimum,
-  // in warm-started (live) solves too: relaxed from GNC's poses, a live 3D map could stay in a
-  // wrong basin (simulated office seed 9: in 2 of 4 runs an ATE of 2.5-3.5 m with every kept
-  // edge within 0.2 m and 0.3 deg of the truth, the inliers' chi2 1.1e7 at that optimum).
-  // Live solves need the rounds as much: GNC's verdict is at the 95 % bound, one true closure
-  // in twenty, at the poses of a graph still missing the closures it rejected (simulated
-  // office runs, bench/loop_recall: 3D seed 9 recall 67 -> 91 %, precision 80 -> 99.5 %, the
-  // kept imprecise closures 0.2-0.3 m off in height along a degenerate direction; 2D seed 5
-  // any-partner recall 82 -> 88 % with the loop closer's earlier 70 % bar).
-  // Rejected edges that fit that optimum within the bound (true loop closures GNC or the
-  // pairwise filter were unsure of) are then taken back, kept ones that do not fit are
-  // dropped, and the graph relaxed again, until nothing changes (at most sixteen rounds).
-  // Each rejected edge is also tested once against the inliers' prediction, and taken back
-  // when they predict it within the family-wise bound given their own uncertainty
-  // (edge_prediction.h: true loop closures in a region that drifted without them; manhattan
-  // with 50 % false loops lost 175 true ones without it, 4 with it); what was taken back so
-  // is data-snooped at every later optimum and dropped when its standardised error exceeds
-  // the family-wise bound (intel: the false loops a weakly constrained graph predicts within
-  // the bound, 50 times it). Kept loop closures that stand out from the data's spread are
-  // left out one at a time and dropped when the rise in chi2 says so. When a round changes
-  // nothing, every rejected loop closure gets one second chance on prediction at that
-  // optimum: true ones dropped while false ones bent the graph (MIT with as many false loop
-  // closures as true ones ended with 2 false kept and 4 true lost before it and the capped
-  // redundancy in edge_prediction.cc).
+// GNC decides which edges are outliers; its poses can still sit in a poorer basin than the
+// inliers' optimum, so the inliers, chordally initialised with their loop closures, are relaxed
+// to that optimum, in warm-started (live) solves too. At that optimum, rejected edges that fit
+// within the bound (true loop closures GNC or the pairwise filter were unsure of) are taken
+// back, kept ones that do not fit are dropped, and the graph is relaxed again, until nothing
+// changes (at most sixteen rounds). Each rejected edge is also tested once against the inliers'
+// prediction and taken back when they predict it within the family-wise bound given their own
+// uncertainty (edge_prediction.h); what was taken back so is data-snooped at every later
+// optimum and dropped when its standardised error exceeds the family-wise bound. Kept loop
+// closures that stand out from the data's spread are left out one at a time and dropped when
+// the rise in chi2 says so. When a round changes nothing, every rejected loop closure gets one
+// second chance on prediction at that optimum. The cases behind each step: docs/tuning.md,
+// "Solver: why each robust step is there".
 void SettleOutliers(PoseGraph* graph, const OptimizerOptions& options, const FilterVerdict& filter,
                     OptimizeSummary* summary, ceres::Solver::Summary* ceres_summary, int* total_iterations) {
   RoundState state;
