@@ -229,9 +229,7 @@ double FamilyTailBound(const SpreadScale& kept, bool planar, size_t tests) {
 
 // Supernodal CHOLMOD for factors with large dense column blocks, CXSparse's simplicial
 // factorisation otherwise (factor_density.h). The cut, 120 flops per factor entry, lies between
-// the graphs each side wins on (whole-process `tether optimize`, CXSparse / CHOLMOD, medians
-// of 3 to 15 runs): city10000 85 (0.35 / 0.38 s), parking-garage 54 (0.17 / 0.19 s), cubicle 233
-// (1.98 / 0.96 s), sphere2500 300 (0.93 / 0.41 s), torus3D 403 (3.28 / 0.80 s).
+// the graphs each side wins on (docs/tuning.md, "Solver: why each robust step is there").
 ceres::SparseLinearAlgebraLibraryType SparseLibraryFor(const PoseGraph& graph) {
   const bool any_3d = std::any_of(graph.nodes.begin(), graph.nodes.end(), [](const Node& node) { return !node.planar; });
   const double block_size = any_3d ? 6.0 : 3.0;
@@ -299,9 +297,7 @@ namespace {
 // quartile against chi-squared's: with half the kept ones false a median is theirs; at
 // least the stated spread), exceeds the family-wise bound. One per round: leaving out
 // a true loop closure that contends with a false one lowers the cost too, but less
-// than the false one while the true ones agree. MIT with false loop closures among its
-// loop closures (bench/loops --fraction-of loop-closures): 30 %: gap 738 -> 4e-7; 50 %:
-// 6 -> 3 false kept (the rest, without 7 true ones, passes the global test).
+// than the false one while the true ones agree (what it gained on MIT: docs/tuning.md).
 // `graph` holds every edge, `inliers` the solved graph without the outliers, `kept_loops` the
 // kept loop closures' indices into graph.edges; the id of the loop closure to drop, if any.
 std::optional<uint64_t> WorstLeftOutLoop(const PoseGraph& graph, const PoseGraph& inliers, const Gauge& inlier_gauge,
