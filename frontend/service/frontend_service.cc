@@ -9,6 +9,23 @@
 #include "rpc/wire.h"
 
 namespace tether::frontend {
+namespace {
+
+// A loop candidate's record as the API gives it (scan replies and GetLoopClosures).
+void LoopClosureToProto(const LoopRecord& c, v1::LoopClosure* l) {
+  l->set_from_node_id(c.from_id);
+  l->set_to_node_id(c.to_id);
+  l->set_distance_m(c.distance_m);
+  l->set_view_overlap(c.view_overlap);
+  l->set_verified(c.verified);
+  l->set_reason(c.reason);
+  l->set_registered_overlap(c.registered_overlap);
+  l->set_rmse_m(c.rmse_m);
+  if (c.surface_agreement >= 0.0) l->set_surface_agreement(c.surface_agreement);
+  l->set_edge_id(c.edge_id);
+}
+
+}  // namespace
 
 void EncodeReply(const ScanReply& reply, v1::ScanResult* out) {
   const ScanRecord& s = reply.record;
@@ -20,19 +37,7 @@ void EncodeReply(const ScanReply& reply, v1::ScanResult* out) {
   out->set_keyframe_node_id(s.keyframe_id);
   wire::ToProto(s.T_keyframe_base, out->mutable_t_keyframe_base());
   out->set_new_keyframe(s.new_keyframe);
-  for (const LoopRecord& c : reply.loop_candidates) {
-    v1::LoopClosure* l = out->add_loop_closures();
-    l->set_from_node_id(c.from_id);
-    l->set_to_node_id(c.to_id);
-    l->set_distance_m(c.distance_m);
-    l->set_view_overlap(c.view_overlap);
-    l->set_verified(c.verified);
-    l->set_reason(c.reason);
-    l->set_registered_overlap(c.registered_overlap);
-    l->set_rmse_m(c.rmse_m);
-    if (c.surface_agreement >= 0.0) l->set_surface_agreement(c.surface_agreement);
-    l->set_edge_id(c.edge_id);
-  }
+  for (const LoopRecord& c : reply.loop_candidates) LoopClosureToProto(c, out->add_loop_closures());
   if (!s.quality.has_registration) return;
   const ScanQuality& q = s.quality;
   v1::RegistrationQuality* r = out->mutable_registration();
@@ -365,16 +370,7 @@ grpc::ServerUnaryReactor* FrontendService::GetLoopClosures(
     for (const LoopRecord& l : loops->candidates) {
       v1::LoopClosure* c = response->add_closures();
       c->set_trajectory(l.trajectory);
-      c->set_from_node_id(l.from_id);
-      c->set_to_node_id(l.to_id);
-      c->set_distance_m(l.distance_m);
-      c->set_view_overlap(l.view_overlap);
-      c->set_verified(l.verified);
-      c->set_reason(l.reason);
-      c->set_registered_overlap(l.registered_overlap);
-      c->set_rmse_m(l.rmse_m);
-      if (l.surface_agreement >= 0.0) c->set_surface_agreement(l.surface_agreement);
-      c->set_edge_id(l.edge_id);
+      LoopClosureToProto(l, c);
       const bool rejected = l.verified && loops->rejected_by_backend.count(l.edge_id) > 0;
       c->set_rejected_by_backend(rejected);
       response->set_candidates(response->candidates() + 1);
