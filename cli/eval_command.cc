@@ -1,11 +1,15 @@
 // `tether eval`: accuracy of an estimated trajectory against ground truth and/or relations.
 
+#include <algorithm>
+#include <cmath>
 #include <cstdio>
 #include <memory>
 #include <optional>
 #include <sstream>
 
 #include <nlohmann/json.hpp>
+
+#include "absl/strings/str_format.h"
 
 #include "cli/commands.h"
 #include "common/eval/plot_png.h"
@@ -23,6 +27,7 @@ struct EvalArgs {
   bool with_scale = false;
   double tolerance_s = 0.02;
   double relations_tolerance_s = 0.1;
+  double relations_max_interval_s = 0.0;  // 0: every relation
   std::vector<double> segments_m = {100, 200, 300, 400, 500, 600, 700, 800};
   std::string plot, json;
   std::string loops;  // g2o graph whose loop edges the plot draws
@@ -122,6 +127,18 @@ absl::Status EvaluateRelations(const EvalArgs& args, const io::Trajectory& estim
   if (!text.ok()) return text.status();
   auto relations = io::ReadRelations(*text, args.relations);
   if (!relations.ok()) return relations.status();
+  if (args.relations_max_interval_s > 0) {
+    // Local accuracy alone: the relations between poses close in time.
+    relations->erase(std::remove_if(relations->begin(), relations->end(),
+                                    [&](const io::Relation& r) {
+                                      return std::abs(r.t2_s - r.t1_s) > args.relations_max_interval_s;
+                                    }),
+                     relations->end());
+    if (relations->empty()) {
+      return absl::InvalidArgumentError(absl::StrFormat("%s: no relation within %g s", args.relations,
+                                                        args.relations_max_interval_s));
+    }
+  }
   const eval::RelationsResult rel =
       eval::ComputeRelationsError(estimate, *relations, args.relations_tolerance_s);
   std::printf("relations %s: %zu of %zu matched within %.2f s\n", args.relations.c_str(),
@@ -129,6 +146,7 @@ absl::Status EvaluateRelations(const EvalArgs& args, const io::Trajectory& estim
   PrintRow("relations translation", rel.translation_m, "m");
   PrintRow("relations rotation", rel.rotation_deg, "deg");
   report["relations"] = {{"file", args.relations},
+                         {"max_interval_s", args.relations_max_interval_s},
                          {"matched", rel.matched},
                          {"total", rel.total},
                          {"translation_m", ToJson(rel.translation_m)},
@@ -222,6 +240,9 @@ void AddEvalCommand(CLI::App* app, Action* action) {
   cmd->add_option("--tolerance", args->tolerance_s, "timestamp matching tolerance, s")
       ->check(CLI::PositiveNumber);
   cmd->add_option("--relations-tolerance", args->relations_tolerance_s, "s")
+      ->check(CLI::PositiveNumber);
+  cmd->add_option("--relations-max-interval", args->relations_max_interval_s,
+                  "only the relations between poses at most this far apart in time, s (local accuracy)")
       ->check(CLI::PositiveNumber);
   cmd->add_option("--segments", args->segments_m, "RPE segment lengths, m")->delimiter(',');
   cmd->add_option("--plot", args->plot, "write a top-view PNG");

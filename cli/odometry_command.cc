@@ -7,6 +7,7 @@
 #include <cstdio>
 #include <filesystem>
 #include <memory>
+#include <optional>
 #include <unordered_map>
 
 #include <nlohmann/json.hpp>
@@ -33,6 +34,8 @@ struct OdometryArgs {
   double voxel_m = odometry::DefaultConfig3d().voxel_m;
   double voxel_m_2d = odometry::DefaultConfigPlanar().voxel_m;
   std::string method = "gicp";
+  int scan_neighbors = 0;  // 0: the preset's
+  std::optional<double> wheel_overrule_margin;
   // A reference trajectory for the edges' NEES (TUM, or KITTI with its times file); run folders
   // and KITTI sequences bring their own.
   std::string truth, truth_times;
@@ -132,6 +135,8 @@ int RunOdometry(const OdometryArgs& args) {
   config.voxel_m = planar ? args.voxel_m_2d : args.voxel_m;
   config.registration.method = args.method == "plane" ? registration::Method::kPointToPlane
                                                       : registration::Method::kGicp;
+  if (args.scan_neighbors > 0) config.scan_covariance_neighbors = args.scan_neighbors;
+  if (args.wheel_overrule_margin) config.wheel_overrule_agreement_margin = *args.wheel_overrule_margin;
   odometry::KeyframeOdometry pipeline(config, (*source)->T_base_sensor());
   OdometryRun run;
   for (size_t k = 0; k < (*source)->size(); ++k) {
@@ -182,6 +187,13 @@ void AddOdometryCommand(CLI::App* app, Action* action) {
   cmd->add_option("--voxel", args->voxel_m, "3D voxel, m")->check(CLI::Range(0.01, 10.0));
   cmd->add_option("--voxel-2d", args->voxel_m_2d, "2D voxel, m")->check(CLI::Range(0.005, 10.0));
   cmd->add_option("--method", args->method)->check(CLI::IsMember({"gicp", "plane"}));
+  cmd->add_option("--scan-neighbors", args->scan_neighbors,
+                  "neighbours for the normals of the scans registered (default: the preset's)")
+      ->check(CLI::Range(3, 100));
+  cmd->add_option("--wheel-overrule-margin", args->wheel_overrule_margin,
+                  "planar with wheels: how much more of a scan must lie on the keyframe's surfaces at the "
+                  "registration's pose than at the wheels' for the registration to stand against them (share, 0-1)")
+      ->check(CLI::Range(-1.0, 1e9));
   cmd->add_option("--truth", args->truth,
                   "reference trajectory for the edges' NEES: TUM, or KITTI poses with --truth-times")
       ->check(CLI::ExistingFile);

@@ -6,6 +6,7 @@
 #include <cmath>
 #include <algorithm>
 #include <fstream>
+#include <optional>
 #include <sstream>
 
 #include "absl/strings/str_cat.h"
@@ -167,11 +168,41 @@ absl::StatusOr<Trajectory> ReadKitti(std::string_view text, std::string_view sou
   return out;
 }
 
+namespace {
+
+// A FLASER line gives ranges only. With a field of view from a PARAM the beams span it evenly,
+// centred on the heading. Without one, the beams are those of CARMEN's own reader, which wrote
+// the Freiburg logs and whose geometry their ground-truth relations assume: it guesses a SICK
+// LMS from the beam count, 181 or 180 beams 1 degree apart, 361 or 360 beams 0.5 degrees
+// apart, the first at -90 degrees (180 beams are the 181 of a half turn with the last left
+// out; spreading them over 180 degrees instead stretches the scan by up to one beam step at
+// its left end, 17 cm at 10 m).
+void SetFlaserBeams(size_t n, std::optional<double> fov_param_rad, LaserScan* scan) {
+  scan->start_angle_rad = -M_PI / 2.0;
+  if (fov_param_rad) {
+    scan->start_angle_rad = -*fov_param_rad / 2.0;
+    scan->angular_step_rad = n > 1 ? *fov_param_rad / static_cast<double>(n - 1) : 0.0;
+  } else if (n == 180 || n == 181) {
+    scan->angular_step_rad = M_PI / 180.0;
+  } else if (n == 360 || n == 361) {
+    scan->angular_step_rad = M_PI / 360.0;
+  } else if (n == 400 || n == 401) {
+    // The LMS's 100-degree mode, 0.25 degrees apart; centred on the heading as the sensor
+    // sweeps it (CARMEN's guess keeps the -90 degree start here too).
+    scan->angular_step_rad = M_PI / 720.0;
+    scan->start_angle_rad = -M_PI * 50.0 / 180.0;
+  } else {
+    scan->angular_step_rad = n > 1 ? M_PI / static_cast<double>(n - 1) : 0.0;
+  }
+}
+
+}  // namespace
+
 absl::StatusOr<CarmenLog> ReadCarmen(std::string_view text, std::string_view source) {
   LineReader reader(text, source);
   std::vector<absl::string_view> tokens;
   CarmenLog log;
-  double fov_rad = M_PI;  // FLASER: 180 degrees unless PARAM says otherwise
+  std::optional<double> fov_param_rad;  // FLASER: the field of view a PARAM states
   while (reader.Next(&tokens)) {
     const absl::string_view tag = tokens[0];
     if (tag == "PARAM") {
@@ -180,7 +211,7 @@ absl::StatusOr<CarmenLog> ReadCarmen(std::string_view text, std::string_view sou
       if (tokens[1] == "laser_front_laser_fov" || tokens[1] == "laser_fov") {
         double deg;
         if (auto s = reader.Numbers(tokens, 2, 1, &deg); !s.ok()) return s;
-        fov_rad = deg * M_PI / 180.0;
+        fov_param_rad = deg * M_PI / 180.0;
       }
     } else if (tag == "ODOM") {
       double v[7];
@@ -202,8 +233,7 @@ absl::StatusOr<CarmenLog> ReadCarmen(std::string_view text, std::string_view sou
       scan.T_world_laser = PlanarPose(values[n], values[n + 1], values[n + 2]);
       scan.T_odom_robot = PlanarPose(values[n + 3], values[n + 4], values[n + 5]);
       scan.stamp_s = values[n + 6];
-      scan.start_angle_rad = -fov_rad / 2.0;
-      scan.angular_step_rad = n > 1 ? fov_rad / static_cast<double>(n - 1) : 0.0;
+      SetFlaserBeams(n, fov_param_rad, &scan);
       log.scans.push_back(std::move(scan));
     } else if (tag == "ROBOTLASER1") {
       // laser_type start_angle fov angular_res max_range accuracy remission_mode n r1..rn

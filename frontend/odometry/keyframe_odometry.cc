@@ -34,9 +34,14 @@ KeyframeConfig DefaultConfigPlanar() {
   // The laser's registration alone stalls or slides where a corridor or clutter leaves it
   // little, and the wheels are good over the half metre to a keyframe. The gate is
   // chi-squared's 1 - 1.6e-7 quantile (3 dof): 0.1 % over the ~6400 registrations of an
-  // hour's log (Bonferroni, as the backend's bounds).
+  // hour's log (Bonferroni, as the backend's bounds). Past the gate the scan decides which of
+  // the two to keep (docs/tuning.md: wheels that slip in FR079's rooms, the registration that
+  // slides in ACES's corridors).
   c.fuse_wheel_odometry = true;
   c.wheel_gate_chi2 = 34.5;
+  // A single laser scan's line through a point is that of its nearest beams: 4 neighbours (20,
+  // the loop closer's for submaps stitched from many scans, round off corners; docs/tuning.md).
+  c.scan_covariance_neighbors = 4;
   return c;
 }
 
@@ -71,7 +76,7 @@ void KeyframeOdometry::Restore(const OdometryState& state) {
   have_last_ = !state.reference_points.empty();
   if (have_last_) {
     reference_ = std::make_unique<registration::PreparedCloud>(
-        state.reference_points, config_.registration.covariance_neighbors,
+        state.reference_points, ScanCovarianceNeighbors(),
         config_.registration.num_threads, config_.registration.planar, config_.registration.viewpoint);
   }
   T_map_last_ = state.T_map_last;
@@ -102,7 +107,8 @@ std::pair<double, double> KeyframeOdometry::WheelSigmas(double distance_m, doubl
           0.01 + config_.wheel_sigma_fraction * turn_rad};
 }
 
-Pose3 KeyframeOdometry::FuseWithWheels(const Pose3& T_reference_wheels, ScanOutput* out) const {
+Pose3 KeyframeOdometry::FuseWithWheels(const registration::PreparedCloud& cloud, const Pose3& T_reference_wheels,
+                                       ScanOutput* out) const {
   const Eigen::Vector3d wheels = PlanarFromPose(T_reference_wheels);
   const Pose3 T_wheels = PoseFromPlanar(wheels[0], wheels[1], wheels[2]);
   if (!out->registration_accepted) return T_wheels;
@@ -128,6 +134,16 @@ Pose3 KeyframeOdometry::FuseWithWheels(const Pose3& T_reference_wheels, ScanOutp
   const Eigen::LDLT<Eigen::Matrix3d> solver(H_fused);
   const Eigen::Vector3d step = solver.solve(H_wheels * delta);
   if (delta.dot(H_registration * step) > config_.wheel_gate_chi2) {
+    // The two disagree: the scan decides. A registration that lies on the keyframe's surfaces
+    // where the wheels' pose does not is right and the wheels slipped (kept as it is, unfused);
+    // where both poses fit them about as well (a corridor's walls), the registration only
+    // stalled or slid and the wheels overrule it.
+    const double max_distance_m = config_.registration.max_correspondence_m;
+    const double on_surface_registration = registration::SurfaceAgreement(
+        cloud, *reference_, T_registration, config_.surface_tolerance_m, max_distance_m);
+    const double on_surface_wheels = registration::SurfaceAgreement(
+        cloud, *reference_, T_wheels, config_.surface_tolerance_m, max_distance_m);
+    if (on_surface_registration > on_surface_wheels + config_.wheel_overrule_agreement_margin) return T_registration;
     out->registration_accepted = false;
     return T_wheels;
   }
@@ -232,8 +248,8 @@ ScanOutput KeyframeOdometry::Process(const ScanInput& scan) {
   const Pose3& predicted = prediction.poses.front();
   std::vector<Eigen::Vector3d> base_points = PointsInBase(scan, predicted);
   auto cloud = std::make_unique<registration::PreparedCloud>(
-      registration::VoxelDownsample(base_points, config_.voxel_m),
-      config_.registration.covariance_neighbors, config_.registration.num_threads, planar,
+      registration::VoxelDownsample(base_points, config_.voxel_m), ScanCovarianceNeighbors(),
+      config_.registration.num_threads, planar,
       config_.registration.viewpoint);
 
   ScanOutput out;
@@ -258,7 +274,7 @@ ScanOutput KeyframeOdometry::Process(const ScanInput& scan) {
   out.registration.degenerate = out.registration.alignability < config_.degenerate_ratio;
   const bool fuse = planar && config_.fuse_wheel_odometry && scan.T_odom_base && T_odom_reference_;
   if (fuse) {
-    T_reference_base = FuseWithWheels(T_odom_reference_->Inverse() * *scan.T_odom_base, &out);
+    T_reference_base = FuseWithWheels(*cloud, T_odom_reference_->Inverse() * *scan.T_odom_base, &out);
   } else if (out.registration_accepted && out.registration.degenerate && wheel_prediction) {
     // Along the unobserved direction (e.g. a corridor's axis) the registration only follows
     // the initial guess or noise; keep the wheel odometry's translation there (AICP). Without

@@ -26,6 +26,9 @@ struct KeyframeConfig {
     c.covariance_neighbors = 20;
     return c;
   }();
+  // Neighbours for the normals and covariances of the scans and keyframes the odometry
+  // registers (0: registration.covariance_neighbors, which the loop closer uses).
+  int scan_covariance_neighbors = 0;
   double voxel_m = 0.25;
   double keyframe_distance_m = 1.0;
   double keyframe_angle_rad = 0.3;
@@ -49,8 +52,14 @@ struct KeyframeConfig {
   // for the heading), after an innovation test: a registration that disagrees with the wheels
   // beyond `wheel_gate_chi2` (chi-squared, 3 degrees of freedom, on the two covariances summed)
   // is replaced by the wheels. See DefaultConfigPlanar for the study. Off in 3D (not measured).
+  // A registration that fails the test is kept, unfused, when the scan lies on the keyframe's
+  // surfaces (registration::SurfaceAgreement within surface_tolerance_m) for a share of its
+  // points more than `wheel_overrule_agreement_margin` above the share at the wheels' pose:
+  // the wheels slipped. Otherwise the wheels replace it.
   bool fuse_wheel_odometry = false;
   double wheel_gate_chi2 = 34.5;
+  double wheel_overrule_agreement_margin = 0.2;
+  double surface_tolerance_m = 0.05;
   // Without wheel odometry the prediction is constant velocity in time: the last increment,
   // as a twist, over this scan's interval; the last increment as it was and no motion are the
   // alternatives. With `try_alternative_predictions`, a registration from the prediction that
@@ -151,10 +160,15 @@ class KeyframeOdometry {
   // Wheel odometry's standard deviations (translation per axis, heading) for a motion of
   // `distance_m` and `turn_rad` from the keyframe.
   std::pair<double, double> WheelSigmas(double distance_m, double turn_rad) const;
-  // Planar: the scan's pose in the keyframe from the registration in `out` and the wheels'
-  // motion since the keyframe (KeyframeConfig::fuse_wheel_odometry); sets out's information
-  // to the fused one, or clears registration_accepted when the wheels overrule it.
-  Pose3 FuseWithWheels(const Pose3& T_reference_wheels, ScanOutput* out) const;
+  int ScanCovarianceNeighbors() const {
+    return config_.scan_covariance_neighbors > 0 ? config_.scan_covariance_neighbors
+                                                 : config_.registration.covariance_neighbors;
+  }
+  // Planar: the scan's pose in the keyframe from the registration in `out` of `cloud` and the
+  // wheels' motion since the keyframe (KeyframeConfig::fuse_wheel_odometry); sets out's
+  // information to the fused one, or clears registration_accepted when the wheels overrule it.
+  Pose3 FuseWithWheels(const registration::PreparedCloud& cloud, const Pose3& T_reference_wheels,
+                       ScanOutput* out) const;
 
   KeyframeConfig config_;
   Pose3 T_base_sensor_;

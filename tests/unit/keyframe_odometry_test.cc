@@ -159,11 +159,36 @@ ScanInput PlanarScan(int k, const std::vector<Eigen::Vector3d>& points, const Po
   return input;
 }
 
-// Where the laser sees nothing move (here: everything it sees travels with the robot, as a
-// crowd walking alongside or a featureless stretch that registers as standing still), the
-// registration is confident and wrong; the wheels, 2 m of travel, overrule it.
-TEST(KeyframeOdometry, PlanarWheelsOverruleARegistrationThatContradictsThem) {
-  const std::vector<Eigen::Vector3d> frozen = PlanarRoomFrom(Pose3::Identity());
+// A planar corridor 2 m wide along x, 60 m long, with a pillar 1 m wide and 0.3 m deep every 4 m
+// against its north wall, seen from `T_world_base` within 10 m: its walls fit the scan wherever along the axis it
+// is placed, the pillars tie it down.
+std::vector<Eigen::Vector3d> PlanarCorridorFrom(const Pose3& T_world_base) {
+  std::vector<Eigen::Vector3d> world;
+  for (double a = -30; a <= 30; a += 0.05) {
+    world.emplace_back(a, -1, 0);
+    world.emplace_back(a, 1, 0);
+  }
+  for (double x = -30; x <= 30; x += 4) {
+    for (double b = -0.5; b <= 0.5; b += 0.05) world.emplace_back(x + b, 0.7, 0);
+    for (double b = 0.7; b < 1.0; b += 0.05) {
+      world.emplace_back(x - 0.5, b, 0);
+      world.emplace_back(x + 0.5, b, 0);
+    }
+  }
+  const Pose3 T_base_world = T_world_base.Inverse();
+  std::vector<Eigen::Vector3d> base;
+  for (const auto& p : world) {
+    const Eigen::Vector3d q = T_base_world * p;
+    if (q.head<2>().norm() <= 10.0) base.push_back(q);
+  }
+  return base;
+}
+
+// Where the laser sees no motion along a corridor (here the same scan over and over: the
+// registration stalls at its keyframe, confident) while the wheels travel 2 m, both poses lie on
+// the corridor's walls: the scan cannot tell them apart, and the wheels overrule the stall.
+TEST(KeyframeOdometry, PlanarWheelsOverruleARegistrationStalledInACorridor) {
+  const std::vector<Eigen::Vector3d> frozen = PlanarCorridorFrom(Pose3::Identity());
   KeyframeOdometry odometry(DefaultConfigPlanar(), Pose3::Identity());
   ScanOutput last;
   size_t overruled = 0;
@@ -179,6 +204,23 @@ TEST(KeyframeOdometry, PlanarWheelsOverruleARegistrationThatContradictsThem) {
   KeyframeOdometry lidar_first(unfused, Pose3::Identity());
   for (int k = 0; k <= 20; ++k) last = lidar_first.Process(PlanarScan(k, frozen, PoseFromPlanar(0.1 * k, 0.0, 0.0)));
   EXPECT_LT(std::abs(last.T_map_base.translation.x()), 0.05);
+}
+
+// Wheels that slip (here they count 2.5 times the distance travelled, as FR079's do over
+// stretches of a metre) disagree with a registration that the room fixes to millimetres: the
+// scan lies on the keyframe's walls at the registration's pose and off them at the wheels',
+// and the registration stays.
+TEST(KeyframeOdometry, PlanarRegistrationOverrulesWheelsThatSlip) {
+  KeyframeOdometry odometry(DefaultConfigPlanar(), Pose3::Identity());
+  ScanOutput out;
+  for (int k = 0; k <= 30; ++k) {
+    const Pose3 truth = PoseFromPlanar(0.05 * k, 0.01 * k, 0.004 * k);
+    out = odometry.Process(PlanarScan(k, PlanarRoomFrom(truth), PoseFromPlanar(0.125 * k, 0.025 * k, 0.004 * k)));
+    if (k == 0) continue;
+    EXPECT_TRUE(out.registration_accepted) << "scan " << k;
+    const Eigen::Vector3d error = PlanarFromPose(truth.Inverse() * out.T_map_base);
+    EXPECT_LT(error.head<2>().norm(), 0.01) << "scan " << k << ": " << error.transpose();
+  }
 }
 
 // A restarted frontend restores the odometry's state: the continued trajectory is the one an

@@ -72,6 +72,29 @@ TEST(ReadCarmen, ParsesOdomFlaserAndRobotlaser) {
   EXPECT_EQ(log->params.at("robot_use_laser"), "on");
 }
 
+// FLASER lines carry no beam geometry: as CARMEN's reader, 180 beams are 1 degree apart from
+// -90 degrees (the last at +89), 361 are 0.5 degrees apart over the half turn; a PARAM's field of
+// view is spread evenly, centred on the heading.
+TEST(ReadCarmen, FlaserBeamsFollowCarmensGeometry) {
+  const auto flaser = [](int n) {
+    std::string line = "FLASER " + std::to_string(n);
+    for (int i = 0; i < n; ++i) line += " 1.0";
+    return line + " 0 0 0 0 0 0 1.0 nohost 1.0\n";
+  };
+  auto log = ReadCarmen(flaser(180) + flaser(361) + flaser(7), "log.clf");
+  ASSERT_TRUE(log.ok()) << log.status();
+  ASSERT_EQ(log->scans.size(), 3u);
+  const double degree = M_PI / 180.0;
+  EXPECT_NEAR(log->scans[0].start_angle_rad, -90 * degree, 1e-12);
+  EXPECT_NEAR(log->scans[0].angular_step_rad, 1 * degree, 1e-12);
+  EXPECT_NEAR(log->scans[1].start_angle_rad + 360 * log->scans[1].angular_step_rad, 90 * degree, 1e-12);
+  EXPECT_NEAR(log->scans[2].angular_step_rad, 30 * degree, 1e-12);
+  auto narrow = ReadCarmen("PARAM laser_front_laser_fov 100 nohost 0\n" + flaser(5), "log.clf");
+  ASSERT_TRUE(narrow.ok()) << narrow.status();
+  EXPECT_NEAR(narrow->scans[0].start_angle_rad, -50 * degree, 1e-12);
+  EXPECT_NEAR(narrow->scans[0].angular_step_rad, 25 * degree, 1e-12);
+}
+
 TEST(ReadCarmen, MalformedFlaserIsAnErrorWithItsLine) {
   auto log = ReadCarmen("ODOM 0 0 0 0 0 0 1 h 0\nFLASER 5 1 2 3\n", "log.clf");
   ASSERT_FALSE(log.ok());
