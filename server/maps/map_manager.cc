@@ -14,6 +14,8 @@
 #include "absl/strings/str_cat.h"
 #include "common/graph/g2o_io.h"
 #include "server/maps/live_estimate.h"
+#include "server/maps/pose_views.h"
+#include "server/maps/write_checks.h"
 #include "server/solver/initialization.h"
 #include "server/solver/optimizer.h"
 
@@ -98,167 +100,6 @@ MapSummary Summarize(const store::MapRecord& record) {
   return s;
 }
 
-// Sorts incoming nodes into fresh ones and retries of stored ones; a stored or earlier id with
-// other content is ALREADY_EXISTS.
-// `trajectories` is the record's, plus any the same write creates.
-absl::Status ClassifyNodes(const store::MapRecord& record,
-                           const std::map<std::string, bool>& trajectories,
-                           std::vector<Node>& incoming, std::vector<Node>* fresh,
-                           uint32_t* unchanged) {
-  std::unordered_map<uint64_t, size_t> in_batch;
-  for (Node& n : incoming) {
-    auto traj = trajectories.find(n.trajectory);
-    if (traj == trajectories.end()) {
-      return absl::FailedPreconditionError(absl::StrCat(
-          "node ", n.id, ": trajectory '", n.trajectory, "' does not exist in map '",
-          record.name, "' (add it with AddTrajectory first)"));
-    }
-    n.planar = traj->second;
-    if (auto s = graph::ValidateNodeContent(n); !s.ok()) return s;
-    if (const Node* stored = record.graph.FindNode(n.id)) {
-      if (!graph::SameContent(*stored, n)) {
-        return absl::AlreadyExistsError(
-            absl::StrCat("node ", n.id, " already exists with different content"));
-      }
-      ++*unchanged;
-      continue;
-    }
-    auto [it, inserted] = in_batch.emplace(n.id, fresh->size());
-    if (!inserted) {
-      if (!graph::SameContent((*fresh)[it->second], n)) {
-        return absl::AlreadyExistsError(
-            absl::StrCat("node ", n.id, " appears twice in the request with different content"));
-      }
-      ++*unchanged;
-      continue;
-    }
-    fresh->push_back(n);
-  }
-  return absl::OkStatus();
-}
-
-// The same for edges; `batch_nodes` are nodes written in the same transaction.
-// `edge_index`: the record's edge ids with their positions.
-absl::Status ClassifyEdges(const store::MapRecord& record, const std::unordered_map<uint64_t, size_t>& edge_index,
-                           const std::unordered_map<uint64_t, const Node*>& batch_nodes,
-                           std::vector<Edge>& incoming, std::vector<Edge>* fresh,
-                           uint32_t* unchanged) {
-  std::unordered_map<uint64_t, size_t> in_batch;
-  const auto find_node = [&](uint64_t id) -> const Node* {
-    if (const Node* n = record.graph.FindNode(id)) return n;
-    auto it = batch_nodes.find(id);
-    return it == batch_nodes.end() ? nullptr : it->second;
-  };
-  for (Edge& e : incoming) {
-    e.planar = e.information.rows() == 3;
-    if (auto s = graph::ValidateEdgeContent(e); !s.ok()) return s;
-    for (uint64_t endpoint : {e.from_id, e.to_id}) {
-      const Node* n = find_node(endpoint);
-      if (!n) {
-        return absl::FailedPreconditionError(absl::StrCat(
-            "edge ", e.id, ": node ", endpoint, " does not exist in map '", record.name, "'"));
-      }
-      if (n->planar != e.planar) {
-        return absl::InvalidArgumentError(absl::StrCat(
-            "edge ", e.id, ": node ", endpoint, " is ", n->planar ? "planar" : "3D",
-            ", so the information must be ", n->planar ? "3x3" : "6x6"));
-      }
-    }
-    auto stored = edge_index.find(e.id);
-    if (stored != edge_index.end()) {
-      if (!graph::SameContent(record.graph.edges[stored->second], e)) {
-        return absl::AlreadyExistsError(
-            absl::StrCat("edge ", e.id, " already exists with different content"));
-      }
-      ++*unchanged;
-      continue;
-    }
-    auto [it, inserted] = in_batch.emplace(e.id, fresh->size());
-    if (!inserted) {
-      if (!graph::SameContent((*fresh)[it->second], e)) {
-        return absl::AlreadyExistsError(
-            absl::StrCat("edge ", e.id, " appears twice in the request with different content"));
-      }
-      ++*unchanged;
-      continue;
-    }
-    fresh->push_back(e);
-  }
-  return absl::OkStatus();
-}
-
-PoseRecord LatestPose(const store::MapRecord& record, const LiveEstimate& estimate, const Node& n) {
-  return {n.id, n.trajectory, n.stamp_ns, *estimate.Estimate(record.graph, record.optimized, n.id),
-          record.optimized.count(n.id) > 0};
-}
-
-// The latest pose of every node: optimised where a solve covered it, else composed since.
-std::vector<PoseRecord> LatestPoses(const store::MapRecord& record, const LiveEstimate& estimate) {
-  std::vector<PoseRecord> poses;
-  poses.reserve(record.graph.nodes.size());
-  for (const Node& n : record.graph.nodes) {
-    poses.push_back(LatestPose(record, estimate, n));
-  }
-  std::sort(poses.begin(), poses.end(), [](const PoseRecord& a, const PoseRecord& b) {
-    return a.trajectory != b.trajectory ? a.trajectory < b.trajectory : a.id < b.id;
-  });
-  return poses;
-}
-
-// Every trajectory's anchor. `graph`: for the edges (held ones left out) that join
-// trajectories; `first_node`: each trajectory's first node as submitted; `solved`: its
-// latest solved pose, or null.
-std::vector<TrajectoryAnchor> Anchors(const graph::PoseGraph& graph, const std::map<std::string, bool>& trajectories,
-                                      const std::map<std::string, Node>& first_node,
-                                      const std::vector<uint64_t>& held_edge_ids,
-                                      const std::function<const Pose3*(uint64_t)>& solved) {
-  const std::unordered_set<uint64_t> held(held_edge_ids.begin(), held_edge_ids.end());
-  std::map<std::string, std::string> parent;
-  for (const auto& [name, planar] : trajectories) parent[name] = name;
-  const std::function<std::string(const std::string&)> find = [&](const std::string& x) {
-    return parent[x] == x ? x : parent[x] = find(parent[x]);
-  };
-  for (const graph::Edge& e : graph.edges) {
-    if (held.count(e.id)) continue;
-    const Node* a = graph.FindNode(e.from_id);
-    const Node* b = graph.FindNode(e.to_id);
-    if (a && b && a->trajectory != b->trajectory) parent[find(a->trajectory)] = find(b->trajectory);
-  }
-  std::map<std::string, std::vector<std::string>> groups;
-  for (const auto& [name, planar] : trajectories) groups[find(name)].push_back(name);
-  std::vector<TrajectoryAnchor> anchors;
-  for (const auto& [name, planar] : trajectories) {
-    TrajectoryAnchor a;
-    a.trajectory = name;
-    a.linked = groups[find(name)];
-    if (auto it = first_node.find(name); it != first_node.end()) {
-      if (const Pose3* pose = solved(it->second.id)) a.T_map_odom = *pose * it->second.T_map_node.Inverse();
-    }
-    anchors.push_back(std::move(a));
-  }
-  return anchors;
-}
-
-std::vector<TrajectoryAnchor> Anchors(const store::MapRecord& record, const std::map<std::string, Node>& first_node) {
-  return Anchors(record.graph, record.trajectories, first_node, record.last_optimization.held_edge_ids,
-                 [&](uint64_t id) -> const Pose3* {
-                   auto it = record.optimized.find(id);
-                   return it == record.optimized.end() ? nullptr : &it->second;
-                 });
-}
-
-// Rebuilds the indexes a map keeps with its record (after loading it).
-void IndexRecord(const store::MapRecord& record, std::unordered_map<uint64_t, size_t>* edge_index,
-                 std::map<std::string, Node>* first_node) {
-  edge_index->clear();
-  for (size_t i = 0; i < record.graph.edges.size(); ++i) edge_index->emplace(record.graph.edges[i].id, i);
-  first_node->clear();
-  for (const Node& n : record.graph.nodes) {
-    auto [it, inserted] = first_node->emplace(n.trajectory, n);
-    if (!inserted && n.id < it->second.id) it->second = n;
-  }
-}
-
 solver::RobustMode RobustOf(int value) { return static_cast<solver::RobustMode>(value); }
 
 }  // namespace
@@ -293,17 +134,6 @@ absl::StatusOr<std::shared_ptr<MapManager::MapState>> MapManager::Find(const std
   auto it = maps_.find(name);
   if (it == maps_.end()) return absl::NotFoundError(absl::StrCat("map '", name, "' not found"));
   return it->second;
-}
-
-absl::Status ValidateLiveSettings(const LiveSettings& live) {
-  if (live.robust < 0 || live.robust > static_cast<int>(solver::RobustMode::kPcmGnc)) {
-    return absl::InvalidArgumentError(absl::StrCat("live relaxation: unknown robust mode ", live.robust));
-  }
-  if (live.max_iterations < 0) return absl::InvalidArgumentError("live relaxation: max_iterations < 0");
-  if (live.min_inter_robot_links < 1) {
-    return absl::InvalidArgumentError("live relaxation: min_inter_robot_links must be at least 1");
-  }
-  return absl::OkStatus();
 }
 
 absl::StatusOr<MapSummary> MapManager::CreateMap(const std::string& name, bool* created,
