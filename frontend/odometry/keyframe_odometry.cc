@@ -1,5 +1,7 @@
 #include "frontend/odometry/keyframe_odometry.h"
 
+#include <algorithm>
+
 namespace tether::odometry {
 
 Matrix6d ToG2oInformation(const Matrix6d& information_t_theta) {
@@ -176,7 +178,8 @@ KeyframeOdometry::Prediction KeyframeOdometry::Predict(const ScanInput& scan) co
     const Pose3 last_increment = T_map_before_last_.Inverse() * T_map_last_;
     const double interval_s = (scan.stamp_ns - last_stamp_ns_) * 1e-9;
     const double ratio = last_interval_s_ > 0 && interval_s > 0 ? interval_s / last_interval_s_ : 1.0;
-    prediction.poses.push_back(T_map_last_ * ScaledMotion(last_increment, ratio));
+    prediction.poses.push_back(
+        T_map_last_ * ScaledMotion(last_increment, std::min(ratio, config_.max_extrapolation_ratio)));
     if (ratio != 1.0) prediction.poses.push_back(T_map_last_ * last_increment);
     prediction.poses.push_back(T_map_last_);
     const double bound = config_.interval_ratio_for_alternatives;

@@ -223,6 +223,40 @@ TEST(KeyframeOdometry, PlanarRegistrationOverrulesWheelsThatSlip) {
   }
 }
 
+// Without wheels the prediction extrapolates the last increment over the next interval. The
+// Intel log's stamps come in bursts (3760 of its 13630 intervals under 5 ms, the median 88 ms):
+// the last increment is then a millisecond's registration error, a hundredfold extrapolation
+// turns it into metres, and in the lab's corridors the registration settled there (mean error
+// 0.38 m on the relations under 2 s apart, median 0.011 m). Extrapolated 5 times at most, the
+// laser alone stays within 0.0131 m, near the 0.0122 m it has with the wheels.
+TEST(KeyframeOdometry, PlanarLaserAloneKeepsItsTrackThroughBurstsOfScans) {
+  REQUIRE_SHARED_DATA(shared);
+  const std::string log = shared + "/laser2d/intel.clf.bz2";
+  auto source = io::ScanSource::Open(log, io::ScanSourceOptions{});
+  ASSERT_TRUE(source.ok()) << source.status();
+  ASSERT_TRUE((*source)->planar());
+  KeyframeOdometry pipeline(DefaultConfigPlanar(), (*source)->T_base_sensor());
+  io::Trajectory estimate;
+  for (size_t k = 0; k < (*source)->size(); ++k) {
+    auto scan = (*source)->Read(k);
+    ASSERT_TRUE(scan.ok()) << scan.status();
+    ScanInput input;  // no wheel odometry
+    input.stamp_ns = scan->stamp_ns;
+    for (const auto& p : scan->points) input.points_sensor.push_back(p.cast<double>());
+    estimate.push_back({scan->stamp_ns * 1e-9, pipeline.Process(input).T_map_base});
+  }
+  auto text = io::ReadFileMaybeCompressed(shared + "/laser2d/intel.relations");
+  ASSERT_TRUE(text.ok()) << text.status();
+  auto relations = io::ReadRelations(*text, "intel.relations");
+  ASSERT_TRUE(relations.ok()) << relations.status();
+  std::vector<io::Relation> local;
+  for (const io::Relation& r : *relations)
+    if (r.t2_s - r.t1_s <= 2.0) local.push_back(r);
+  const eval::RelationsResult error = eval::ComputeRelationsError(estimate, local, 0.1);
+  EXPECT_GT(error.matched, local.size() * 9 / 10);
+  EXPECT_LT(error.translation_m.mean, 0.02);
+}
+
 // A restarted frontend restores the odometry's state: the continued trajectory is the one an
 // uninterrupted odometry produces, wheel fusion included (the wheels' pose at the keyframe is
 // part of the state).
