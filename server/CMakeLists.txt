@@ -19,7 +19,7 @@ tether_target_warnings(tether_store)
 
 # Domain layer: maps in memory, written through to the store, one solver thread per map.
 add_library(tether_maps STATIC maps/map_manager.cc maps/write_checks.cc maps/pose_views.cc
-                             maps/live_estimate.cc maps/pose_watch.cc)
+                             maps/solve_records.cc maps/live_estimate.cc maps/pose_watch.cc)
 target_link_libraries(tether_maps PUBLIC tether_store tether_solver Threads::Threads)
 tether_target_warnings(tether_maps)
 

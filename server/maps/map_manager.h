@@ -15,19 +15,11 @@
 #include "absl/status/statusor.h"
 #include "common/graph/pose_graph.h"
 #include "server/maps/pose_watch.h"
+#include "server/maps/solve_records.h"
 #include "server/solver/optimizer.h"
 #include "server/store/sqlite_store.h"
 
 namespace tether::maps {
-
-// Mirrors tether.v1.Initialization.
-enum class InitChoice : int {
-  kDefault = 0,  // chordal for a map never optimised, else warm start
-  kWarmStart = 1,
-  kOdometry = 2,
-  kChordal = 3,
-  kInitialGuess = 4,
-};
 
 struct ManagerOptions {
   int solver_threads = 2;
@@ -61,15 +53,6 @@ struct WriteResult {
   uint64_t revision = 0;
   uint32_t added = 0;
   uint32_t unchanged = 0;  // already present with the same content, or already absent
-};
-
-struct OptimizeOptions {
-  InitChoice initialization = InitChoice::kDefault;
-  int max_iterations = 0;  // 0: the manager's default
-  solver::RobustMode robust = solver::RobustMode::kNone;
-  // Mutually consistent inter-robot edges needed before two groups of trajectories merge;
-  // 1: every inter-robot edge counts at once (merge_gate.h).
-  int min_inter_robot_links = 3;
 };
 
 struct PosesPage {
