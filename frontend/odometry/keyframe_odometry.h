@@ -67,11 +67,11 @@ struct KeyframeConfig {
   // interval more than `interval_ratio_for_alternatives` times the last or less than its
   // inverse (a stop; a recording that keeps only keyframes), is tried from the alternatives as
   // well: fast turns of a handheld narrow field of view, speed changes between keyframes.
+  bool try_alternative_predictions = true;
+  double interval_ratio_for_alternatives = 2.0;
   // The last increment is extrapolated to at most this many times its own interval: over a
   // burst (two scans a millisecond apart in a log of scans 90 ms apart) it is registration
   // noise, which a hundredfold extrapolation turns into metres (docs/tuning.md).
-  bool try_alternative_predictions = true;
-  double interval_ratio_for_alternatives = 2.0;
   double max_extrapolation_ratio = 5.0;
   std::string trajectory = "lidar";
 };

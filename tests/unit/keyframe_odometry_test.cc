@@ -160,8 +160,8 @@ ScanInput PlanarScan(int k, const std::vector<Eigen::Vector3d>& points, const Po
 }
 
 // A planar corridor 2 m wide along x, 60 m long, with a pillar 1 m wide and 0.3 m deep every 4 m
-// against its north wall, seen from `T_world_base` within 10 m: its walls fit the scan wherever along the axis it
-// is placed, the pillars tie it down.
+// against its north wall, seen from `T_world_base` within 10 m: its walls fit the scan wherever
+// along the axis it is placed, the pillars tie it down.
 std::vector<Eigen::Vector3d> PlanarCorridorFrom(const Pose3& T_world_base) {
   std::vector<Eigen::Vector3d> world;
   for (double a = -30; a <= 30; a += 0.05) {
@@ -223,6 +223,22 @@ TEST(KeyframeOdometry, PlanarRegistrationOverrulesWheelsThatSlip) {
   }
 }
 
+// Every scan of a recording through the odometry, its wheel odometry left out: each scan's pose.
+io::Trajectory EstimateWithoutWheels(const io::ScanSource& source, const KeyframeConfig& config) {
+  KeyframeOdometry pipeline(config, source.T_base_sensor());
+  io::Trajectory estimate;
+  for (size_t k = 0; k < source.size(); ++k) {
+    auto scan = source.Read(k);
+    EXPECT_TRUE(scan.ok()) << scan.status();
+    if (!scan.ok()) break;
+    ScanInput input;
+    input.stamp_ns = scan->stamp_ns;
+    for (const auto& p : scan->points) input.points_sensor.push_back(p.cast<double>());
+    estimate.push_back({scan->stamp_ns * 1e-9, pipeline.Process(input).T_map_base});
+  }
+  return estimate;
+}
+
 // Without wheels the prediction extrapolates the last increment over the next interval. The
 // Intel log's stamps come in bursts (3760 of its 13630 intervals under 5 ms, the median 88 ms):
 // the last increment is then a millisecond's registration error, a hundredfold extrapolation
@@ -235,16 +251,7 @@ TEST(KeyframeOdometry, PlanarLaserAloneKeepsItsTrackThroughBurstsOfScans) {
   auto source = io::ScanSource::Open(log, io::ScanSourceOptions{});
   ASSERT_TRUE(source.ok()) << source.status();
   ASSERT_TRUE((*source)->planar());
-  KeyframeOdometry pipeline(DefaultConfigPlanar(), (*source)->T_base_sensor());
-  io::Trajectory estimate;
-  for (size_t k = 0; k < (*source)->size(); ++k) {
-    auto scan = (*source)->Read(k);
-    ASSERT_TRUE(scan.ok()) << scan.status();
-    ScanInput input;  // no wheel odometry
-    input.stamp_ns = scan->stamp_ns;
-    for (const auto& p : scan->points) input.points_sensor.push_back(p.cast<double>());
-    estimate.push_back({scan->stamp_ns * 1e-9, pipeline.Process(input).T_map_base});
-  }
+  const io::Trajectory estimate = EstimateWithoutWheels(**source, DefaultConfigPlanar());
   auto text = io::ReadFileMaybeCompressed(shared + "/laser2d/intel.relations");
   ASSERT_TRUE(text.ok()) << text.status();
   auto relations = io::ReadRelations(*text, "intel.relations");
@@ -361,16 +368,7 @@ RealSequenceRun RunRealSequence(const std::string& folder) {
   auto source = io::ScanSource::Open(folder, io::ScanSourceOptions{});
   EXPECT_TRUE(source.ok()) << source.status();
   if (!source.ok()) return run;
-  KeyframeOdometry pipeline(DefaultConfig3d(), (*source)->T_base_sensor());
-  for (size_t k = 0; k < (*source)->size(); ++k) {
-    auto scan = (*source)->Read(k);
-    EXPECT_TRUE(scan.ok()) << scan.status();
-    if (!scan.ok()) return run;
-    ScanInput input;
-    input.stamp_ns = scan->stamp_ns;
-    for (const auto& p : scan->points) input.points_sensor.push_back(p.cast<double>());
-    run.estimate.push_back({scan->stamp_ns * 1e-9, pipeline.Process(input).T_map_base});
-  }
+  run.estimate = EstimateWithoutWheels(**source, DefaultConfig3d());
   auto reference = io::LoadTrajectory(folder + "/optimized_poses.txt", io::TrajectoryFormat::kKitti,
                                       folder + "/times.txt");
   EXPECT_TRUE(reference.ok()) << reference.status();
